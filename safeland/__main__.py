@@ -1,0 +1,5 @@
+import sys
+
+from safeland.cli import main
+
+sys.exit(main())

@@ -1,0 +1,103 @@
+"""Reading and writing files with clear errors and atomic writes.
+
+Every writer goes through `atomic_path`: data is written to a temporary file in the destination folder
+and renamed into place, so an interrupted run never leaves a half-written output.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from safeland.errors import SafelandError
+
+
+def _open(path: str | os.PathLike) -> Image.Image:
+    p = Path(path)
+    if not p.is_file():
+        raise SafelandError(f"{p}: no such file; check the path")
+    try:
+        img = Image.open(p)
+        img.load()
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        raise SafelandError(f"{p}: cannot be read as an image ({exc}); is the file corrupt or truncated?") from None
+    return img
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """Read a photo as RGB uint8 (H, W, 3), whatever its mode (gray, RGBA, palette, 16-bit)."""
+    img = _open(path)
+    if img.mode in ("I;16", "I;16B", "I;16L", "I"):
+        arr = np.asarray(img, dtype=np.float64)
+        top = arr.max() if arr.max() > 0 else 1.0
+        arr = np.clip(arr / top * 255.0, 0, 255).astype(np.uint8)
+        return np.repeat(arr[..., None], 3, axis=2)
+    return np.asarray(img.convert("RGB"), dtype=np.uint8)
+
+
+def read_label_image(path: str | os.PathLike) -> np.ndarray:
+    """Read a label mask as stored: (H, W) class ids for single-channel files, (H, W, 3) for colour files.
+
+    Palette ('P') PNGs are returned as their indices, which is how AeroScapes-style masks store class ids.
+    """
+    img = _open(path)
+    if img.mode in ("L", "P", "I", "I;16", "I;16B", "I;16L"):
+        return np.asarray(img).astype(np.int64 if img.mode.startswith("I") else np.uint8)
+    return np.asarray(img.convert("RGB"), dtype=np.uint8)
+
+
+@contextlib.contextmanager
+def atomic_path(dest: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path beside `dest`; rename it onto `dest` only if the block succeeds."""
+    dest = Path(dest)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=dest.suffix or ".tmp", dir=dest.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, dest)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def write_png(path: str | os.PathLike, array: np.ndarray) -> Path:
+    """Write a uint8 (H, W) or (H, W, 3|4) array, or a uint16 (H, W) array, as PNG atomically."""
+    array = np.asarray(array)
+    if array.dtype not in (np.uint8, np.uint16):
+        raise ValueError(f"write_png expects uint8 or uint16, got {array.dtype}")
+    with atomic_path(path) as tmp:
+        Image.fromarray(array).save(tmp, format="PNG")
+    return Path(path)
+
+
+def write_json(path: str | os.PathLike, data: object) -> Path:
+    """Write JSON (indented, UTF-8) atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+    return Path(path)
+
+
+def write_npz(path: str | os.PathLike, **arrays: np.ndarray) -> Path:
+    """Write a compressed .npz atomically."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+    return Path(path)
+
+
+def ensure_out_dir(path: str | os.PathLike) -> Path:
+    """Create an output folder; refuse a path that exists as a file."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise SafelandError(f"--out {p}: exists and is not a folder; choose another output path")
+    p.mkdir(parents=True, exist_ok=True)
+    return p

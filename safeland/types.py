@@ -1,0 +1,169 @@
+"""Plain data passed between pipeline steps.
+
+Conventions (used everywhere in the package):
+- Image arrays are (H, W) or (H, W, C), row-major, pixel (x, y) = column x, row y.
+- Camera frame is OpenCV's: x right, y down, z forward (optical axis).
+- World frame is local ENU on flat ground: X east, Y north, Z up; the drone is at (0, 0, altitude_m).
+- `pitch_deg` is the angle of the optical axis away from nadir towards the drone's forward (north)
+  direction: 0 = straight down, 90 = horizon. In the nadir case the top of the image points north.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from safeland.errors import SafelandError
+
+RANK_NAMES = ("very_unsafe", "unsafe", "moderately_safe", "safe", "very_safe")
+IGNORE = 255  # rank value for pixels excluded from training and metrics
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera above flat ground.
+
+    Attributes:
+        width_px, height_px: image size.
+        fx_px, fy_px, cx_px, cy_px: intrinsics in pixels.
+        altitude_m: height of the camera above the ground plane, or None when unknown.
+        pitch_deg: optical axis angle from nadir (0 = nadir), see module docstring.
+    """
+
+    width_px: int
+    height_px: int
+    fx_px: float
+    fy_px: float
+    cx_px: float
+    cy_px: float
+    altitude_m: float | None = None
+    pitch_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.width_px <= 0 or self.height_px <= 0:
+            raise SafelandError(f"camera size must be positive, got {self.width_px}x{self.height_px}")
+        if self.fx_px <= 0 or self.fy_px <= 0:
+            raise SafelandError(f"camera focal length must be positive, got fx={self.fx_px}, fy={self.fy_px}")
+        if self.altitude_m is not None and not (self.altitude_m > 0 and math.isfinite(self.altitude_m)):
+            raise SafelandError(f"--altitude-m must be a positive number of metres, got {self.altitude_m}")
+        if not (0.0 <= self.pitch_deg < 90.0):
+            raise SafelandError(f"--pitch-deg must be in [0, 90) degrees from nadir, got {self.pitch_deg}")
+
+    @classmethod
+    def from_fov(cls, width_px: int, height_px: int, hfov_deg: float, altitude_m: float | None = None,
+                 pitch_deg: float = 0.0) -> "Camera":
+        """Camera with square pixels from its horizontal field of view."""
+        if not (0.0 < hfov_deg < 180.0):
+            raise SafelandError(f"--fov-deg must be between 0 and 180 degrees, got {hfov_deg}")
+        f = (width_px / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+        return cls(width_px, height_px, f, f, width_px / 2.0, height_px / 2.0, altitude_m, pitch_deg)
+
+    @classmethod
+    def from_gsd(cls, width_px: int, height_px: int, gsd_m: float, altitude_m: float = 100.0) -> "Camera":
+        """Nadir camera whose ground sampling distance is `gsd_m` metres per pixel at the centre."""
+        if not (gsd_m > 0 and math.isfinite(gsd_m)):
+            raise SafelandError(f"--gsd-m must be a positive number of metres per pixel, got {gsd_m}")
+        f = altitude_m / gsd_m
+        return cls(width_px, height_px, f, f, width_px / 2.0, height_px / 2.0, altitude_m, 0.0)
+
+    @property
+    def K(self) -> np.ndarray:
+        """3x3 intrinsic matrix (float64)."""
+        return np.array([[self.fx_px, 0, self.cx_px], [0, self.fy_px, self.cy_px], [0, 0, 1]], dtype=np.float64)
+
+    def rotation_world_from_camera(self) -> np.ndarray:
+        """3x3 matrix whose columns are the camera x, y, z axes in world (ENU) coordinates."""
+        t = math.radians(self.pitch_deg)
+        x = [1.0, 0.0, 0.0]
+        y = [0.0, -math.cos(t), -math.sin(t)]
+        z = [0.0, math.sin(t), -math.cos(t)]
+        return np.array([x, y, z], dtype=np.float64).T
+
+    def up_in_camera(self) -> np.ndarray:
+        """World up (zenith) direction in camera coordinates: (0, 0, -1) for a nadir camera."""
+        return self.rotation_world_from_camera().T @ np.array([0.0, 0.0, 1.0])
+
+    def gsd_m(self) -> float:
+        """Metres per pixel at the image centre (nadir approximation; needs altitude)."""
+        if self.altitude_m is None:
+            raise SafelandError("the camera altitude is unknown: pass --altitude-m or --gsd-m")
+        slant = self.altitude_m / math.cos(math.radians(self.pitch_deg))
+        return slant / self.fx_px
+
+
+@dataclass
+class SafetyMap:
+    """A dense safety map for one image.
+
+    Attributes:
+        score: float32 (H, W) in [0, 1], 1 = safest.
+        ranks: uint8 (H, W) in 0..levels-1 (0 = very unsafe), 255 = unknown; None for score-only maps.
+        confidence: float32 (H, W) in [0, 1], how sure the model is of `ranks`; None when unknown.
+        levels: number of ordinal ranks (5 for OR-SLZNet, 3 for the continuous grades).
+    """
+
+    score: np.ndarray
+    ranks: np.ndarray | None = None
+    confidence: np.ndarray | None = None
+    levels: int = 5
+
+    def __post_init__(self) -> None:
+        self.score = np.asarray(self.score, dtype=np.float32)
+        if self.score.ndim != 2:
+            raise SafelandError(f"a safety map score must be a 2-D (H, W) array, got shape {self.score.shape}")
+        if not np.isfinite(self.score).all():
+            raise SafelandError("the safety map score contains NaN or infinite values")
+        for name in ("ranks", "confidence"):
+            arr = getattr(self, name)
+            if arr is not None and arr.shape != self.score.shape:
+                raise SafelandError(f"safety map {name} shape {arr.shape} differs from score shape {self.score.shape}")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.score.shape  # type: ignore[return-value]
+
+    @classmethod
+    def from_ranks(cls, ranks: np.ndarray, levels: int = 5, confidence: np.ndarray | None = None) -> "SafetyMap":
+        """Map whose score is rank / (levels - 1); unknown (255) pixels score 0 (treated as unsafe)."""
+        ranks = np.asarray(ranks, dtype=np.uint8)
+        score = np.where(ranks == IGNORE, 0.0, ranks.astype(np.float32) / (levels - 1)).astype(np.float32)
+        return cls(score=score, ranks=ranks, confidence=confidence, levels=levels)
+
+
+@dataclass
+class LandingSite:
+    """One candidate landing site, ranked by `landing.select_sites`.
+
+    Pixel coordinates are in the safety map's image; metric coordinates are on the ground plane
+    relative to the point directly below the drone (east, north), when the camera is known.
+    """
+
+    center_px: tuple[float, float]
+    radius_px: float
+    score: float
+    min_rank: int
+    mean_rank: float
+    confidence: float
+    center_m: tuple[float, float] | None = None
+    radius_m: float | None = None
+    clearance_m: float | None = None
+    clearance_px: float | None = None
+    ellipse_px: tuple[float, float, float] | None = None  # (semi-axis x, semi-axis y, angle_deg) in the image
+    reasons: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (floats rounded for readability)."""
+        def r(v):
+            if v is None:
+                return None
+            if isinstance(v, (tuple, list)):
+                return [r(x) for x in v]
+            return round(float(v), 4)
+        return {
+            "center_px": r(self.center_px), "radius_px": r(self.radius_px), "center_m": r(self.center_m),
+            "radius_m": r(self.radius_m), "score": r(self.score), "min_rank": int(self.min_rank),
+            "mean_rank": r(self.mean_rank), "confidence": r(self.confidence), "clearance_m": r(self.clearance_m),
+            "clearance_px": r(self.clearance_px), "ellipse_px": r(self.ellipse_px), "reasons": list(self.reasons),
+        }

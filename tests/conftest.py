@@ -1,0 +1,55 @@
+"""Shared test fixtures.
+
+Real-data tests read `../shared/data` beside the project (override with SAFELAND_DATA) and skip with a
+message where it is absent, as in a user's fresh clone.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("SAFELAND_DATA", PROJECT_ROOT.parent / "shared" / "data"))
+
+
+def _dataset_dir(name: str) -> Path:
+    path = SHARED_DATA / name
+    if not path.is_dir():
+        pytest.skip(f"real data not found at {path} (set SAFELAND_DATA to the shared data folder)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """Root of the shared real data; skips the test when absent."""
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"real data not found at {SHARED_DATA} (set SAFELAND_DATA to the shared data folder)")
+    return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def aeroscapes_root() -> Path:
+    return _dataset_dir("aeroscapes")
+
+
+@pytest.fixture(scope="session")
+def semantic_drone_root() -> Path:
+    return _dataset_dir("semantic_drone")
+
+
+@pytest.fixture(scope="session")
+def midair_root() -> Path:
+    return _dataset_dir("midair")
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _limit_threads():
+    """Keep torch to the 2 cores of the reference machine and make runs repeatable."""
+    try:
+        import torch
+    except ImportError:  # pragma: no cover
+        return
+    torch.set_num_threads(min(2, os.cpu_count() or 1))
