@@ -145,13 +145,14 @@ class LandingSite:
     score: float
     min_rank: int
     mean_rank: float
-    confidence: float
+    confidence: float | None  # mean model confidence in the footprint; None when the map has none
     center_m: tuple[float, float] | None = None
     radius_m: float | None = None
     clearance_m: float | None = None
     clearance_px: float | None = None
     ellipse_px: tuple[float, float, float] | None = None  # (semi-axis x, semi-axis y, angle_deg) in the image
     reasons: list[str] = field(default_factory=list)
+    ellipse_center_px: tuple[float, float] | None = None  # centre of `ellipse_px` (not the image of the disc centre)
 
     def to_dict(self) -> dict:
         """JSON-ready dict (floats rounded for readability)."""
@@ -166,4 +167,5 @@ class LandingSite:
             "radius_m": r(self.radius_m), "score": r(self.score), "min_rank": int(self.min_rank),
             "mean_rank": r(self.mean_rank), "confidence": r(self.confidence), "clearance_m": r(self.clearance_m),
             "clearance_px": r(self.clearance_px), "ellipse_px": r(self.ellipse_px), "reasons": list(self.reasons),
+            "ellipse_center_px": r(self.ellipse_center_px),
         }
