@@ -1,0 +1,207 @@
+"""`safeland track` (detections -> tracks, MOTChallenge files) and `safeland track-eval` (HOTA, MOTA, IDF1)."""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+import time
+from pathlib import Path
+
+_IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "track",
+        help="track detections (MOTChallenge det.txt) into a MOTChallenge result file",
+        description="Multi-object tracking with the 'trackers' package (SORT, ByteTrack, OC-SORT, BoT-SORT). "
+        "Reads frame,id,left,top,width,height,conf,... detections and writes frame,id,left,top,width,height,"
+        "conf,-1,-1,-1 tracks. With --images and --cmc the camera motion between frames is estimated by "
+        "safeland.egomotion and compensated in the trackers' predictions.",
+    )
+    p.add_argument("--dets", required=True, help="MOTChallenge detection file (det.txt)")
+    p.add_argument("--out", required=True, help="result file to write (MOTChallenge format)")
+    p.add_argument("--tracker", default="bytetrack", help="sort, bytetrack, ocsort or botsort (default bytetrack)")
+    p.add_argument("--images", default=None,
+                   help="folder of the sequence's frames (e.g. img1/): gives the frame list; needed for --cmc")
+    p.add_argument("--min-score", type=float, default=0.0, help="drop detections with a lower score (default 0)")
+    p.add_argument("--cmc", action="store_true",
+                   help="camera-motion compensation from safeland.egomotion homographies (needs --images)")
+    p.add_argument("--cmc-method", default=None, help="safeland.egomotion method (default: its own default)")
+    p.add_argument("--frame-rate", type=float, default=30.0,
+                   help="video frame rate; the trackers' lost-track buffers are in 30 fps frames (default 30)")
+    p.add_argument("--lost-track-buffer", type=int, default=None, help="frames (at 30 fps) a lost track is kept")
+    p.add_argument("--min-hits", type=int, default=None,
+                   help="consecutive matched frames before a track gets an id (trackers' minimum_consecutive_frames)")
+    p.add_argument("--iou", type=float, default=None,
+                   help="association IoU threshold (minimum_iou_threshold; BoT-SORT: first association)")
+    p.add_argument("--box-source", choices=("detection", "state"), default="detection",
+                   help="write the matched detection's box (default) or the Kalman state after the update")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_track)
+
+    e = subparsers.add_parser(
+        "track-eval",
+        help="score a tracking result against ground truth: HOTA, MOTA, IDF1",
+        description="HOTA (alpha 0.05..0.95), CLEAR MOT (MOTA, MOTP, FP, FN, ID switches) and Identity (IDF1) "
+        "metrics, computed as TrackEval does for MOTChallenge (MOT15 gt: every row with flag != 0 counts; "
+        "MOT16+ gt: pedestrians only, distractor matches removed).",
+    )
+    e.add_argument("--gt", required=True, help="ground truth gt.txt")
+    e.add_argument("--res", required=True, help="tracker result file")
+    e.add_argument("--json", default=None, help="also write the metrics to this JSON file")
+    e.add_argument("--iou", type=float, default=0.5, help="IoU for a match in MOTA/IDF1 (default 0.5)")
+    e.add_argument("--gt-format", choices=("auto", "mot15", "mot16"), default="auto",
+                   help="gt column layout (auto: 9 values per line = MOT16+, else MOT15)")
+    e.set_defaults(func=_track_eval)
+
+
+def _list_images(folder: str) -> list[tuple[int, Path]]:
+    from safeland.errors import SafelandError
+
+    d = Path(folder)
+    if not d.is_dir():
+        raise SafelandError(f"--images {d}: no such folder; pass the sequence's image folder (e.g. img1/)")
+    files = sorted(f for f in d.iterdir() if f.suffix.lower() in _IMAGE_SUFFIXES)
+    if not files:
+        raise SafelandError(f"--images {d}: no .jpg/.png images found")
+    nums = [re.fullmatch(r"\D*(\d+)", f.stem) for f in files]
+    if all(nums) and len({int(m.group(1)) for m in nums}) == len(files):
+        pairs = sorted((int(m.group(1)), f) for m, f in zip(nums, files))
+    else:  # names without frame numbers: MOTChallenge frames are 1-based in sorted order
+        pairs = [(i + 1, f) for i, f in enumerate(files)]
+    return pairs
+
+
+def _homographies(images: list[tuple[int, Path]], dets, method: str | None, progress: bool) -> dict:
+    """Frame -> homography from the previous image to this one, or nothing where unreliable."""
+    import numpy as np
+
+    from safeland.errors import SafelandError
+    from safeland.io import read_image
+
+    try:
+        from safeland import egomotion
+    except ImportError:
+        raise SafelandError("--cmc needs safeland.egomotion, which this installation lacks; run without --cmc") from None
+    est = getattr(egomotion, "estimate_homography", None)
+    if est is None:
+        raise SafelandError("--cmc needs safeland.egomotion.estimate_homography; run without --cmc")
+    to_mask = getattr(egomotion, "boxes_to_mask", None)
+
+    def mask_for(frame: int, shape: tuple[int, int]):
+        r = dets.rows(frame)
+        if to_mask is None or not len(r):
+            return None
+        return to_mask(dets.boxes_xyxy[r], shape, pad_px=4.0)
+
+    out: dict[int, np.ndarray] = {}
+    prev = None
+    prior = None
+    it = images
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(images, desc="ego-motion", unit="frame")
+    unreliable = 0
+    for f, path in it:
+        img = read_image(path)
+        if prev is not None:
+            pf, pimg = prev
+            if pimg.shape != img.shape:
+                raise SafelandError(f"--images: {path.name} is {img.shape[1]}x{img.shape[0]} but the previous frame "
+                                    f"is {pimg.shape[1]}x{pimg.shape[0]}; all frames must have one size")
+            kw = {"mask": mask_for(pf, pimg.shape[:2]), "prior": prior}
+            if method:
+                kw["method"] = method
+            try:
+                h, info = est(pimg, img, mask_b=mask_for(f, img.shape[:2]), **kw)
+            except TypeError:  # an egomotion without mask_b
+                h, info = est(pimg, img, **kw)
+            if getattr(info, "reliable", True):
+                out[f] = np.asarray(h, dtype=np.float64)
+                prior = out[f]
+            else:
+                unreliable += 1
+                prior = None
+        prev = (f, img)
+    if unreliable:
+        print(f"safeland track: {unreliable} frame pair(s) had no reliable ego-motion; tracked without CMC there",
+              file=sys.stderr)
+    return out
+
+
+def _track(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from safeland.errors import SafelandError
+    from safeland.track import TRACKERS, read_mot, run_tracker_on_mot, write_mot
+
+    if args.tracker.lower() not in TRACKERS:
+        raise SafelandError(f"--tracker {args.tracker!r} is unknown; choose one of {', '.join(sorted(TRACKERS))}")
+    if args.cmc and not args.images:
+        raise SafelandError("--cmc needs --images DIR (the frames the camera motion is estimated from)")
+    if not (args.frame_rate > 0):
+        raise SafelandError(f"--frame-rate must be positive, got {args.frame_rate}")
+    dets = read_mot(args.dets, kind="det")
+    kw: dict = {"frame_rate": args.frame_rate}
+    if args.lost_track_buffer is not None:
+        kw["lost_track_buffer"] = args.lost_track_buffer
+    if args.min_hits is not None:
+        kw["minimum_consecutive_frames"] = args.min_hits
+    if args.iou is not None:
+        key = "minimum_iou_threshold_first_assoc" if args.tracker.lower() == "botsort" else "minimum_iou_threshold"
+        kw[key] = args.iou
+    frames = None
+    homs = None
+    if args.images:
+        images = _list_images(args.images)
+        frames = [f for f, _ in images]
+        beyond = int((~np.isin(dets.frame, frames)).sum())
+        if beyond == len(dets):
+            raise SafelandError(f"--dets {args.dets}: no detection belongs to a frame of --images {args.images}; "
+                                "are they the same sequence?")
+        if beyond:
+            print(f"safeland track: {beyond} detection rows are for frames without an image and were ignored",
+                  file=sys.stderr)
+        if args.cmc:
+            homs = _homographies(images, dets, args.cmc_method, not args.no_progress)
+    t0 = time.perf_counter()
+    res = run_tracker_on_mot(dets, args.tracker, min_score=args.min_score, frames=frames, homographies=homs,
+                             progress=not args.no_progress, box_source=args.box_source, **kw)
+    dt = time.perf_counter() - t0
+    n_frames = len(frames) if frames is not None else int(dets.frame.max())
+    write_mot(args.out, res.frame, res.ids, res.boxes_xywh, res.conf)
+    print(f"wrote {args.out}: {len(res)} boxes, {len(np.unique(res.ids))} tracks over {n_frames} frames "
+          f"({args.tracker}{', CMC' if homs is not None else ''}; {1000 * dt / max(n_frames, 1):.2f} ms/frame tracking)")
+    return 0
+
+
+def _track_eval(args: argparse.Namespace) -> int:
+    from safeland.io import write_json
+    from safeland.track import MotData, evaluate_mot, read_mot
+
+    gt = read_mot(args.gt, kind="gt", gt_format=args.gt_format)
+    rp = Path(args.res)
+    text = rp.read_text(encoding="utf-8", errors="replace") if rp.is_file() else None
+    if text is not None and not any(ln.strip() and not ln.lstrip().startswith("#") for ln in text.splitlines()):
+        import numpy as np
+
+        z = np.zeros(0, dtype=np.int64)
+        res = MotData(z, z.copy(), np.zeros((0, 4)), np.zeros(0), z.copy(), np.zeros(0), str(rp))
+        print(f"safeland track-eval: {rp} has no tracks; scoring an empty result", file=sys.stderr)
+    else:
+        res = read_mot(rp, kind="res")
+    m = evaluate_mot(gt, res, iou_threshold=args.iou)
+    pct = ("HOTA", "DetA", "AssA", "MOTA", "MOTP", "IDF1", "recall", "precision")
+    cnt = ("FP", "FN", "IDSW", "MT", "ML")
+    print("  ".join(f"{k:>9}" for k in pct + cnt))
+    print("  ".join(f"{100 * m[k]:9.2f}" for k in pct) + "  " + "  ".join(f"{m[k]:9d}" for k in cnt))
+    print(f"({m['num_frames']} frames, {m['num_gt_dets']} gt boxes of {m['num_gt_ids']} objects, "
+          f"{m['num_tracker_dets']} result boxes of {m['num_tracker_ids']} tracks; {m['gt_format']}; "
+          f"MOTA/IDF1 at IoU {args.iou})")
+    if args.json:
+        write_json(args.json, {"gt": str(args.gt), "res": str(args.res), **m})
+        print(f"wrote {args.json}")
+    return 0
