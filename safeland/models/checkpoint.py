@@ -1,0 +1,133 @@
+"""Self-describing checkpoints: a file alone rebuilds the model.
+
+Format (a dict saved with torch.save, loadable with `weights_only=True`):
+    {"format": "safeland-checkpoint", "version": 1, "spec": {"name", "kwargs"}, "state_dict",
+     "output_kind", "levels", "input_mode", "normalization", "label_scale", "config", "metrics",
+     "dtype": "float16"|"float32", "extra": {...}}
+`label_scale` names the target scale the model was trained on: "ranks5" (the 5 ordinal ranks, Ch. 4) or
+"grades3" (the 3-grade continuous score, Ch. 3). `config` and `metrics` must hold only plain Python values
+(dict, list, str, number, bool, None), which is what makes the file safe to load.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from safeland.errors import SafelandError
+from safeland.io import atomic_path
+
+FORMAT = "safeland-checkpoint"
+VERSION = 1
+DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "default.pt"
+
+
+def save_checkpoint(path: str | os.PathLike, model: nn.Module, *, config: dict | None = None,
+                    metrics: dict | None = None, label_scale: str | None = None, extra: dict | None = None,
+                    half: bool = False) -> Path:
+    """Write `model` to `path` atomically.
+
+    Args:
+        path: destination file (.pt).
+        model: a safeland model (has `spec`, `output_kind`, `levels`, `input_mode`, `normalization`).
+        config: training configuration (plain values).
+        metrics: evaluation figures (plain values).
+        label_scale: "ranks5" or "grades3"; default from the output kind (score -> grades3, else ranks5).
+        extra: anything else to keep (plain values), e.g. epoch, optimizer state for resuming.
+        half: store floating-point tensors as float16 (halves the size; loads back as float32).
+
+    Returns:
+        The path written.
+    """
+    for attr in ("spec", "output_kind", "levels", "input_mode"):
+        if not hasattr(model, attr):
+            raise SafelandError(f"save_checkpoint: the model has no '{attr}'; build it with create_model()")
+    # DDP / compiled wrappers keep the real module in .module
+    model = getattr(model, "module", model)
+    state = {}
+    for k, v in model.state_dict().items():
+        v = v.detach().cpu()
+        state[k] = v.half() if (half and v.is_floating_point()) else v.clone()
+    if label_scale is None:
+        label_scale = "grades3" if model.output_kind == "score" else "ranks5"
+    ckpt = {
+        "format": FORMAT,
+        "version": VERSION,
+        "spec": model.spec,
+        "state_dict": state,
+        "output_kind": model.output_kind,
+        "levels": int(model.levels),
+        "input_mode": model.input_mode,
+        "normalization": getattr(model, "normalization", None),
+        "label_scale": label_scale,
+        "config": config,
+        "metrics": metrics,
+        "dtype": "float16" if half else "float32",
+        "extra": extra,
+    }
+    with atomic_path(path) as tmp:
+        torch.save(ckpt, tmp)
+    return Path(path)
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """Read and validate a checkpoint dict (no model built). `path` may be "default".
+
+    Raises:
+        SafelandError: missing, unreadable, or not a safeland checkpoint.
+    """
+    p = DEFAULT_WEIGHTS if str(path) == "default" else Path(path)
+    if not p.is_file():
+        if str(path) == "default":
+            raise SafelandError(f"the shipped default model {p} is missing from this install; reinstall "
+                                "safeland or pass --model PATH to a checkpoint")
+        raise SafelandError(f"{p}: no such checkpoint file; check the --model path")
+    try:
+        ckpt = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any failure means an unusable file
+        raise SafelandError(f"{p}: cannot be read as a checkpoint ({type(exc).__name__}); is it corrupt or "
+                            "truncated? re-save or re-download it") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise SafelandError(f"{p}: not a safeland checkpoint (no format '{FORMAT}'); save models with "
+                            "safeland.models.save_checkpoint")
+    if ckpt.get("version") != VERSION:
+        raise SafelandError(f"{p}: checkpoint version {ckpt.get('version')} is not supported (expected "
+                            f"{VERSION}); upgrade safeland")
+    for key in ("spec", "state_dict"):
+        if key not in ckpt:
+            raise SafelandError(f"{p}: checkpoint lacks '{key}'; it is incomplete")
+    ckpt["path"] = str(p)
+    return ckpt
+
+
+def load_model(path: str | os.PathLike = "default", *, return_checkpoint: bool = False):
+    """Rebuild a model from a checkpoint file alone, in eval mode and float32.
+
+    Args:
+        path: a checkpoint path, or "default" for the shipped `safeland/weights/default.pt`.
+        return_checkpoint: also return the checkpoint dict (config, metrics, label_scale, ...).
+
+    Raises:
+        SafelandError: missing/corrupt file, unknown architecture, or weights that do not fit it.
+    """
+    from safeland.models import create_model
+
+    ckpt = read_checkpoint(path)
+    spec = ckpt["spec"]
+    if not isinstance(spec, dict) or "name" not in spec:
+        raise SafelandError(f"{ckpt['path']}: checkpoint spec is malformed")
+    kwargs = dict(spec.get("kwargs") or {})
+    kwargs["pretrained"] = False  # the state_dict carries every weight; never read the ImageNet file here
+    model = create_model(spec["name"], **kwargs)
+    state = {k: (v.float() if v.is_floating_point() else v) for k, v in ckpt["state_dict"].items()}
+    try:
+        model.load_state_dict(state, strict=True)
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0][:200]
+        raise SafelandError(f"{ckpt['path']}: weights do not fit the '{spec['name']}' architecture ({first})") from None
+    model = model.float().eval()
+    return (model, ckpt) if return_checkpoint else model
