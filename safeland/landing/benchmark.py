@@ -1,0 +1,191 @@
+"""Landing-safety benchmark: choose a site on the predicted map, judge it on the ground-truth ranks.
+
+Three policies run on the same images with the same footprint:
+- `model`: the top site of `select_sites` on the predicted SafetyMap (or its refusal);
+- `oracle`: the top site of `select_sites` on the ground-truth ranks (ignored GT pixels = unknown = unsafe,
+  so the oracle never lands on unlabelled ground);
+- `center`: a disc at the image centre, always (the naive "land straight down" policy).
+
+A chosen disc is judged on the GT ranks of the pixel centres inside it (the same disc `select_sites` keeps
+clear). Ignored GT pixels (255) inside a disc are not evidence either way and are skipped; a disc touching any
+very unsafe / unsafe GT pixel is an unsafe landing, else one touching a moderately safe pixel is a near miss.
+
+Keys per policy:
+    n_images, n_landings, n_refusals, n_unsafe_landings, n_near_misses,
+    unsafe_landing_rate  = n_unsafe_landings / n_landings  (per landing; None when the policy never lands),
+    near_miss_rate       = n_near_misses / n_landings,
+    refusal_rate         = n_refusals / n_images,
+    availability         = images where the GT admits a site (the oracle lands) and the policy lands / n_images,
+    mean_gt_rank_in_site = mean over landings of the mean known GT rank (0..4) inside the disc.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from safeland.errors import SafelandError
+from safeland.landing.selection import disc_mask, select_sites
+from safeland.types import IGNORE, SafetyMap
+
+POLICIES = ("model", "oracle", "center")
+KEYS = ("n_images", "unsafe_landing_rate", "near_miss_rate", "refusal_rate", "availability",
+        "mean_gt_rank_in_site")
+
+
+def judge_site(gt_ranks: np.ndarray, center_px: tuple[float, float], radius_px: float) -> dict:
+    """Judge one landing disc on ground-truth ranks.
+
+    Args:
+        gt_ranks: uint8 (H, W) GT ranks 0..4, 255 = ignored.
+        center_px: disc centre (x, y) in pixels.
+        radius_px: disc radius in pixels (> 0).
+
+    Returns:
+        {"unsafe": bool, "near_miss": bool, "mean_gt_rank": float | None, "unknown_fraction": float}.
+    """
+    region = disc_mask(gt_ranks.shape, center_px, radius_px)
+    vals = gt_ranks[region]
+    if vals.size == 0:
+        raise SafelandError(f"the landing disc at {center_px} (radius {radius_px} px) lies outside the image")
+    known = vals[vals != IGNORE]
+    unsafe = bool((known <= 1).any())
+    near = (not unsafe) and bool((known == 2).any())
+    return {"unsafe": unsafe, "near_miss": near,
+            "mean_gt_rank": float(known.mean()) if known.size else None,
+            "unknown_fraction": float(1.0 - known.size / vals.size)}
+
+
+class _Tally:
+    def __init__(self) -> None:
+        self.n = self.landings = self.refusals = self.unsafe = self.near = self.available = 0
+        self.rank_sum = 0.0
+        self.rank_n = 0
+
+    def add(self, verdict: dict | None, oracle_lands: bool) -> None:
+        self.n += 1
+        if verdict is None:
+            self.refusals += 1
+            return
+        self.landings += 1
+        self.unsafe += verdict["unsafe"]
+        self.near += verdict["near_miss"]
+        self.available += oracle_lands
+        if verdict["mean_gt_rank"] is not None:
+            self.rank_sum += verdict["mean_gt_rank"]
+            self.rank_n += 1
+
+    def result(self) -> dict:
+        def ratio(a, b):
+            return None if b == 0 else round(a / b, 6)
+        return {"n_images": self.n, "unsafe_landing_rate": ratio(self.unsafe, self.landings),
+                "near_miss_rate": ratio(self.near, self.landings), "refusal_rate": ratio(self.refusals, self.n),
+                "availability": ratio(self.available, self.n),
+                "mean_gt_rank_in_site": ratio(self.rank_sum, self.rank_n),
+                "n_landings": self.landings, "n_refusals": self.refusals, "n_unsafe_landings": self.unsafe,
+                "n_near_misses": self.near}
+
+
+def _load(sample, label_map) -> tuple[str, np.ndarray, np.ndarray]:
+    """(name, rgb uint8 (H,W,3), gt ranks uint8 (H,W)) from a tuple (image, mask[, name]) or a Sample."""
+    from safeland.io import read_image
+
+    if isinstance(sample, (tuple, list)):
+        image, mask = sample[0], sample[1]
+        name = str(sample[2]) if len(sample) > 2 else ""
+    else:
+        image = next((getattr(sample, a) for a in ("image_path", "image") if getattr(sample, a, None) is not None),
+                     None)
+        mask = next((getattr(sample, a) for a in ("mask_path", "mask", "label_path", "label")
+                     if getattr(sample, a, None) is not None), None)
+        if image is None or mask is None:
+            raise SafelandError(f"sample {sample!r} has no image and mask paths; pass (image, mask) pairs")
+        name = str(getattr(sample, "name", "") or getattr(sample, "id", "") or "")
+    if isinstance(image, (str, os.PathLike)):
+        name = name or Path(image).stem
+        image = read_image(image)
+    rgb = np.asarray(image)
+    if isinstance(mask, np.ndarray) and mask.dtype == np.uint8 and mask.ndim == 2 and label_map is None:
+        gt = mask  # already ranks
+    else:
+        if label_map is None:
+            raise SafelandError("the ground-truth masks need a label map (--label-map or the dataset's own)")
+        from safeland.labels import to_ranks
+        gt = to_ranks(mask, label_map, levels=5, source=str(sample[1]) if isinstance(sample, (tuple, list))
+                      and isinstance(sample[1], (str, os.PathLike)) else None)
+    if gt.shape != rgb.shape[:2]:
+        raise SafelandError(f"{name or 'sample'}: mask size {gt.shape[::-1]} differs from image size "
+                            f"{rgb.shape[1::-1]}")
+    return name, rgb, gt
+
+
+def evaluate_landing(predict_fn: Callable[[np.ndarray], SafetyMap], samples: Iterable, label_map=None,
+                     footprint_px: float | None = None, footprint_m: float | None = None,
+                     gsd_m: float | None = None, margin_m: float = 0.0, mode: str = "nominal",
+                     min_rank: int | None = None, min_confidence: float = 0.5, progress: bool = True,
+                     per_image: bool = False) -> dict:
+    """Run the landing-safety benchmark (see the module docstring for the policies and keys).
+
+    Args:
+        predict_fn: rgb uint8 (H, W, 3) -> SafetyMap at (H, W), e.g. `Predictor.predict`.
+        samples: dataset samples (objects with image / mask paths), or (image, mask[, name]) tuples where image
+            is a path or uint8 (H, W, 3) array and mask a path, a class-id / colour array, or (with
+            label_map=None) a uint8 (H, W) rank array.
+        label_map: LabelMap, built-in name or file turning masks into GT ranks.
+        footprint_px / footprint_m (+ gsd_m), margin_m, mode, min_rank, min_confidence: as `select_sites`
+            (camera-free nadir selection); the same footprint serves all three policies.
+        progress: show a tqdm progress bar.
+        per_image: add a "per_image" list with every decision.
+
+    Returns:
+        {"model": {...}, "oracle": {...}, "center": {...}, "footprint": {...}, "mode": ...,
+         "availability_vs_oracle": model availability / oracle availability (None if the oracle never lands)}
+        with the model's keys also at the top level.
+    """
+    from tqdm import tqdm
+
+    kwargs = dict(footprint_px=footprint_px, footprint_m=footprint_m, gsd_m=gsd_m, margin_m=margin_m)
+    tallies = {p: _Tally() for p in POLICIES}
+    records = []
+    samples = list(samples)
+    if not samples:
+        raise SafelandError("the landing benchmark got no samples; check --dataset, --root and --split")
+    bar = tqdm(samples, desc="evaluate-landing", unit="img", disable=not progress)
+    radius_px = None
+    for sample in bar:
+        name, rgb, gt = _load(sample, label_map)
+        pred = predict_fn(rgb)
+        if not isinstance(pred, SafetyMap) or pred.shape != gt.shape:
+            got = pred.shape if isinstance(pred, SafetyMap) else type(pred).__name__
+            raise SafelandError(f"{name}: the predictor returned {got}; expected a SafetyMap of {gt.shape}")
+        sel_model = select_sites(pred, mode=mode, min_rank=min_rank, min_confidence=min_confidence, top_k=1,
+                                 **kwargs)
+        sel_oracle = select_sites(SafetyMap.from_ranks(gt), mode=mode, min_rank=min_rank, top_k=1, **kwargs)
+        radius_px = sel_model.required_radius_px
+        oracle_lands = sel_oracle.best is not None
+        h, w = gt.shape
+        decisions = {
+            "model": sel_model.best.center_px if sel_model.best else None,
+            "oracle": sel_oracle.best.center_px if sel_oracle.best else None,
+            "center": ((w - 1) / 2.0, (h - 1) / 2.0),
+        }
+        rec = {"image": name, "oracle_lands": oracle_lands, "model_refusal": sel_model.refusal}
+        for policy, c in decisions.items():
+            verdict = None if c is None else judge_site(gt, c, radius_px)
+            tallies[policy].add(verdict, oracle_lands)
+            rec[policy] = None if c is None else {"center_px": [round(float(v), 2) for v in c], **verdict}
+        records.append(rec)
+        m = tallies["model"]
+        bar.set_postfix(unsafe=m.unsafe, refused=m.refusals, oracle_avail=tallies["oracle"].available)
+    out = {p: t.result() for p, t in tallies.items()}
+    oa = out["oracle"]["availability"]
+    result = {**{k: out["model"][k] for k in KEYS}, **out,
+              "availability_vs_oracle": None if not oa else round(out["model"]["availability"] / oa, 6),
+              "mode": mode, "footprint": {"radius_px": radius_px, "footprint_px": footprint_px,
+                                          "footprint_m": footprint_m, "gsd_m": gsd_m, "margin_m": margin_m}}
+    if per_image:
+        result["per_image"] = records
+    return result
