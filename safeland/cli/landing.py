@@ -1,0 +1,89 @@
+"""`safeland evaluate-landing`: the landing-safety benchmark on a dataset split (see safeland/landing/benchmark.py)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+# Default footprint for the shared datasets: both are nadir-ish drone photos at about 0.02 m/px (median car
+# length in the masks ~ 210-230 px for a ~4.5 m car, Semantic Drone 1500x1000 and AeroScapes 1280x720).
+# A small quadrotor of 0.5 m plus 0.5 m clearance on every side is a 1.5 m disc = 75 px across.
+DEFAULT_FOOTPRINT_M = 1.5
+DEFAULT_GSD_M = 0.02
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "evaluate-landing",
+        help="landing-safety benchmark: pick a site on predicted maps, judge it on ground truth",
+        description="For every image of a dataset split, choose the top landing site on the model's safety map "
+                    "and judge it on the ground-truth ranks; the same for an oracle (choosing on the ground "
+                    "truth) and the naive image-centre policy. Prints and optionally writes JSON.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--model", default="default", help="'default', a checkpoint path, or an .onnx file")
+    p.add_argument("--backend", choices=("torch", "onnx"), default="torch")
+    p.add_argument("--device", default="cpu", help="torch device, e.g. cuda")
+    p.add_argument("--dataset", required=True, help="dataset reader name (e.g. semantic_drone, aeroscapes)")
+    p.add_argument("--root", required=True, help="dataset folder")
+    p.add_argument("--split", default="test", help="split to evaluate")
+    p.add_argument("--label-map", default=None, help="label map name or file (default: the dataset's own)")
+    p.add_argument("--footprint-px", type=float, default=None, metavar="D",
+                   help="landing disc diameter in pixels (instead of --footprint-m / --gsd-m)")
+    p.add_argument("--footprint-m", type=float, default=None, metavar="D",
+                   help=f"landing disc diameter in metres, margin included (default {DEFAULT_FOOTPRINT_M})")
+    p.add_argument("--gsd-m", type=float, default=None, metavar="M",
+                   help=f"metres per pixel of the images (default {DEFAULT_GSD_M})")
+    p.add_argument("--mode", choices=("nominal", "emergency", "threshold"), default="nominal")
+    p.add_argument("--min-rank", type=int, default=None, help="lowest landable rank 0..4 (threshold mode)")
+    p.add_argument("--min-confidence", type=float, default=0.5)
+    p.add_argument("--limit", type=int, default=None, help="evaluate only the first N images")
+    p.add_argument("--json", default=None, metavar="OUT", help="write the results (with per-image decisions) here")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=handler)
+
+
+def _table(result: dict) -> str:
+    keys = ("unsafe_landing_rate", "near_miss_rate", "refusal_rate", "availability", "mean_gt_rank_in_site")
+    lines = [f"{'policy':<8} {'n':>4} " + " ".join(f"{k:>21}" for k in keys)]
+    for policy in ("model", "oracle", "center"):
+        r = result[policy]
+        cells = " ".join(f"{'-' if r[k] is None else format(r[k], '.4f'):>21}" for k in keys)
+        lines.append(f"{policy:<8} {r['n_images']:>4} {cells}")
+    ratio = result.get("availability_vs_oracle")
+    lines.append(f"model availability / oracle availability: {'-' if ratio is None else format(ratio, '.3f')}")
+    return "\n".join(lines)
+
+
+def handler(args) -> int:
+    from safeland.errors import SafelandError
+    from safeland.landing import evaluate_landing
+
+    if args.footprint_px is not None and (args.footprint_m is not None or args.gsd_m is not None):
+        raise SafelandError("give either --footprint-px or --footprint-m with --gsd-m, not both")
+    if args.limit is not None and args.limit < 1:
+        raise SafelandError(f"--limit must be a positive number of images, got {args.limit}")
+    from safeland.datasets import create_reader
+    from safeland.inference import Predictor
+
+    reader = create_reader(args.dataset, args.root)
+    samples = list(reader.samples(args.split))
+    if args.limit:
+        samples = samples[:args.limit]
+    label_map = args.label_map or getattr(reader, "label_map", None) or args.dataset
+    predictor = Predictor.load(args.model, backend=args.backend, device=args.device)
+    if args.footprint_px is not None:
+        fp = {"footprint_px": args.footprint_px}
+    else:
+        fp = {"footprint_m": args.footprint_m if args.footprint_m is not None else DEFAULT_FOOTPRINT_M,
+              "gsd_m": args.gsd_m if args.gsd_m is not None else DEFAULT_GSD_M}
+    result = evaluate_landing(predictor.predict, samples, label_map, mode=args.mode, min_rank=args.min_rank,
+                              min_confidence=args.min_confidence, progress=not args.no_progress,
+                              per_image=args.json is not None, **fp)
+    # "model" already holds the model policy's figures, so the checkpoint goes under "model_path".
+    result = {"dataset": args.dataset, "split": args.split, "model_path": str(args.model), **result}
+    print(_table(result))
+    if args.json:
+        from safeland.io import write_json
+        write_json(args.json, result)
+        print(f"wrote {args.json}", file=sys.stderr)
+    return 0
