@@ -79,6 +79,11 @@ class InferenceWrapper(nn.Module):
         self.output_kind = model.output_kind
         self.levels = model.levels
         self.input_mode = model.input_mode
+        self.train(False)
+
+    def train(self, mode: bool = True) -> "InferenceWrapper":
+        """Always eval: exporters restore the caller's mode afterwards, which must not re-enable BatchNorm updates."""
+        return super().train(False)
 
     def forward(self, image: torch.Tensor | None, dfi: torch.Tensor | None = None):  # noqa: D102
         return decode(self.output_kind, self.model(image, dfi), self.levels)
