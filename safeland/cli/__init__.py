@@ -15,6 +15,7 @@ from safeland.errors import SafelandError
 
 # Order = order in `safeland --help`. Add a module here when you add a subcommand file.
 SUBCOMMAND_MODULES = [
+    "safeland.cli.labels",
     "safeland.cli.track",
     "safeland.cli.landing",
 ]
