@@ -69,7 +69,9 @@ def handler(args) -> int:
     samples = list(reader.samples(args.split))
     if args.limit:
         samples = samples[:args.limit]
-    label_map = args.label_map or getattr(reader, "label_map", None) or args.dataset
+    label_map = args.label_map or getattr(reader, "default_label_map", None)
+    if label_map is None:
+        raise SafelandError(f"--dataset {args.dataset}: the masks need a label map; pass --label-map NAME|FILE")
     predictor = Predictor.load(args.model, backend=args.backend, device=args.device)
     if args.footprint_px is not None:
         fp = {"footprint_px": args.footprint_px}
