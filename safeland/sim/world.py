@@ -1,0 +1,461 @@
+"""Procedural, seeded static worlds: a textured ground plane plus simple solids standing on it.
+
+World frame: ENU metres, X east, Y north, Z up, ground at Z = 0 (see `safeland.types`). A world covers
+`[-half_extent_m, half_extent_m]^2`; beyond it the ground rasters are mirrored so far-looking cameras
+still see ground.
+
+The ground is a set of rasters at `res_m` metres per cell: class ids (road, path, grass, pavement,
+water), albedo (uint8 RGB with procedural noise, road markings and paving joints) and a detail-noise
+field that also textures the solids. Solids are convex polyhedra (buildings with gable, hip or flat
+roofs; cars as body + cabin boxes) and ellipsoids (tree crowns, people). Together they form a height
+field: `height_at` gives its value, and the renderer ray-casts exactly these shapes, so depth, normals,
+labels and heights agree by construction.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from safeland.errors import SafelandError
+
+LABEL_MAP_PATH = Path(__file__).resolve().parents[1] / "labels" / "maps" / "sim.json"
+
+# Class ids: must match safeland/labels/maps/sim.json (checked by the tests).
+SKY, ROAD, PATH, GRASS, PAVEMENT, WATER, TREE, ROOF, WALL, CAR, PERSON = range(11)
+
+
+@functools.lru_cache(maxsize=1)
+def sim_label_map() -> dict:
+    """The simulator's label map as parsed JSON: {"name", "classes": [{name, id, color, rank, grade}], ...}."""
+    return json.loads(LABEL_MAP_PATH.read_text(encoding="utf-8"))
+
+
+@functools.lru_cache(maxsize=2)
+def _lut(key: str) -> np.ndarray:
+    lut = np.full(256, 255, np.uint8)
+    for c in sim_label_map()["classes"]:
+        lut[c["id"]] = c[key]
+    return lut
+
+
+def ranks_from_ids(class_ids: np.ndarray) -> np.ndarray:
+    """uint8 (H, W) safety ranks 0..4 from sim class ids via sim.json (255 for ids it does not define)."""
+    return _lut("rank")[np.asarray(class_ids, dtype=np.uint8)]
+
+
+def class_colors() -> np.ndarray:
+    """uint8 (256, 3) colour per class id (black for undefined ids), for label visualisations."""
+    pal = np.zeros((256, 3), np.uint8)
+    for c in sim_label_map()["classes"]:
+        pal[c["id"]] = c["color"]
+    return pal
+
+
+@dataclass
+class Solid:
+    """One object: a convex polyhedron (planes) or an ellipsoid (center + radii).
+
+    Attributes:
+        kind: "building", "tree", "car" or "person".
+        instance_id: > 0, unique in the world (agents keep theirs across frames).
+        color: float32 (3,) base albedo in 0..255.
+        planes: float64 (P, 4) rows (nx, ny, nz, o) with unit outward normals; inside iff n . X <= o.
+        plane_class: uint8 (P,) class id of each face (roof vs wall).
+        center, radii: float64 (3,) ellipsoid centre and semi-axes (when planes is None).
+        class_id: class of an ellipsoid.
+        aabb: float64 (2, 3) world bounding box (min, max).
+    """
+
+    kind: str
+    instance_id: int
+    color: np.ndarray
+    aabb: np.ndarray
+    planes: np.ndarray | None = None
+    plane_class: np.ndarray | None = None
+    center: np.ndarray | None = None
+    radii: np.ndarray | None = None
+    class_id: int = 0
+    info: dict = field(default_factory=dict)
+
+
+def box_planes(cx: float, cy: float, heading_rad: float, half_len_m: float, half_wid_m: float,
+               z0_m: float, z1_m: float) -> np.ndarray:
+    """(6, 4) outward planes of an upright box: +-forward, +-side, top, bottom."""
+    f = np.array([math.cos(heading_rad), math.sin(heading_rad), 0.0])
+    s = np.array([-math.sin(heading_rad), math.cos(heading_rad), 0.0])
+    c = np.array([cx, cy, 0.0])
+    ez = np.array([0.0, 0.0, 1.0])
+    rows = [(f, f @ c + half_len_m), (-f, -f @ c + half_len_m), (s, s @ c + half_wid_m),
+            (-s, -s @ c + half_wid_m), (ez, z1_m), (-ez, -z0_m)]
+    return np.array([[*n, o] for n, o in rows], dtype=np.float64)
+
+
+def _aabb_of_box(cx, cy, heading, hl, hw, z0, z1) -> np.ndarray:
+    ext_x = abs(math.cos(heading)) * hl + abs(math.sin(heading)) * hw
+    ext_y = abs(math.sin(heading)) * hl + abs(math.cos(heading)) * hw
+    return np.array([[cx - ext_x, cy - ext_y, z0], [cx + ext_x, cy + ext_y, z1]])
+
+
+def make_building(instance_id: int, cx: float, cy: float, yaw_rad: float, half_len_m: float, half_wid_m: float,
+                  eave_m: float, ridge_m: float, roof: str, color: np.ndarray) -> Solid:
+    """A building: box walls up to the eaves, then a gable (ridge along the long axis), hip or flat roof."""
+    u = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
+    w = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
+    c = np.array([cx, cy, 0.0])
+    ez = np.array([0.0, 0.0, 1.0])
+    rows = [(u, u @ c + half_len_m, WALL), (-u, -u @ c + half_len_m, WALL), (w, w @ c + half_wid_m, WALL),
+            (-w, -w @ c + half_wid_m, WALL), (-ez, 0.0, WALL)]
+    if roof == "flat":
+        rows.append((ez, eave_m, ROOF))
+        top = eave_m
+    else:
+        slope = (ridge_m - eave_m) / half_wid_m  # the same pitch on every roof face
+        for sgn in (1.0, -1.0):
+            n = sgn * slope * w + ez
+            rows.append((n, sgn * slope * (w @ c) + ridge_m, ROOF))
+        if roof == "hip":
+            for sgn in (1.0, -1.0):
+                n = sgn * slope * u + ez
+                rows.append((n, sgn * slope * (u @ c) + slope * half_len_m + eave_m, ROOF))
+        top = ridge_m
+    planes, classes = [], []
+    for n, o, k in rows:
+        norm = float(np.linalg.norm(n))
+        planes.append([*(n / norm), o / norm])
+        classes.append(k)
+    return Solid("building", instance_id, np.asarray(color, np.float32),
+                 _aabb_of_box(cx, cy, yaw_rad, half_len_m, half_wid_m, 0.0, top),
+                 planes=np.array(planes), plane_class=np.array(classes, np.uint8),
+                 info={"center_m": [cx, cy], "yaw_deg": math.degrees(yaw_rad), "size_m": [2 * half_len_m, 2 * half_wid_m],
+                       "eave_m": eave_m, "ridge_m": top, "roof": roof})
+
+
+def make_car(instance_id: int, x: float, y: float, heading_rad: float, color: np.ndarray) -> list[Solid]:
+    """A car 4.4 x 1.8 m: a 0.9 m body box and a 0.6 m cabin on top (two solids, one instance id)."""
+    body = box_planes(x, y, heading_rad, 2.2, 0.9, 0.0, 0.9)
+    cx, cy = x - 0.2 * math.cos(heading_rad), y - 0.2 * math.sin(heading_rad)
+    cabin = box_planes(cx, cy, heading_rad, 1.2, 0.8, 0.9, 1.5)
+    info = {"center_m": [x, y], "heading_deg": math.degrees(heading_rad)}
+    return [Solid("car", instance_id, np.asarray(color, np.float32), _aabb_of_box(x, y, heading_rad, 2.2, 0.9, 0, 0.9),
+                  planes=body, plane_class=np.full(6, CAR, np.uint8), info=info),
+            Solid("car", instance_id, np.asarray(color, np.float32) * 0.55,
+                  _aabb_of_box(cx, cy, heading_rad, 1.2, 0.8, 0.9, 1.5),
+                  planes=cabin, plane_class=np.full(6, CAR, np.uint8), info=info)]
+
+
+def make_person(instance_id: int, x: float, y: float, color: np.ndarray, height_m: float = 1.75) -> Solid:
+    """A person: an upright ellipsoid 0.5 x 0.5 x height_m standing on the ground."""
+    r = np.array([0.25, 0.25, height_m / 2.0])
+    c = np.array([x, y, height_m / 2.0])
+    return Solid("person", instance_id, np.asarray(color, np.float32), np.stack([c - r, c + r]), center=c, radii=r,
+                 class_id=PERSON, info={"center_m": [x, y], "height_m": height_m})
+
+
+def make_tree(instance_id: int, x: float, y: float, crown_radius_m: float, crown_center_m: float,
+              color: np.ndarray) -> Solid:
+    """A tree crown: an ellipsoid (slightly flattened sphere) whose trunk it hides from above."""
+    r = np.array([crown_radius_m, crown_radius_m, 0.85 * crown_radius_m])
+    c = np.array([x, y, crown_center_m])
+    return Solid("tree", instance_id, np.asarray(color, np.float32), np.stack([c - r, c + r]), center=c, radii=r,
+                 class_id=TREE, info={"center_m": [x, y], "crown_radius_m": crown_radius_m,
+                                      "top_m": crown_center_m + r[2]})
+
+
+@dataclass
+class Lane:
+    """A straight line agents move along: point p0_m + s * direction, s in [0, length_m]."""
+
+    kind: str  # "road" (cars) or "walk" (people)
+    p0_m: np.ndarray
+    direction: np.ndarray
+    length_m: float
+
+    def point(self, s_m: float) -> np.ndarray:
+        return self.p0_m + self.direction * s_m
+
+
+@dataclass
+class Scene:
+    """A static world.
+
+    Attributes:
+        seed: generator seed.
+        half_extent_m: the world covers [-half_extent_m, half_extent_m]^2 metres.
+        res_m: metres per raster cell.
+        ground_class: uint8 (N, N) class ids; row i covers y = -half + (i + 0.5) res (north up the rows).
+        ground_albedo: uint8 (N, N, 3) RGB.
+        detail: float32 (N, N) noise in about [-1, 1], texture for solids.
+        solids: static objects.
+        lanes: lines agents may move along (road lanes, footpaths, sidewalks).
+        sun: float64 (3,) unit vector towards the sun (world frame).
+    """
+
+    seed: int
+    half_extent_m: float
+    res_m: float
+    ground_class: np.ndarray
+    ground_albedo: np.ndarray
+    detail: np.ndarray
+    solids: list[Solid]
+    lanes: list[Lane]
+    sun: np.ndarray
+
+    def cell_of(self, x_m, y_m) -> tuple[np.ndarray, np.ndarray]:
+        """Continuous raster (col, row) of world points (cell centres at integers)."""
+        return ((np.asarray(x_m) + self.half_extent_m) / self.res_m - 0.5,
+                (np.asarray(y_m) + self.half_extent_m) / self.res_m - 0.5)
+
+    def height_at(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """Top-surface height (m) of the static world at world points: the world's height field.
+
+        Args:
+            x_m, y_m: float arrays of the same shape, world metres.
+
+        Returns:
+            float64 array of that shape, 0 on bare ground.
+        """
+        x = np.asarray(x_m, np.float64)
+        y = np.asarray(y_m, np.float64)
+        xy = np.stack([x.ravel(), y.ravel()], -1)
+        top = np.zeros(xy.shape[0])
+        for s in self.solids:
+            idx = np.flatnonzero((xy[:, 0] >= s.aabb[0, 0]) & (xy[:, 0] <= s.aabb[1, 0])
+                                 & (xy[:, 1] >= s.aabb[0, 1]) & (xy[:, 1] <= s.aabb[1, 1]))
+            if idx.size == 0:
+                continue
+            p = xy[idx]
+            if s.planes is not None:
+                n, off = s.planes[:, :3], s.planes[:, 3]
+                lateral = np.abs(n[:, 2]) < 1e-12  # walls: bound the footprint
+                upper = n[:, 2] > 1e-12  # roof / top faces: bound the height from above
+                inside = np.all(p @ n[lateral, :2].T <= off[lateral] + 1e-9, axis=1)
+                z_top = np.min((off[upper] - p @ n[upper, :2].T) / n[upper, 2], axis=1)
+                h = np.where(inside, z_top, 0.0)
+            else:
+                rel = (p - s.center[:2]) / s.radii[:2]
+                q = 1.0 - np.sum(rel * rel, axis=1)
+                h = np.where(q >= 0, s.center[2] + s.radii[2] * np.sqrt(np.clip(q, 0, None)), 0.0)
+            top[idx] = np.maximum(top[idx], h)
+        return top.reshape(x.shape)
+
+
+def _fractal_noise(rng: np.random.Generator, n: int, cells: tuple[int, ...], weights: tuple[float, ...]) -> np.ndarray:
+    """float32 (n, n) smooth noise, ~zero mean, ~unit std: bicubic-upsampled random grids summed."""
+    out = np.zeros((n, n), np.float32)
+    for c, w in zip(cells, weights):
+        g = rng.standard_normal((c + 3, c + 3), dtype=np.float32)
+        up = cv2.resize(g, (n + 3 * n // c, n + 3 * n // c), interpolation=cv2.INTER_CUBIC)
+        cv2.scaleAdd(up[:n, :n], float(w), out, dst=out)
+    out *= np.float32(1.0 / max(float(out[::7, ::7].std()), 1e-6))  # a subsample gives the std to ~1%
+    return out
+
+
+_GROUND_RGB = {GRASS: (72, 128, 48), ROAD: (78, 78, 84), PATH: (170, 146, 108), PAVEMENT: (172, 168, 160),
+               WATER: (38, 74, 112)}
+_GROUND_NOISE = {GRASS: 0.22, ROAD: 0.07, PATH: 0.13, PAVEMENT: 0.06, WATER: 0.04}
+_ROOF_RGB = [(150, 62, 44), (120, 50, 40), (96, 96, 104), (70, 72, 80), (160, 100, 60), (128, 128, 120)]
+_WALL_RGB = [(200, 190, 170), (180, 160, 140), (210, 205, 200), (150, 140, 130)]
+_CAR_RGB = [(200, 30, 30), (230, 230, 230), (30, 30, 35), (40, 70, 160), (150, 150, 155), (200, 180, 40)]
+_SHIRT_RGB = [(220, 40, 40), (40, 90, 200), (240, 240, 240), (250, 200, 30), (30, 150, 60), (160, 60, 170)]
+
+
+def _to_px(scene_half: float, res: float, pts_m: np.ndarray) -> np.ndarray:
+    """World (x, y) metres -> raster (col, row) integer points for cv2 drawing, with 4 fractional bits."""
+    p = (np.asarray(pts_m, np.float64) + scene_half) / res - 0.5
+    return np.round(p * 16).astype(np.int32)
+
+
+def generate_scene(seed: int = 0, half_extent_m: float = 80.0, res_m: float = 0.1) -> Scene:
+    """Build a seeded world: roads with sidewalks, footpaths, a plaza, ponds, buildings, trees, parked
+    cars and standing people. The same seed always gives the same world (bit for bit)."""
+    return _generate_scene_cached(int(seed), float(half_extent_m), float(res_m))
+
+
+@functools.lru_cache(maxsize=4)
+def _generate_scene_cached(seed: int, half: float, res: float) -> Scene:
+    if not (10.0 <= half <= 1000.0):
+        raise SafelandError(f"half_extent_m must be between 10 and 1000 metres, got {half}")
+    if not (0.02 <= res <= 1.0):
+        raise SafelandError(f"res_m must be between 0.02 and 1 metres per cell, got {res}")
+    n = int(round(2 * half / res))
+    if n > 8000:
+        raise SafelandError(f"a {2 * half} m world at {res} m per cell needs {n}x{n} cells; raise res_m")
+    rng = np.random.default_rng(seed)
+    cls = np.full((n, n), GRASS, np.uint8)
+    lanes: list[Lane] = []
+    px = functools.partial(_to_px, half, res)
+    shift = 4  # cv2 fractional bits used by px()
+
+    def thick(w_m: float) -> int:
+        return max(1, int(round(w_m / res)))
+
+    # Ponds: wobbly blobs (threshold of smooth noise inside an ellipse), drawn first, roads cross over them.
+    for _ in range(int(rng.integers(1, 3))):
+        c = rng.uniform(-0.8 * half, 0.8 * half, 2)
+        ax = rng.uniform(6, 18, 2)
+        m = np.zeros((n, n), np.uint8)
+        cv2.ellipse(m, tuple(int(v) for v in px(c) // 16), (int(ax[0] / res), int(ax[1] / res)),
+                    float(rng.uniform(0, 180)), 0, 360, 1, -1)
+        cls[m > 0] = WATER
+
+    # Footpaths: straight 2 m dirt paths.
+    for _ in range(int(rng.integers(2, 5))):
+        th = rng.uniform(0, math.pi)
+        d = np.array([math.cos(th), math.sin(th)])
+        nrm = np.array([-d[1], d[0]])
+        off = rng.uniform(-0.5 * half, 0.5 * half)
+        p0, p1 = off * nrm - 1.5 * half * d, off * nrm + 1.5 * half * d
+        cv2.line(cls, tuple(px(p0)), tuple(px(p1)), PATH, thick(2.0), cv2.LINE_8, shift)
+        lanes.append(Lane("walk", p0, d, 3.0 * half))
+
+    # A paved plaza.
+    c = rng.uniform(-0.5 * half, 0.5 * half, 2)
+    rect = ((float(px(c)[0] / 16), float(px(c)[1] / 16)), (rng.uniform(15, 30) / res, rng.uniform(12, 25) / res),
+            float(rng.uniform(0, 180)))
+    cv2.fillPoly(cls, [np.round(cv2.boxPoints(rect)).astype(np.int32)], PAVEMENT)
+
+    # Roads: straight, 8 m wide, with 2.5 m sidewalks; the first one passes near the origin so the default
+    # view shows a road.
+    road_lines = []
+    for k in range(int(rng.integers(2, 4))):
+        th = rng.uniform(0, math.pi)
+        d = np.array([math.cos(th), math.sin(th)])
+        nrm = np.array([-d[1], d[0]])
+        off = rng.uniform(-12, 12) if k == 0 else rng.uniform(-0.7 * half, 0.7 * half)
+        p0, p1 = off * nrm - 1.5 * half * d, off * nrm + 1.5 * half * d
+        cv2.line(cls, tuple(px(p0)), tuple(px(p1)), PAVEMENT, thick(13.0), cv2.LINE_8, shift)
+        road_lines.append((p0, p1, d, nrm, off))
+    for p0, p1, d, nrm, off in road_lines:
+        cv2.line(cls, tuple(px(p0)), tuple(px(p1)), ROAD, thick(8.0), cv2.LINE_8, shift)
+        # Lane centres 1 m from the axis (parked cars stand at 3 m), driving on the right (nrm points
+        # left of d), and the two sidewalks.
+        lanes.append(Lane("road", p0 - 1.0 * nrm, d, 3.0 * half))
+        lanes.append(Lane("road", p1 + 1.0 * nrm, -d, 3.0 * half))
+        for side in (-1.0, 1.0):
+            lanes.append(Lane("walk", p0 + side * 5.25 * nrm, d, 3.0 * half))
+
+    # Albedo: per-class colour modulated by class-specific noise, then markings and paving joints.
+    base = np.zeros((256, 3), np.float32)
+    amp = np.zeros(256, np.float32)
+    for k, rgb in _GROUND_RGB.items():
+        base[k] = rgb
+        amp[k] = _GROUND_NOISE[k]
+    coarse = _fractal_noise(rng, n, (8, 32), (1.0, 0.5))
+    fine = _fractal_noise(rng, n, (256, 1024), (0.6, 1.0))
+    grain = rng.standard_normal((n, n), dtype=np.float32)
+    # Per-plane arithmetic with lookup tables: boolean fancy indexing over (N, N, 3) costs seconds here.
+    mod = 1.0 + cv2.LUT(cls, amp) * (0.8 * coarse + 0.9 * fine + 0.5 * grain)
+    tile = max(2, int(round(0.6 / res)))  # 0.6 m paving slabs with darker joints
+    on_joint = (np.arange(n) % tile) == 0
+    mod *= np.where((on_joint[:, None] | on_joint[None, :]) & (cls == PAVEMENT), np.float32(0.8), np.float32(1.0))
+    marks = np.zeros((n, n), np.uint8)
+    for p0, p1, d, nrm, off in road_lines:
+        for s in np.arange(0.0, 3.0 * half, 6.0):  # dashed centre line: 3 m dash every 6 m
+            cv2.line(marks, tuple(px(p0 + s * d)), tuple(px(p0 + (s + 3.0) * d)), 1, thick(0.15), cv2.LINE_8, shift)
+    painted = (marks > 0) & (cls == ROAD)
+    planes = []
+    for ch, paint in enumerate((225.0, 225.0, 215.0)):
+        plane = cv2.LUT(cls, np.ascontiguousarray(base[:, ch])) * mod
+        if ch == 0:
+            plane *= np.where(cls == GRASS, 1.0 + 0.25 * coarse, np.float32(1.0))  # patches of drier grass
+        planes.append(np.where(painted, np.float32(paint), plane))
+    ground_albedo = cv2.merge([cv2.convertScaleAbs(p_) for p_ in planes])  # saturating cast to uint8
+    detail = _fractal_noise(rng, n, (64, 512), (0.7, 1.0)) * 0.5
+
+    # Solids. `blocked` marks cells where nothing else may stand (roads, sidewalks, water, paths, solids).
+    blocked = (cls != GRASS).astype(np.uint8)
+    solids: list[Solid] = []
+    next_id = 1
+
+    def footprint_free(poly_m: np.ndarray, margin_m: float) -> bool:
+        # Rasterise into a small crop around the polygon: a full-size mask per attempt costs seconds.
+        pts = px(poly_m)
+        k = int(math.ceil(margin_m / res))
+        lo = pts.min(0) // 16 - k - 1
+        hi = pts.max(0) // 16 + k + 2
+        if (lo < 0).any() or (hi > n).any():
+            return False
+        m = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.uint8)
+        cv2.fillPoly(m, [pts - lo * 16], 1, cv2.LINE_8, shift)
+        if k > 0:
+            m = cv2.dilate(m, np.ones((2 * k + 1, 2 * k + 1), np.uint8))
+        return not bool((blocked[lo[1]:hi[1], lo[0]:hi[0]] & m).any())
+
+    def mark(poly_m: np.ndarray) -> None:
+        cv2.fillPoly(blocked, [px(poly_m)], 1, cv2.LINE_8, shift)
+
+    # Buildings: the first attempts are near the origin so the default view has a roof to look at.
+    attempts, n_build = 0, int(rng.integers(25, 45))
+    placed = 0
+    while placed < n_build and attempts < 400:
+        attempts += 1
+        near = placed == 0 and attempts <= 60
+        c = rng.uniform(-18, 18, 2) if near else rng.uniform(-0.95 * half, 0.95 * half, 2)
+        hl, hw = rng.uniform(4.0, 10.0), rng.uniform(3.5, 6.0)
+        if hw > hl:
+            hl, hw = hw, hl
+        # Align with the nearest road so the streets look planned.
+        dists = [abs(float(c @ nrm) - off) for _, _, _, nrm, off in road_lines]
+        d = road_lines[int(np.argmin(dists))][2]
+        yaw = math.atan2(d[1], d[0]) + (math.pi / 2 if rng.random() < 0.3 else 0.0)
+        u, w = np.array([math.cos(yaw), math.sin(yaw)]), np.array([-math.sin(yaw), math.cos(yaw)])
+        poly = np.array([c + su * hl * u + sw * hw * w for su, sw in ((1, 1), (-1, 1), (-1, -1), (1, -1))])
+        if not footprint_free(poly, 1.5):
+            continue
+        eave = float(rng.uniform(3.0, 12.0))
+        roof = str(rng.choice(["gable", "gable", "hip", "flat"]))
+        ridge = eave + (hw * math.tan(math.radians(rng.uniform(20, 40))) if roof != "flat" else 0.0)
+        roof_rgb = np.array(_ROOF_RGB[int(rng.integers(len(_ROOF_RGB)))], np.float32)
+        solid = make_building(next_id, float(c[0]), float(c[1]), yaw, hl, hw, eave, ridge, roof, roof_rgb)
+        solid.info["wall_rgb"] = list(_WALL_RGB[int(rng.integers(len(_WALL_RGB)))])
+        solids.append(solid)
+        mark(poly)
+        next_id += 1
+        placed += 1
+
+    # Trees on free grass.
+    for _ in range(int(rng.integers(120, 220))):
+        c = rng.uniform(-0.98 * half, 0.98 * half, 2)
+        r = float(rng.uniform(1.5, 3.5))
+        circle = np.array([c + r * np.array([math.cos(a), math.sin(a)]) for a in np.linspace(0, 2 * math.pi, 12, False)])
+        if not footprint_free(circle, 0.0):
+            continue
+        rgb = np.array([rng.uniform(30, 60), rng.uniform(70, 110), rng.uniform(25, 45)], np.float32)
+        solids.append(make_tree(next_id, float(c[0]), float(c[1]), r, float(rng.uniform(2.0, 5.0)) + r, rgb))
+        mark(circle * 0.6 + c * 0.4)  # crowns may touch, trunks not
+        next_id += 1
+
+    # Parked cars along the kerb (static scenery).
+    for p0, p1, d, nrm, off in road_lines:
+        for _ in range(int(rng.integers(4, 10))):
+            s = rng.uniform(0.2, 0.8) * 3.0 * half
+            side = rng.choice([-1.0, 1.0])
+            pos = p0 + s * d + side * 3.0 * nrm
+            if np.any(np.abs(pos) > 0.97 * half):
+                continue
+            heading = math.atan2(d[1], d[0]) + (0.0 if side < 0 else math.pi)
+            rgb = np.array(_CAR_RGB[int(rng.integers(len(_CAR_RGB)))], np.float32)
+            solids.extend(make_car(next_id, float(pos[0]), float(pos[1]), heading, rgb))
+            next_id += 1
+
+    # Standing people on pavement, paths and grass.
+    walkable = (blocked == 0) | np.isin(cls, [PAVEMENT, PATH])
+    for _ in range(int(rng.integers(15, 30))):
+        c = rng.uniform(-0.95 * half, 0.95 * half, 2)
+        col, row = (int(v) for v in (c + half) / res)
+        if not walkable[min(row, n - 1), min(col, n - 1)]:
+            continue
+        rgb = np.array(_SHIRT_RGB[int(rng.integers(len(_SHIRT_RGB)))], np.float32)
+        solids.append(make_person(next_id, float(c[0]), float(c[1]), rgb, float(rng.uniform(1.55, 1.9))))
+        next_id += 1
+
+    az, el = rng.uniform(0, 2 * math.pi), math.radians(rng.uniform(35, 65))
+    sun = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    return Scene(seed, half, res, cls, ground_albedo, detail.astype(np.float32), solids, lanes, sun)
