@@ -194,9 +194,12 @@ class _Raster:
     res_m: float | None
 
 
-def _pick(raster: _Raster, radius_px: float, weights: dict[str, float], top_k: int, accept) -> list[dict]:
-    """Feasible centres scored and thinned by NMS; `accept(x, y)` re-checks each one in the image."""
-    clear = clearance_px(raster.landable)
+def _pick(raster: _Raster, clear: np.ndarray, radius_px: float, weights: dict[str, float], top_k: int,
+          accept) -> list[dict]:
+    """Feasible centres scored and thinned by NMS; `accept(x, y)` re-checks each one in the image.
+
+    `clear` is `clearance_px(raster.landable)`, float32 (h, w).
+    """
     feasible = clear >= radius_px
     if not feasible.any():
         return []
@@ -408,7 +411,8 @@ def select_sites(safety_map: SafetyMap, camera: Camera | None = None, footprint_
         def accept(x: int, y: int) -> bool:
             return True  # the working raster is the image: the distance transform already guarantees it
 
-    clear_max_px = float(clearance_px(raster.landable).max())
+    clear = clearance_px(raster.landable)
+    clear_max_px = float(clear.max())
     largest_px = max(clear_max_px, 0.0)
     res = raster.res_m
     largest_m = largest_px * res if res is not None else None
@@ -423,7 +427,7 @@ def select_sites(safety_map: SafetyMap, camera: Camera | None = None, footprint_
     if not landable.any():
         return make(f"no landable pixel: none of the {score.size} map pixels has {rule} (mode {mode})")
 
-    picked = _pick(raster, radius_px, w, top_k, accept)
+    picked = _pick(raster, clear, radius_px, w, top_k, accept)
     if not picked:
         if radius_m is not None and largest_m is not None:
             need = (f"footprint {2 * radius_m:.2f} m" + (f" (aircraft {footprint_m:g} m + 2 x {margin_m:g} m margin)"
