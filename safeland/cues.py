@@ -44,7 +44,7 @@ FLATNESS_GRAY_LEVELS = 255.0  # depth is scaled to 8-bit gray levels before its 
 DEPTH_FORMATS = ("midair", "npy", "png16", "exr")
 
 __all__ = [
-    "DEFAULT_HFOV_DEG", "MIDAIR_HFOV_DEG", "DEPTH_FORMATS", "decode_midair_disparity", "read_depth",
+    "DEFAULT_HFOV_DEG", "MIDAIR_HFOV_DEG", "DEPTH_FORMATS", "decode_midair_disparity", "read_depth", "up_from_pitch",
     "intrinsics", "valid_depth_mask", "normalized_depth", "normals_from_depth", "flatness", "inclination",
     "dfi", "DepthProvider", "FileDepth", "TransformersDepth",
 ]
@@ -148,6 +148,18 @@ def read_depth(path: str | os.PathLike, fmt: str | None = None, scale: float = 1
 
 
 # ------------------------------------------------------------------------------------------- geometry
+def up_from_pitch(pitch_deg: float) -> np.ndarray:
+    """Zenith in camera coordinates for a camera pitched `pitch_deg` from nadir towards its image top.
+
+    0 -> (0, 0, -1) (nadir), 90 -> (0, -1, 0) (level, forward-looking as in Mid-Air). Same as
+    `Camera.up_in_camera()`, but also accepts 90 degrees.
+    """
+    if not (math.isfinite(pitch_deg) and 0.0 <= pitch_deg <= 180.0):
+        raise SafelandError(f"--pitch-deg must be between 0 (nadir) and 180 degrees, got {pitch_deg}")
+    t = math.radians(pitch_deg)
+    return np.array([0.0, -math.sin(t), -math.cos(t)])
+
+
 def intrinsics(shape_hw: tuple[int, int], K: np.ndarray | None = None, hfov_deg: float | None = None) -> np.ndarray:
     """3x3 float64 intrinsics from K, or from a horizontal FOV (square pixels, centred principal point).
 
