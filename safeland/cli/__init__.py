@@ -16,6 +16,8 @@ from safeland.errors import SafelandError
 # Order = order in `safeland --help`. Add a module here when you add a subcommand file.
 SUBCOMMAND_MODULES = [
     "safeland.cli.labels",
+    "safeland.cli.cues",
+    "safeland.cli.sim",
     "safeland.cli.track",
     "safeland.cli.landing",
 ]
