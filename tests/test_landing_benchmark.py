@@ -151,3 +151,30 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
                "--gsd-m", "0.02"])
     err = capsys.readouterr().err
     assert rc == 2 and "not both" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("fixture", ["semantic_drone_root", "aeroscapes_root"])
+def test_real_ground_truth_as_prediction(fixture, request):
+    """A perfect predictor (GT ranks as the map) never lands unsafely and lands wherever the oracle does."""
+    from safeland.datasets import create_reader
+    from safeland.labels import to_ranks
+
+    root = request.getfixturevalue(fixture)
+    reader = create_reader(fixture.replace("_root", ""), root)
+    samples = reader.samples("test")[:2]
+    gts = {str(s.image_path): to_ranks(s.mask_path, reader.default_label_map) for s in samples}
+    order = iter(str(s.image_path) for s in samples)
+
+    def perfect(rgb):
+        return SafetyMap.from_ranks(gts[next(order)])
+
+    res = evaluate_landing(perfect, samples, reader.default_label_map, footprint_m=1.5, gsd_m=0.02,
+                           progress=False, per_image=True)
+    assert res["model"]["n_images"] == 2
+    assert res["model"]["unsafe_landing_rate"] in (0.0, None) and res["model"]["near_miss_rate"] in (0.0, None)
+    assert res["model"]["availability"] == res["oracle"]["availability"]
+    for rec in res["per_image"]:
+        if rec["model"] is not None:
+            gt = gts[next(str(s.image_path) for s in samples if s.id == rec["image"])]
+            c = rec["model"]["center_px"]
+            assert gt[int(c[1]), int(c[0])] >= 3  # the chosen centre is safe ground
