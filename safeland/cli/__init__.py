@@ -19,6 +19,7 @@ SUBCOMMAND_MODULES = [
     "safeland.cli.cues",
     "safeland.cli.sim",
     "safeland.cli.track",
+    "safeland.cli.egomotion",
     "safeland.cli.landing",
 ]
 

@@ -1,0 +1,750 @@
+"""Camera ego-motion between video frames as a plane-induced homography (thesis Ch. 5, Eq. 5.6).
+
+Over (nearly) flat ground, two views of a moving UAV camera are related by
+H = R + t n^T / d (Eq. 5.6): pixel x_a of frame A maps to x_b ~ H x_a in frame B. This module estimates H
+from image correspondences on the static background, keeps a running frame-to-reference transform for
+video, and warps points, boxes and dense maps (safety maps) between frames.
+
+Methods (`estimate_homography(..., method=...)`):
+- ``"ncc"`` (default): the thesis' patch normalised-cross-correlation pyramid. Textured patches are
+  sampled away from masked movers, matched with ``cv2.matchTemplate(TM_CCOEFF_NORMED)`` coarse-to-fine over
+  a 3-level pyramid with a +-10 px search per level around the location predicted by the current estimate
+  (the prior H, or the coarser level's H), then fitted by DLT + RANSAC (``cv2.findHomography``).
+- ``"orb"``, ``"sift"``: OpenCV keypoints, ratio-test matching and RANSAC.
+- ``"hybrid"``: ``"ncc"``; where that is unreliable, ORB supplies the initial guess and NCC is rerun
+  around it (ORB's own estimate is kept if the NCC rerun still fails). Costs the ORB time only on the
+  frames that need it (large or fast motion beyond the coarse NCC search).
+
+Conventions: pixel (x, y) = (column, row) with integer coordinates at pixel centres (OpenCV's). All
+methods work on a copy downscaled to at most ``work_width_px`` columns and scale H back to input pixels
+exactly (``_scale_homography``); ``docs/egomotion.md`` reports what this costs in accuracy.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from safeland.errors import SafelandError
+
+METHODS = ("ncc", "orb", "sift", "hybrid")
+DEFAULT_METHOD = "ncc"
+
+
+@dataclass
+class HomographyInfo:
+    """Quality report of one homography estimate.
+
+    Attributes:
+        method: the method that produced it.
+        n_matches: correspondences that passed matching (NCC peak / ratio test) at the finest level.
+        n_inliers: RANSAC inliers among them.
+        inlier_ratio: n_inliers / n_matches (0 when there are no matches).
+        residual_px: RMS reprojection error of the inliers, in input pixels of frame B (inf when none).
+        reliable: False when H should not be trusted (see `reason`).
+        reason: why the estimate is unreliable ("" when reliable).
+        time_s: wall time of the estimate in seconds.
+        used_prior: whether the prior guided the search.
+    """
+
+    method: str
+    n_matches: int = 0
+    n_inliers: int = 0
+    inlier_ratio: float = 0.0
+    residual_px: float = float("inf")
+    reliable: bool = False
+    reason: str = ""
+    time_s: float = 0.0
+    used_prior: bool = False
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict."""
+        return {
+            "method": self.method, "n_matches": int(self.n_matches), "n_inliers": int(self.n_inliers),
+            "inlier_ratio": round(float(self.inlier_ratio), 4),
+            "residual_px": None if not math.isfinite(self.residual_px) else round(float(self.residual_px), 4),
+            "reliable": bool(self.reliable), "reason": self.reason, "time_s": round(float(self.time_s), 5),
+            "used_prior": bool(self.used_prior),
+        }
+
+
+@dataclass
+class EstimatorConfig:
+    """Tuning of the estimators (defaults chosen by `benchmarks/bench_egomotion.py`).
+
+    Attributes:
+        work_width_px: frames wider than this are downscaled to it before matching (speed); H is scaled back.
+        levels: pyramid levels of the NCC method (level 0 = working resolution, each next one half size).
+        patch_px: NCC template side in pixels at every pyramid level (at the 640-px working width a 24-px
+            template covers about 48x48 pixels of a 1280x720 frame, the thesis' 50x50).
+        grid: (columns, rows) of cells; each cell contributes at most one patch, its most textured spot.
+        search_px: NCC search radius around the predicted location, per level (thesis: +-10 px).
+        max_motion_frac: without a prior, the coarsest level searches +- this fraction of its larger side.
+        min_ncc: minimum correlation peak for a match.
+        min_texture: minimum structure-tensor eigenvalue (gray levels^2 per pixel) for a patch to be used;
+            texture-less patches give flat, ambiguous correlation surfaces.
+        n_features: ORB/SIFT keypoints per frame.
+        ratio: Lowe ratio test for ORB/SIFT matches.
+        ransac_px: RANSAC inlier threshold in working-resolution pixels.
+        min_inliers, min_inlier_ratio, max_residual_px: reliability thresholds (residual in input pixels).
+        max_scale_change: estimates that scale the frame by more than this factor (or less than its inverse)
+            are flagged unreliable: between consecutive video frames that means a wrong fit.
+        seed: random seed (RANSAC is seeded through cv2.setRNGSeed for repeatable results).
+    """
+
+    work_width_px: int = 640
+    levels: int = 3
+    patch_px: int = 24
+    grid: tuple[int, int] = (12, 7)
+    search_px: int = 10
+    max_motion_frac: float = 0.2
+    min_ncc: float = 0.75
+    min_texture: float = 4.0
+    n_features: int = 1500
+    ratio: float = 0.8
+    ransac_px: float = 1.5
+    min_inliers: int = 12
+    min_inlier_ratio: float = 0.3
+    max_residual_px: float = 3.0
+    max_scale_change: float = 2.0
+    seed: int = 0
+
+
+# ----------------------------------------------------------------------------------------------------
+# input checks and small geometry helpers
+# ----------------------------------------------------------------------------------------------------
+
+def _to_gray(frame: np.ndarray, name: str) -> np.ndarray:
+    arr = np.asarray(frame)
+    if arr.dtype != np.uint8:
+        raise SafelandError(f"{name} must be a uint8 image (H, W) or (H, W, 3), got dtype {arr.dtype}")
+    if arr.ndim == 3 and arr.shape[2] == 3:
+        return cv2.cvtColor(arr, cv2.COLOR_RGB2GRAY)
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        return np.ascontiguousarray(arr[..., 0])
+    if arr.ndim == 2:
+        return np.ascontiguousarray(arr)
+    raise SafelandError(f"{name} must be a gray (H, W) or RGB (H, W, 3) image, got shape {arr.shape}")
+
+
+def _check_mask(mask: np.ndarray | None, shape: tuple[int, int], name: str) -> np.ndarray | None:
+    if mask is None:
+        return None
+    m = np.asarray(mask)
+    if m.shape != shape:
+        raise SafelandError(f"{name} has shape {m.shape} but the frame is {shape}; pass one (H, W) bool mask "
+                            "per frame, True where objects move")
+    return m.astype(bool)
+
+
+def _check_h(H: np.ndarray, name: str) -> np.ndarray:
+    H = np.asarray(H, dtype=np.float64)
+    if H.shape != (3, 3) or not np.isfinite(H).all() or abs(H[2, 2]) < 1e-12:
+        raise SafelandError(f"{name} must be a finite 3x3 homography with H[2,2] != 0, got shape {H.shape}")
+    return H / H[2, 2]
+
+
+def _scale_homography(H: np.ndarray, sx: float, sy: float | None = None, centre: bool = True) -> np.ndarray:
+    """H in input pixels from H in pixels of a copy resized by factors (sx, sy).
+
+    cv2.resize maps input pixel x to x_s = sx (x + 0.5) - 0.5 (pixel-centre rule), i.e. x_s = S x with S
+    below; then H_input = S^-1 H_s S. Ignoring the half-pixel term would bias every estimate by ~0.25 px.
+    cv2.pyrDown instead keeps even pixels (x_s = x / 2): pass centre=False.
+    """
+    sy = sx if sy is None else sy
+    ox, oy = (0.5 * sx - 0.5, 0.5 * sy - 0.5) if centre else (0.0, 0.0)
+    S = np.array([[sx, 0, ox], [0, sy, oy], [0, 0, 1]], dtype=np.float64)
+    Hin = np.linalg.inv(S) @ H @ S
+    return Hin / Hin[2, 2]
+
+
+def _to_scaled(H: np.ndarray, sx: float, sy: float | None = None, centre: bool = True) -> np.ndarray:
+    """Inverse of `_scale_homography`: H in pixels of a copy resized by factors (sx, sy)."""
+    sy = sx if sy is None else sy
+    ox, oy = (0.5 * sx - 0.5, 0.5 * sy - 0.5) if centre else (0.0, 0.0)
+    S = np.array([[sx, 0, ox], [0, sy, oy], [0, 0, 1]], dtype=np.float64)
+    Hs = S @ H @ np.linalg.inv(S)
+    return Hs / Hs[2, 2]
+
+
+def map_points(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Map pixel points through a homography.
+
+    Args:
+        H: (3, 3) homography from the points' frame to the target frame.
+        pts: (N, 2) points (x, y) in pixels, any real dtype; N may be 0.
+
+    Returns:
+        (N, 2) float64 mapped points; rows that map to infinity (w ~ 0, beyond the horizon) are NaN.
+    """
+    H = _check_h(H, "H")
+    p = np.asarray(pts, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise SafelandError(f"points must be an (N, 2) array of (x, y) pixels, got shape {p.shape}")
+    hom = p @ H[:, :2].T + H[:, 2]
+    w = hom[:, 2:3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = hom[:, :2] / w
+    out[np.abs(w[:, 0]) < 1e-12] = np.nan
+    return out
+
+
+def map_boxes(H: np.ndarray, xyxy: np.ndarray) -> np.ndarray:
+    """Map axis-aligned boxes through H; each result is the bounding box of the 4 warped corners.
+
+    Args:
+        H: (3, 3) homography.
+        xyxy: (N, 4) boxes (x1, y1, x2, y2) in pixels with x1 <= x2, y1 <= y2.
+
+    Returns:
+        (N, 4) float64 boxes (x1, y1, x2, y2) in the target frame (NaN where a corner maps to infinity).
+    """
+    b = np.asarray(xyxy, dtype=np.float64)
+    if b.ndim != 2 or b.shape[1] != 4:
+        raise SafelandError(f"boxes must be an (N, 4) array of (x1, y1, x2, y2) pixels, got shape {b.shape}")
+    if len(b) and ((b[:, 2] < b[:, 0]) | (b[:, 3] < b[:, 1])).any():
+        raise SafelandError("boxes must satisfy x1 <= x2 and y1 <= y2 (xyxy order)")
+    corners = np.stack([b[:, [0, 1]], b[:, [2, 1]], b[:, [2, 3]], b[:, [0, 3]]], axis=1)  # (N, 4, 2)
+    m = map_points(H, corners.reshape(-1, 2)).reshape(-1, 4, 2)
+    return np.concatenate([m.min(axis=1), m.max(axis=1)], axis=1)
+
+
+def boxes_to_mask(xyxy: np.ndarray, shape: tuple[int, int], pad_px: float = 0.0) -> np.ndarray:
+    """Rasterise boxes (e.g. detections of moving objects) into an exclusion mask.
+
+    Args:
+        xyxy: (N, 4) boxes (x1, y1, x2, y2) in pixels; parts outside the frame are clipped.
+        shape: (H, W) of the frame.
+        pad_px: margin added on every side (covers detector jitter and shadows), >= 0.
+
+    Returns:
+        (H, W) bool mask, True inside any padded box (pixel centres within [x1 - pad, x2 + pad]).
+    """
+    if len(shape) < 2 or shape[0] <= 0 or shape[1] <= 0:
+        raise SafelandError(f"mask shape must be (H, W) with positive sizes, got {shape}")
+    if pad_px < 0 or not math.isfinite(pad_px):
+        raise SafelandError(f"pad_px must be a finite number >= 0, got {pad_px}")
+    h, w = int(shape[0]), int(shape[1])
+    b = np.asarray(xyxy, dtype=np.float64).reshape(-1, 4) if np.size(xyxy) else np.zeros((0, 4))
+    if not np.isfinite(b).all():
+        raise SafelandError("boxes contain NaN or infinite coordinates")
+    mask = np.zeros((h, w), dtype=bool)
+    for x1, y1, x2, y2 in b:
+        c0 = max(0, math.ceil(min(x1, x2) - pad_px))
+        c1 = min(w - 1, math.floor(max(x1, x2) + pad_px))
+        r0 = max(0, math.ceil(min(y1, y2) - pad_px))
+        r1 = min(h - 1, math.floor(max(y1, y2) + pad_px))
+        if c0 <= c1 and r0 <= r1:
+            mask[r0:r1 + 1, c0:c1 + 1] = True
+    return mask
+
+
+def warp_map(map_: np.ndarray, H: np.ndarray, out_shape: tuple[int, int], nodata: float = 0,
+             interpolation: str = "auto") -> np.ndarray:
+    """Warp a dense map from frame A into frame B, given H mapping A pixels to B pixels.
+
+    Args:
+        map_: (H, W) or (H, W, C) array in frame A (any numeric or bool dtype).
+        H: (3, 3) homography A -> B.
+        out_shape: (H_out, W_out) of frame B.
+        nodata: value for pixels of B that A does not cover (e.g. 255 = unknown rank, 0.0 or NaN for scores).
+        interpolation: "nearest" (labels, ranks), "bilinear" (scores, images) or "auto": nearest for
+            integer and bool maps, bilinear for floating maps.
+
+    Returns:
+        Array of shape out_shape (+ (C,)) with map_'s dtype.
+    """
+    H = _check_h(H, "H")
+    m = np.asarray(map_)
+    if m.ndim not in (2, 3) or m.shape[0] == 0 or m.shape[1] == 0:
+        raise SafelandError(f"the map must be a non-empty (H, W) or (H, W, C) array, got shape {m.shape}")
+    if len(out_shape) < 2 or out_shape[0] <= 0 or out_shape[1] <= 0:
+        raise SafelandError(f"out_shape must be (H, W) with positive sizes, got {out_shape}")
+    if interpolation == "auto":
+        interpolation = "bilinear" if np.issubdtype(m.dtype, np.floating) else "nearest"
+    flags = {"nearest": cv2.INTER_NEAREST, "bilinear": cv2.INTER_LINEAR}.get(interpolation)
+    if flags is None:
+        raise SafelandError(f"interpolation must be 'auto', 'nearest' or 'bilinear', got {interpolation!r}")
+    dtype = m.dtype
+    # OpenCV warps only these depths; others go through float64, exact for integers below 2**53.
+    work = m if dtype in (np.uint8, np.uint16, np.int16, np.float32, np.float64) else m.astype(np.float64)
+    chans = [work] if work.ndim == 2 else [work[..., c] for c in range(work.shape[2])]
+    size = (int(out_shape[1]), int(out_shape[0]))
+    out = [cv2.warpPerspective(np.ascontiguousarray(c), H, size, flags=flags, borderMode=cv2.BORDER_CONSTANT,
+                               borderValue=float(nodata)) for c in chans]
+    res = out[0] if m.ndim == 2 else np.stack(out, axis=2)
+    if res.dtype != dtype:
+        res = np.rint(res).astype(dtype) if not np.issubdtype(dtype, np.floating) and dtype != bool else \
+            res.astype(dtype)
+    return res
+
+
+def corner_error_px(H_est: np.ndarray, H_true: np.ndarray, shape: tuple[int, int]) -> float:
+    """Mean distance (px) between the 4 frame corners mapped by H_est and by H_true (frame size `shape`)."""
+    h, w = shape[:2]
+    c = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], dtype=np.float64)
+    return float(np.linalg.norm(map_points(H_est, c) - map_points(H_true, c), axis=1).mean())
+
+
+# ----------------------------------------------------------------------------------------------------
+# estimation
+# ----------------------------------------------------------------------------------------------------
+
+def _resize_inputs(ga, gb, ma, mb, cfg):
+    h, w = ga.shape
+    s = min(1.0, cfg.work_width_px / float(w))
+    sx = sy = 1.0
+    if s < 1.0:
+        size = (max(1, round(w * s)), max(1, round(h * s)))
+        sx, sy = size[0] / float(w), size[1] / float(h)  # the factors actually applied (rounded sizes)
+        ga = cv2.resize(ga, size, interpolation=cv2.INTER_AREA)
+        gb = cv2.resize(gb, size, interpolation=cv2.INTER_AREA)
+        # A mask pixel that is partly masked stays masked (area > 0): movers must not leak in.
+        ma = None if ma is None else cv2.resize(ma.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0
+        mb = None if mb is None else cv2.resize(mb.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0
+    return ga, gb, ma, mb, sx, sy
+
+
+def _sane(H: np.ndarray, shape: tuple[int, int], max_scale: float) -> str:
+    """'' if H is a plausible inter-frame motion of a frame of `shape`, else the reason."""
+    if H is None or not np.isfinite(H).all():
+        return "degenerate homography"
+    h, w = shape
+    c = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], dtype=np.float64)
+    hom = c @ H[:, :2].T + H[:, 2]
+    if (hom[:, 2] <= 1e-9).any():
+        return "homography maps frame corners beyond the horizon"
+    m = hom[:, :2] / hom[:, 2:3]
+    area0 = float((w - 1) * (h - 1))
+    x, y = m[:, 0], m[:, 1]
+    area = 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    if area <= 0:
+        return "homography flips the frame"
+    ratio = area / area0
+    if not (1.0 / max_scale ** 2 <= ratio <= max_scale ** 2):
+        return f"homography scales the frame area by {ratio:.2f}, beyond the plausible inter-frame motion"
+    # Convexity: a valid planar motion keeps the corner quadrilateral convex.
+    d = np.roll(m, -1, axis=0) - m
+    cross = d[:, 0] * np.roll(d[:, 1], -1) - d[:, 1] * np.roll(d[:, 0], -1)
+    if not ((cross > 0).all() or (cross < 0).all()):
+        return "homography folds the frame (non-convex corner quadrilateral)"
+    return ""
+
+
+def _texture_map(g: np.ndarray, patch: int) -> np.ndarray:
+    """Smallest structure-tensor eigenvalue over a patch-sized window: float32 (H, W).
+
+    High where a patch pins down both x and y shifts (corners, texture); low on flat areas and straight
+    edges, whose correlation peaks are ambiguous. For uint8 input cv2.cornerMinEigenVal returns the
+    block mean of squared Sobel gradients divided by 16 * 255^2; times 255^2 / 4 that is the eigenvalue of
+    the mean squared (central-difference) gradient, in gray levels^2 per pixel.
+    """
+    block = max(3, patch // 2) | 1
+    return cv2.cornerMinEigenVal(g, block, ksize=3) * (255.0 * 255.0 / 4.0)
+
+
+def _select_patches(g: np.ndarray, mask: np.ndarray | None, patch: int, grid: tuple[int, int],
+                    min_texture: float, margin: int, max_masked_frac: float = 0.0) -> np.ndarray:
+    """Patch centres (N, 2) int (x, y): per grid cell the most textured spot whose patch avoids the mask.
+
+    A patch may contain at most `max_masked_frac` of masked pixels (0 = none).
+    """
+    h, w = g.shape
+    half = patch // 2
+    lo = half + margin
+    if w - 2 * lo < 1 or h - 2 * lo < 1:
+        return np.zeros((0, 2), dtype=np.int64)
+    tex = _texture_map(g, patch)
+    if mask is not None and mask.any():
+        # Any masked pixel inside the patch footprint disqualifies that centre.
+        frac = cv2.boxFilter(mask.astype(np.float32), -1, (patch + 2, patch + 2), normalize=True)
+        near = frac > max_masked_frac
+        tex = np.where(near, -1.0, tex)
+    gx, gy = grid
+    xs = np.linspace(lo, w - lo, gx + 1).astype(int)
+    ys = np.linspace(lo, h - lo, gy + 1).astype(int)
+    out = []
+    for j in range(gy):
+        for i in range(gx):
+            cell = tex[ys[j]:max(ys[j + 1], ys[j] + 1), xs[i]:max(xs[i + 1], xs[i] + 1)]
+            if cell.size == 0:
+                continue
+            k = int(np.argmax(cell))
+            r, c = divmod(k, cell.shape[1])
+            if cell[r, c] >= min_texture:
+                out.append((xs[i] + c, ys[j] + r))
+    return np.asarray(out, dtype=np.int64).reshape(-1, 2)
+
+
+def _subpixel(res: np.ndarray, r: int, c: int) -> tuple[float, float]:
+    """Parabola-fit offset (dx, dy) of a correlation peak at (r, c), each in (-0.5, 0.5)."""
+    def off(m1, z, p1):
+        den = m1 - 2 * z + p1
+        return 0.0 if den >= 0 else float(np.clip(0.5 * (m1 - p1) / den, -0.5, 0.5))
+    dx = off(res[r, c - 1], res[r, c], res[r, c + 1]) if 0 < c < res.shape[1] - 1 else 0.0
+    dy = off(res[r - 1, c], res[r, c], res[r + 1, c]) if 0 < r < res.shape[0] - 1 else 0.0
+    return dx, dy
+
+
+def _ncc_level(ga: np.ndarray, gb_w: np.ndarray, centres: np.ndarray, patch: int, radius: int,
+               min_ncc: float) -> tuple[np.ndarray, np.ndarray]:
+    """Match patches of A around `centres` in B (already warped into A's frame) within +-radius.
+
+    Returns (src (N,2) float64 centres in A, offset (N,2) float64 found in the warped B).
+    """
+    h, w = ga.shape
+    half = patch // 2
+    src, off = [], []
+    for x, y in centres:
+        tpl = ga[y - half:y - half + patch, x - half:x - half + patch]
+        x0, y0 = x - half - radius, y - half - radius
+        x1, y1 = x0 + patch + 2 * radius, y0 + patch + 2 * radius
+        # Clip the search window to the frame; the template itself is always inside A.
+        cx0, cy0, cx1, cy1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
+        if cx1 - cx0 < patch + 2 or cy1 - cy0 < patch + 2:
+            continue
+        win = gb_w[cy0:cy1, cx0:cx1]
+        res = cv2.matchTemplate(win, tpl, cv2.TM_CCOEFF_NORMED)
+        _, peak, _, (pc, pr) = cv2.minMaxLoc(res)
+        if not (peak >= min_ncc) or pc in (0, res.shape[1] - 1) or pr in (0, res.shape[0] - 1):
+            continue  # weak, or on the window edge (the true peak may lie outside the search range)
+        dx, dy = _subpixel(res, pr, pc)
+        src.append((x, y))
+        off.append((cx0 + pc + dx + half - x, cy0 + pr + dy + half - y))
+    return np.asarray(src, dtype=np.float64).reshape(-1, 2), np.asarray(off, dtype=np.float64).reshape(-1, 2)
+
+
+def _fit(src: np.ndarray, dst: np.ndarray, thr: float, similarity: bool = False):
+    """Robust fit -> (H or None, inlier bool (N,))."""
+    n = len(src)
+    if n < (3 if similarity else 4):
+        return None, np.zeros(n, dtype=bool)
+    if similarity:
+        A, inl = cv2.estimateAffinePartial2D(src, dst, method=cv2.RANSAC, ransacReprojThreshold=thr,
+                                             maxIters=2000, confidence=0.995)
+        if A is None:
+            return None, np.zeros(n, dtype=bool)
+        return np.vstack([A, [0, 0, 1]]), inl.ravel().astype(bool)
+    H, inl = cv2.findHomography(src, dst, cv2.RANSAC, thr, maxIters=2000, confidence=0.995)
+    if H is None:
+        return None, np.zeros(n, dtype=bool)
+    return H / H[2, 2], inl.ravel().astype(bool)
+
+
+def _ncc_estimate(ga, gb, ma, mb, prior_s, cfg):
+    """Patch-NCC pyramid on working-resolution images. Returns (H_s, src, dst, n_matches, reason)."""
+    pa, pb = [ga], [gb]
+    qa, qb = [ma], [mb]
+    for _ in range(1, cfg.levels):
+        pa.append(cv2.pyrDown(pa[-1]))
+        pb.append(cv2.pyrDown(pb[-1]))
+        for q in (qa, qb):
+            m = q[-1]
+            # float so that a partly masked pixel stays masked (uint8 averaging would round it away)
+            q.append(None if m is None else cv2.resize(m.astype(np.float32), (pa[-1].shape[1], pa[-1].shape[0]),
+                                                       interpolation=cv2.INTER_AREA) > 0)
+    # Coarsest level first. Without a prior the coarsest search must span the largest expected motion.
+    H = np.eye(3) if prior_s is None else prior_s.copy()
+    src = dst = np.zeros((0, 2))
+    n_matches = 0
+    reason = ""
+    estimated = False  # whether any level has produced an estimate yet
+    for lev in range(cfg.levels - 1, -1, -1):
+        f = 2.0 ** lev
+        # pyrDown keeps the even pixels: x_level = x / f.
+        Hl = _to_scaled(H, 1.0 / f, centre=False)
+        A, B = pa[lev], pb[lev]
+        if prior_s is None and not estimated:
+            radius = max(cfg.search_px, int(math.ceil(cfg.max_motion_frac * max(A.shape))))
+        else:
+            radius = cfg.search_px
+        # Warp B into A's frame with the current estimate, so only a small residual shift is left and
+        # rotation/scale no longer decorrelate the patches: B_w(x) = B(H x).
+        Bw = cv2.warpPerspective(B, Hl, (A.shape[1], A.shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                 borderMode=cv2.BORDER_REFLECT)
+        # Coarser levels only need to bring the next level within its +-search_px: half the patches.
+        grid = cfg.grid if lev == 0 else (max(3, cfg.grid[0] // 2), max(2, cfg.grid[1] // 2))
+        # Coarse patches span a large area: tolerate a little of a mover in them (20 %) rather than lose
+        # the level to a large mask; the finest level, which fixes the accuracy, uses none.
+        centres = _select_patches(A, qa[lev], cfg.patch_px, grid, cfg.min_texture, margin=0,
+                                  max_masked_frac=0.0 if lev == 0 else 0.2)
+        if len(centres) < 4:
+            if lev > 0:
+                continue  # try the finer level, which has more room between masked areas
+            return None, src, dst, 0, "too few textured patches outside the mask (texture-less or blank frame)"
+        s_l, o_l = _ncc_level(A, Bw, centres, cfg.patch_px, radius, cfg.min_ncc)
+        d_l = map_points(Hl, s_l + o_l) if len(s_l) else s_l
+        if qb[lev] is not None and len(d_l) and qb[lev].any():
+            # Drop matches whose patch in B overlaps B's movers (same tolerance as for A).
+            near_b = cv2.boxFilter(qb[lev].astype(np.float32), -1, (cfg.patch_px + 2,) * 2) > \
+                (0.0 if lev == 0 else 0.2)
+            xi = np.clip(np.rint(d_l[:, 0]).astype(int), 0, B.shape[1] - 1)
+            yi = np.clip(np.rint(d_l[:, 1]).astype(int), 0, B.shape[0] - 1)
+            keep = ~near_b[yi, xi]
+            s_l, d_l = s_l[keep], d_l[keep]
+        coarse = prior_s is None and not estimated
+        Hn, inl = _fit(s_l, d_l, cfg.ransac_px * (1.0 if lev == 0 else 1.5), similarity=coarse)
+        if Hn is None or inl.sum() < (3 if coarse else 6):
+            if lev == 0:
+                return None, s_l * f, d_l * f, len(s_l), "too few patch matches"
+            continue  # keep the current estimate and try the finer level with it
+        why = _sane(Hn, A.shape, cfg.max_scale_change)
+        if why:
+            if lev == 0:
+                return None, s_l, d_l, len(s_l), why
+            continue
+        H = _scale_homography(Hn, 1.0 / f, centre=False)
+        src, dst = s_l * f, d_l * f
+        n_matches = len(s_l)
+        estimated = True
+    return H, src, dst, n_matches, reason
+
+
+_FEATURE_CACHE: dict = {}
+
+
+def _feature_estimate(ga, gb, ma, mb, method, cfg):
+    key = (method, cfg.n_features)
+    det = _FEATURE_CACHE.get(key)
+    if det is None:
+        det = cv2.ORB_create(nfeatures=cfg.n_features, fastThreshold=10) if method == "orb" else \
+            cv2.SIFT_create(nfeatures=cfg.n_features)
+        _FEATURE_CACHE[key] = det
+    dm_a = None if ma is None else (~ma).astype(np.uint8) * 255
+    dm_b = None if mb is None else (~mb).astype(np.uint8) * 255
+    ka, da = det.detectAndCompute(ga, dm_a)
+    kb, db = det.detectAndCompute(gb, dm_b)
+    empty = np.zeros((0, 2))
+    if da is None or db is None or len(ka) < 8 or len(kb) < 8:
+        return None, empty, empty, 0, "too few keypoints outside the mask (texture-less or blank frame)"
+    norm = cv2.NORM_HAMMING if method == "orb" else cv2.NORM_L2
+    knn = cv2.BFMatcher(norm).knnMatch(da, db, k=2)
+    good = [m[0] for m in knn if len(m) == 2 and m[0].distance < cfg.ratio * m[1].distance]
+    src = np.float64([ka[m.queryIdx].pt for m in good]).reshape(-1, 2)
+    dst = np.float64([kb[m.trainIdx].pt for m in good]).reshape(-1, 2)
+    H, inl = _fit(src, dst, cfg.ransac_px)
+    if H is None:
+        return None, src, dst, len(src), "too few keypoint matches"
+    return H, src, dst, len(src), ""
+
+
+def estimate_homography(frame_a: np.ndarray, frame_b: np.ndarray, mask: np.ndarray | None = None,
+                        method: str = DEFAULT_METHOD, prior: np.ndarray | None = None,
+                        mask_b: np.ndarray | None = None,
+                        config: EstimatorConfig | None = None) -> tuple[np.ndarray, HomographyInfo]:
+    if method != "hybrid":
+        return _estimate(frame_a, frame_b, mask, method, prior, mask_b, config)
+    t0 = time.perf_counter()
+    H, info = _estimate(frame_a, frame_b, mask, "ncc", prior, mask_b, config)
+    if not info.reliable:
+        Ho, info_o = _estimate(frame_a, frame_b, mask, "orb", None, mask_b, config)
+        if info_o.reliable:
+            Hn, info_n = _estimate(frame_a, frame_b, mask, "ncc", Ho, mask_b, config)
+            H, info = (Hn, info_n) if info_n.reliable else (Ho, info_o)
+        elif info_o.n_inliers > info.n_inliers:
+            H, info = Ho, info_o
+    info.method = "hybrid"
+    info.time_s = time.perf_counter() - t0
+    return H, info
+
+
+estimate_homography.__doc__ = None  # set below, after _estimate
+
+
+def _estimate(frame_a: np.ndarray, frame_b: np.ndarray, mask: np.ndarray | None = None,
+              method: str = DEFAULT_METHOD, prior: np.ndarray | None = None,
+              mask_b: np.ndarray | None = None,
+              config: EstimatorConfig | None = None) -> tuple[np.ndarray, HomographyInfo]:
+    """Homography mapping pixels of frame_a into frame_b, from the static background.
+
+    Args:
+        frame_a, frame_b: uint8 RGB (H, W, 3) or gray (H, W) frames of the same size.
+        mask: (H, W) bool for frame_a, True = exclude (moving objects; see `boxes_to_mask`).
+        method: "ncc" (patch-NCC pyramid), "orb", "sift" or "hybrid" (NCC, ORB-initialised where NCC
+            fails); default `DEFAULT_METHOD`.
+        prior: (3, 3) guess of the same mapping (e.g. the previous frame pair's H): the NCC search is
+            centred on it (+-`search_px` per level) instead of spanning the largest expected motion.
+            Ignored by the feature methods, whose matching is global.
+        mask_b: optional (H, W) bool exclusion mask for frame_b (its movers).
+        config: tuning; `EstimatorConfig()` by default.
+
+    Returns:
+        (H, info): H (3, 3) float64 with H[2, 2] = 1, mapping (x, y, 1) of frame_a to frame_b in input
+        pixels; the identity (or the prior) when nothing could be estimated. `info.reliable` says whether
+        to trust it.
+    """
+    t0 = time.perf_counter()
+    cfg = config or EstimatorConfig()
+    if method not in METHODS:
+        raise SafelandError(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
+    ga = _to_gray(frame_a, "frame_a")
+    gb = _to_gray(frame_b, "frame_b")
+    if ga.shape != gb.shape:
+        raise SafelandError(f"frame sizes differ: frame_a is {ga.shape[1]}x{ga.shape[0]}, frame_b is "
+                            f"{gb.shape[1]}x{gb.shape[0]}; resize both frames to the same size")
+    if min(ga.shape) < 32:
+        raise SafelandError(f"frames of {ga.shape[1]}x{ga.shape[0]} px are too small for motion estimation "
+                            "(need at least 32x32)")
+    ma = _check_mask(mask, ga.shape, "mask")
+    mb = _check_mask(mask_b, ga.shape, "mask_b")
+    pr = None if prior is None else _check_h(prior, "prior")
+    info = HomographyInfo(method=method, used_prior=pr is not None and method in ("ncc", "hybrid"))
+    cv2.setRNGSeed(cfg.seed)
+    sa, sb, sma, smb, sx, sy = _resize_inputs(ga, gb, ma, mb, cfg)
+    if method == "ncc":
+        prior_s = None if pr is None else _to_scaled(pr, sx, sy)
+        Hs, src, dst, n, reason = _ncc_estimate(sa, sb, sma, smb, prior_s, cfg)
+    else:
+        Hs, src, dst, n, reason = _feature_estimate(sa, sb, sma, smb, method, cfg)
+    info.n_matches = int(n)
+    fallback = np.eye(3) if pr is None else pr
+    if Hs is None:
+        info.reason = reason
+        info.time_s = time.perf_counter() - t0
+        return fallback.copy(), info
+    H = _scale_homography(Hs, sx, sy)
+    # Residuals in input pixels, over the correspondences used by the final fit.
+    scale = np.array([sx, sy])
+    src_in = (src + 0.5) / scale - 0.5
+    dst_in = (dst + 0.5) / scale - 0.5
+    err = np.linalg.norm(map_points(H, src_in) - dst_in, axis=1) if len(src_in) else np.zeros(0)
+    inl = err <= cfg.ransac_px / min(sx, sy)
+    info.n_inliers = int(inl.sum())
+    info.inlier_ratio = info.n_inliers / max(1, info.n_matches)
+    info.residual_px = float(np.sqrt(np.mean(err[inl] ** 2))) if inl.any() else float("inf")
+    why = _sane(H, ga.shape, cfg.max_scale_change)
+    if not why and info.n_inliers < cfg.min_inliers:
+        why = f"only {info.n_inliers} inliers (need {cfg.min_inliers})"
+    if not why and info.inlier_ratio < cfg.min_inlier_ratio:
+        why = f"inlier ratio {info.inlier_ratio:.2f} below {cfg.min_inlier_ratio}"
+    if not why and info.residual_px > cfg.max_residual_px:
+        why = f"residual {info.residual_px:.2f} px above {cfg.max_residual_px} px"
+    info.reliable = not why
+    info.reason = why
+    info.time_s = time.perf_counter() - t0
+    if why.startswith("homography"):
+        return fallback.copy(), info
+    return H, info
+
+
+estimate_homography.__doc__ = _estimate.__doc__
+
+
+# ----------------------------------------------------------------------------------------------------
+# video
+# ----------------------------------------------------------------------------------------------------
+
+@dataclass
+class EgoMotion:
+    """Frame-to-frame and frame-to-reference camera motion over a video.
+
+    Policy:
+    - The first frame becomes the reference; `update` returns the identity and an info with
+      reliable=False, reason "first frame (new reference)".
+    - Each next frame is matched against the previous one, using the previous H_prev_to_cur as the prior
+      (the camera moves smoothly); if that estimate is unreliable it is retried once without the prior.
+    - Reliable: H_ref_to_cur = H_prev_to_cur @ H_ref_to_prev.
+    - Unreliable (blank or texture-less frame, too few inliers, implausible motion): the frame-to-frame
+      motion is unknown, so `update` returns the identity with info.reliable=False, the current frame
+      becomes the new reference (H_ref_to_cur = I, `reference_index` = this frame, `resets` += 1) and the
+      prior is dropped. Consumers should then treat tracks/maps from before as not aligned.
+
+    Attributes:
+        method: estimator method (see `METHODS`).
+        config: estimator tuning.
+        H_ref_to_cur: (3, 3) map from the reference frame to the latest frame.
+        frame_index: index of the latest frame (0-based; -1 before the first).
+        reference_index: index of the current reference frame.
+        resets: number of resets after the first frame.
+    """
+
+    method: str = DEFAULT_METHOD
+    config: EstimatorConfig = field(default_factory=EstimatorConfig)
+    H_ref_to_cur: np.ndarray = field(default_factory=lambda: np.eye(3))
+    frame_index: int = -1
+    reference_index: int = 0
+    resets: int = 0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise SafelandError(f"--method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        self._prev: np.ndarray | None = None
+        self._prev_mask: np.ndarray | None = None
+        self._prior: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget all frames: the next `update` starts a new reference."""
+        self._prev = self._prev_mask = self._prior = None
+        self.H_ref_to_cur = np.eye(3)
+        self.frame_index = -1
+        self.reference_index = 0
+        self.resets = 0
+
+    def update(self, frame: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, HomographyInfo]:
+        """Add the next frame.
+
+        Args:
+            frame: uint8 RGB (H, W, 3) or gray (H, W), the same size as the previous frames.
+            mask: (H, W) bool, True on this frame's moving objects.
+
+        Returns:
+            (H_prev_to_cur (3, 3) float64, info); see the class policy for the first and unreliable frames.
+        """
+        gray = _to_gray(frame, "frame")
+        m = _check_mask(mask, gray.shape, "mask")
+        self.frame_index += 1
+        if self._prev is None:
+            self._start_reference(gray, m)
+            return np.eye(3), HomographyInfo(method=self.method, reason="first frame (new reference)")
+        if gray.shape != self._prev.shape:
+            raise SafelandError(f"frame {self.frame_index} is {gray.shape[1]}x{gray.shape[0]} but earlier frames "
+                                f"are {self._prev.shape[1]}x{self._prev.shape[0]}; call reset() between videos")
+        H, info = estimate_homography(self._prev, gray, self._prev_mask, self.method, self._prior, m, self.config)
+        if not info.reliable and self._prior is not None:
+            H2, info2 = estimate_homography(self._prev, gray, self._prev_mask, self.method, None, m, self.config)
+            info2.time_s += info.time_s
+            H, info = H2, info2
+        if not info.reliable:
+            self.resets += 1
+            self._start_reference(gray, m)
+            return np.eye(3), info
+        self.H_ref_to_cur = H @ self.H_ref_to_cur
+        self.H_ref_to_cur /= self.H_ref_to_cur[2, 2]
+        self._prior = H if self.method in ("ncc", "hybrid") else None
+        self._prev, self._prev_mask = gray, m
+        return H, info
+
+    def _start_reference(self, gray: np.ndarray, m: np.ndarray | None) -> None:
+        self._prev, self._prev_mask, self._prior = gray, m, None
+        self.H_ref_to_cur = np.eye(3)
+        self.reference_index = self.frame_index
+
+
+def random_homography(shape: tuple[int, int], rng: np.random.Generator, max_shift_frac: float = 0.1,
+                      max_rot_deg: float = 10.0, scale_range: tuple[float, float] = (0.9, 1.1),
+                      max_persp: float = 0.05) -> np.ndarray:
+    """A random plausible inter-frame homography for a frame of `shape` (H, W), for tests and benchmarks.
+
+    Rotation about the frame centre by U(-max_rot_deg, max_rot_deg), isotropic scale U(scale_range), a shift
+    of up to max_shift_frac of the frame size on each axis, and a perspective term that changes the scale at
+    the frame edges by up to +-max_persp (h31 = U(-1, 1) max_persp / (W/2), h32 likewise with H/2).
+
+    Returns:
+        (3, 3) float64 with H[2, 2] = 1, mapping pixels of the original frame into the warped one.
+    """
+    h, w = shape[:2]
+    cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
+    a = math.radians(rng.uniform(-max_rot_deg, max_rot_deg))
+    s = rng.uniform(*scale_range)
+    tx, ty = rng.uniform(-max_shift_frac, max_shift_frac) * w, rng.uniform(-max_shift_frac, max_shift_frac) * h
+    T0 = np.array([[1, 0, -cx], [0, 1, -cy], [0, 0, 1]], dtype=np.float64)
+    P = np.array([[1, 0, 0], [0, 1, 0], [rng.uniform(-1, 1) * max_persp / (w / 2.0),
+                                         rng.uniform(-1, 1) * max_persp / (h / 2.0), 1]])
+    RS = np.array([[s * math.cos(a), -s * math.sin(a), 0], [s * math.sin(a), s * math.cos(a), 0], [0, 0, 1]])
+    T1 = np.array([[1, 0, cx + tx], [0, 1, cy + ty], [0, 0, 1]], dtype=np.float64)
+    H = T1 @ RS @ P @ T0
+    return H / H[2, 2]
