@@ -15,9 +15,11 @@ from safeland.errors import SafelandError
 
 # Order = order in `safeland --help`. Add a module here when you add a subcommand file.
 SUBCOMMAND_MODULES = [
+    "safeland.cli.demo",
     "safeland.cli.labels",
     "safeland.cli.cues",
     "safeland.cli.sim",
+    "safeland.cli.forecast",
     "safeland.cli.track",
     "safeland.cli.egomotion",
     "safeland.cli.landing",

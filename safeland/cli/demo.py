@@ -1,0 +1,22 @@
+"""`safeland demo`: the whole pipeline on a synthetic scene (no data, no network)."""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "demo", help="synthesise a scene and run everything: cues, safety map, landing sites, motion",
+        description="Render a seeded synthetic aerial scene and a short flight, run the shipped model, "
+                    "landing-site selection, ego-motion, tracking and forecasting, and write PNGs and report.md.")
+    p.add_argument("--out", required=True, help="output folder (created; existing demo files are replaced)")
+    p.add_argument("--seed", type=int, default=7, help="scene seed (default 7)")
+    p.add_argument("--model", default="default", help="'default' (shipped) or a checkpoint path")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    from safeland.demo import run_demo
+
+    report = run_demo(args.out, seed=args.seed, model=args.model)
+    print(f"wrote {report} and its pictures")
+    return 0

@@ -1,0 +1,167 @@
+"""`safeland demo`: everything the package does, on a synthetic scene with exact ground truth.
+
+The demo needs no data and no network: it renders a seeded aerial scene, computes the geometric cues from
+its depth, maps safety with the shipped default model, chooses landing sites for a 1.5 m aircraft with a
+0.5 m margin, and runs the motion components (ego-motion, tracking with camera-motion compensation,
+trajectory forecasting) on a short simulated flight. Every figure in the report is computed here against
+the simulator's ground truth.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from safeland import viz
+from safeland.io import atomic_path, ensure_out_dir, write_png
+
+FOOTPRINT_M = 1.5  # a mid-size multirotor, rotor tip to rotor tip
+MARGIN_M = 0.5
+
+
+def _static_part(out: Path, seed: int, model: str, lines: list[str]) -> None:
+    from safeland import cues, metrics
+    from safeland.cli.sites import draw_sites
+    from safeland.inference import Predictor
+    from safeland.landing import select_sites
+    from safeland.landing.benchmark import judge_site
+    from safeland.sim import render_scene
+    from safeland.types import SafetyMap
+
+    frame = render_scene(seed=seed, size_px=(640, 480), altitude_m=40.0, pitch_deg=0.0, hfov_deg=60.0)
+    cam = frame.camera
+    dfi = cues.dfi(frame.depth_m, K=cam.K, up=cam.up_in_camera())
+    write_png(out / "scene.png", frame.rgb)
+    write_png(out / "truth_ranks.png", viz.rank_palette(frame.ranks))
+    write_png(out / "cues_dfi.png", viz.to_rgb(dfi))
+
+    t0 = time.perf_counter()
+    predictor = Predictor.load(model)
+    load_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    pred = predictor.predict(frame.rgb)
+    predict_s = time.perf_counter() - t0
+    write_png(out / "pred_ranks.png", viz.rank_palette(pred.ranks))
+    write_png(out / "pred_heat.png", viz.score_heat(pred.score))
+    write_png(out / "pred_overlay.png", viz.overlay(frame.rgb, viz.rank_palette(pred.ranks), 0.45))
+
+    amse = metrics.amse(pred.ranks, frame.ranks)
+    selection = select_sites(pred, camera=cam, footprint_m=FOOTPRINT_M, margin_m=MARGIN_M, mode="nominal")
+    oracle = select_sites(SafetyMap.from_ranks(frame.ranks), camera=cam, footprint_m=FOOTPRINT_M, margin_m=MARGIN_M)
+    sites_png = draw_sites(frame.rgb, pred, selection)
+    write_png(out / "sites.png", sites_png)
+    write_png(out / "panel.png", viz.panel(
+        [frame.rgb, viz.rank_palette(frame.ranks), dfi, viz.rank_palette(pred.ranks), sites_png],
+        ["scene", "true ranks", "DFI cues", "predicted ranks", "landing sites"], height_px=240))
+
+    lines += [
+        "## Static scene",
+        f"Seeded synthetic scene {seed}, 640x480, nadir camera at 40 m, 60 deg field of view "
+        f"(ground sampling {cam.gsd_m() * 100:.1f} cm/px).", "",
+        f"- Model `{model}`: loaded in {load_s:.2f} s, one map in {predict_s:.2f} s on this CPU.",
+        f"- Against the simulator's exact ranks (the model never saw synthetic scenes): mIoU "
+        f"{metrics.miou(pred.ranks, frame.ranks):.3f}, pixel accuracy {metrics.pixel_accuracy(pred.ranks, frame.ranks):.3f}, "
+        f"very-unsafe AMSE {_fmt(amse['very_unsafe'])}, total AMSE {_fmt(amse['total'])}.",
+    ]
+    if selection.best is not None:
+        best = selection.best
+        verdict = judge_site(frame.ranks, best.center_px, best.radius_px)
+        east, north = best.center_m if best.center_m else (float("nan"), float("nan"))
+        lines.append(
+            f"- Best site for a {FOOTPRINT_M} m aircraft + {MARGIN_M} m margin: pixel "
+            f"({best.center_px[0]:.0f}, {best.center_px[1]:.0f}), {east:+.1f} m east / {north:+.1f} m north of "
+            f"the nadir point, clearance {_fmt(best.clearance_m)} m, score {best.score:.2f}; on the true map it "
+            f"{'TOUCHES UNSAFE GROUND' if verdict['unsafe'] else 'is safe'} (mean true rank "
+            f"{_fmt(verdict['mean_gt_rank'])}). {len(selection.sites)} distinct site(s) returned.")
+    else:
+        lines.append(f"- No site: {selection.refusal}")
+    lines.append(f"- Choosing on the true map instead gives {len(oracle.sites)} site(s)"
+                 + (f"; the best at pixel ({oracle.best.center_px[0]:.0f}, {oracle.best.center_px[1]:.0f})."
+                    if oracle.best else f": {oracle.refusal}."))
+    lines += ["", "![panel](panel.png)", ""]
+
+
+def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
+    from safeland.egomotion import EgoMotion, boxes_to_mask, corner_error_px, map_points
+    from safeland.forecast.predictors import ConstantVelocity, ade_fde
+    from safeland.sim import simulate_sequence
+    from safeland.track import MultiObjectTracker
+
+    scen = simulate_sequence(seed=seed, n_frames=20, fps=5.0, size_px=(512, 384), altitude_m=30.0)
+    shape = scen.frames[0].rgb.shape[:2]
+    ego = EgoMotion()
+    mot = MultiObjectTracker("bytetrack", frame_rate=5)
+    errors, est_pairs, switches, last_id, ego_s = [], [], 0, {}, 0.0
+    for t, frame in enumerate(scen.frames):
+        boxes, agent_ids = [], []
+        for a in scen.agents:
+            b = a.boxes_xyxy[t]
+            if np.isfinite(b).all() and a.visible_px[t] >= 20:
+                boxes.append(b)
+                agent_ids.append(a.agent_id)
+        boxes_arr = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+        t0 = time.perf_counter()
+        H, info = ego.update(frame.rgb, mask=boxes_to_mask(boxes_arr, shape, pad_px=4))
+        ego_s += time.perf_counter() - t0
+        if t > 0:
+            errors.append(corner_error_px(H, scen.homographies_to_next[t - 1], shape))
+            est_pairs.append(H)
+        tracks = mot.update(boxes_arr, np.ones(len(boxes_arr)), homography=H if t > 0 else None)
+        for tid, det in zip(tracks.ids, tracks.det_index):
+            agent = agent_ids[int(det)]
+            if agent in last_id and last_id[agent] != int(tid):
+                switches += 1
+            last_id[agent] = int(tid)
+
+    # Forecast each agent's ground-contact point in the image of frame `now`, 8 steps ahead. Its past image
+    # positions were seen by a moving camera: mapped into the current frame with the estimated ego-motion
+    # they extrapolate well; taken raw, the camera's own motion corrupts the forecast (thesis Ch. 5).
+    obs, pred = 8, 8
+    now = obs - 1
+    first_from = scen.homographies_to_first  # exact: frame t -> frame 0
+    true_to_now = [np.linalg.inv(first_from[now]) @ first_from[t] for t in range(obs + pred)]
+    est_to_now = [np.eye(3)] * obs
+    for t in range(now - 1, -1, -1):
+        est_to_now[t] = est_to_now[t + 1] @ est_pairs[t]
+    raw = np.stack([a.foot_px[:obs] for a in scen.agents])
+    comp = np.stack([[map_points(est_to_now[t], a.foot_px[t][None])[0] for t in range(obs)] for a in scen.agents])
+    future = np.stack([[map_points(true_to_now[t], a.foot_px[t][None])[0] for t in range(obs, obs + pred)]
+                       for a in scen.agents])
+    cv = ConstantVelocity(pred_len=pred)
+    ade_raw, fde_raw = ade_fde(cv.predict(raw).mean, future)
+    ade_comp, fde_comp = ade_fde(cv.predict(comp).mean, future)
+    frames_png = [scen.frames[i].rgb for i in (0, len(scen.frames) // 2, len(scen.frames) - 1)]
+    write_png(out / "flight.png", viz.panel(frames_png, ["frame 0", "middle", "last"], height_px=200))
+    lines += [
+        "## Moving camera and moving agents",
+        f"A {len(scen.frames)}-frame flight at {scen.fps:g} fps (512x384, 30 m, drifting, yawing and descending) with "
+        f"{len(scen.agents)} walking and driving agents; exact homographies and tracks from the simulator.", "",
+        f"- Ego-motion (default method, movers masked): median corner error {np.median(errors):.2f} px, "
+        f"max {np.max(errors):.2f} px, {1000 * ego_s / len(scen.frames):.0f} ms per frame.",
+        f"- Tracking (ByteTrack with camera-motion compensation, simulator boxes as detections): "
+        f"{len(last_id)} agents tracked, {switches} identity switch(es).",
+        f"- Forecasting in the current image (constant velocity, {obs} observed -> {pred} predicted steps): "
+        f"past positions mapped through the estimated ego-motion give ADE {float(np.mean(ade_comp)):.1f} px / "
+        f"FDE {float(np.mean(fde_comp)):.1f} px; taken raw, with the camera's motion left in, "
+        f"ADE {float(np.mean(ade_raw)):.1f} px / FDE {float(np.mean(fde_raw)):.1f} px.",
+        "", "![flight](flight.png)", "",
+    ]
+
+
+def _fmt(v) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{float(v):.3f}"
+
+
+def run_demo(out_dir: str | Path, seed: int = 7, model: str = "default") -> Path:
+    """Write the demo pictures and `report.md` into `out_dir`; return the report path."""
+    out = ensure_out_dir(out_dir)
+    lines = ["# safeland demo", "",
+             "Everything below was computed just now on a synthetic scene; no data or network was used.", ""]
+    _static_part(out, seed, model, lines)
+    _dynamic_part(out, seed, lines)
+    report = out / "report.md"
+    with atomic_path(report) as tmp:
+        tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return report
