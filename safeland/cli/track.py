@@ -167,6 +167,9 @@ def _track(args: argparse.Namespace) -> int:
                   file=sys.stderr)
         if args.cmc:
             homs = _homographies(images, dets, args.cmc_method, not args.no_progress)
+    import supervision  # noqa: F401  (imported before timing so ms/frame measures tracking only)
+    import trackers  # noqa: F401
+
     t0 = time.perf_counter()
     res = run_tracker_on_mot(dets, args.tracker, min_score=args.min_score, frames=frames, homographies=homs,
                              progress=not args.no_progress, box_source=args.box_source, **kw)
