@@ -14,11 +14,12 @@ Conventions used throughout:
   relative monocular estimators such as Depth Anything output (affine-invariant disparity), it keeps
   Mid-Air's ~65 km sky at ~0 instead of squashing the ground, and for any plane it varies linearly across
   the image, so a plane has a uniform gradient and only steps and bumps stand out. A constant map gives 0.
-- **Flatness** (Eq. 4.1): `d = |grad(255 * q)|` (gray levels per pixel, as on the thesis' 8-bit depth
-  images; central differences), `F = 1 - exp(-G_sigma * d)` with an m x m Gaussian (m = 13, OpenCV's sigma
-  for that size, 2.3 px), flatness = `1 - F = exp(-G_sigma * d)`; 1 = flat, 0 = bumpy. A tilted plane
-  filling the image has `d ~ 255 / image height`, so flatness stays above ~0.5 there; a 2 m car on 30 m
-  ground next to a 10 m building drops it to ~0 at its outline.
+- **Flatness** (Eq. 4.1): `d = |grad(255 * q)| * max(H, W) / 512` (gray levels per pixel of the thesis'
+  8-bit, 512 x 512 depth images, so a plane reads the same at any resolution; central differences),
+  `F = 1 - exp(-G_sigma * d)` with an m x m Gaussian (m = 13 image pixels, OpenCV's sigma for that size,
+  2.3 px), flatness = `1 - F = exp(-G_sigma * d)`; 1 = flat, 0 = bumpy. A tilted plane spanning the whole
+  depth range of the image has `d ~ 0.5`, so flatness ~0.6 there; a depth step of a few percent of the
+  range drops it to ~0 at the step.
 - **Inclination** (Eq. 4.2): `I = 1 - v . n` with `n` the unit normal facing the camera and `v` the zenith
   in camera coordinates; 0 = horizontal, 1 = vertical. Normals that face *away* from the zenith
   (`v . n < 0`: overhangs or noise) would give I > 1 and are clamped to 1, i.e. "unsafe-looking".
@@ -41,6 +42,7 @@ from safeland.errors import SafelandError, missing_extra
 DEFAULT_HFOV_DEG = 60.0
 MIDAIR_HFOV_DEG = 90.0  # Mid-Air's cameras: 1024 px wide with f = 512 px
 FLATNESS_GRAY_LEVELS = 255.0  # depth is scaled to 8-bit gray levels before its gradient, as in the thesis
+FLATNESS_REFERENCE_PX = 512  # gradients are measured per pixel of a 512-px image, the thesis' input size
 DEPTH_FORMATS = ("midair", "npy", "png16", "exr")
 
 __all__ = [
@@ -279,8 +281,8 @@ def normals_from_depth(depth_m: np.ndarray, K: np.ndarray | None = None, hfov_de
 def flatness(depth: np.ndarray, ksize: int = 13) -> np.ndarray:
     """Flatness map (Eq. 4.1): 1 = flat, 0 = bumpy.
 
-    `d = |grad(255 * q)|` with q the normalised inverse depth (see module docstring), F = 1 -
-    exp(-G_sigma * d) with a ksize x ksize Gaussian (sigma from OpenCV's rule for that size), returns 1 - F.
+    `d = |grad(255 * q)| * max(H, W) / 512` with q the normalised inverse depth (see module docstring),
+    F = 1 - exp(-G_sigma * d) with a ksize x ksize Gaussian (sigma from OpenCV's rule for that size), returns 1 - F.
     Invalid pixels are filled with q = 0 (farthest) before the gradient, so holes look like steps
     (conservative), and are 0 in the output.
 
@@ -295,8 +297,9 @@ def flatness(depth: np.ndarray, ksize: int = 13) -> np.ndarray:
     if ksize < 1 or ksize % 2 == 0:
         raise SafelandError(f"ksize must be an odd number of pixels >= 1, got {ksize}")
     q = normalized_depth(depth) * np.float32(FLATNESS_GRAY_LEVELS)
-    gx = cv2.Sobel(q, cv2.CV_32F, 1, 0, ksize=1, scale=0.5, borderType=cv2.BORDER_REPLICATE)
-    gy = cv2.Sobel(q, cv2.CV_32F, 0, 1, ksize=1, scale=0.5, borderType=cv2.BORDER_REPLICATE)
+    per_ref_px = 0.5 * max(depth.shape) / FLATNESS_REFERENCE_PX  # central difference, per 512-px-image pixel
+    gx = cv2.Sobel(q, cv2.CV_32F, 1, 0, ksize=1, scale=per_ref_px, borderType=cv2.BORDER_REPLICATE)
+    gy = cv2.Sobel(q, cv2.CV_32F, 0, 1, ksize=1, scale=per_ref_px, borderType=cv2.BORDER_REPLICATE)
     d = cv2.magnitude(gx, gy)
     if ksize > 1:
         d = cv2.GaussianBlur(d, (ksize, ksize), 0, borderType=cv2.BORDER_REPLICATE)
