@@ -1,4 +1,5 @@
-"""Label conversion speed: class mask -> ranks / scores, 1280x720 (goal: <= 5 ms per id or RGB mask).
+"""Label conversion speed: class mask -> ranks / scores, 1280x720 (goal: <= 5 ms per id or RGB mask),
+and the cost of one SafetyDataset item (1500x1000 ICG image + RGB mask, decoded and resized with OpenCV).
 
 Run: python benchmarks/bench_labels.py [--repeats N]
 Uses a real AeroScapes mask (ids) and a real Semantic Drone mask (RGB) resized to 1280x720 when the shared
@@ -67,10 +68,24 @@ def main() -> int:
         ("to_scores RGB", lambda: to_scores(rgb, "semantic_drone")),
         ("to_scores RGB + Gaussian sigma 10 px", lambda: to_scores(rgb, "semantic_drone", margin_sigma_px=10)),
     ]
-    print(f"{'operation':40s} {'median ms':>10s} {'min ms':>8s}")
+    icg = DATA / "semantic_drone"
+    if icg.is_dir():
+        import torch
+
+        from safeland.datasets import SafetyDataset, create_reader
+        torch.set_num_threads(1)
+        samples = create_reader("semantic_drone", icg).samples("train")[:8]
+        ds = SafetyDataset(samples, "semantic_drone-train", resize_px=(512, 768))
+        ds_aug = SafetyDataset(samples, "semantic_drone-train", resize_px=(512, 768), crop_px=512, augment=True)
+        counter = iter(range(10**9))
+        rows += [
+            ("SafetyDataset item ICG 1500x1000->768x512", lambda: ds[next(counter) % len(ds)]),
+            ("  + crop 512, flips/rot90, jitter", lambda: ds_aug[next(counter) % len(ds_aug)]),
+        ]
+    print(f"{'operation':44s} {'median ms':>10s} {'min ms':>8s}")
     for name, fn in rows:
         med, best = _time_ms(fn, args.repeats)
-        print(f"{name:40s} {med:10.2f} {best:8.2f}")
+        print(f"{name:44s} {med:10.2f} {best:8.2f}")
     return 0
 
 

@@ -241,6 +241,12 @@ class SafetyDataset(Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, index])
         image, mask = self._load(sample)
         src = sample.mask_path
+        if self.resize_px is not None and not self.margin_px and not self.margin_sigma_px and \
+                mask.dtype in (np.uint8, np.uint16):
+            # Class look-up commutes with nearest-neighbour resampling, so shrink the mask first (4x fewer
+            # pixels to convert for 1500x1000 -> 768x512). Margins are defined in original pixels: not then.
+            h, w = self.resize_px
+            mask = cv2.resize(mask, (w, h), interpolation=cv2.INTER_NEAREST)
         layers: dict[str, np.ndarray] = {}
         if self.target == "ranks":
             layers["ranks"] = to_ranks(mask, self.label_map, levels=self.levels, margin_px=self.margin_px, source=src)
