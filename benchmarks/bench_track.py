@@ -127,6 +127,40 @@ def _synthetic() -> None:
             print(_row(f"{t} {name}", evaluate_mot(gt, res), f"{len(np.unique(res.ids)):3d}  {ms:.2f}"))
 
 
+def _shaken(data_mot, cum: dict[int, np.ndarray]):
+    """Boxes of a MotData as seen by a camera whose view at frame f is cum[f] @ (static view)."""
+    from safeland.track import MotData, _warp_xyxy_box
+
+    xyxy = data_mot.boxes_xyxy
+    out = np.array([_warp_xyxy_box(cum[int(f)], b) for f, b in zip(data_mot.frame, xyxy)])
+    xywh = np.concatenate([out[:, :2], out[:, 2:] - out[:, :2]], axis=1)
+    return MotData(data_mot.frame, data_mot.ids, xywh, data_mot.conf, data_mot.classes, data_mot.visibility)
+
+
+def _tud_shaken(tud: Path) -> None:
+    """TUD-Campus with a simulated shaking camera: real detections and gt, moved by known homographies."""
+    rng = np.random.default_rng(0)
+    gt = read_mot(tud / "TUD-Campus" / "gt" / "gt.txt", kind="gt")
+    dets = read_mot(tud / "sort_frcnn_dets" / "TUD-Campus" / "det" / "det.txt", kind="det")
+    n = int(max(gt.frame.max(), dets.frame.max()))
+    cm = np.array([[1, 0, 320.0], [0, 1, 240.0], [0, 0, 1]])
+    cum, homs, m = {1: np.eye(3)}, {}, np.eye(3)
+    for f in range(2, n + 1):
+        t, s = np.radians(rng.uniform(-2, 2)), 1 + rng.uniform(-0.02, 0.02)
+        r = np.array([[s * np.cos(t), -s * np.sin(t), 0], [s * np.sin(t), s * np.cos(t), 0], [0, 0, 1.0]])
+        sh = np.array([[1, 0, rng.uniform(-20, 20)], [0, 1, rng.uniform(-20, 20)], [0, 0, 1.0]])
+        h = sh @ cm @ r @ np.linalg.inv(cm)
+        m = h @ m
+        cum[f], homs[f] = m, h
+    gt_s, dets_s = _shaken(gt, cum), _shaken(dets, cum)
+    print("\nTUD-Campus under a simulated shaking camera (per frame: rotation +-2 deg, shift +-20 px, "
+          "scale +-2 %; real detections and gt moved by the same homographies), package defaults")
+    print(HEADER)
+    for t in TRACKERS:
+        for name, h in (("no CMC", None), ("CMC (true H)", homs)):
+            print(_row(f"{t} {name}", evaluate_mot(gt_s, run_tracker_on_mot(dets_s, t, homographies=h))))
+
+
 def _mot17(data: Path) -> None:
     from safeland.cli.track import _homographies, _list_images
 
@@ -194,6 +228,7 @@ def main() -> int:
         print(_row(f"{s} sort (paper settings)", m, "max_age 1, min_hits 3, IoU 0.3, KF boxes"))
 
     _synthetic()
+    _tud_shaken(tud)
 
     if args.tune:
         print("\nTuned on the other sequence (grid: min_score, IoU, lost_track_buffer, min hits; best MOTA)")
