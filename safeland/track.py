@@ -767,12 +767,20 @@ def evaluate_mot(gt: MotData, res: MotData, iou_threshold: float = 0.5, num_fram
 
 
 def evaluate_mot_files(gt_path: str | os.PathLike, res_path: str | os.PathLike, iou_threshold: float = 0.5,
-                       num_frames: int | None = None, allow_empty_result: bool = True) -> dict:
-    """`evaluate_mot` on two files; an empty result file scores as 'no tracks' when allowed."""
-    gt = read_mot(gt_path, kind="gt")
+                       num_frames: int | None = None, gt_format: str = "auto") -> dict:
+    """`evaluate_mot` on two files. A result file without data lines scores as 'no tracks'.
+
+    Args:
+        gt_path: gt.txt (see `read_mot` for `gt_format`).
+        res_path: tracker output.
+        iou_threshold, num_frames: see `evaluate_mot`.
+        gt_format: "auto", "mot15" or "mot16".
+    """
+    gt = read_mot(gt_path, kind="gt", gt_format=gt_format)
     rp = Path(res_path)
-    if allow_empty_result and rp.is_file() and not any(
-        ln.strip() and not ln.lstrip().startswith("#") for ln in rp.read_text(encoding="utf-8", errors="replace").splitlines()
+    if rp.is_file() and not any(
+        ln.strip() and not ln.lstrip().startswith("#")
+        for ln in rp.read_text(encoding="utf-8", errors="replace").splitlines()
     ):
         z = np.zeros(0, dtype=np.int64)
         res = MotData(z, z.copy(), np.zeros((0, 4)), np.zeros(0), z.copy(), np.zeros(0), str(rp))

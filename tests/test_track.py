@@ -428,6 +428,14 @@ def test_cli_errors_exit_2_without_traceback(tmp_path, capsys):
     assert "--images" in capsys.readouterr().err
     assert main(["track-eval", "--gt", str(empty), "--res", str(ok)]) == 2
     assert not (tmp_path / "r.txt").exists()
+    capsys.readouterr()
+    assert main(["track-eval", "--gt", str(ok), "--res", str(bad)]) == 2
+    assert "bad.txt:2" in capsys.readouterr().err
+    js = tmp_path / "m.json"
+    assert main(["track-eval", "--gt", str(ok), "--res", str(empty), "--json", str(js)]) == 0  # no tracks: scored
+    assert "no tracks" in capsys.readouterr().err
+    m = json.loads(js.read_text())
+    assert (m["FN"], m["FP"], m["MOTA"], m["HOTA"]) == (1, 0, 0.0, 0.0)
 
 
 def test_cli_track_with_images_and_cmc(tmp_path, capsys):

@@ -183,20 +183,11 @@ def _track(args: argparse.Namespace) -> int:
 
 def _track_eval(args: argparse.Namespace) -> int:
     from safeland.io import write_json
-    from safeland.track import MotData, evaluate_mot, read_mot
+    from safeland.track import evaluate_mot_files
 
-    gt = read_mot(args.gt, kind="gt", gt_format=args.gt_format)
-    rp = Path(args.res)
-    text = rp.read_text(encoding="utf-8", errors="replace") if rp.is_file() else None
-    if text is not None and not any(ln.strip() and not ln.lstrip().startswith("#") for ln in text.splitlines()):
-        import numpy as np
-
-        z = np.zeros(0, dtype=np.int64)
-        res = MotData(z, z.copy(), np.zeros((0, 4)), np.zeros(0), z.copy(), np.zeros(0), str(rp))
-        print(f"safeland track-eval: {rp} has no tracks; scoring an empty result", file=sys.stderr)
-    else:
-        res = read_mot(rp, kind="res")
-    m = evaluate_mot(gt, res, iou_threshold=args.iou)
+    m = evaluate_mot_files(args.gt, args.res, iou_threshold=args.iou, gt_format=args.gt_format)
+    if m["num_tracker_dets"] == 0:
+        print(f"safeland track-eval: {args.res} has no tracks; scored as an empty result", file=sys.stderr)
     pct = ("HOTA", "DetA", "AssA", "MOTA", "MOTP", "IDF1", "recall", "precision")
     cnt = ("FP", "FN", "IDSW", "MT", "ML")
     print("  ".join(f"{k:>9}" for k in pct + cnt))
