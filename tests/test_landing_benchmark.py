@@ -130,7 +130,7 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
 
     class FakePredictor:
         @classmethod
-        def load(cls, model, backend="torch", device="cpu", **kw):
+        def load(cls, model, backend="torch", device="cpu", threads=None, **kw):
             p = cls()
             p.predict = predict
             return p

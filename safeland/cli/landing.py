@@ -23,6 +23,7 @@ def register(subparsers) -> None:
     p.add_argument("--model", default="default", help="'default', a checkpoint path, or an .onnx file")
     p.add_argument("--backend", choices=("torch", "onnx"), default="torch")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cuda")
+    p.add_argument("--threads", type=int, default=None, help="intra-op threads for the model (default: library's)")
     p.add_argument("--dataset", required=True, help="dataset reader name (e.g. semantic_drone, aeroscapes)")
     p.add_argument("--root", required=True, help="dataset folder")
     p.add_argument("--split", default="test", help="split to evaluate")
@@ -72,7 +73,7 @@ def handler(args) -> int:
     label_map = args.label_map or getattr(reader, "default_label_map", None)
     if label_map is None:
         raise SafelandError(f"--dataset {args.dataset}: the masks need a label map; pass --label-map NAME|FILE")
-    predictor = Predictor.load(args.model, backend=args.backend, device=args.device)
+    predictor = Predictor.load(args.model, backend=args.backend, device=args.device, threads=args.threads)
     if args.footprint_px is not None:
         fp = {"footprint_px": args.footprint_px}
     else:
