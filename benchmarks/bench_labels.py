@@ -43,14 +43,20 @@ def _masks() -> tuple[np.ndarray, np.ndarray, str]:
     return ids, rgb, "synthetic"
 
 
-def _time_ms(fn, repeats: int) -> tuple[float, float]:
+def _time_ms(fn, repeats: int) -> tuple[float, float, float]:
+    """(median wall ms, min wall ms, median CPU ms of this thread).
+
+    The CPU time (time.thread_time) leaves out the time the thread waited while other processes ran, so
+    it stays meaningful on a shared, overloaded machine; wall time is what a user waits.
+    """
     fn()  # warm-up: builds and caches the look-up tables
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         fn()
-        times.append(time.perf_counter() - t0)
-    return 1000.0 * float(np.median(times)), 1000.0 * float(np.min(times))
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    return 1000.0 * float(np.median(wall)), 1000.0 * float(np.min(wall)), 1000.0 * float(np.median(cpu))
 
 
 def main() -> int:
@@ -82,10 +88,11 @@ def main() -> int:
             ("SafetyDataset item ICG 1500x1000->768x512", lambda: ds[next(counter) % len(ds)]),
             ("  + crop 512, flips/rot90, jitter", lambda: ds_aug[next(counter) % len(ds_aug)]),
         ]
-    print(f"{'operation':44s} {'median ms':>10s} {'min ms':>8s}")
+    print(f"load average (1 min) {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    print(f"{'operation':44s} {'wall median ms':>15s} {'wall min ms':>12s} {'CPU median ms':>14s}")
     for name, fn in rows:
-        med, best = _time_ms(fn, args.repeats)
-        print(f"{name:44s} {med:10.2f} {best:8.2f}")
+        med, best, cpu = _time_ms(fn, args.repeats)
+        print(f"{name:44s} {med:15.2f} {best:12.2f} {cpu:14.2f}")
     return 0
 
 
