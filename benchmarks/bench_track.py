@@ -8,7 +8,9 @@ Prints:
    sequence, then scored on this one (there is no separate validation split; the two sequences
    validate each other);
 4. tracking time per frame (median of 5 runs over the whole sequence, detections already in memory);
-5. with --mot17: the MOT17 mini sequences (first 4-8 frames with images), moving-camera ones with
+5. CMC demonstrations: a synthetic crossing under a shaking camera, TUD-Campus moved by simulated
+   camera shake, and a rendered drone flight (safeland.sim) tracked with estimated ego-motion;
+6. with --mot17: the MOT17 mini sequences (first 4-8 frames with images), moving-camera ones with
    and without camera-motion compensation from safeland.egomotion.
 
     python benchmarks/bench_track.py [--tune] [--mot17] [--data ../shared/data]
@@ -161,6 +163,49 @@ def _tud_shaken(tud: Path) -> None:
             print(_row(f"{t} {name}", evaluate_mot(gt_s, run_tracker_on_mot(dets_s, t, homographies=h))))
 
 
+def _sim_flight() -> None:
+    """Rendered drone flight (safeland.sim) with walking/driving agents: no CMC, estimated H, true H."""
+    from safeland.egomotion import EgoMotion, boxes_to_mask
+    from safeland.sim import simulate_sequence
+    from safeland.track import MotData
+
+    fps = 5.0
+    scen = simulate_sequence(seed=3, n_frames=30, fps=fps, size_px=(512, 384), altitude_m=30.0,
+                             velocity_mps=(3.0, 2.0), yaw_rate_dps=8.0)
+    shape = scen.frames[0].rgb.shape[:2]
+    rows, per_frame = [], []
+    for t in range(len(scen.frames)):
+        fb = []
+        for a in scen.agents:
+            b = np.asarray(a.boxes_xyxy[t], dtype=np.float64)
+            if np.isfinite(b).all() and a.visible_px[t] >= 20:
+                fb.append(b)
+                rows.append([t + 1, a.agent_id, b[0], b[1], b[2] - b[0], b[3] - b[1]])
+        per_frame.append(np.asarray(fb).reshape(-1, 4))
+    r = np.asarray(rows)
+    n = len(r)
+    gt = MotData(r[:, 0].astype(np.int64), r[:, 1].astype(np.int64), r[:, 2:6], np.ones(n), np.full(n, -1),
+                 np.full(n, -1.0))
+    noisy = r[:, 2:6] + np.random.default_rng(0).normal(0, 0.5, (n, 4))  # detector jitter
+    dets = MotData(gt.frame, np.full(n, -1), noisy, np.full(n, 0.9), np.full(n, -1), np.full(n, -1.0))
+    ego, est = EgoMotion(), {}
+    t0 = time.perf_counter()
+    for t, fr in enumerate(scen.frames):
+        h, info = ego.update(fr.rgb, mask=boxes_to_mask(per_frame[t], shape, pad_px=4))
+        if t and info.reliable:
+            est[t + 1] = h
+    ego_ms = 1000 * (time.perf_counter() - t0) / len(scen.frames)
+    true = {t + 2: scen.homographies_to_next[t] for t in range(len(scen.frames) - 1)}
+    print(f"\nRendered flight (safeland.sim seed 3: 30 frames at {fps:g} fps, 512x384, 3.6 m/s, yaw 8 deg/s, "
+          f"{len(scen.agents)} agents, gt boxes + 0.5 px noise as detections; min hits 1)")
+    print(f"ego-motion: {len(est)}/{len(scen.frames) - 1} pairs reliable, {ego_ms:.0f} ms per frame")
+    print(HEADER)
+    for t in TRACKERS:
+        for name, h in (("no CMC", None), ("CMC, estimated H", est), ("CMC, true H", true)):
+            res = run_tracker_on_mot(dets, t, homographies=h, frame_rate=fps, minimum_consecutive_frames=1)
+            print(_row(f"{t} {name}", evaluate_mot(gt, res)))
+
+
 def _mot17(data: Path) -> None:
     from safeland.cli.track import _homographies, _list_images
 
@@ -229,6 +274,7 @@ def main() -> int:
 
     _synthetic()
     _tud_shaken(tud)
+    _sim_flight()
 
     if args.tune:
         print("\nTuned on the other sequence (grid: min_score, IoU, lost_track_buffer, min hits; best MOTA)")
