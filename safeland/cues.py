@@ -246,7 +246,8 @@ def normals_from_depth(depth_m: np.ndarray, K: np.ndarray | None = None, hfov_de
     Kf = intrinsics((h, w), K, hfov_deg)
     fx, fy, cx, cy = Kf[0, 0], Kf[1, 1], Kf[0, 2], Kf[1, 2]
     valid = valid_depth_mask(depth)
-    z = np.where(valid, depth, 0.0).astype(np.float32)
+    z = np.array(depth, dtype=np.float32)
+    z[~valid] = 0.0
     zu = cv2.Sobel(z, cv2.CV_32F, 1, 0, ksize=3, scale=0.125, borderType=cv2.BORDER_REPLICATE)
     zv = cv2.Sobel(z, cv2.CV_32F, 0, 1, ksize=3, scale=0.125, borderType=cv2.BORDER_REPLICATE)
     # A derivative is trusted only when its whole 3x3 support is valid.
@@ -258,23 +259,24 @@ def normals_from_depth(depth_m: np.ndarray, K: np.ndarray | None = None, hfov_de
     # Separate (H, W) planes: much faster than strided (H, W, 3) arithmetic in numpy.
     nx = np.float32(fx) * zu
     ny = np.float32(fy) * zv
-    nz = -(z + u * zu + v * zv)
+    nz = u * zu
+    nz += v * zv
+    nz += z
+    nz *= -1.0
     # Normalise each vector before averaging so that depth discontinuities (huge z_u) count as one
     # vertical sample rather than swamping the box.
-    norm = cv2.sqrt(nx * nx + ny * ny + nz * nz)
-    good &= norm > 0
-    inv = np.zeros_like(norm)
-    np.divide(1.0, norm, out=inv, where=good)
+    norm = cv2.magnitude(cv2.magnitude(nx, ny), nz)
+    norm[~good] = np.inf  # -> weight 0
+    inv = 1.0 / norm
     nx *= inv
     ny *= inv
     nz *= inv
     if ksize > 1:
         box = dict(ddepth=-1, ksize=(ksize, ksize), normalize=False, borderType=cv2.BORDER_CONSTANT)
         nx, ny, nz = (cv2.boxFilter(c, **box) for c in (nx, ny, nz))
-    norm = cv2.sqrt(nx * nx + ny * ny + nz * nz)
-    ok = valid & (norm > 1e-6)
-    inv = np.full_like(norm, np.nan)
-    np.divide(1.0, norm, out=inv, where=ok)
+    norm = cv2.magnitude(cv2.magnitude(nx, ny), nz)
+    norm[~(valid & (norm > 1e-6))] = np.nan  # invalid pixels, or no trusted derivative in the box
+    inv = 1.0 / norm
     return cv2.merge([nx * inv, ny * inv, nz * inv])
 
 
@@ -296,16 +298,20 @@ def flatness(depth: np.ndarray, ksize: int = 13) -> np.ndarray:
     depth = _as_depth(depth)
     if ksize < 1 or ksize % 2 == 0:
         raise SafelandError(f"ksize must be an odd number of pixels >= 1, got {ksize}")
-    q = normalized_depth(depth) * np.float32(FLATNESS_GRAY_LEVELS)
-    per_ref_px = 0.5 * max(depth.shape) / FLATNESS_REFERENCE_PX  # central difference, per 512-px-image pixel
+    return _flatness_from_q(normalized_depth(depth), valid_depth_mask(depth), ksize)
+
+
+def _flatness_from_q(q: np.ndarray, valid: np.ndarray, ksize: int) -> np.ndarray:
+    # Eq. 4.1 on q in [0, 1]: gradient in 8-bit gray levels per pixel of a 512-px image.
+    per_ref_px = 0.5 * FLATNESS_GRAY_LEVELS * max(q.shape) / FLATNESS_REFERENCE_PX  # central difference
     gx = cv2.Sobel(q, cv2.CV_32F, 1, 0, ksize=1, scale=per_ref_px, borderType=cv2.BORDER_REPLICATE)
     gy = cv2.Sobel(q, cv2.CV_32F, 0, 1, ksize=1, scale=per_ref_px, borderType=cv2.BORDER_REPLICATE)
     d = cv2.magnitude(gx, gy)
     if ksize > 1:
         d = cv2.GaussianBlur(d, (ksize, ksize), 0, borderType=cv2.BORDER_REPLICATE)
-    flat = np.exp(-d)
-    flat[~valid_depth_mask(depth)] = 0.0
-    return np.clip(flat, 0.0, 1.0, out=flat).astype(np.float32, copy=False)
+    flat = cv2.exp(-d)
+    flat[~valid] = 0.0
+    return np.clip(flat, 0.0, 1.0, out=flat)
 
 
 def inclination(normals: np.ndarray, up: Sequence[float] | np.ndarray = (0.0, 0.0, -1.0)) -> np.ndarray:
@@ -353,12 +359,13 @@ def dfi(depth_m: np.ndarray, K: np.ndarray | None = None, hfov_deg: float | None
         normals = normals_from_depth(depth, K=K, hfov_deg=hfov_deg, ksize=ksize)
     elif np.shape(normals) != depth.shape + (3,):
         raise SafelandError(f"normals shape {np.shape(normals)} does not match depth shape {depth.shape} + (3,)")
-    out = np.empty(depth.shape + (3,), np.float32)
-    out[..., 0] = normalized_depth(depth)
-    out[..., 1] = flatness(depth, ksize=ksize)
-    out[..., 2] = inclination(normals, (0.0, 0.0, -1.0) if up is None else up)
-    out[~valid_depth_mask(depth), 2] = 1.0
-    return out
+    if ksize < 1 or ksize % 2 == 0:
+        raise SafelandError(f"ksize must be an odd number of pixels >= 1, got {ksize}")
+    valid = valid_depth_mask(depth)
+    q = normalized_depth(depth)
+    incl = inclination(normals, (0.0, 0.0, -1.0) if up is None else up)
+    incl[~valid] = 1.0
+    return cv2.merge([q, _flatness_from_q(q, valid, ksize), incl])
 
 
 # ------------------------------------------------------------------------------------ depth providers
