@@ -268,6 +268,7 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
     my = np.clip(gy.astype(np.float32), -lim, lim)
     ground_cls = cv2.remap(scene.ground_class, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REFLECT)
     ground_rgb = cv2.remap(scene.ground_albedo, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    ground_planes = cv2.split(ground_rgb)
     # Solids only: the shear by height needs pz, and ground pixels have their own albedo.
     dxc, dyc = scene.cell_of(px + np.float32(0.37) * pz, py - np.float32(0.61) * pz)
     detail = cv2.remap(scene.detail, np.clip(dxc.astype(np.float32), -lim, lim),
@@ -280,27 +281,32 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
     shade = (np.float32(0.45) + np.float32(0.55) * lam) * np.float32(1.0 / (0.45 + 0.55 * sun[2]))  # ground keeps its albedo
     tex_amp = np.where(class_ids == TREE, np.float32(0.45), np.float32(0.18))
     obj_tex = np.float32(1.0) + tex_amp * detail
-    img = np.empty((h, w, 3), np.float32)
     any_sky = bool(sky.any())
     if any_sky:
         up = np.clip(dz * (np.float32(3.0) / np.sqrt(dx * dx + dy * dy + dz * dz)), 0, 1)  # elevation ramp
+    # Sensor noise: one luminance field shared by the channels (a third of the cost of per-channel noise).
+    grain = np.float32(0.5)
+    if noise_seed is not None and noise_std > 0:
+        grain = np.random.default_rng(noise_seed).standard_normal((h, w), dtype=np.float32)
+        grain *= np.float32(noise_std)
+        grain += np.float32(0.5)  # rounding offset for the uint8 cast
+    planes = []
     for ch, (horizon, zenith) in enumerate(((205, 120), (220, 165), (235, 225))):
-        base = np.where(on_obj, col[ch] * obj_tex, ground_rgb[..., ch])
-        v = base * shade
+        v = np.where(on_obj, col[ch] * obj_tex, ground_planes[ch])
+        v *= shade
         if any_sky:
             v = np.where(sky, np.float32(horizon) + np.float32(zenith - horizon) * up, v)
-        img[..., ch] = v
-    if noise_seed is not None and noise_std > 0:
-        noise = np.random.default_rng(noise_seed).standard_normal(img.shape, dtype=np.float32)
-        img += np.float32(noise_std) * noise
-    img += np.float32(0.5)
-    rgb = np.clip(img, 0, 255, out=img).astype(np.uint8)
+        v += grain
+        planes.append(v)
+    rgb = cv2.merge([np.clip(v, 0, 255).astype(np.uint8) for v in planes])
 
     # Normals to the camera frame: n_cam = R^T n_world.
-    normals = np.empty((h, w, 3), np.float32)
+    n_planes = []
     for i in range(3):
-        normals[..., i] = R[0, i] * nrm[0] + R[1, i] * nrm[1] + R[2, i] * nrm[2]
-    normals[sky] = np.nan
+        a = np.float32(R[0, i]) * nrm[0] + np.float32(R[1, i]) * nrm[1] + np.float32(R[2, i]) * nrm[2]
+        a[sky] = np.nan
+        n_planes.append(a)
+    normals = cv2.merge(n_planes)
     depth = t
     alt = float(c[2])
     cam = Camera(camera.width_px, camera.height_px, camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px,

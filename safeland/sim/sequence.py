@@ -190,18 +190,25 @@ def simulate_sequence(seed: int = 0, n_frames: int = 16, fps: float = 10.0, size
         frames.append(render_view(scene, cam, position, yaw_rate_dps * t, extra_solids=extra,
                                   noise_seed=int(seed) * 100_003 + i))
 
+    from scipy import ndimage
+
     for tr in tracks:
-        boxes = np.full((n_frames, 4), np.nan, np.float32)
-        count = np.zeros(n_frames, np.int64)
-        foot = np.zeros((n_frames, 2))
-        for i, f in enumerate(frames):
-            rows, cols = np.nonzero(f.instance_ids == tr.agent_id)
-            count[i] = rows.size
-            if rows.size:
-                boxes[i] = (cols.min() - 0.5, rows.min() - 0.5, cols.max() + 0.5, rows.max() + 0.5)
+        tr.boxes_xyxy = np.full((n_frames, 4), np.nan, np.float32)
+        tr.visible_px = np.zeros(n_frames, np.int64)
+        tr.foot_px = np.zeros((n_frames, 2))
+    for i, f in enumerate(frames):
+        # One pass per frame over the instance map: pixel counts and bounding slices of every id.
+        ids = f.instance_ids
+        counts = np.bincount(ids.ravel(), minlength=next_id)
+        slices = ndimage.find_objects(ids, max_label=next_id - 1)
+        for tr in tracks:
+            n_px = int(counts[tr.agent_id])
+            tr.visible_px[i] = n_px
+            if n_px:
+                rs, cs = slices[tr.agent_id - 1]
+                tr.boxes_xyxy[i] = (cs.start - 0.5, rs.start - 0.5, cs.stop - 0.5, rs.stop - 0.5)
             uv, _ = f.project(np.array([[*tr.positions_m[i], 0.0]]))
-            foot[i] = uv[0]
-        tr.boxes_xyxy, tr.visible_px, tr.foot_px = boxes, count, foot
+            tr.foot_px[i] = uv[0]
 
     to_next = np.stack([ground_homography(frames[i], frames[i + 1]) for i in range(n_frames - 1)]) \
         if n_frames > 1 else np.zeros((0, 3, 3))
