@@ -221,6 +221,8 @@ def test_unknown_ids_and_colours_are_listed():
         to_ranks(np.zeros((2, 2, 3), np.uint8), nocolor)
     with pytest.raises(SafelandError, match="levels must be 5"):
         to_ranks(np.zeros((2, 2), np.uint8), lm, levels=4)
+    with pytest.raises(SafelandError, match="the mask is empty"):
+        to_ranks(np.zeros((0, 4, 3), np.uint8), lm)
 
 
 @pytest.mark.parametrize("mode", ["L", "P", "I;16", "RGB", "RGBA"])

@@ -62,8 +62,6 @@ def _lookup_rgb(m: np.ndarray, lm: LabelMap, levels: int, source) -> np.ndarray:
     lut_r, lut_g, lut_b, table = lm.rgb_tables(levels)
     m = np.ascontiguousarray(m)
     out = np.empty(m.shape[:2], dtype=np.uint8)
-    if out.size == 0:
-        return out
     # Bands of 64 rows keep the intermediate uint16 planes in cache (~15 % faster on 1280x720).
     for y in range(0, m.shape[0], _BAND_ROWS):
         r, g, b = cv2.split(m[y:y + _BAND_ROWS])
@@ -80,6 +78,8 @@ def _lookup_rgb(m: np.ndarray, lm: LabelMap, levels: int, source) -> np.ndarray:
 
 def _lookup(mask: np.ndarray, lm: LabelMap, levels: int, source) -> np.ndarray:
     m = _as_mask(mask, source)
+    if m.size == 0:
+        raise SafelandError(f"{_where(source)}the mask is empty (shape {m.shape}); check the file")
     if m.ndim == 3:
         return _lookup_rgb(m, lm, levels, source)
     if m.dtype == np.uint8:
