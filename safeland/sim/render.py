@@ -138,7 +138,7 @@ _NEAR_M = 1e-3
 
 
 def _object_windows(solids: Sequence[Solid], c: np.ndarray, R: np.ndarray, K: np.ndarray, w: int, h: int):
-    """Pixel window (r0, r1, c0, c1) of each solid's projected bounding box, None when not in view.
+    """Pixel window (r0, r1, c0, c1) of each solid's projected (oriented) bounding box, None when not in view.
 
     The box is first clipped to the half-space in front of the camera: the clipped polytope's vertices are
     the box corners in front plus the box edges' crossings of the near plane, so the bounding rectangle of
@@ -146,9 +146,8 @@ def _object_windows(solids: Sequence[Solid], c: np.ndarray, R: np.ndarray, K: np
     """
     if not solids:
         return []
-    lo = np.stack([s.aabb[0] for s in solids])
-    hi = np.stack([s.aabb[1] for s in solids])
-    corners = (np.where(_BOX_CORNERS[None], hi[:, None], lo[:, None]) - c) @ R  # (M, 8, 3) camera frame
+    boxes = [s.corners if s.corners is not None else np.where(_BOX_CORNERS, s.aabb[1], s.aabb[0]) for s in solids]
+    corners = (np.stack(boxes) - c) @ R  # (M, 8, 3) camera frame
     a, b = corners[:, _BOX_EDGES[:, 0]], corners[:, _BOX_EDGES[:, 1]]  # (M, 12, 3)
     za, zb = a[..., 2], b[..., 2]
     with np.errstate(divide="ignore", invalid="ignore"):

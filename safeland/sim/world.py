@@ -71,6 +71,8 @@ class Solid:
         center, radii: float64 (3,) ellipsoid centre and semi-axes (when planes is None).
         class_id: class of an ellipsoid.
         aabb: float64 (2, 3) world bounding box (min, max).
+        corners: float64 (8, 3) oriented bounding box, corner k at (+-u, +-w, z0|z1) by bits 0, 1, 2 of k
+            (tighter than the AABB for rotated boxes; None = use the AABB).
     """
 
     kind: str
@@ -83,6 +85,7 @@ class Solid:
     radii: np.ndarray | None = None
     class_id: int = 0
     info: dict = field(default_factory=dict)
+    corners: np.ndarray | None = None
 
 
 def box_planes(cx: float, cy: float, heading_rad: float, half_len_m: float, half_wid_m: float,
@@ -95,6 +98,14 @@ def box_planes(cx: float, cy: float, heading_rad: float, half_len_m: float, half
     rows = [(f, f @ c + half_len_m), (-f, -f @ c + half_len_m), (s, s @ c + half_wid_m),
             (-s, -s @ c + half_wid_m), (ez, z1_m), (-ez, -z0_m)]
     return np.array([[*n, o] for n, o in rows], dtype=np.float64)
+
+
+def _obb_corners(cx, cy, heading, hl, hw, z0, z1) -> np.ndarray:
+    u = np.array([math.cos(heading), math.sin(heading), 0.0]) * hl
+    w = np.array([-math.sin(heading), math.cos(heading), 0.0]) * hw
+    c = np.array([cx, cy, 0.0])
+    return np.array([c + (1 if k & 1 else -1) * u + (1 if k & 2 else -1) * w + [0, 0, z1 if k & 4 else z0]
+                     for k in range(8)])
 
 
 def _aabb_of_box(cx, cy, heading, hl, hw, z0, z1) -> np.ndarray:
@@ -134,7 +145,8 @@ def make_building(instance_id: int, cx: float, cy: float, yaw_rad: float, half_l
                  _aabb_of_box(cx, cy, yaw_rad, half_len_m, half_wid_m, 0.0, top),
                  planes=np.array(planes), plane_class=np.array(classes, np.uint8),
                  info={"center_m": [cx, cy], "yaw_deg": math.degrees(yaw_rad), "size_m": [2 * half_len_m, 2 * half_wid_m],
-                       "eave_m": eave_m, "ridge_m": top, "roof": roof})
+                       "eave_m": eave_m, "ridge_m": top, "roof": roof},
+                 corners=_obb_corners(cx, cy, yaw_rad, half_len_m, half_wid_m, 0.0, top))
 
 
 def make_car(instance_id: int, x: float, y: float, heading_rad: float, color: np.ndarray) -> list[Solid]:
@@ -144,10 +156,12 @@ def make_car(instance_id: int, x: float, y: float, heading_rad: float, color: np
     cabin = box_planes(cx, cy, heading_rad, 1.2, 0.8, 0.9, 1.5)
     info = {"center_m": [x, y], "heading_deg": math.degrees(heading_rad)}
     return [Solid("car", instance_id, np.asarray(color, np.float32), _aabb_of_box(x, y, heading_rad, 2.2, 0.9, 0, 0.9),
-                  planes=body, plane_class=np.full(6, CAR, np.uint8), info=info),
+                  planes=body, plane_class=np.full(6, CAR, np.uint8), info=info,
+                  corners=_obb_corners(x, y, heading_rad, 2.2, 0.9, 0.0, 0.9)),
             Solid("car", instance_id, np.asarray(color, np.float32) * 0.55,
                   _aabb_of_box(cx, cy, heading_rad, 1.2, 0.8, 0.9, 1.5),
-                  planes=cabin, plane_class=np.full(6, CAR, np.uint8), info=info)]
+                  planes=cabin, plane_class=np.full(6, CAR, np.uint8), info=info,
+                  corners=_obb_corners(cx, cy, heading_rad, 1.2, 0.8, 0.9, 1.5))]
 
 
 def make_person(instance_id: int, x: float, y: float, color: np.ndarray, height_m: float = 1.75) -> Solid:
