@@ -393,3 +393,15 @@ def test_bad_arguments(tmp_path):
         SafetyDataset(r.samples(), ONEHOT_MAP, target="logits")
     with pytest.raises(SafelandError, match="got no samples"):
         SafetyDataset([], ONEHOT_MAP)
+
+
+def test_resizing_mask_before_conversion_equals_after(semantic_drone_root):
+    import cv2
+
+    from safeland.io import read_label_image
+    from safeland.labels import to_ranks
+    sample = create_reader("semantic_drone", semantic_drone_root).samples("val")[0]
+    item = SafetyDataset([sample], "semantic_drone-train", resize_px=(200, 300))[0]
+    ranks = to_ranks(read_label_image(sample.mask_path), "semantic_drone-train")
+    expected = cv2.resize(ranks, (300, 200), interpolation=cv2.INTER_NEAREST)
+    np.testing.assert_array_equal(item["ranks"].numpy(), expected)

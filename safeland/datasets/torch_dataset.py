@@ -13,7 +13,6 @@ from torch.utils.data import ConcatDataset, Dataset
 
 from safeland.errors import SafelandError
 from safeland.labels import get_label_map, to_ranks, to_scores
-from safeland.types import IGNORE
 
 # Mid-Air encodes the sky as ~65 km; anything this far is "at infinity" for haze normalisation.
 SKY_DEPTH_M = 10_000.0

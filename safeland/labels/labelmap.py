@@ -259,9 +259,15 @@ def _read_mapping(path: Path) -> dict:
         if suffix == ".toml":
             try:
                 import tomllib
-            except ModuleNotFoundError:  # Python 3.10
-                import tomli as tomllib  # type: ignore[no-redef]
+            except ModuleNotFoundError:  # Python 3.10: the same parser ships as 'tomli'
+                try:
+                    import tomli as tomllib  # type: ignore[no-redef]
+                except ModuleNotFoundError:
+                    raise SafelandError(f"{path}: TOML label maps need Python 3.11+ or the 'tomli' package; "
+                                        "pip install tomli, or write the map as JSON") from None
             return tomllib.loads(text)
+    except SafelandError:
+        raise
     except Exception as exc:  # noqa: BLE001 - every parser has its own error type
         raise SafelandError(f"{path}: not valid {suffix[1:].upper()} ({exc}); fix the syntax") from None
     raise SafelandError(f"{path}: label maps must be .json, .yaml/.yml or .toml files")
