@@ -83,7 +83,8 @@ def handler(args: argparse.Namespace) -> int:
     scenario = simulate_sequence(seed=args.seed, n_frames=args.frames, fps=args.fps, size_px=size,
                                  altitude_m=args.altitude_m, pitch_deg=args.pitch_deg, hfov_deg=args.fov_deg,
                                  velocity_mps=args.velocity_mps, yaw_rate_dps=args.yaw_rate_dps,
-                                 climb_mps=args.climb_mps, n_people=args.people, n_cars=args.cars)
+                                 climb_mps=args.climb_mps, n_people=args.people, n_cars=args.cars,
+                                 progress=True)
     for i, frame in enumerate(tqdm(scenario.frames, desc="writing", unit="frame")):
         _write_frame(out, i, frame, args.format)
     meta.update(scenario.to_dict())

@@ -116,7 +116,7 @@ def simulate_sequence(seed: int = 0, n_frames: int = 16, fps: float = 10.0, size
                       altitude_m: float = 30.0, pitch_deg: float = 0.0, hfov_deg: float = 60.0,
                       velocity_mps: Sequence[float] = (1.0, 2.0), yaw_rate_dps: float = 3.0,
                       climb_mps: float = -0.5, n_people: int = 8, n_cars: int = 4,
-                      camera: Camera | None = None) -> Scenario:
+                      camera: Camera | None = None, progress: bool = False) -> Scenario:
     """Render a moving-camera sequence over the seeded world with moving agents.
 
     Agents: cars drive along road lanes (4-9 m/s), people walk along footpaths and sidewalks
@@ -132,6 +132,7 @@ def simulate_sequence(seed: int = 0, n_frames: int = 16, fps: float = 10.0, size
         yaw_rate_dps: camera yaw rate, degrees per second counter-clockwise seen from above.
         climb_mps: vertical speed (negative = descending).
         n_people, n_cars: number of moving agents of each kind.
+        progress: show a progress bar while rendering.
 
     Returns:
         Scenario.
@@ -182,7 +183,9 @@ def simulate_sequence(seed: int = 0, n_frames: int = 16, fps: float = 10.0, size
             next_id += 1
 
     frames: list[SimFrame] = []
-    for i, t in enumerate(times):
+    from tqdm import tqdm
+
+    for i, t in enumerate(tqdm(times, desc="rendering", unit="frame", disable=not progress)):
         position = (vel[0] * t, vel[1] * t, cam.altitude_m + climb_mps * t)
         extra = []
         for tr, (rgb, height) in zip(tracks, looks):
