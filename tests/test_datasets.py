@@ -170,6 +170,8 @@ def test_midair_official_layout(tmp_path):
     assert isinstance(r, MidAirReader) and r.layout == "official" and len(r) == 6
     s = r.all_samples()[0]
     assert s.sequence == "sunny_0001" and s.depth_path is not None and s.hfov_deg == 90.0
+    assert r.default_label_map is None  # official ids differ from the 9-class 'midair' map
+    assert create_reader("midair", tmp_path, label_map="my.json").default_label_map == "my.json"
     from safeland.datasets import load_depth_m
     np.testing.assert_allclose(load_depth_m(s), 20.0)
     assert len({r.split_of(x) for x in r.all_samples()}) == 3

@@ -286,6 +286,13 @@ class MidAirReader(Reader):
                "official": "<climate>/color_left/trajectory_NNNN/*.JPEG + <climate>/segmentation/trajectory_NNNN/ "
                            "(+ depth/, stereo_disparity/)"}
 
+    def __init__(self, root, label_map: str | None = None) -> None:
+        super().__init__(root, label_map=label_map)
+        if self.layout == "official" and label_map is None:
+            # The official segmentation PNGs use Mid-Air's own class ids, not the 9-class ordering of the
+            # built-in 'midair' map (which describes the converted shared copy): ask for a map explicitly.
+            self.default_label_map = None
+
     def _detect(self):
         if (self.root / "images").is_dir() and (self.root / "masks").is_dir() and \
                 _names_match(self.root / "images", r"^[a-z]+_\d+_\d+$"):
