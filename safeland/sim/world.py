@@ -310,14 +310,12 @@ def _generate_scene_cached(seed: int, half: float, res: float) -> Scene:
     def thick(w_m: float) -> int:
         return max(1, int(round(w_m / res)))
 
-    # Ponds: wobbly blobs (threshold of smooth noise inside an ellipse), drawn first, roads cross over them.
+    # Ponds: filled ellipses, drawn first so that roads and footpaths (bridges) cross over them.
     for _ in range(int(rng.integers(1, 3))):
         c = rng.uniform(-0.8 * half, 0.8 * half, 2)
         ax = rng.uniform(6, 18, 2)
-        m = np.zeros((n, n), np.uint8)
-        cv2.ellipse(m, tuple(int(v) for v in px(c) // 16), (int(ax[0] / res), int(ax[1] / res)),
-                    float(rng.uniform(0, 180)), 0, 360, 1, -1)
-        cls[m > 0] = WATER
+        cv2.ellipse(cls, tuple(int(v) for v in px(c) // 16), (int(ax[0] / res), int(ax[1] / res)),
+                    float(rng.uniform(0, 180)), 0, 360, WATER, -1)
 
     # Footpaths: straight 2 m dirt paths.
     for _ in range(int(rng.integers(2, 5))):
