@@ -32,7 +32,7 @@ def rotation_world_from_camera(camera: Camera, yaw_deg: float = 0.0) -> np.ndarr
     return rz @ camera.rotation_world_from_camera()
 
 
-@dataclass
+@dataclass(eq=False)  # holds arrays: compare fields explicitly
 class SimFrame:
     """One rendered frame with exact ground truth.
 

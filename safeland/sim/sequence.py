@@ -22,7 +22,7 @@ from safeland.sim.world import Scene, Solid, _CAR_RGB, _SHIRT_RGB, generate_scen
 from safeland.types import Camera
 
 
-@dataclass
+@dataclass(eq=False)  # holds arrays: compare fields explicitly
 class AgentTrack:
     """One moving agent.
 
@@ -55,7 +55,7 @@ class AgentTrack:
                 "foot_px": rows(self.foot_px, 3)}
 
 
-@dataclass
+@dataclass(eq=False)  # holds arrays: compare fields explicitly
 class Scenario:
     """A rendered sequence with exact ground truth.
 

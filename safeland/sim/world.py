@@ -58,7 +58,7 @@ def class_colors() -> np.ndarray:
     return pal
 
 
-@dataclass
+@dataclass(eq=False)  # holds arrays: compare fields explicitly
 class Solid:
     """One object: a convex polyhedron (planes) or an ellipsoid (center + radii).
 
@@ -182,7 +182,7 @@ def make_tree(instance_id: int, x: float, y: float, crown_radius_m: float, crown
                                       "top_m": crown_center_m + r[2]})
 
 
-@dataclass
+@dataclass(eq=False)  # holds arrays: compare fields explicitly
 class Lane:
     """A straight line agents move along: point p0_m + s * direction, s in [0, length_m]."""
 
@@ -195,7 +195,7 @@ class Lane:
         return self.p0_m + self.direction * s_m
 
 
-@dataclass
+@dataclass(eq=False)  # holds arrays: compare fields explicitly
 class Scene:
     """A static world.
 
