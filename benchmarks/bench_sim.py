@@ -54,6 +54,7 @@ def main() -> None:
         print(f"{f'512x512 frame, pitch {pitch:.0f} deg':<34} {np.median(ts) * 1e3:>10.1f} {np.min(ts) * 1e3:>9.1f}")
 
     n = 10
+    simulate_sequence(seed=args.seeds[0], n_frames=2, fps=10.0, size_px=(64, 64))  # warm-up: scipy/tqdm imports
     t0 = time.perf_counter()
     simulate_sequence(seed=args.seeds[0], n_frames=n, fps=10.0, size_px=(512, 512))
     per = (time.perf_counter() - t0) / n
