@@ -4,7 +4,8 @@ Every pixel's ray (through the pixel's integer coordinates, the same convention 
 intersected with the ground plane Z = 0 and, inside each solid's projected bounding box, with that solid
 (convex polyhedron: slab test over its planes; ellipsoid: a quadratic). The nearest hit wins. Depth,
 normals, class ids and colours all come from that one hit, so they agree exactly. Shading is Lambertian
-(sun + ambient) on top of world-anchored textures, plus seeded sensor noise; no cast shadows.
+(sun + ambient) on top of world-anchored textures (static ground shadows are baked into the
+ground albedo, see `world`), plus seeded sensor noise.
 """
 
 from __future__ import annotations

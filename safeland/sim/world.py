@@ -470,4 +470,39 @@ def _generate_scene_cached(seed: int, half: float, res: float) -> Scene:
 
     az, el = rng.uniform(0, 2 * math.pi), math.radians(rng.uniform(35, 65))
     sun = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    # Static cast shadows on the ground, baked into the albedo (the sun never moves within a world).
+    shadow = np.zeros((n, n), np.uint8)
+    for solid in solids:
+        pts = surface_points(solid)
+        ground_pts = pts[:, :2] - (pts[:, 2:3] / sun[2]) * sun[None, :2]  # along the sun ray down to Z = 0
+        hull = cv2.convexHull(px(ground_pts))
+        cv2.fillConvexPoly(shadow, hull, 255, cv2.LINE_AA, shift)
+    # Ambient light still reaches shadowed ground; blur by ~0.2 m for a soft penumbra.
+    dark = cv2.GaussianBlur(shadow, (5, 5), 0).astype(np.float32) * np.float32(SHADOW_DEPTH / 255.0)
+    ground_albedo = cv2.convertScaleAbs(ground_albedo.astype(np.float32) * (1.0 - dark)[..., None])
     return Scene(seed, half, res, cls, ground_albedo, detail.astype(np.float32), solids, lanes, sun)
+
+
+SHADOW_DEPTH = 0.45  # fraction of the light a cast shadow removes from the ground
+
+
+def surface_points(solid: Solid) -> np.ndarray:
+    """(N, 3) points whose convex hull is the solid: polyhedron vertices, or a dense ellipsoid sampling."""
+    if solid.planes is None:
+        a, b = np.meshgrid(np.linspace(0, 2 * math.pi, 24, endpoint=False), np.linspace(-math.pi / 2, math.pi / 2, 12))
+        unit = np.stack([np.cos(b) * np.cos(a), np.cos(b) * np.sin(a), np.sin(b)], -1).reshape(-1, 3)
+        return solid.center + unit * solid.radii
+    # Vertices of a convex polyhedron: intersections of plane triples that satisfy every plane.
+    n, off = solid.planes[:, :3], solid.planes[:, 3]
+    verts = []
+    k = len(n)
+    for i in range(k):
+        for j in range(i + 1, k):
+            for m in range(j + 1, k):
+                A = n[[i, j, m]]
+                if abs(np.linalg.det(A)) < 1e-9:
+                    continue
+                p = np.linalg.solve(A, off[[i, j, m]])
+                if np.all(n @ p <= off + 1e-6):
+                    verts.append(p)
+    return np.array(verts)
