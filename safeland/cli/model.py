@@ -1,0 +1,179 @@
+"""`safeland train | evaluate | map | export`: the safety-model commands (thin wrappers over the library)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from safeland.errors import SafelandError
+
+DEPTH_EXTS = (".npy", ".npz", ".png", ".exr", ".tif", ".tiff")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("train", help="train a safety model from a YAML config",
+                              description="Train a safety model (see docs/training.md). Run under torchrun for "
+                                          "multi-process data-parallel training.")
+    p.add_argument("config", help="YAML config, e.g. configs/default.yaml")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value, e.g. --set train.epochs=3 (repeatable)")
+    p.add_argument("--out-dir", default=None, help="run folder (overrides out_dir)")
+    p.add_argument("--resume", action="store_true", help="continue from <out_dir>/last.pt")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=handle_train)
+
+    p = subparsers.add_parser("evaluate", help="evaluate a model on a labelled dataset split",
+                              description="Pooled mIoU, Acc, Dice, MSE and AMSE per rank; JSON and a confusion PNG.")
+    p.add_argument("--model", default="default", help="'default', a checkpoint .pt or an exported .onnx")
+    p.add_argument("--dataset", required=True, help="reader name: aeroscapes, semantic_drone, midair, uavid, valid, folder")
+    p.add_argument("--root", required=True, help="dataset folder")
+    p.add_argument("--split", default="test", help="train, val, test or all (default test)")
+    p.add_argument("--scheme", default="sequence", choices=("sequence", "random", "official"),
+                   help="split scheme (default sequence: whole sequences/flights per split)")
+    p.add_argument("--label-map", default=None, help="label map name or file (default: the dataset's Table 4.1 map)")
+    p.add_argument("--haze", type=float, default=0.0, help="fraction of images to haze (needs depth), e.g. 0.25")
+    p.add_argument("--margin-px", type=int, default=0, help="unsafe band around very unsafe GT pixels")
+    p.add_argument("--backend", default="torch", choices=("torch", "onnx"))
+    p.add_argument("--max-images", type=int, default=None, help="evaluate only the first N images")
+    p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON")
+    p.add_argument("--confusion", default=None, metavar="PNG",
+                   help="confusion-matrix picture (default: beside --json as <name>_confusion.png)")
+    p.add_argument("--threads", type=int, default=None, help="inference threads")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=handle_evaluate)
+
+    p = subparsers.add_parser("map", help="safety maps for photos (ranks, score, heat map, overlay, npz)",
+                              description="Write <stem>_ranks.png, <stem>_score.png, <stem>_heat.png, "
+                                          "<stem>_overlay.png and <stem>.npz per image.")
+    p.add_argument("images", nargs="+", help="photos (any size)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--model", default="default", help="'default', a checkpoint .pt or an exported .onnx")
+    p.add_argument("--backend", default="torch", choices=("torch", "onnx"))
+    p.add_argument("--depth", default=None, metavar="DIR",
+                   help="folder of depth maps <stem>.npy/.png/... (needed by dfi/fusion models)")
+    p.add_argument("--tile-px", type=int, default=512, help="largest side run in one pass; larger is tiled")
+    p.add_argument("--threads", type=int, default=None, help="inference threads")
+    p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    from safeland.cli.sites import add_site_arguments
+
+    add_site_arguments(p)
+    p.set_defaults(func=handle_map)
+
+    p = subparsers.add_parser("export", help="export a model to ONNX (checked against PyTorch)")
+    p.add_argument("--model", default="default", help="'default' or a checkpoint .pt")
+    p.add_argument("--onnx", required=True, metavar="OUT.onnx", help="destination file")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    p.set_defaults(func=handle_export)
+
+
+def handle_train(args: argparse.Namespace) -> int:
+    from safeland.train import load_config, train
+
+    overrides = list(args.overrides)
+    if args.out_dir:
+        overrides.append(f"out_dir={args.out_dir}")
+    cfg = load_config(args.config, overrides)
+    summary = train(cfg, resume=args.resume, quiet=args.no_progress)
+    if summary["world_size"] == 1 or int(__import__("os").environ.get("RANK", 0)) == 0:
+        print(f"trained {summary['steps']} steps ({summary['epochs_done']} epochs this run); best "
+              f"{summary['monitor']} {summary['best']}; checkpoints {summary['best_path']}, {summary['last']}")
+    return 0
+
+
+def handle_evaluate(args: argparse.Namespace) -> int:
+    from safeland.evaluate import KEYS, confusion_image, evaluate, format_table
+    from safeland.io import write_json, write_png
+
+    result = evaluate(args.model, args.dataset, args.root, split=args.split, label_map=args.label_map,
+                      haze=args.haze, backend=args.backend, scheme=args.scheme, max_images=args.max_images,
+                      margin_px=args.margin_px, progress=not args.no_progress, threads=args.threads)
+    print(format_table(result))
+    if args.json:
+        ordered = {k: result[k] for k in KEYS}
+        ordered.update({k: v for k, v in result.items() if k not in ordered})
+        write_json(args.json, ordered)
+        print(f"wrote {args.json}")
+    png = args.confusion
+    if png is None and args.json:
+        png = str(Path(args.json).with_suffix("")) + "_confusion.png"
+    if png:
+        write_png(png, confusion_image(result["confusion"], f"{args.dataset}/{args.split} {Path(str(args.model)).name}"))
+        print(f"wrote {png}")
+    return 0
+
+
+def _find_depth(depth_dir: Path, stem: str) -> Path:
+    for ext in DEPTH_EXTS:
+        p = depth_dir / f"{stem}{ext}"
+        if p.is_file():
+            return p
+    raise SafelandError(f"--depth {depth_dir}: no depth map named {stem}.npy/.png/.exr/.tif for image {stem}")
+
+
+def handle_map(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from safeland import viz
+    from safeland.inference import Predictor
+    from safeland.io import ensure_out_dir, read_image, write_npz, write_png
+
+    out = ensure_out_dir(args.out)
+    stems = [Path(p).stem for p in args.images]
+    dup = {s for s in stems if stems.count(s) > 1}
+    if dup:
+        raise SafelandError(f"several images share the name {sorted(dup)[0]!r}; their outputs would collide "
+                            "(rename them or run them separately)")
+    suffixes = ("_ranks.png", "_score.png", "_heat.png", "_overlay.png", ".npz")
+    if not args.overwrite:
+        for s in stems:
+            for suf in suffixes:
+                if (out / f"{s}{suf}").exists():
+                    raise SafelandError(f"{out / (s + suf)} exists; pass --overwrite to replace it or choose "
+                                        "another --out")
+    depth_dir = Path(args.depth) if args.depth else None
+    if depth_dir is not None and not depth_dir.is_dir():
+        raise SafelandError(f"--depth {depth_dir}: no such folder")
+    predictor = Predictor.load(args.model, backend=args.backend, tile_px=args.tile_px, threads=args.threads)
+    if predictor.input_mode != "rgb" and depth_dir is None:
+        raise SafelandError(f"the model is a {predictor.input_mode}-mode model and needs depth: pass --depth DIR")
+    for path, stem in zip(args.images, stems):
+        rgb = read_image(path)
+        dfi = None
+        if predictor.input_mode != "rgb":
+            from safeland.cues import dfi as make_dfi, read_depth, up_from_pitch
+
+            depth = read_depth(_find_depth(depth_dir, stem))
+            if depth.shape != rgb.shape[:2]:
+                raise SafelandError(f"depth map for {stem} is {depth.shape[1]}x{depth.shape[0]} px but the image "
+                                    f"is {rgb.shape[1]}x{rgb.shape[0]} px")
+            dfi = make_dfi(depth, hfov_deg=getattr(args, "fov_deg", None),
+                           up=up_from_pitch(getattr(args, "pitch_deg", 0.0) or 0.0))
+        smap = predictor.predict(rgb, dfi)
+        colour = viz.rank_palette(smap.ranks)
+        write_png(out / f"{stem}_ranks.png", colour)
+        write_png(out / f"{stem}_score.png", viz.score_gray(smap.score))
+        write_png(out / f"{stem}_heat.png", viz.score_heat(smap.score))
+        write_png(out / f"{stem}_overlay.png", viz.overlay(rgb, colour, alpha=0.5))
+        write_npz(out / f"{stem}.npz", ranks=smap.ranks, score=smap.score, confidence=smap.confidence)
+        counts = np.bincount(smap.ranks.ravel(), minlength=5)[:5] / smap.ranks.size
+        print(f"{path}: {rgb.shape[1]}x{rgb.shape[0]} px, ranks VU..VS " +
+              " ".join(f"{c:.0%}" for c in counts) + f" -> {out}/{stem}_*")
+        if getattr(args, "sites", False):
+            from safeland.cli.sites import handle_sites
+
+            handle_sites(args, rgb, smap, out, stem)
+    return 0
+
+
+def handle_export(args: argparse.Namespace) -> int:
+    from safeland.export import export_onnx
+
+    dest = Path(args.onnx)
+    if dest.suffix.lower() != ".onnx":
+        raise SafelandError(f"--onnx {dest}: the file name must end in .onnx")
+    if dest.exists() and not args.overwrite:
+        raise SafelandError(f"{dest} exists; pass --overwrite to replace it")
+    report = export_onnx(args.model, dest)
+    print(f"wrote {dest} ({report['size_mb']} MB); parity with PyTorch: max score diff "
+          f"{report['max_score_diff']:.2e}, rank mismatches {report['rank_mismatch']}")
+    return 0

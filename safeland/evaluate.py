@@ -1,0 +1,133 @@
+"""Evaluate a safety model on a labelled dataset: pooled rank metrics, AMSE per rank, confusion matrix.
+
+    safeland evaluate --model default --dataset aeroscapes --root ../shared/data/aeroscapes --split test \
+        --json out/aeroscapes_test.json
+
+Each image is run through `safeland.inference.Predictor` exactly as `safeland map` runs it (working
+resolution of the model, tiling for large images) and compared with the ground-truth ranks at the image's
+own resolution. Ground truth comes from the dataset's class masks through a label map (`--label-map`; by
+default the reader's exact Table 4.1 map). Pixels whose ground truth is ignored (255) are excluded from every
+metric. Metrics are pooled over all pixels of the split (see `safeland.metrics`).
+
+`haze` (e.g. 0.25) hazes that fraction of the images (a seeded subset, Eq. 4.9) before prediction; it needs
+depth for every sample (Mid-Air) and fails with a clear message otherwise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from safeland.errors import SafelandError
+from safeland.types import RANK_NAMES
+
+KEYS = ("n_images", "miou", "acc", "dice", "mse", "amse")
+
+
+def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: str = "test",
+             label_map=None, haze: float = 0.0, backend: str = "torch", scheme: str = "sequence",
+             max_images: int | None = None, margin_px: int = 0, progress: bool = True,
+             predictor=None, threads: int | None = None, seed: int = 0) -> dict:
+    """Evaluate a model on one split of a dataset.
+
+    Args:
+        model: "default", a checkpoint path or an .onnx file (ignored when `predictor` is given).
+        dataset: reader name (`safeland.datasets.READERS`, e.g. aeroscapes, semantic_drone, midair, folder).
+        root: dataset folder.
+        split: "train", "val", "test" or "all".
+        label_map: label map name or file; None = the reader's default (exact Table 4.1 map).
+        haze: fraction of images hazed (needs depth).
+        backend: "torch" or "onnx".
+        scheme: split scheme of the reader ("sequence", "random", "official").
+        max_images: evaluate only the first N images of the split.
+        margin_px: Ch. 4 unsafe band around very unsafe pixels in the ground truth.
+        predictor: an existing `Predictor` to use.
+
+    Returns:
+        dict: n_images, miou, acc, dice, mse, mae, amse {very_unsafe..very_safe, total}, iou_per_rank,
+        dice_per_rank, n_pixels, confusion (rows = GT), plus dataset, split, label_map, model, haze.
+    """
+    from tqdm import tqdm
+
+    from safeland.datasets import SafetyDataset, create_reader
+    from safeland.inference import Predictor
+    from safeland.metrics import RankAccumulator
+
+    if not (0.0 <= float(haze) <= 1.0):
+        raise SafelandError(f"--haze must be a fraction in [0, 1], got {haze}")
+    reader = create_reader(dataset, root)
+    samples = reader.samples(split, scheme=scheme) if split != "all" else reader.all_samples()
+    if not samples:
+        raise SafelandError(f"--split {split}: the {dataset} dataset at {root} has no images in this split")
+    if max_images:
+        samples = samples[: int(max_images)]
+    lm = label_map or reader.default_label_map
+    if predictor is None:
+        predictor = Predictor.load(model, backend=backend, threads=threads)
+    with_dfi = predictor.input_mode != "rgb"
+    ds = SafetyDataset(samples, lm, levels=5, target="ranks", with_dfi=with_dfi, haze_fraction=float(haze),
+                       margin_px=margin_px, seed=seed)
+    acc = RankAccumulator(levels=predictor.levels)
+    for i in tqdm(range(len(ds)), desc=f"evaluate {dataset}/{split}", disable=not progress, unit="img"):
+        item = ds[i]
+        rgb = np.clip(np.rint(item["image"].numpy().transpose(1, 2, 0) * 255.0), 0, 255).astype(np.uint8)
+        dfi = item["dfi"].numpy().transpose(1, 2, 0) if with_dfi else None
+        smap = predictor.predict(rgb, dfi)
+        acc.update(smap.ranks, item["ranks"].numpy())
+    out = acc.compute()
+    out.update(dataset=dataset, split=split, label_map=str(getattr(ds.label_map, "name", lm)),
+               model=str(model if predictor is None else predictor.name), haze=float(haze))
+    return out
+
+
+def format_table(result: dict) -> str:
+    """A readable text table of one evaluation result."""
+    a = result["amse"]
+
+    def f(v):
+        return "  -  " if v is None or (isinstance(v, float) and np.isnan(v)) else f"{v:.3f}"
+
+    lines = [f"{result.get('dataset', '')} / {result.get('split', '')}  ({result['n_images']} images, "
+             f"label map {result.get('label_map', '')}, haze {result.get('haze', 0)})",
+             f"  mIoU {f(result['miou'])}   Acc {f(result['acc'])}   Dice {f(result['dice'])}   "
+             f"MSE {f(result['mse'])}   MAE {f(result.get('mae'))}",
+             "  AMSE (alpha 1, beta 3): " + "  ".join(f"{n} {f(a[n])}" for n in (*RANK_NAMES, "total"))]
+    ious = result.get("iou_per_rank")
+    if ious:
+        lines.append("  IoU per rank:          " + "  ".join(f"{n} {f(v)}" for n, v in zip(RANK_NAMES, ious)))
+    return "\n".join(lines)
+
+
+def confusion_image(cm, title: str = "", cell_px: int = 72) -> np.ndarray:
+    """Row-normalised confusion matrix as an RGB uint8 picture (rows = ground truth, columns = prediction).
+
+    Each cell shows the fraction of the GT rank's pixels predicted as that rank (darker blue = more).
+    """
+    import cv2
+
+    cm = np.asarray(cm, dtype=np.float64)
+    k = cm.shape[0]
+    rows = cm.sum(axis=1, keepdims=True)
+    frac = np.divide(cm, rows, out=np.zeros_like(cm), where=rows > 0)
+    names = ["VU", "U", "MS", "S", "VS"] if k == 5 else [str(i) for i in range(k)]
+    left, top = 70, 60
+    h, w = top + k * cell_px + 40, left + k * cell_px + 20
+    img = np.full((h, w, 3), 255, np.uint8)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    for r in range(k):
+        for c in range(k):
+            v = frac[r, c]
+            colour = (int(255 - 200 * v), int(255 - 140 * v), 255)  # white -> blue (RGB)
+            y0, x0 = top + r * cell_px, left + c * cell_px
+            cv2.rectangle(img, (x0, y0), (x0 + cell_px - 1, y0 + cell_px - 1), colour, -1)
+            cv2.rectangle(img, (x0, y0), (x0 + cell_px - 1, y0 + cell_px - 1), (180, 180, 180), 1)
+            txt = f"{v:.2f}" if rows[r, 0] > 0 else "-"
+            cv2.putText(img, txt, (x0 + 12, y0 + cell_px // 2 + 6), font, 0.5,
+                        (255, 255, 255) if v > 0.6 else (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(img, names[r], (20, top + r * cell_px + cell_px // 2 + 6), font, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
+    for c in range(k):
+        cv2.putText(img, names[c], (left + c * cell_px + cell_px // 2 - 12, top - 10), font, 0.55, (0, 0, 0), 1,
+                    cv2.LINE_AA)
+    cv2.putText(img, title[:60], (10, 22), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, "rows: ground truth, columns: prediction", (10, h - 14), font, 0.45, (60, 60, 60), 1,
+                cv2.LINE_AA)
+    return img

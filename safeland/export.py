@@ -1,0 +1,205 @@
+"""ONNX export of a safety model and the onnxruntime runner used by `Predictor(backend="onnx")`.
+
+What is exported is `safeland.models.InferenceWrapper(model)`: inputs `image` float32 (1,3,H,W) in [0,1]
+(plus `dfi` for the dfi/fusion modes), outputs `score` float32 (1,H,W), `ranks` int64 (1,H,W) and
+`confidence` float32 (1,H,W), decoding included, so both backends return the same maps.
+
+Height and width are dynamic axes (any multiple of 32): the TorchScript-based exporter (`dynamo=False`)
+traces the model's size-relative resizes into shape-driven ONNX ops, and `export_onnx` checks the result at
+two sizes against PyTorch before it writes the file. The safeland metadata (levels, input mode, working
+resolution) is stored in the ONNX file's `metadata_props` under the key "safeland" as JSON.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from safeland.errors import SafelandError, missing_extra
+from safeland.io import atomic_path
+
+OPSET = 17
+PARITY_ATOL = 1e-4
+
+
+def _require_onnxruntime():
+    try:
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        raise missing_extra("onnxruntime", "onnx") from None
+    return onnxruntime
+
+
+def model_metadata(model, config: dict | None = None) -> dict:
+    """The facts a runner needs beside the weights (levels, modes, working resolution)."""
+    resize = None
+    if config:
+        data = config.get("data") or {}
+        resize = data.get("resize_short_px")
+        if resize is None and data.get("resize_px") is not None:  # a fixed (h, w): its short side
+            r = data["resize_px"]
+            resize = int(min(r)) if isinstance(r, (list, tuple)) else int(r)
+    return {"format": "safeland-onnx", "version": 1, "spec": model.spec, "output_kind": model.output_kind,
+            "levels": int(model.levels), "input_mode": model.input_mode, "resize_short_px": resize}
+
+
+def onnx_bytes(model, *, sample_hw: tuple[int, int] = (256, 256), metadata: dict | None = None) -> bytes:
+    """Serialise `InferenceWrapper(model)` to ONNX bytes with dynamic height and width.
+
+    Args:
+        model: a safeland model (eval mode is set here).
+        sample_hw: the (H, W) traced with, multiples of 32.
+        metadata: stored as JSON in metadata_props["safeland"].
+    """
+    import warnings
+
+    import torch
+
+    try:
+        import onnx
+    except ImportError:
+        raise missing_extra("onnx", "onnx") from None
+    from safeland.models import InferenceWrapper
+
+    model = model.float().eval()
+    wrapper = InferenceWrapper(model).eval()
+    h, w = sample_hw
+    image = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0))
+    needs_dfi = model.input_mode != "rgb"
+    args = (image, torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(1))) if needs_dfi else (image,)
+    names = ["image", "dfi"] if needs_dfi else ["image"]
+    dyn = {n: {2: "height", 3: "width"} for n in names}
+    dyn.update({n: {1: "height", 2: "width"} for n in ("score", "ranks", "confidence")})
+    buf = io.BytesIO()
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")  # tracer warnings about Python-side shape arithmetic
+        torch.onnx.export(wrapper, args, buf, input_names=names, output_names=["score", "ranks", "confidence"],
+                          dynamic_axes=dyn, opset_version=OPSET, dynamo=False, do_constant_folding=True)
+    proto = onnx.load_from_string(buf.getvalue())
+    if metadata is not None:
+        entry = proto.metadata_props.add()
+        entry.key = "safeland"
+        entry.value = json.dumps(metadata)
+    return proto.SerializeToString()
+
+
+class OnnxRunner:
+    """Runs an exported safety model with onnxruntime on the CPU.
+
+    Args:
+        source: path of a .onnx file, or its bytes.
+        threads: intra-op threads (None = onnxruntime's default).
+    """
+
+    def __init__(self, source: str | os.PathLike | bytes, threads: int | None = None):
+        ort = _require_onnxruntime()
+        opts = ort.SessionOptions()
+        if threads:
+            opts.intra_op_num_threads = int(threads)
+            opts.inter_op_num_threads = 1
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        if not isinstance(source, (bytes, bytearray)):
+            p = Path(source)
+            if not p.is_file():
+                raise SafelandError(f"{p}: no such ONNX file; export one with safeland export --onnx {p}")
+            source = p.read_bytes()
+        try:
+            self.session = ort.InferenceSession(bytes(source), sess_options=opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types for bad files
+            raise SafelandError(f"the ONNX model cannot be loaded ({exc.__class__.__name__}); is the file corrupt?") \
+                from None
+        meta = self.session.get_modelmeta().custom_metadata_map.get("safeland")
+        self.metadata = json.loads(meta) if meta else {}
+        self.input_names = [i.name for i in self.session.get_inputs()]
+
+    def __call__(self, image: np.ndarray, dfi: np.ndarray | None = None):
+        """image float32 (1,3,H,W) in [0,1], H and W multiples of 32 -> (score, ranks, confidence) (H,W) arrays."""
+        feeds = {"image": np.ascontiguousarray(image, dtype=np.float32)}
+        if "dfi" in self.input_names:
+            if dfi is None:
+                raise SafelandError("this model needs a DFI input (depth, flatness, inclination): pass --depth")
+            feeds["dfi"] = np.ascontiguousarray(dfi, dtype=np.float32)
+        score, ranks, conf = self.session.run(["score", "ranks", "confidence"], feeds)
+        return score[0], ranks[0], conf[0]
+
+
+def check_parity(model, data: bytes, hw_list=((256, 256), (320, 192)), atol: float = PARITY_ATOL) -> dict:
+    """Compare PyTorch and onnxruntime on random inputs of several sizes.
+
+    Returns:
+        dict with max_score_diff, max_conf_diff and rank_mismatch (pixel count), over all sizes.
+    """
+    import torch
+
+    from safeland.models import InferenceWrapper
+
+    wrapper = InferenceWrapper(model.float().eval()).eval()
+    runner = OnnxRunner(data)
+    g = torch.Generator().manual_seed(2)
+    worst = {"max_score_diff": 0.0, "max_conf_diff": 0.0, "rank_mismatch": 0}
+    for h, w in hw_list:
+        image = torch.rand(1, 3, h, w, generator=g)
+        dfi = torch.rand(1, 3, h, w, generator=g) if model.input_mode != "rgb" else None
+        with torch.no_grad():
+            s_t, r_t, c_t = wrapper(image, dfi)
+        s_o, r_o, c_o = runner(image.numpy(), None if dfi is None else dfi.numpy())
+        worst["max_score_diff"] = max(worst["max_score_diff"], float(np.abs(s_t[0].numpy() - s_o).max()))
+        worst["max_conf_diff"] = max(worst["max_conf_diff"], float(np.abs(c_t[0].numpy() - c_o).max()))
+        worst["rank_mismatch"] += int((r_t[0].numpy().astype(np.int64) != r_o.astype(np.int64)).sum())
+    worst["ok"] = worst["max_score_diff"] <= atol and worst["rank_mismatch"] == 0
+    return worst
+
+
+def export_onnx(model, path: str | os.PathLike, *, config: dict | None = None, check: bool = True) -> dict:
+    """Write the model as ONNX (atomically) after checking parity with PyTorch at two sizes.
+
+    Args:
+        model: a safeland model, or a checkpoint path / "default" (loaded with `load_model`).
+        path: destination .onnx file.
+        config: training config whose data.resize_px becomes the runner's working resolution; read from the
+            checkpoint when `model` is a path.
+        check: compare against PyTorch first and refuse to write a model that disagrees.
+
+    Returns:
+        the parity report (see `check_parity`) plus "path" and "size_mb".
+    """
+    if isinstance(model, (str, os.PathLike)):
+        from safeland.models import load_model
+
+        src = model
+        model = load_model(src)
+        if config is None:
+            config = _checkpoint_config(src)
+    data = onnx_bytes(model, metadata=model_metadata(model, config))
+    report = check_parity(model, data) if check else {"ok": True}
+    if not report["ok"]:
+        raise SafelandError(f"the ONNX export disagrees with PyTorch ({report}); not writing {path}")
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    report.update(path=str(path), size_mb=round(len(data) / 1e6, 2))
+    return report
+
+
+def _checkpoint_config(src) -> dict | None:
+    """The training config stored in a checkpoint (None when absent)."""
+    import torch
+
+    from safeland.models import load_model  # noqa: F401  (resolves "default")
+
+    path = resolve_checkpoint_path(src)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception:
+        return None
+    return state.get("config") if isinstance(state, dict) else None
+
+
+def resolve_checkpoint_path(src) -> Path:
+    """Path of a checkpoint argument: "default" is the shipped file inside the package."""
+    if str(src) == "default":
+        return Path(__file__).resolve().parent / "weights" / "default.pt"
+    return Path(src)

@@ -1,0 +1,260 @@
+"""`Predictor`: an RGB photo (any size) -> `SafetyMap` at the photo's resolution.
+
+    from safeland.inference import Predictor
+    pred = Predictor.load("default")            # or a checkpoint path, or an exported .onnx file
+    smap = pred.predict(rgb)                     # rgb uint8 (H, W, 3) -> SafetyMap (H, W)
+
+How any image size is handled (the documented choice):
+1. **Working resolution.** The network sees the photo resized so that its short side equals the short side
+   it was trained at (`data.resize_px` of the checkpoint's config, e.g. 288 px for the default model), because
+   a CNN trained at one ground scale misreads objects shown 3-10x larger. `resize_short_px=None` keeps the
+   native resolution; an int sets it.
+2. **Tiling.** If the working image is larger than `tile_px` in either direction, it is cut into overlapping
+   tiles of `tile_px` (default 512, overlap `overlap_px` = 64) and the tiles are blended: score and confidence
+   are averaged with weights that ramp linearly from the tile border over the overlap (so seams disappear);
+   each pixel's rank comes from the tile where that weight is largest (ranks cannot be averaged).
+   Images that fit one tile are padded (reflection) to a multiple of 32 and run in one pass.
+3. **Back to the input size.** Score and confidence are resized bilinearly, ranks by nearest neighbour.
+
+Backends: "torch" (a safeland checkpoint) and "onnx" (onnxruntime; a .onnx file, or a checkpoint exported in
+memory on load). Both run the same `InferenceWrapper` graph, so they agree to ~1e-5.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from safeland.errors import SafelandError
+from safeland.types import SafetyMap
+
+MULTIPLE = 32
+
+
+class _TorchRunner:
+    def __init__(self, model, threads: int | None = None, device: str = "cpu"):
+        import torch
+
+        from safeland.models import InferenceWrapper
+
+        if threads:
+            torch.set_num_threads(int(threads))
+        self.device = torch.device(device)
+        self.wrapper = InferenceWrapper(model.float().eval()).eval().to(self.device)
+        self.needs_dfi = model.input_mode != "rgb"
+
+    def __call__(self, image: np.ndarray, dfi: np.ndarray | None = None):
+        import torch
+
+        if self.needs_dfi and dfi is None:
+            raise SafelandError("this model needs a DFI input (depth, flatness, inclination): pass --depth")
+        with torch.inference_mode():
+            x = torch.from_numpy(image).to(self.device)
+            d = torch.from_numpy(dfi).to(self.device) if self.needs_dfi else None
+            score, ranks, conf = self.wrapper(x, d)
+        return score[0].cpu().numpy(), ranks[0].cpu().numpy(), conf[0].cpu().numpy()
+
+
+def _pad(arr: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Pad (C,H,W) at the bottom/right to (C,h,w) by reflection (edge copy where reflection cannot reach)."""
+    ph, pw = h - arr.shape[1], w - arr.shape[2]
+    if ph == 0 and pw == 0:
+        return arr
+    mode = "reflect" if (ph < arr.shape[1] and pw < arr.shape[2]) else "edge"
+    return np.pad(arr, ((0, 0), (0, ph), (0, pw)), mode=mode)
+
+
+def _ceil32(n: int) -> int:
+    return int(-(-n // MULTIPLE) * MULTIPLE)
+
+
+def _ramp(n: int, overlap: int, at_start: bool, at_end: bool) -> np.ndarray:
+    """1-D blending weight of a tile: rises linearly over `overlap` px at inner borders, flat elsewhere."""
+    w = np.ones(n, dtype=np.float32)
+    if overlap > 0:
+        r = (np.arange(overlap, dtype=np.float32) + 0.5) / overlap
+        if not at_start:
+            w[:overlap] = np.minimum(w[:overlap], r)
+        if not at_end:
+            w[-overlap:] = np.minimum(w[-overlap:], r[::-1])
+    return w
+
+
+def _tile_starts(size: int, tile: int, overlap: int) -> list[int]:
+    if size <= tile:
+        return [0]
+    stride = tile - overlap
+    starts = list(range(0, size - tile, stride)) + [size - tile]
+    return sorted(set(starts))
+
+
+class Predictor:
+    """Safety maps from photos with a trained model (see the module docstring for sizes and tiling).
+
+    Args:
+        runner: callable (image (1,3,h,w) float32, dfi or None) -> (score, ranks, confidence) (h,w) arrays.
+        levels: ranks of the model (5).
+        input_mode: "rgb", "dfi" or "fusion".
+        resize_short_px: working short side in px, None = native resolution.
+        tile_px: largest working side run in one pass; larger images are tiled. Multiple of 32.
+        overlap_px: tile overlap used for blending.
+    """
+
+    def __init__(self, runner, *, levels: int = 5, input_mode: str = "rgb", resize_short_px: int | None = None,
+                 tile_px: int = 512, overlap_px: int = 64, name: str = ""):
+        if tile_px < MULTIPLE or tile_px % MULTIPLE:
+            raise SafelandError(f"tile_px must be a positive multiple of {MULTIPLE}, got {tile_px}")
+        if not (0 <= overlap_px < tile_px):
+            raise SafelandError(f"overlap_px must be in [0, tile_px), got {overlap_px}")
+        if resize_short_px is not None and int(resize_short_px) < MULTIPLE:
+            raise SafelandError(f"resize_short_px must be at least {MULTIPLE} px, got {resize_short_px}")
+        self.runner = runner
+        self.levels = levels
+        self.input_mode = input_mode
+        self.resize_short_px = int(resize_short_px) if resize_short_px is not None else None
+        self.tile_px = int(tile_px)
+        self.overlap_px = int(overlap_px)
+        self.name = name
+
+    @classmethod
+    def load(cls, model: str | os.PathLike = "default", backend: str = "torch", tile_px: int = 512,
+             overlap_px: int = 64, resize_short_px: int | None | str = "auto", threads: int | None = None,
+             device: str = "cpu") -> "Predictor":
+        """Load a model for inference.
+
+        Args:
+            model: "default" (the shipped model), a safeland checkpoint path, or an exported .onnx file.
+            backend: "torch" or "onnx" (onnxruntime; a checkpoint is exported in memory first).
+            tile_px, overlap_px: tiling of large images (see module docstring).
+            resize_short_px: "auto" = the training resolution stored with the model; None = native; or px.
+            threads: intra-op threads for the backend (None = library default).
+            device: torch device for the torch backend.
+        """
+        from safeland.export import OnnxRunner, model_metadata, onnx_bytes, resolve_checkpoint_path
+
+        if backend not in ("torch", "onnx"):
+            raise SafelandError(f"--backend {backend!r} is unknown; use torch or onnx")
+        is_onnx_file = str(model).lower().endswith(".onnx")
+        if is_onnx_file:
+            if backend != "onnx":
+                raise SafelandError(f"{model}: an ONNX file runs only with --backend onnx")
+            runner = OnnxRunner(model, threads=threads)
+            meta = runner.metadata
+            if not meta:
+                raise SafelandError(f"{model}: not a safeland ONNX export (no 'safeland' metadata); "
+                                    "export it with safeland export")
+        else:
+            from safeland.models import load_model
+
+            net = load_model(model)
+            meta = model_metadata(net, _stored_config(resolve_checkpoint_path(model)))
+            if backend == "onnx":
+                runner = OnnxRunner(onnx_bytes(net, metadata=meta), threads=threads)
+            else:
+                runner = _TorchRunner(net, threads=threads, device=device)
+        resize = meta.get("resize_short_px") if resize_short_px == "auto" else resize_short_px
+        return cls(runner, levels=int(meta.get("levels", 5)), input_mode=meta.get("input_mode", "rgb"),
+                   resize_short_px=resize, tile_px=tile_px, overlap_px=overlap_px, name=str(model))
+
+    # ----------------------------------------------------------------------------------------- predict
+    def _check_inputs(self, rgb, dfi):
+        if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+            got = f"{rgb.dtype} {rgb.shape}" if isinstance(rgb, np.ndarray) else type(rgb).__name__
+            raise SafelandError(f"predict expects an RGB uint8 (H, W, 3) image, got {got}; "
+                                "read photos with safeland.io.read_image")
+        if rgb.shape[0] < 8 or rgb.shape[1] < 8:
+            raise SafelandError(f"the image is too small ({rgb.shape[1]}x{rgb.shape[0]} px); need at least 8x8")
+        if self.input_mode != "rgb":
+            if dfi is None:
+                raise SafelandError(f"this {self.input_mode}-mode model needs a DFI input "
+                                    "(depth, flatness, inclination): pass --depth")
+            dfi = np.asarray(dfi, dtype=np.float32)
+            if dfi.shape != rgb.shape:
+                raise SafelandError(f"the DFI array has shape {dfi.shape}; expected {rgb.shape} like the image")
+        return dfi
+
+    def _working_size(self, h: int, w: int) -> tuple[int, int]:
+        if self.resize_short_px is None:
+            return h, w
+        s = self.resize_short_px / min(h, w)
+        return max(MULTIPLE, int(round(h * s))), max(MULTIPLE, int(round(w * s)))
+
+    def predict(self, rgb: np.ndarray, dfi: np.ndarray | None = None) -> SafetyMap:
+        """Safety map of one photo.
+
+        Args:
+            rgb: uint8 (H, W, 3) RGB image, any size >= 8x8.
+            dfi: float (H, W, 3) in [0, 1] (depth, flatness, inclination), only for dfi/fusion models.
+
+        Returns:
+            SafetyMap at (H, W): score float32 in [0, 1], ranks uint8 0..levels-1, confidence float32 in [0, 1].
+        """
+        dfi = self._check_inputs(rgb, dfi)
+        h0, w0 = rgb.shape[:2]
+        h, w = self._working_size(h0, w0)
+        if (h, w) != (h0, w0):
+            interp = cv2.INTER_AREA if h < h0 else cv2.INTER_LINEAR
+            img = cv2.resize(rgb, (w, h), interpolation=interp)
+            d = cv2.resize(dfi, (w, h), interpolation=cv2.INTER_LINEAR) if dfi is not None else None
+        else:
+            img, d = rgb, dfi
+        x = (img.astype(np.float32) / 255.0).transpose(2, 0, 1)
+        dx = np.clip(d, 0, 1).transpose(2, 0, 1).astype(np.float32) if d is not None else None
+        score, ranks, conf = self._run_tiled(x, dx)
+        if (h, w) != (h0, w0):
+            score = cv2.resize(score, (w0, h0), interpolation=cv2.INTER_LINEAR)
+            conf = cv2.resize(conf, (w0, h0), interpolation=cv2.INTER_LINEAR)
+            ranks = cv2.resize(ranks.astype(np.uint8), (w0, h0), interpolation=cv2.INTER_NEAREST)
+        return SafetyMap(score=np.clip(score, 0, 1).astype(np.float32), ranks=ranks.astype(np.uint8),
+                         confidence=np.clip(conf, 0, 1).astype(np.float32), levels=self.levels)
+
+    def _run_one(self, x: np.ndarray, d: np.ndarray | None):
+        """x (3,h,w) -> maps (h,w), padding to a multiple of 32 around the call."""
+        h, w = x.shape[1:]
+        H, W = _ceil32(h), _ceil32(w)
+        xp = _pad(x, H, W)[None]
+        dp = _pad(d, H, W)[None] if d is not None else None
+        score, ranks, conf = self.runner(np.ascontiguousarray(xp), None if dp is None else np.ascontiguousarray(dp))
+        return (np.asarray(score, np.float32)[:h, :w], np.asarray(ranks)[:h, :w].astype(np.int64),
+                np.asarray(conf, np.float32)[:h, :w])
+
+    def _run_tiled(self, x: np.ndarray, d: np.ndarray | None):
+        h, w = x.shape[1:]
+        t = self.tile_px
+        if h <= t and w <= t:
+            return self._run_one(x, d)
+        th, tw = min(t, h), min(t, w)
+        score = np.zeros((h, w), np.float32)
+        conf = np.zeros((h, w), np.float32)
+        weight = np.zeros((h, w), np.float32)
+        best_w = np.full((h, w), -1.0, np.float32)
+        ranks = np.zeros((h, w), np.int64)
+        ys, xs = _tile_starts(h, th, self.overlap_px), _tile_starts(w, tw, self.overlap_px)
+        for yi, y0 in enumerate(ys):
+            for xi, x0 in enumerate(xs):
+                sl = (slice(y0, y0 + th), slice(x0, x0 + tw))
+                s, r, c = self._run_one(x[:, sl[0], sl[1]], None if d is None else d[:, sl[0], sl[1]])
+                wy = _ramp(th, self.overlap_px, yi == 0, yi == len(ys) - 1)
+                wx = _ramp(tw, self.overlap_px, xi == 0, xi == len(xs) - 1)
+                wt = wy[:, None] * wx[None, :]
+                score[sl] += wt * s
+                conf[sl] += wt * c
+                weight[sl] += wt
+                take = wt > best_w[sl]
+                ranks[sl] = np.where(take, r, ranks[sl])
+                best_w[sl] = np.where(take, wt, best_w[sl])
+        return score / weight, ranks, conf / weight
+
+
+def _stored_config(path: Path) -> dict | None:
+    """The training config stored in a checkpoint file (None when absent or unreadable)."""
+    import torch
+
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception:
+        return None
+    return state.get("config") if isinstance(state, dict) else None

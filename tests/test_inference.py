@@ -1,0 +1,120 @@
+"""Predictor: any image size, tiling/blending, working resolution, backends, bad inputs."""
+
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from safeland.errors import SafelandError
+from safeland.inference import Predictor, _ramp, _tile_starts
+from safeland.models import create_model, save_checkpoint
+
+TINY = dict(mode="rgb", rgb_encoder="plain", pretrained=False, dfi_widths=(8, 8, 16, 16, 32), bottleneck=16,
+            decoder_channels=(16, 8, 8), mid_channels=8, head_channels=4)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpt(tmp_path_factory):
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
+    save_checkpoint(path, create_model("or-slznet", **TINY), config={"data": {"resize_short_px": 96}})
+    return path
+
+
+def _pointwise_runner(calls):
+    """A fake network whose maps depend on each pixel alone: score = red channel, rank = floor(5 * score)."""
+    def run(image, dfi=None):
+        calls.append(image.shape)
+        assert image.shape[2] % 32 == 0 and image.shape[3] % 32 == 0
+        score = image[0, 0]
+        return score, np.minimum((score * 5).astype(np.int64), 4), 1.0 - image[0, 1]
+    return run
+
+
+def test_tiling_reproduces_a_pointwise_model_exactly():
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (300, 500, 3), dtype=np.uint8)
+    calls = []
+    pred = Predictor(_pointwise_runner(calls), resize_short_px=None, tile_px=128, overlap_px=32)
+    smap = pred.predict(rgb)
+    assert len(calls) > 1  # the image was tiled
+    assert all(c[2:] == (128, 128) for c in calls)
+    assert smap.shape == (300, 500)
+    np.testing.assert_allclose(smap.score, rgb[..., 0] / 255.0, atol=1e-6)
+    np.testing.assert_array_equal(smap.ranks, np.minimum((rgb[..., 0] / 255.0 * 5).astype(np.int64), 4))
+    np.testing.assert_allclose(smap.confidence, 1 - rgb[..., 1] / 255.0, atol=1e-6)
+    assert smap.ranks.dtype == np.uint8 and smap.score.dtype == np.float32
+
+
+def test_small_image_runs_in_one_padded_pass():
+    calls = []
+    rgb = np.full((45, 70, 3), 200, np.uint8)
+    smap = Predictor(_pointwise_runner(calls), resize_short_px=None).predict(rgb)
+    assert calls == [(1, 3, 64, 96)]
+    assert smap.shape == (45, 70)
+    np.testing.assert_allclose(smap.score, 200 / 255.0, atol=1e-6)
+
+
+def test_blend_weights_and_tile_positions():
+    assert _tile_starts(300, 128, 32) == [0, 96, 172]
+    assert _tile_starts(100, 128, 32) == [0]
+    w = _ramp(8, 4, at_start=False, at_end=True)
+    np.testing.assert_allclose(w, [0.125, 0.375, 0.625, 0.875, 1, 1, 1, 1])
+
+
+def test_real_model_odd_and_large_sizes(tiny_ckpt):
+    pred = Predictor.load(tiny_ckpt)
+    assert pred.resize_short_px == 96  # read from the checkpoint config
+    for shape in ((300, 500, 3), (1500, 2000, 3)):
+        rgb = np.random.default_rng(1).integers(0, 256, shape, dtype=np.uint8)
+        smap = pred.predict(rgb)
+        assert smap.shape == shape[:2]
+        assert smap.ranks.max() <= 4 and 0 <= smap.score.min() and smap.score.max() <= 1
+        assert smap.confidence.shape == shape[:2]
+    # native resolution + tiling on the real network: still full size and deterministic
+    native = Predictor.load(tiny_ckpt, resize_short_px=None, tile_px=256, overlap_px=64)
+    rgb = np.random.default_rng(2).integers(0, 256, (300, 500, 3), dtype=np.uint8)
+    a, b = native.predict(rgb), native.predict(rgb)
+    assert a.shape == (300, 500)
+    np.testing.assert_array_equal(a.score, b.score)
+
+
+def test_bad_inputs(tiny_ckpt, tmp_path):
+    pred = Predictor.load(tiny_ckpt)
+    with pytest.raises(SafelandError, match="uint8"):
+        pred.predict(np.zeros((64, 64, 3), np.float32))
+    with pytest.raises(SafelandError, match="RGB"):
+        pred.predict(np.zeros((64, 64), np.uint8))
+    with pytest.raises(SafelandError, match="no such checkpoint"):
+        Predictor.load(tmp_path / "missing.pt")
+    bad = tmp_path / "corrupt.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(SafelandError, match="corrupt"):
+        Predictor.load(bad)
+    with pytest.raises(SafelandError, match="backend"):
+        Predictor.load(tiny_ckpt, backend="tensorrt")
+    with pytest.raises(SafelandError, match="multiple of 32"):
+        Predictor(lambda *a: None, tile_px=100)
+
+
+def test_onnx_backend_without_onnxruntime(tiny_ckpt, monkeypatch):
+    monkeypatch.setitem(sys.modules, "onnxruntime", None)  # import now raises ImportError
+    with pytest.raises(SafelandError, match=r"safeland\[onnx\]"):
+        Predictor.load(tiny_ckpt, backend="onnx")
+
+
+def test_dfi_model_needs_dfi(tmp_path):
+    path = tmp_path / "fusion.pt"
+    save_checkpoint(path, create_model("or-slznet", **{**TINY, "mode": "fusion"}))
+    pred = Predictor.load(path)
+    rgb = np.zeros((64, 96, 3), np.uint8)
+    with pytest.raises(SafelandError, match="DFI"):
+        pred.predict(rgb)
+    smap = pred.predict(rgb, dfi=np.full((64, 96, 3), 0.5, np.float32))
+    assert smap.shape == (64, 96)
