@@ -23,6 +23,7 @@ SUBCOMMAND_MODULES = [
     "safeland.cli.track",
     "safeland.cli.egomotion",
     "safeland.cli.landing",
+    "safeland.cli.model",
 ]
 
 
