@@ -135,6 +135,27 @@ def test_roofs_slope_walls_vertical_ground_level(nadir):
     assert np.median(d[grass, 2]) < 0.01 and np.median(d[f.class_ids == W.ROOF, 2]) > 0.05
 
 
+def test_static_shadows_darken_the_ground(nadir):
+    scene = nadir.world
+    assert 0.01 < (scene.shadow > 0).mean() < 0.5
+    grass = scene.ground_class == W.GRASS
+    lum = scene.ground_albedo.astype(np.float32).mean(-1)
+    shaded = grass & (scene.shadow == 255)
+    lit = grass & (scene.shadow == 0)
+    # 45 % darker in full shadow (texture noise averages out over many cells).
+    assert np.mean(lum[shaded]) / np.mean(lum[lit]) == pytest.approx(1 - W.SHADOW_DEPTH, abs=0.05)
+    # Each shadow lies on the side away from the sun: the shadowed cells around a building are displaced
+    # from its footprint along -sun.
+    b = max((s for s in scene.solids if s.kind == "building"), key=lambda s: s.info["ridge_m"])
+    c = np.asarray(b.info["center_m"])
+    tip = c - scene.sun[:2] / scene.sun[2] * (b.info["ridge_m"] * 0.9)  # where the roof's shadow falls
+    col, row = (int(round(v)) for v in scene.cell_of(*tip))
+    assert scene.shadow[row, col] == 255
+    far = c + scene.sun[:2] / np.linalg.norm(scene.sun[:2]) * (max(b.info["size_m"]) / 2 + 1.0)  # sunny side
+    col, row = (int(round(v)) for v in scene.cell_of(*far))
+    assert scene.shadow[row, col] == 0 or scene.ground_class[row, col] != W.GRASS
+
+
 def test_depth_matches_height_field(nadir):
     f = nadir
     rows, cols = np.nonzero(np.isfinite(f.depth_m))

@@ -209,6 +209,7 @@ class Scene:
         solids: static objects.
         lanes: lines agents may move along (road lanes, footpaths, sidewalks).
         sun: float64 (3,) unit vector towards the sun (world frame).
+        shadow: uint8 (N, N), 255 where static solids shadow the ground (already applied to the albedo).
     """
 
     seed: int
@@ -220,6 +221,7 @@ class Scene:
     solids: list[Solid]
     lanes: list[Lane]
     sun: np.ndarray
+    shadow: np.ndarray | None = None
 
     def cell_of(self, x_m, y_m) -> tuple[np.ndarray, np.ndarray]:
         """Continuous raster (col, row) of world points (cell centres at integers)."""
@@ -480,7 +482,7 @@ def _generate_scene_cached(seed: int, half: float, res: float) -> Scene:
     # Ambient light still reaches shadowed ground; blur by ~0.2 m for a soft penumbra.
     dark = cv2.GaussianBlur(shadow, (5, 5), 0).astype(np.float32) * np.float32(SHADOW_DEPTH / 255.0)
     ground_albedo = cv2.convertScaleAbs(ground_albedo.astype(np.float32) * (1.0 - dark)[..., None])
-    return Scene(seed, half, res, cls, ground_albedo, detail.astype(np.float32), solids, lanes, sun)
+    return Scene(seed, half, res, cls, ground_albedo, detail.astype(np.float32), solids, lanes, sun, shadow)
 
 
 SHADOW_DEPTH = 0.45  # fraction of the light a cast shadow removes from the ground
