@@ -10,7 +10,7 @@
 (c) time per 1280x720 pair (single estimates without prior from (a), and `EgoMotion.update` with the
     previous H as prior over the (b) sequences).
 
-Run:  python benchmarks/bench_egomotion.py [--n 40] [--methods ncc,orb,sift] [--threads 2]
+Run:  python benchmarks/bench_egomotion.py [--n 40] [--methods ncc,hybrid,orb,sift] [--threads 2]
 Reads ../shared/data (or $SAFELAND_DATA); research data, never copied into the project.
 """
 
@@ -82,21 +82,28 @@ def bench_corners(name: str, files: list[Path], methods: list[str], n: int, seed
                  "movers masked": (a, b, ma, mb)}
         for cond, (fa, fb, m1, m2) in cases.items():
             for method in methods:
+                c0 = time.process_time()
                 H, info = em.estimate_homography(fa, fb, mask=m1, mask_b=m2, method=method)
-                r = rows.setdefault((cond, method), {"err": [], "t": [], "unrel": 0})
+                cpu = time.process_time() - c0
+                r = rows.setdefault((cond, method), {"err": [], "t": [], "unrel": 0, "rel_err": []})
                 r["err"].append(em.corner_error_px(H, Ht, img.shape))
+                if info.reliable:
+                    r["rel_err"].append(r["err"][-1])
                 r["t"].append(info.time_s)
                 r["unrel"] += not info.reliable
                 if img.shape[:2] == (720, 1280):
-                    timing.setdefault(method, []).append(info.time_s)
+                    timing.setdefault(method, []).append((info.time_s, cpu))
     print(f"\n(a) corner error on {name}: {len(idx)} frames, {idx.size and read_image(files[0]).shape[1]} px wide, "
           "mean of the 4 frame-corner distances per pair")
+    print("(an unreliable estimate is scored as returned: the identity; 'max reliable' = worst error among the "
+          "estimates flagged reliable)")
     print(f"{'condition':<17} {'method':<6} {'n':>4} {'median px':>10} {'p90 px':>8} {'max px':>8} "
-          f"{'unreliable':>10} {'ms/pair':>8}")
+          f"{'unreliable':>10} {'max reliable':>12} {'ms/pair':>8}")
     for (cond, method), r in rows.items():
         e = np.array(r["err"])
+        mr = f"{max(r['rel_err']):.2f}" if r["rel_err"] else "-"
         print(f"{cond:<17} {method:<6} {len(e):>4} {np.median(e):>10.3f} {np.percentile(e, 90):>8.3f} "
-              f"{e.max():>8.2f} {r['unrel']:>10d} {1000 * np.median(r['t']):>8.1f}")
+              f"{e.max():>8.2f} {r['unrel']:>10d} {mr:>12} {1000 * np.median(r['t']):>8.1f}")
 
 
 def gray(img: np.ndarray) -> np.ndarray:
@@ -129,10 +136,12 @@ def bench_photometric(root: Path, methods: list[str], timing_prior: dict):
         for m in methods:
             ego = em.EgoMotion(method=m)
             for i, (fr, mv) in enumerate(zip(frames, movers)):
+                c0, w0 = time.process_time(), time.perf_counter()
                 H, info = ego.update(fr, mv)
+                cpu, wall = time.process_time() - c0, time.perf_counter() - w0
                 if i == 0:
                     continue
-                timing_prior.setdefault(m, []).append(info.time_s)
+                timing_prior.setdefault(m, []).append((wall, cpu))
                 unrel[m] += not info.reliable
                 # An unreliable step returns the identity: scored as such (no alignment).
                 res[m].append(photometric(frames[i - 1], fr, movers[i - 1], mv, H))
@@ -154,7 +163,7 @@ def bench_photometric(root: Path, methods: list[str], timing_prior: dict):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=40, help="frames per dataset for (a)")
-    ap.add_argument("--methods", default="ncc,orb,sift")
+    ap.add_argument("--methods", default="ncc,hybrid,orb,sift")
     ap.add_argument("--threads", type=int, default=2, help="cv2.setNumThreads")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip", default="", help="comma list of sections to skip: a,b")
@@ -176,14 +185,18 @@ def main() -> int:
                       args.n, args.seed + 1, timing)
     if "b" not in skip:
         bench_photometric(root / "aeroscapes", methods, timing_prior)
+    load = os.getloadavg()
     print(f"\n(c) time per 1280x720 pair (RGB in, gray conversion and downscaling included), "
-          f"{cv2.getNumThreads()} cv2 threads")
-    print(f"{'method':<7} {'mode':<26} {'n':>5} {'median ms':>10} {'mean ms':>8} {'pairs/s':>8}")
+          f"{cv2.getNumThreads()} cv2 threads; load average {load[0]:.1f} / {load[1]:.1f} on {os.cpu_count()} cores "
+          "(wall time counts other processes' load; process CPU time does not, and sums all threads)")
+    print(f"{'method':<7} {'mode':<28} {'n':>5} {'wall med ms':>11} {'wall mean':>9} {'CPU mean ms':>11} "
+          f"{'pairs/s wall':>12} {'pairs/s CPU':>11}")
     for label, tab in (("single, no prior (a)", timing), ("EgoMotion.update, prior (b)", timing_prior)):
         for m, t in tab.items():
             t = np.array(t)
-            print(f"{m:<7} {label:<26} {len(t):>5} {1000 * np.median(t):>10.1f} {1000 * t.mean():>8.1f} "
-                  f"{1.0 / t.mean():>8.1f}")
+            w, c = t[:, 0], t[:, 1]
+            print(f"{m:<7} {label:<28} {len(t):>5} {1000 * np.median(w):>11.1f} {1000 * w.mean():>9.1f} "
+                  f"{1000 * c.mean():>11.1f} {1.0 / w.mean():>12.1f} {1.0 / max(c.mean(), 1e-9):>11.1f}")
     return 0
 
 

@@ -32,7 +32,7 @@ import numpy as np
 from safeland.errors import SafelandError
 
 METHODS = ("ncc", "orb", "sift", "hybrid")
-DEFAULT_METHOD = "ncc"
+DEFAULT_METHOD = "hybrid"
 
 
 @dataclass
@@ -102,7 +102,7 @@ class EstimatorConfig:
     grid: tuple[int, int] = (12, 7)
     search_px: int = 10
     max_motion_frac: float = 0.2
-    min_ncc: float = 0.75
+    min_ncc: float = 0.6
     min_texture: float = 4.0
     n_features: int = 1500
     ratio: float = 0.8
@@ -552,9 +552,7 @@ def estimate_homography(frame_a: np.ndarray, frame_b: np.ndarray, mask: np.ndarr
     return H, info
 
 
-estimate_homography.__doc__ = None  # set below, after _estimate
-
-
+# The public docstring lives on _estimate (shared by all methods) and is copied onto estimate_homography.
 def _estimate(frame_a: np.ndarray, frame_b: np.ndarray, mask: np.ndarray | None = None,
               method: str = DEFAULT_METHOD, prior: np.ndarray | None = None,
               mask_b: np.ndarray | None = None,

@@ -216,15 +216,18 @@ def test_egomotion_uses_masks_of_both_frames():
     other = texture(frames[0].shape[:2], seed=9)
     f = [x.copy() for x in frames]
     # A large mover drifts 20 px per frame against the ground.
-    boxes = [np.array([[20 + 20 * k, 20, 300 + 20 * k, 330]]) for k in range(3)]
+    boxes = [np.array([[60 + 20 * k, 60, 280 + 20 * k, 280]]) for k in range(3)]
     for k in range(3):
         x0, y0, x1, y1 = boxes[k][0]
-        f[k][y0:y1, x0:x1] = other[20:330, 20:300]
-    ego = em.EgoMotion(method="ncc")
+        f[k][y0:y1, x0:x1] = other[60:280, 60:280]
+    ego, ego_unmasked = em.EgoMotion(method="ncc"), em.EgoMotion(method="ncc")
     for k in range(3):
         H, info = ego.update(f[k], em.boxes_to_mask(boxes[k], f[k].shape[:2], pad_px=3))
+        ego_unmasked.update(f[k])
     assert info.reliable
-    assert em.corner_error_px(ego.H_ref_to_cur, Gs[2] @ np.linalg.inv(Gs[0]), f[0].shape) < 1.0
+    H_true = Gs[2] @ np.linalg.inv(Gs[0])
+    assert em.corner_error_px(ego.H_ref_to_cur, H_true, f[0].shape) < 1.0
+    assert em.corner_error_px(ego_unmasked.H_ref_to_cur, H_true, f[0].shape) > 10.0  # measured ~106 px
 
 
 def test_egomotion_bad_method():
