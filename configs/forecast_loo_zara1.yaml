@@ -1,0 +1,11 @@
+# Leave-one-out model for the ETH/UCY table: trained on the zara1 split's train files (all scenes except zara1),
+# validated on its val files; evaluate on the held-out scene with
+#   safeland forecast-eval --dataset eth_ucy --root ../shared/data/trajectories/eth_ucy --scene zara1 --model runs/forecast/loo_zara1/model.pt
+out: runs/forecast/loo_zara1
+obs: 8
+pred: 12
+model: {hidden: 64, embed: 32, layers: 2, dropout: 0.3}
+train: {epochs: 6, batch_size: 256, lr: 0.002, teacher_forcing: 0.1, rotate: true, seed: 0, threads: 1,
+        max_minutes: 8, loss: mse}
+data:
+  eth_ucy: {root: ../shared/data/trajectories/eth_ucy, scene: zara1}

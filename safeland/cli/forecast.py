@@ -1,0 +1,67 @@
+"""`safeland forecast-train` and `safeland forecast-eval`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("forecast-train", help="train the seq2seq trajectory forecaster from a YAML config",
+                              description="Train the seq2seq LSTM forecaster (checkpoints every epoch into the "
+                                          "config's out folder; model.pt = best weights with sigma).")
+    p.add_argument("config", help="YAML config, e.g. configs/forecast.yaml")
+    p.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
+    p.add_argument("--out", help="override the config's out folder")
+    p.add_argument("--epochs", type=int, help="override train.epochs")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_train)
+
+    e = subparsers.add_parser("forecast-eval", help="ADE/FDE of a trajectory predictor on ETH/UCY, SDD or MOT",
+                              description="Evaluate constant velocity or a seq2seq checkpoint; prints JSON with "
+                                          "n, ade, fde (data units) and ade_m/fde_m where a scale is known.")
+    e.add_argument("--dataset", required=True, choices=["eth_ucy", "sdd", "mot"])
+    e.add_argument("--root", required=True, help="eth_ucy folder, sdd folder, or a MOT file / sequence folder")
+    e.add_argument("--scene", help="ETH/UCY scene; SDD split (train/val/test/all), scene or scene/videoN "
+                                   "(default test)")
+    e.add_argument("--split", default="test", choices=["train", "val", "test"], help="ETH/UCY split")
+    e.add_argument("--frame-step", type=int, help="SDD/MOT subsampling in frames (SDD default 12 = 2.5 fps)")
+    e.add_argument("--obs", type=int, default=8, help="observed steps")
+    e.add_argument("--pred", type=int, default=12, help="predicted steps")
+    e.add_argument("--model", default="cv", help="cv, seq2seq (shipped weights) or a checkpoint path")
+    e.add_argument("--m-per-px", type=float, help="metres per pixel for MOT data")
+    e.add_argument("--labels", help="SDD classes to keep, comma separated (e.g. Pedestrian)")
+    e.add_argument("--json", help="also write the result here")
+    e.set_defaults(func=_eval)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from safeland.errors import SafelandError
+    from safeland.forecast.train import load_config, train
+
+    cfg = load_config(args.config)
+    if args.out:
+        cfg["out"] = args.out
+    if args.epochs is not None:
+        if args.epochs < 1:
+            raise SafelandError(f"--epochs must be >= 1, got {args.epochs}")
+        cfg["train"]["epochs"] = args.epochs
+    s = train(cfg, resume=args.resume, progress=not args.no_progress)
+    print(json.dumps({k: v for k, v in s.items() if k != "history"}, indent=2))
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from safeland.errors import SafelandError
+    from safeland.forecast.evaluate import evaluate
+    from safeland.io import write_json
+
+    if args.m_per_px is not None and not args.m_per_px > 0:
+        raise SafelandError(f"--m-per-px must be positive, got {args.m_per_px}")
+    labels = tuple(x.strip() for x in args.labels.split(",")) if args.labels else None
+    res = evaluate(args.dataset, args.root, model=args.model, obs=args.obs, pred=args.pred, scene=args.scene,
+                   split=args.split, frame_step=args.frame_step, m_per_px=args.m_per_px, labels=labels)
+    print(json.dumps(res, indent=2))
+    if args.json:
+        write_json(args.json, res)
+    return 0

@@ -1,0 +1,333 @@
+"""Trajectory readers (ETH/UCY, Stanford Drone, MOTChallenge) and fixed-length windows.
+
+Every reader returns a `TrackSet`: one row per (frame, agent) with the agent's ground position. Windows
+are cut per agent from runs of consecutive sampled frames, so an agent is present in every step of every
+window (the protocol behind the published constant-velocity numbers for ETH/UCY and SDD).
+"""
+
+from __future__ import annotations
+
+import os
+import shlex
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from safeland.errors import SafelandError
+
+ETH_UCY_SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
+# Held-out split of the shared SDD videos (by video, never by frame): see docs/forecast.md.
+SDD_SPLITS = {
+    "test": ("deathCircle/video2", "hyang/video14", "quad/video3"),
+    "val": ("hyang/video8", "quad/video1"),
+    "train": ("deathCircle/video4", "hyang/video7", "hyang/video9", "hyang/video12", "hyang/video13",
+              "little/video0", "quad/video0", "quad/video2"),
+}
+SDD_FPS = 30.0
+SDD_SUBSAMPLE = 12  # 30 fps / 12 = 2.5 fps, the ETH/UCY rate
+ETH_UCY_FRAME_STEP = 10  # frame ids of the ETH/UCY files step by 10 at 2.5 fps
+
+
+@dataclass
+class TrackSet:
+    """Agent positions read from one file.
+
+    Attributes:
+        frame: int64 (M,) frame ids (already subsampled: consecutive samples differ by `frame_step`).
+        track: int64 (M,) agent ids, unique within the file.
+        xy: float64 (M, 2) positions in `unit` (metres for ETH/UCY, pixels for SDD and MOT).
+        frame_step: frame-id difference between consecutive samples of one agent.
+        unit: "m" or "px".
+        m_per_unit: metres per unit (1.0 for metres), or None when unknown.
+        source: the file read.
+        label: (M,) agent class names where the format has them (SDD), else None.
+    """
+
+    frame: np.ndarray
+    track: np.ndarray
+    xy: np.ndarray
+    frame_step: int
+    unit: str
+    m_per_unit: float | None
+    source: str
+    label: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.frame.shape[0])
+
+    @property
+    def n_tracks(self) -> int:
+        return int(np.unique(self.track).size)
+
+
+def _check_file(path: str | os.PathLike) -> Path:
+    p = Path(path)
+    if not p.is_file():
+        raise SafelandError(f"{p}: no such trajectory file; check the path")
+    return p
+
+
+def _empty(p: Path, what: str) -> SafelandError:
+    return SafelandError(f"{p}: contains no {what}; pass a non-empty trajectory file")
+
+
+def read_eth_ucy(path: str | os.PathLike) -> TrackSet:
+    """Read an ETH/UCY file: `frame ped x y` per line (tab or space separated), metres, 2.5 fps.
+
+    Raises:
+        SafelandError: missing or empty file, or a line that is not 4 numbers (names file:line).
+    """
+    p = _check_file(path)
+    rows = []
+    with open(p, encoding="utf-8") as fh:
+        for lineno, line in enumerate(fh, 1):
+            parts = line.split()
+            if not parts:
+                continue
+            try:
+                if len(parts) != 4:
+                    raise ValueError
+                f, t, x, y = (float(v) for v in parts)
+            except ValueError:
+                raise SafelandError(f"{p}:{lineno}: expected 4 numbers 'frame ped x y', got {line.strip()[:60]!r}; "
+                                    "is this an ETH/UCY file?") from None
+            rows.append((f, t, x, y))
+    if not rows:
+        raise _empty(p, "trajectory rows")
+    a = np.asarray(rows, dtype=np.float64)
+    if not np.isfinite(a).all():
+        raise SafelandError(f"{p}: contains NaN or infinite values; clean the file")
+    return TrackSet(frame=np.rint(a[:, 0]).astype(np.int64), track=np.rint(a[:, 1]).astype(np.int64),
+                    xy=a[:, 2:4].copy(), frame_step=ETH_UCY_FRAME_STEP, unit="m", m_per_unit=1.0, source=str(p))
+
+
+def read_sdd(path: str | os.PathLike, m_per_px: float | None = None, subsample: int = SDD_SUBSAMPLE,
+             labels: tuple[str, ...] | None = None, phase: int = 0) -> TrackSet:
+    """Read a Stanford Drone `annotations.txt` as box centres in pixels, subsampled to 2.5 fps.
+
+    Lines are `track_id xmin ymin xmax ymax frame lost occluded generated "label"` at 30 fps. Rows with
+    lost=1 (agent outside the view) are dropped; frames whose id is a multiple of `subsample` are kept,
+    so one agent's consecutive samples are `subsample` frame ids apart.
+
+    Args:
+        path: the annotations file.
+        m_per_px: metres per pixel of this video (from `estimated_scales.yaml`), or None when unknown.
+        subsample: keep every n-th frame (12 = 2.5 fps).
+        labels: keep only these classes (e.g. ("Pedestrian",)); None keeps all.
+        phase: keep frames with id % subsample == phase; 0 is the evaluation protocol, other phases give
+            more (shifted) training samples of the same video.
+    """
+    p = _check_file(path)
+    if subsample < 1:
+        raise SafelandError(f"--frame-step must be a positive number of frames, got {subsample}")
+    rows, labs = [], []
+    n_lines = 0
+    with open(p, encoding="utf-8") as fh:
+        for lineno, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            n_lines += 1
+            parts = line.split()
+            try:
+                if len(parts) != 10:
+                    raise ValueError
+                tid, x0, y0, x1, y1, fr, lost = (int(v) for v in parts[:7])
+            except ValueError:
+                raise SafelandError(f"{p}:{lineno}: expected 'track_id xmin ymin xmax ymax frame lost occluded "
+                                    f"generated \"label\"', got {line.strip()[:60]!r}; is this an SDD "
+                                    "annotations file?") from None
+            if lost == 1 or fr % subsample != phase:
+                continue
+            label = parts[9].strip('"')
+            if labels is not None and label not in labels:
+                continue
+            rows.append((fr, tid, 0.5 * (x0 + x1), 0.5 * (y0 + y1)))
+            labs.append(label)
+    if n_lines == 0:
+        raise _empty(p, "annotation lines")
+    a = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
+    return TrackSet(frame=a[:, 0].astype(np.int64), track=a[:, 1].astype(np.int64), xy=a[:, 2:4].copy(),
+                    frame_step=subsample, unit="px", m_per_unit=m_per_px, source=str(p),
+                    label=np.asarray(labs, dtype=object))
+
+
+def read_mot(path: str | os.PathLike, frame_step: int = 1, m_per_px: float | None = None) -> TrackSet:
+    """Read a MOTChallenge track/ground-truth file (`frame,id,left,top,width,height,...`) as box centres.
+
+    Frames whose id minus 1 is a multiple of `frame_step` are kept (MOT frame ids start at 1). In ground
+    truth files (9 columns) rows with conf = 0 ("ignore") are dropped; detections (id = -1) are refused.
+    """
+    p = _check_file(path)
+    if frame_step < 1:
+        raise SafelandError(f"--frame-step must be a positive number of frames, got {frame_step}")
+    rows = []
+    n_lines = 0
+    with open(p, encoding="utf-8") as fh:
+        for lineno, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            n_lines += 1
+            parts = line.replace(",", " ").split()
+            try:
+                if len(parts) < 6:
+                    raise ValueError
+                fr, tid = int(float(parts[0])), int(float(parts[1]))
+                left, top, w, h = (float(v) for v in parts[2:6])
+                conf = float(parts[6]) if len(parts) > 6 else 1.0
+            except ValueError:
+                raise SafelandError(f"{p}:{lineno}: expected 'frame,id,left,top,width,height,...', got "
+                                    f"{line.strip()[:60]!r}; is this a MOTChallenge file?") from None
+            if tid < 0:
+                raise SafelandError(f"{p}:{lineno}: track id is {tid}; this looks like a detection file, "
+                                    "pass tracks or ground truth")
+            if len(parts) == 9 and conf == 0:  # MOT ground truth: conf 0 marks ignored boxes
+                continue
+            if (fr - 1) % frame_step:
+                continue
+            rows.append((fr, tid, left + 0.5 * w, top + 0.5 * h))
+    if n_lines == 0:
+        raise _empty(p, "track lines")
+    a = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
+    return TrackSet(frame=a[:, 0].astype(np.int64), track=a[:, 1].astype(np.int64), xy=a[:, 2:4].copy(),
+                    frame_step=frame_step, unit="px", m_per_unit=m_per_px, source=str(p))
+
+
+def read_sdd_scales(path: str | os.PathLike) -> dict[str, float]:
+    """Read SDD `estimated_scales.yaml` -> {"scene/videoN": metres per pixel}."""
+    import yaml
+
+    p = _check_file(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        return {f"{scene}/{video}": float(v["scale"]) for scene, vids in data.items() for video, v in vids.items()}
+    except (yaml.YAMLError, AttributeError, KeyError, TypeError, ValueError) as exc:
+        raise SafelandError(f"{p}: not a scales file of the form scene: videoN: scale: m_per_px ({exc})") from None
+
+
+def windows(ts: TrackSet, obs: int, pred: int, stride: int = 1) -> np.ndarray:
+    """Cut (obs + pred)-step windows from every agent, present in all steps.
+
+    An agent's samples are split into runs of consecutive frame ids (difference = `ts.frame_step`); every
+    run of length >= obs + pred gives windows starting at each `stride`-th sample. Duplicate (frame, agent)
+    rows keep the first.
+
+    Returns:
+        float64 (N, obs + pred, 2) positions in `ts.unit`.
+    """
+    if obs < 2 or pred < 1:
+        raise SafelandError(f"--obs must be >= 2 and --pred >= 1 steps, got obs={obs}, pred={pred}")
+    n = obs + pred
+    out = []
+    order = np.lexsort((ts.frame, ts.track))
+    tr, fr, xy = ts.track[order], ts.frame[order], ts.xy[order]
+    bounds = np.flatnonzero(np.diff(tr)) + 1
+    for idx in np.split(np.arange(tr.size), bounds):
+        if idx.size < n:
+            continue
+        f = fr[idx]
+        keep = np.concatenate([[True], np.diff(f) != 0])
+        idx, f = idx[keep], f[keep]
+        breaks = np.flatnonzero(np.diff(f) != ts.frame_step) + 1
+        for run in np.split(idx, breaks):
+            if run.size < n:
+                continue
+            starts = np.arange(0, run.size - n + 1, stride)
+            sel = run[starts[:, None] + np.arange(n)[None, :]]
+            out.append(xy[sel])
+    if not out:
+        return np.zeros((0, n, 2), dtype=np.float64)
+    return np.concatenate(out, axis=0)
+
+
+def _txt_files(folder: Path) -> list[Path]:
+    files = sorted(folder.glob("*.txt"))
+    if not files:
+        raise SafelandError(f"{folder}: no .txt trajectory files; check --root and --scene")
+    return files
+
+
+def eth_ucy_files(root: str | os.PathLike, scene: str, split: str) -> list[Path]:
+    """Files of one leave-one-out split: `<root>/<scene>/<split>/*.txt` (root = the eth_ucy folder)."""
+    root = Path(root)
+    if scene not in ETH_UCY_SCENES:
+        raise SafelandError(f"--scene {scene!r}: unknown ETH/UCY scene; choose one of {', '.join(ETH_UCY_SCENES)}")
+    folder = root / scene / split
+    if not folder.is_dir():
+        raise SafelandError(f"{folder}: not found; --root must be the eth_ucy folder holding <scene>/{split}/")
+    return _txt_files(folder)
+
+
+def sdd_video_dirs(root: str | os.PathLike, videos: str | tuple[str, ...] | list[str] | None) -> list[str]:
+    """Resolve an SDD selection: a split name ("train", "val", "test"), "all", a scene name, or video list."""
+    root = Path(root)
+    if not root.is_dir():
+        raise SafelandError(f"--root {root}: not a folder; pass the sdd folder holding <scene>/videoN/")
+    available = sorted(str(p.parent.relative_to(root)) for p in root.glob("*/video*/annotations.txt"))
+    if not available:
+        raise SafelandError(f"--root {root}: no <scene>/videoN/annotations.txt found; pass the sdd folder")
+    if videos is None or videos == "all":
+        return available
+    if isinstance(videos, str):
+        if videos in SDD_SPLITS:
+            sel = list(SDD_SPLITS[videos])
+        else:
+            sel = [v for v in available if v == videos or v.split("/")[0] == videos]
+            if not sel:
+                raise SafelandError(f"--scene {videos!r}: no such SDD split, scene or video under {root}; "
+                                    f"use train/val/test/all, a scene, or scene/videoN")
+    else:
+        sel = list(videos)
+    missing = [v for v in sel if v not in available]
+    if missing:
+        raise SafelandError(f"SDD videos {missing} have no annotations.txt under {root}")
+    return sel
+
+
+def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, scene: str | None = None,
+                 split: str = "test", frame_step: int | None = None, stride: int = 1,
+                 m_per_px: float | None = None, labels: tuple[str, ...] | None = None) -> dict:
+    """Windows of a dataset selection, plus units.
+
+    Args:
+        dataset: "eth_ucy" (root = the eth_ucy folder; scene required; split train/val/test),
+            "sdd" (root = the sdd folder; scene = split name, scene or scene/videoN; default the test split),
+            "mot" (root = a MOT track/gt file, or a sequence folder holding gt/gt.txt).
+        frame_step: SDD/MOT subsampling in frames (default 12 for SDD, 1 for MOT); ignored for ETH/UCY.
+        m_per_px: metres per pixel for MOT (SDD reads estimated_scales.yaml).
+
+    Returns:
+        {"windows": float64 (N, obs+pred, 2) in data units, "m_per_unit": float (N,) metres per unit per
+         window (NaN where unknown), "unit": "m"|"px", "sources": [files]}.
+    """
+    wins, scales, sources = [], [], []
+    if dataset == "eth_ucy":
+        if scene is None:
+            raise SafelandError("--scene is required for --dataset eth_ucy (eth, hotel, univ, zara1, zara2)")
+        files = eth_ucy_files(root, scene, split)
+        unit = "m"
+        tsets = [read_eth_ucy(f) for f in files]
+    elif dataset == "sdd":
+        root = Path(root)
+        vids = sdd_video_dirs(root, scene if scene is not None else "test")
+        scale_file = root / "estimated_scales.yaml"
+        table = read_sdd_scales(scale_file) if scale_file.is_file() else {}
+        unit = "px"
+        tsets = [read_sdd(root / v / "annotations.txt", m_per_px=table.get(v),
+                          subsample=frame_step or SDD_SUBSAMPLE, labels=labels) for v in vids]
+    elif dataset == "mot":
+        p = Path(root)
+        if p.is_dir():
+            p = p / "gt" / "gt.txt"
+        unit = "px"
+        tsets = [read_mot(p, frame_step=frame_step or 1, m_per_px=m_per_px)]
+    else:
+        raise SafelandError(f"--dataset {dataset!r}: unknown; choose eth_ucy, sdd or mot")
+    for ts in tsets:
+        w = windows(ts, obs, pred, stride)
+        wins.append(w)
+        scales.append(np.full(len(w), np.nan if ts.m_per_unit is None else ts.m_per_unit))
+        sources.append(ts.source)
+    w = np.concatenate(wins) if wins else np.zeros((0, obs + pred, 2))
+    return {"windows": w, "m_per_unit": np.concatenate(scales), "unit": unit, "sources": sources}

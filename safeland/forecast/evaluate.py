@@ -1,0 +1,71 @@
+"""ADE/FDE evaluation of a predictor on a dataset selection (`safeland forecast-eval`)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from safeland.errors import SafelandError
+from safeland.forecast.data import load_windows
+from safeland.forecast.predictors import ConstantVelocity, ade_fde
+
+
+def make_predictor(model: str, pred_len: int):
+    """'cv' -> ConstantVelocity; 'seq2seq' -> the shipped weights; anything else -> a checkpoint path."""
+    if model == "cv":
+        return ConstantVelocity(pred_len)
+    from safeland.forecast.seq2seq import load_predictor
+
+    if model == "seq2seq":
+        return load_predictor(None)
+    if not Path(model).is_file():
+        raise SafelandError(f"--model {model}: not cv, seq2seq or an existing checkpoint file")
+    return load_predictor(model)
+
+
+def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarray | None = None) -> dict:
+    """ADE/FDE of `predictor` on windows float (N, obs + pred, 2) in data units.
+
+    Args:
+        m_per_unit: float (N,) metres per unit of each window (NaN = unknown). Needed by the seq2seq model
+            (it works in metres); ade_m/fde_m are reported when every window has a scale.
+
+    Returns:
+        {"n", "ade", "fde"} in data units, plus "ade_m", "fde_m" where scales are known.
+    """
+    n = len(wins)
+    if n == 0:
+        raise SafelandError("no complete windows of the requested length in this selection; use a shorter "
+                            "--obs/--pred or another --scene")
+    pred_len = wins.shape[1] - obs
+    scales = np.full(n, np.nan) if m_per_unit is None else np.asarray(m_per_unit, dtype=np.float64)
+    known = bool(np.isfinite(scales).all())
+    if getattr(predictor, "name", "") == "seq2seq":
+        if not known:
+            raise SafelandError("the seq2seq model works in metres and this data has no metres-per-pixel "
+                                "scale: pass --m-per-px (or use --model cv)")
+        fc = predictor.predict(wins[:, :obs], m_per_unit=scales, pred_len=pred_len)
+    else:
+        fc = predictor.predict(wins[:, :obs])
+    a, f = ade_fde(fc.mean[:, :pred_len], wins[:, obs:])
+    res = {"n": int(n), "ade": float(a.mean()), "fde": float(f.mean())}
+    if known:
+        res["ade_m"] = float((a * scales).mean())
+        res["fde_m"] = float((f * scales).mean())
+    return res
+
+
+def evaluate(dataset: str, root: str | os.PathLike, model: str = "cv", obs: int = 8, pred: int = 12,
+             scene: str | None = None, split: str = "test", frame_step: int | None = None,
+             m_per_px: float | None = None, labels: tuple[str, ...] | None = None) -> dict:
+    """Load windows, run the predictor, return a JSON-ready dict (see `evaluate_windows`)."""
+    d = load_windows(dataset, root, obs, pred, scene=scene, split=split, frame_step=frame_step,
+                     m_per_px=m_per_px, labels=labels)
+    predictor = make_predictor(model, pred)
+    res = {"dataset": dataset, "root": str(root), "scene": scene, "split": split if dataset == "eth_ucy" else None,
+           "model": model, "obs": obs, "pred": pred, "frame_step": frame_step, "unit": d["unit"]}
+    res.update(evaluate_windows(predictor, d["windows"], obs, d["m_per_unit"]))
+    res["sources"] = d["sources"]
+    return res

@@ -1,0 +1,122 @@
+"""The predictor interface, the constant-velocity baseline, history padding and ADE/FDE.
+
+A predictor maps observed positions `obs` float (N, T_obs, 2) to a `Forecast` of the next T_pred positions
+in the same units, with a per-step isotropic uncertainty `sigma`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from safeland.errors import SafelandError
+
+
+@dataclass
+class Forecast:
+    """Predicted future positions.
+
+    Attributes:
+        mean: float64 (N, T_pred, 2) predicted positions, same units as the observations.
+        sigma: float64 (T_pred,) or (N, T_pred) per-step standard deviation of the error along each axis
+            (isotropic Gaussian model), same units; None when the predictor was never calibrated.
+    """
+
+    mean: np.ndarray
+    sigma: np.ndarray | None = None
+
+
+class Predictor(Protocol):
+    """Anything with `predict(obs (N, T_obs, 2)) -> Forecast` and a horizon `pred_len`."""
+
+    pred_len: int
+
+    def predict(self, obs: np.ndarray) -> Forecast: ...
+
+
+def check_obs(obs: np.ndarray, min_len: int = 2) -> np.ndarray:
+    """Validate observations: float64 (N, T_obs, 2), finite, T_obs >= min_len."""
+    a = np.asarray(obs, dtype=np.float64)
+    if a.ndim == 2:
+        a = a[None]
+    if a.ndim != 3 or a.shape[2] != 2:
+        raise SafelandError(f"observed tracks must have shape (N, T_obs, 2), got {a.shape}")
+    if a.shape[1] < min_len:
+        raise SafelandError(f"observed tracks need at least {min_len} points, got {a.shape[1]}")
+    if not np.isfinite(a).all():
+        raise SafelandError("observed tracks contain NaN or infinite values; pad short histories with "
+                            "extrapolate_history first")
+    return a
+
+
+def extrapolate_history(points: np.ndarray, obs_len: int) -> np.ndarray:
+    """Pad a short history to `obs_len` points by extrapolating backwards at its average velocity.
+
+    The thesis' rule for agents that just entered the view: the missing past points continue the track's
+    mean velocity (first to last observed point) backwards in time. A single point gives a standing agent.
+
+    Args:
+        points: float (T, 2) observed positions, oldest first, 1 <= T; T >= obs_len keeps the last obs_len.
+        obs_len: number of points wanted.
+
+    Returns:
+        float64 (obs_len, 2).
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 1:
+        raise SafelandError(f"a track history must have shape (T >= 1, 2), got {p.shape}")
+    if not np.isfinite(p).all():
+        raise SafelandError("a track history contains NaN or infinite values")
+    t = p.shape[0]
+    if t >= obs_len:
+        return p[-obs_len:].copy()
+    v = (p[-1] - p[0]) / (t - 1) if t > 1 else np.zeros(2)
+    k = np.arange(obs_len - t, 0, -1, dtype=np.float64)[:, None]  # steps before the first point
+    return np.concatenate([p[0] - k * v, p], axis=0)
+
+
+class ConstantVelocity:
+    """Constant-velocity baseline: repeats the last observed step (displacement per frame).
+
+    Args:
+        pred_len: number of future steps.
+        sigma: optional float (pred_len,) per-step error std in data units (see `calibrate`).
+    """
+
+    name = "cv"
+
+    def __init__(self, pred_len: int = 12, sigma: np.ndarray | None = None):
+        self.pred_len = int(pred_len)
+        self.sigma = None if sigma is None else np.asarray(sigma, dtype=np.float64)
+
+    def predict(self, obs: np.ndarray) -> Forecast:
+        obs = check_obs(obs)
+        v = obs[:, -1] - obs[:, -2]
+        steps = np.arange(1, self.pred_len + 1, dtype=np.float64)[None, :, None]
+        return Forecast(mean=obs[:, -1:, :] + steps * v[:, None, :], sigma=self.sigma)
+
+    def calibrate(self, obs: np.ndarray, future: np.ndarray) -> np.ndarray:
+        """Set and return `sigma` from residuals on held-out windows (see `residual_sigma`)."""
+        self.sigma = residual_sigma(self.predict(obs).mean, future)
+        return self.sigma
+
+
+def residual_sigma(pred: np.ndarray, future: np.ndarray) -> np.ndarray:
+    """Per-step isotropic error std: sqrt(mean over windows of |error|^2 / 2), float64 (T_pred,)."""
+    err2 = ((np.asarray(pred) - np.asarray(future)) ** 2).sum(-1)
+    return np.sqrt(err2.mean(0) / 2.0)
+
+
+def ade_fde(pred: np.ndarray, future: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-window average and final displacement errors.
+
+    Args:
+        pred, future: (N, T_pred, 2) in the same units.
+
+    Returns:
+        (ade (N,), fde (N,)) Euclidean errors in those units.
+    """
+    d = np.linalg.norm(np.asarray(pred, dtype=np.float64) - np.asarray(future, dtype=np.float64), axis=-1)
+    return d.mean(1), d[:, -1]

@@ -1,0 +1,228 @@
+"""The thesis' trajectory model: a seq2seq LSTM encoder-decoder with additive attention (Eq. 5.1-5.3).
+
+Encoder (Eq. 5.1): a 2-layer LSTM over the observed steps, each step given as its position relative to the
+last observed point and its velocity (displacement per step), both in metres. Decoder (Eq. 5.2): a 2-layer
+LSTM fed [y_{t-1}; c_t], where y_{t-1} is the previous predicted (or, with the teacher-forcing ratio, true)
+displacement and c_t the attention context. Attention (Eq. 5.3): alpha_t = softmax(v^T tanh(W [h_t; e_i]))
+over the encoder outputs e_i, h_t the decoder's top hidden state. The output head predicts the change of
+displacement, so a zero output continues at constant velocity; positions are the running sum of
+displacements from the last observed point. Dropout 0.3 between LSTM layers; trained with MSE on positions.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from safeland.errors import SafelandError
+from safeland.forecast.predictors import Forecast, check_obs, extrapolate_history
+
+CHECKPOINT_FORMAT = "safeland-forecast-seq2seq/1"
+DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "forecast_seq2seq.pt"
+
+
+def obs_features(obs_rel: torch.Tensor) -> torch.Tensor:
+    """Encoder inputs from positions relative to the last observed point.
+
+    Args:
+        obs_rel: float32 (B, T_obs, 2) metres, last step = (0, 0).
+
+    Returns:
+        float32 (B, T_obs, 4): relative position and velocity (first step's velocity copies the second's).
+    """
+    vel = obs_rel[:, 1:] - obs_rel[:, :-1]
+    vel = torch.cat([vel[:, :1], vel], dim=1)
+    return torch.cat([obs_rel, vel], dim=-1)
+
+
+class Seq2SeqAttention(nn.Module):
+    """2-layer LSTM encoder-decoder with additive attention.
+
+    Args:
+        hidden: LSTM hidden size (encoder and decoder).
+        embed: size of the linear input embeddings.
+        layers: LSTM layers in encoder and decoder.
+        dropout: dropout between LSTM layers.
+    """
+
+    def __init__(self, hidden: int = 64, embed: int = 32, layers: int = 2, dropout: float = 0.3):
+        super().__init__()
+        self.hidden, self.layers = hidden, layers
+        self.enc_in = nn.Linear(4, embed)
+        self.encoder = nn.LSTM(embed, hidden, num_layers=layers, dropout=dropout if layers > 1 else 0.0,
+                               batch_first=True)
+        self.dec_in = nn.Linear(2, embed)
+        self.decoder = nn.LSTM(embed + hidden, hidden, num_layers=layers,
+                               dropout=dropout if layers > 1 else 0.0, batch_first=True)
+        self.att_W = nn.Linear(2 * hidden, hidden)  # W in Eq. 5.3, applied to [h_t; e_i]
+        self.att_v = nn.Linear(hidden, 1, bias=False)  # v in Eq. 5.3
+        self.head = nn.Linear(2 * hidden, 2)
+        nn.init.zeros_(self.head.weight)  # start as constant velocity
+        nn.init.zeros_(self.head.bias)
+
+    def forward(self, obs_rel: torch.Tensor, pred_len: int, future_rel: torch.Tensor | None = None,
+                teacher_forcing: float = 0.0) -> torch.Tensor:
+        """Predict future positions relative to the last observed point.
+
+        Args:
+            obs_rel: float32 (B, T_obs, 2) metres, relative to the last observed point.
+            pred_len: number of steps to predict.
+            future_rel: float32 (B, pred_len, 2) true future (relative), needed for teacher forcing.
+            teacher_forcing: probability of feeding the true previous displacement at each step.
+
+        Returns:
+            float32 (B, pred_len, 2) predicted positions relative to the last observed point.
+        """
+        e, (h, c) = self.encoder(torch.relu(self.enc_in(obs_features(obs_rel))))  # Eq. 5.1
+        y = obs_rel[:, -1] - obs_rel[:, -2]  # last observed displacement
+        true_disp = None
+        if future_rel is not None and teacher_forcing > 0:
+            prev = torch.cat([torch.zeros_like(future_rel[:, :1]), future_rel], dim=1)
+            true_disp = prev[:, 1:] - prev[:, :-1]
+        pos = torch.zeros_like(y)
+        out = []
+        We = self.att_W.weight[:, self.hidden:]  # split W so W e_i is computed once per sequence
+        We_e = e @ We.T
+        for t in range(pred_len):
+            q = h[-1] @ self.att_W.weight[:, :self.hidden].T + self.att_W.bias
+            alpha = torch.softmax(self.att_v(torch.tanh(q[:, None, :] + We_e)).squeeze(-1), dim=1)  # Eq. 5.3
+            ctx = (alpha[:, :, None] * e).sum(1)
+            inp = torch.cat([torch.relu(self.dec_in(y)), ctx], dim=-1)[:, None, :]
+            o, (h, c) = self.decoder(inp, (h, c))  # Eq. 5.2
+            y = y + self.head(torch.cat([o[:, 0], ctx], dim=-1))
+            pos = pos + y
+            out.append(pos)
+            if true_disp is not None:
+                use_true = (torch.rand(y.shape[0], 1, device=y.device) < teacher_forcing).to(y.dtype)
+                y = use_true * true_disp[:, t] + (1 - use_true) * y
+        return torch.stack(out, dim=1)
+
+
+class Seq2SeqPredictor:
+    """`Predictor` wrapper: numpy in data units -> `Forecast`, with calibrated per-step sigma.
+
+    The network works in metres. `m_per_unit` converts other units (SDD pixels: the video's scale) on the
+    way in and out; the default 1.0 treats inputs as metres. Histories shorter than the trained observation
+    length are padded by `extrapolate_history` only through `predict_histories`; `predict` takes full arrays
+    and keeps their last `obs_len` steps.
+
+    Attributes:
+        model: the network (eval mode).
+        obs_len, pred_len: trained window.
+        sigma_m: float64 (pred_len,) per-step, per-axis error std in metres from validation residuals.
+    """
+
+    name = "seq2seq"
+
+    def __init__(self, model: Seq2SeqAttention, obs_len: int, pred_len: int, sigma_m: np.ndarray | None = None,
+                 info: dict | None = None):
+        self.model = model.eval()
+        self.obs_len, self.pred_len = int(obs_len), int(pred_len)
+        self.sigma_m = None if sigma_m is None else np.asarray(sigma_m, dtype=np.float64)
+        self.info = info or {}
+
+    @torch.no_grad()
+    def predict(self, obs: np.ndarray, m_per_unit: float | np.ndarray = 1.0, pred_len: int | None = None,
+                batch_size: int = 4096) -> Forecast:
+        """Forecast from observations.
+
+        Args:
+            obs: float (N, T_obs, 2) in data units, T_obs >= 2 (longer histories keep the last obs_len).
+            m_per_unit: metres per data unit, scalar or (N,).
+            pred_len: steps to predict (default: the trained horizon; at most that, because sigma is
+                calibrated per step).
+
+        Returns:
+            Forecast with mean (N, pred_len, 2) in data units and sigma (pred_len,) or (N, pred_len).
+        """
+        obs = check_obs(obs)
+        pred_len = self.pred_len if pred_len is None else int(pred_len)
+        if not 1 <= pred_len <= self.pred_len:
+            raise SafelandError(f"--pred {pred_len}: this model was trained for {self.pred_len} steps; "
+                                f"ask for 1..{self.pred_len} or train a model with --pred {pred_len}")
+        if obs.shape[1] > self.obs_len:
+            obs = obs[:, -self.obs_len:]
+        s = np.broadcast_to(np.asarray(m_per_unit, dtype=np.float64), (obs.shape[0],))
+        if not (np.isfinite(s).all() and (s > 0).all()):
+            raise SafelandError("the metres-per-unit scale must be positive and known for every track")
+        last = obs[:, -1:, :]
+        rel_m = (obs - last) * s[:, None, None]
+        out = []
+        for i in range(0, len(rel_m), batch_size):
+            x = torch.from_numpy(rel_m[i:i + batch_size].astype(np.float32))
+            out.append(self.model(x, pred_len).numpy().astype(np.float64))
+        pred_m = np.concatenate(out) if out else np.zeros((0, pred_len, 2))
+        mean = last + pred_m / s[:, None, None]
+        sigma = None
+        if self.sigma_m is not None:
+            sig = self.sigma_m[:pred_len]
+            # one scale for all tracks -> (pred_len,), else per-track (N, pred_len), in data units
+            sigma = sig / s[0] if len(s) and np.all(s == s[0]) else sig[None, :] / s[:, None]
+        return Forecast(mean=mean, sigma=sigma)
+
+    def predict_histories(self, histories: list[np.ndarray], m_per_unit: float = 1.0) -> Forecast:
+        """Forecast tracks of any length >= 1 (each (T_i, 2)); short ones are extrapolated backwards."""
+        if not histories:
+            raise SafelandError("no track histories given")
+        obs = np.stack([extrapolate_history(h, self.obs_len) for h in histories])
+        return self.predict(obs, m_per_unit)
+
+
+def _model_config(ckpt: dict) -> dict:
+    return {k: ckpt["model"][k] for k in ("hidden", "embed", "layers", "dropout")}
+
+
+def build_model(cfg: dict) -> Seq2SeqAttention:
+    """Network from a {hidden, embed, layers, dropout} dict."""
+    return Seq2SeqAttention(hidden=int(cfg.get("hidden", 64)), embed=int(cfg.get("embed", 32)),
+                            layers=int(cfg.get("layers", 2)), dropout=float(cfg.get("dropout", 0.3)))
+
+
+def save_checkpoint(path: str | os.PathLike, ckpt: dict) -> Path:
+    """Write a checkpoint dict atomically (torch.save through safeland.io.atomic_path)."""
+    from safeland.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        torch.save(ckpt, tmp)
+    return Path(path)
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict:
+    """Read and validate a forecast checkpoint dict."""
+    p = Path(path)
+    if not p.is_file():
+        raise SafelandError(f"{p}: no such checkpoint; pass a .pt written by safeland forecast-train")
+    try:
+        ckpt = torch.load(p, map_location="cpu", weights_only=False)
+    except Exception as exc:  # torch raises many types for corrupt files
+        raise SafelandError(f"{p}: cannot be read as a torch checkpoint ({type(exc).__name__}); is it corrupt?") \
+            from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise SafelandError(f"{p}: not a safeland forecast checkpoint (format {CHECKPOINT_FORMAT} expected)")
+    return ckpt
+
+
+def load_predictor(path: str | os.PathLike | None = None) -> Seq2SeqPredictor:
+    """Seq2SeqPredictor from a checkpoint (default: the shipped weights)."""
+    p = Path(path) if path is not None else DEFAULT_WEIGHTS
+    ckpt = read_checkpoint(p)
+    model = build_model(_model_config(ckpt))
+    model.load_state_dict(ckpt["state_dict"])
+    sigma = ckpt.get("sigma_m")
+    return Seq2SeqPredictor(model, ckpt["obs_len"], ckpt["pred_len"],
+                            None if sigma is None else np.asarray(sigma), info={"path": str(p),
+                                                                               "epoch": ckpt.get("epoch")})
+
+
+def rotate(x: torch.Tensor, angle_rad: torch.Tensor) -> torch.Tensor:
+    """Rotate (B, T, 2) points about the origin by per-sample angles (B,)."""
+    c, s = torch.cos(angle_rad)[:, None], torch.sin(angle_rad)[:, None]
+    return torch.stack([c * x[..., 0] - s * x[..., 1], s * x[..., 0] + c * x[..., 1]], dim=-1)
+
+
+__all__ = ["Seq2SeqAttention", "Seq2SeqPredictor", "build_model", "load_predictor", "read_checkpoint",
+           "save_checkpoint", "rotate", "obs_features", "CHECKPOINT_FORMAT", "DEFAULT_WEIGHTS"]

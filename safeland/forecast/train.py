@@ -1,0 +1,257 @@
+"""Training the seq2seq forecaster from a YAML config (`safeland forecast-train CONFIG`).
+
+Config keys (see configs/forecast.yaml):
+    out: run folder (checkpoints last.pt / best.pt, history.json, model.pt = best weights + sigma).
+    obs, pred: window lengths in steps (8/12 benchmark protocol, 15/8 thesis).
+    model: {hidden, embed, layers, dropout}.
+    train: {epochs, batch_size, lr, teacher_forcing, rotate, seed, threads, max_minutes, grad_clip}.
+    data.eth_ucy: {root, scene}: scene "all" = every scene's train/val portion (files de-duplicated by
+        name), or one scene name = that scene's leave-one-out train/val splits (test scene unseen).
+    data.sdd: {root, train, val, phases, labels}: train/val = SDD split names or video lists; phases = how
+        many 2.5 fps sampling phases of each training video to use (1..12; validation always uses phase 0).
+Relative paths are resolved against the current folder. All windows are converted to metres.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from safeland.errors import SafelandError
+from safeland.forecast import data as fdata
+from safeland.forecast.predictors import ConstantVelocity, ade_fde, residual_sigma
+
+DEFAULTS = {
+    "obs": 8, "pred": 12,
+    "model": {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3},
+    "train": {"epochs": 20, "batch_size": 128, "lr": 2e-3, "teacher_forcing": 0.1, "rotate": True, "seed": 0,
+              "threads": 1, "max_minutes": 30.0, "grad_clip": 1.0, "weight_decay": 0.0, "loss": "mse"},
+}
+
+
+def load_config(path: str | os.PathLike) -> dict:
+    """Read a YAML config and fill defaults."""
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise SafelandError(f"{p}: no such config file; pass a YAML file such as configs/forecast.yaml")
+    try:
+        cfg = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    except yaml.YAMLError as exc:
+        raise SafelandError(f"{p}: not valid YAML ({exc})") from None
+    if not isinstance(cfg, dict):
+        raise SafelandError(f"{p}: the config must be a mapping of keys (out, obs, pred, model, train, data)")
+    return merge_defaults(cfg, source=str(p))
+
+
+def merge_defaults(cfg: dict, source: str = "config") -> dict:
+    out = copy.deepcopy(DEFAULTS)
+    for k, v in cfg.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k].update(v)
+        else:
+            out[k] = v
+    if "out" not in out:
+        raise SafelandError(f"{source}: missing 'out' (the run folder)")
+    if not out.get("data"):
+        raise SafelandError(f"{source}: missing 'data' (eth_ucy and/or sdd sections)")
+    unknown = set(out["data"]) - {"eth_ucy", "sdd"}
+    if unknown:
+        raise SafelandError(f"{source}: unknown data section(s) {sorted(unknown)}; use eth_ucy and/or sdd")
+    return out
+
+
+def _eth_ucy_split_files(root: Path, scene: str, split: str) -> list[Path]:
+    if scene != "all":
+        return fdata.eth_ucy_files(root, scene, split)
+    by_name: dict[str, Path] = {}
+    for s in fdata.ETH_UCY_SCENES:
+        for f in fdata.eth_ucy_files(root, s, split):
+            by_name.setdefault(f.name, f)
+    return [by_name[k] for k in sorted(by_name)]
+
+
+def build_windows(cfg: dict) -> dict:
+    """Training and validation windows in metres: {"train": (N, T, 2), "val": (M, T, 2), "counts": {...}}."""
+    obs, pred = int(cfg["obs"]), int(cfg["pred"])
+    tr, va, counts = [], [], {}
+    if "eth_ucy" in cfg["data"]:
+        d = cfg["data"]["eth_ucy"]
+        root, scene = Path(d["root"]), str(d.get("scene", "all"))
+        for split, dest in (("train", tr), ("val", va)):
+            w = [fdata.windows(fdata.read_eth_ucy(f), obs, pred) for f in _eth_ucy_split_files(root, scene, split)]
+            dest.extend(w)
+            counts[f"eth_ucy_{split}"] = int(sum(len(x) for x in w))
+    if "sdd" in cfg["data"]:
+        d = cfg["data"]["sdd"]
+        root = Path(d["root"])
+        scales = fdata.read_sdd_scales(root / "estimated_scales.yaml")
+        labels = tuple(d["labels"]) if d.get("labels") else None
+        phases = int(d.get("phases", 1))
+        if not 1 <= phases <= fdata.SDD_SUBSAMPLE:
+            raise SafelandError(f"data.sdd.phases must be 1..{fdata.SDD_SUBSAMPLE}, got {phases}")
+        for split, dest, nph in (("train", tr, phases), ("val", va, 1)):
+            n = 0
+            for v in fdata.sdd_video_dirs(root, d.get(split, split)):
+                if v not in scales:
+                    raise SafelandError(f"{root / 'estimated_scales.yaml'}: no scale for {v}; the model trains "
+                                        "in metres")
+                for ph in range(nph):
+                    ts = fdata.read_sdd(root / v / "annotations.txt", m_per_px=scales[v], labels=labels, phase=ph)
+                    w = fdata.windows(ts, obs, pred) * scales[v]
+                    dest.append(w)
+                    n += len(w)
+            counts[f"sdd_{split}"] = n
+    train = np.concatenate(tr).astype(np.float32) if tr else np.zeros((0, obs + pred, 2), np.float32)
+    val = np.concatenate(va).astype(np.float32) if va else np.zeros((0, obs + pred, 2), np.float32)
+    if len(train) == 0 or len(val) == 0:
+        raise SafelandError(f"the config's data gives {len(train)} training and {len(val)} validation windows "
+                            f"of {obs}+{pred} steps; check the data roots and splits")
+    return {"train": train, "val": val, "counts": counts}
+
+
+def make_loss(name: str):
+    """'mse' (the thesis: mean squared error of positions, m^2) or 'l2' (mean Euclidean distance, m = ADE).
+
+    MSE is dominated by the few windows with large errors; the L2 (displacement) loss weights every window
+    by its error, which is what ADE/FDE measure.
+    """
+    import torch
+
+    if name == "mse":
+        return lambda p, t: torch.mean((p - t) ** 2)
+    if name == "l2":
+        return lambda p, t: torch.mean(torch.sqrt(((p - t) ** 2).sum(-1) + 1e-9))
+    raise SafelandError(f"train.loss must be 'mse' or 'l2', got {name!r}")
+
+
+def _evaluate_m(model, val_rel, obs: int, pred: int, batch: int = 4096) -> tuple[float, float, np.ndarray]:
+    import torch
+
+    model.eval()
+    outs = []
+    with torch.no_grad():
+        for i in range(0, len(val_rel), batch):
+            x = torch.from_numpy(val_rel[i:i + batch, :obs])
+            outs.append(model(x, pred).numpy())
+    p = np.concatenate(outs)
+    a, f = ade_fde(p, val_rel[:, obs:])
+    return float(a.mean()), float(f.mean()), p
+
+
+def train(cfg: dict, resume: bool = False, progress: bool = True, log=print) -> dict:
+    """Train, checkpointing every epoch; returns a summary dict (also written to <out>/summary.json).
+
+    With `resume`, continues from <out>/last.pt (model, optimiser, scheduler, RNG and history).
+    """
+    import torch
+    from tqdm import tqdm
+
+    from safeland.forecast.seq2seq import CHECKPOINT_FORMAT, build_model, read_checkpoint, rotate, save_checkpoint
+    from safeland.io import ensure_out_dir, write_json
+
+    tcfg = cfg["train"]
+    obs, pred = int(cfg["obs"]), int(cfg["pred"])
+    out = ensure_out_dir(cfg["out"])
+    torch.set_num_threads(int(tcfg["threads"]))
+    seed = int(tcfg["seed"])
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+
+    data = build_windows(cfg)
+    # positions relative to the last observed point: translation invariance for free
+    train_rel = data["train"] - data["train"][:, obs - 1:obs]
+    val_rel = data["val"] - data["val"][:, obs - 1:obs]
+    cv = ConstantVelocity(pred)
+    cv_ade, cv_fde = (float(x.mean()) for x in ade_fde(cv.predict(val_rel[:, :obs]).mean, val_rel[:, obs:]))
+    log(f"windows: {data['counts']}; validation CV ADE/FDE {cv_ade:.3f}/{cv_fde:.3f} m")
+
+    model = build_model(cfg["model"])
+    opt = torch.optim.Adam(model.parameters(), lr=float(tcfg["lr"]), weight_decay=float(tcfg["weight_decay"]))
+    epochs = int(tcfg["epochs"])
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(epochs, 1), eta_min=float(tcfg["lr"]) * 0.05)
+    start_epoch, history, best = 0, [], {"val_ade": float("inf"), "epoch": -1}
+    last_path, best_path = out / "last.pt", out / "best.pt"
+    if resume:
+        ck = read_checkpoint(last_path)
+        model.load_state_dict(ck["state_dict"])
+        opt.load_state_dict(ck["optimizer"])
+        sched.load_state_dict(ck["scheduler"])
+        start_epoch, history, best = ck["epoch"] + 1, ck["history"], ck["best"]
+        torch.set_rng_state(ck["torch_rng"])
+        rng = np.random.default_rng()
+        rng.bit_generator.state = ck["numpy_rng"]
+        log(f"resumed from {last_path} at epoch {start_epoch}")
+
+    def ckpt(epoch: int, with_state: bool) -> dict:
+        d = {"format": CHECKPOINT_FORMAT, "model": dict(cfg["model"]), "obs_len": obs, "pred_len": pred,
+             "fps": 2.5, "units": "metres", "state_dict": model.state_dict(), "epoch": epoch, "best": best,
+             "history": history, "data_counts": data["counts"], "config": cfg}
+        if with_state:
+            d.update(optimizer=opt.state_dict(), scheduler=sched.state_dict(), torch_rng=torch.get_rng_state(),
+                     numpy_rng=rng.bit_generator.state)
+        return d
+
+    loss_fn = make_loss(str(tcfg["loss"]))
+    bs = int(tcfg["batch_size"])
+    tf = float(tcfg["teacher_forcing"])
+    t0 = time.time()
+    stopped_early = False
+    for epoch in range(start_epoch, epochs):
+        model.train()
+        perm = rng.permutation(len(train_rel))
+        total, nb = 0.0, 0
+        bar = tqdm(range(0, len(perm), bs), desc=f"epoch {epoch + 1}/{epochs}", disable=not progress,
+                   leave=False)
+        for i in bar:
+            batch = torch.from_numpy(train_rel[perm[i:i + bs]])
+            if tcfg["rotate"]:
+                # rotation augmentation: a fresh random heading per window and epoch (the thesis used 100
+                # fixed rotations per track; sampling them is the same distribution, cheaper)
+                batch = rotate(batch, torch.from_numpy(rng.uniform(0, 2 * np.pi, len(batch)).astype(np.float32)))
+            pred_rel = model(batch[:, :obs], pred, future_rel=batch[:, obs:], teacher_forcing=tf)
+            loss = loss_fn(pred_rel, batch[:, obs:])
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), float(tcfg["grad_clip"]))
+            opt.step()
+            total += loss.item()
+            nb += 1
+            if nb % 20 == 0:
+                bar.set_postfix(mse=f"{total / nb:.4f}")
+        sched.step()
+        v_ade, v_fde, _ = _evaluate_m(model, val_rel, obs, pred)
+        history.append({"epoch": epoch, "train_mse": total / max(nb, 1), "val_ade_m": v_ade, "val_fde_m": v_fde,
+                        "seconds": round(time.time() - t0, 1)})
+        if v_ade < best["val_ade"]:
+            best = {"val_ade": v_ade, "val_fde": v_fde, "epoch": epoch}
+            save_checkpoint(best_path, ckpt(epoch, with_state=False))
+        save_checkpoint(last_path, ckpt(epoch, with_state=True))
+        log(f"epoch {epoch + 1}/{epochs}: train mse {total / max(nb, 1):.4f}, val ADE/FDE {v_ade:.3f}/{v_fde:.3f} m "
+            f"(CV {cv_ade:.3f}/{cv_fde:.3f}), {time.time() - t0:.0f} s")
+        if (time.time() - t0) / 60.0 > float(tcfg["max_minutes"]) and epoch + 1 < epochs:
+            log(f"stopping after {tcfg['max_minutes']} minutes (train.max_minutes); --resume continues")
+            stopped_early = True
+            break
+
+    # final model: best weights + per-step sigma from their validation residuals
+    ck = read_checkpoint(best_path)
+    model.load_state_dict(ck["state_dict"])
+    v_ade, v_fde, p = _evaluate_m(model, val_rel, obs, pred)
+    sigma = residual_sigma(p, val_rel[:, obs:])
+    final = {k: v for k, v in ck.items() if k not in ("history",)}
+    final["sigma_m"] = sigma.tolist()
+    final["sigma_source"] = f"validation residuals, {len(val_rel)} windows"
+    save_checkpoint(out / "model.pt", final)
+    summary = {"out": str(out), "epochs_done": len(history), "stopped_early": stopped_early, "best": best,
+               "val_ade_m": v_ade, "val_fde_m": v_fde, "val_cv_ade_m": cv_ade, "val_cv_fde_m": cv_fde,
+               "sigma_m": [round(float(s), 4) for s in sigma], "counts": data["counts"],
+               "n_params": int(sum(p.numel() for p in model.parameters())), "history": history}
+    write_json(out / "summary.json", summary)
+    return summary

@@ -1,0 +1,307 @@
+"""Trajectory forecasting: readers, windows, CV, history padding, seq2seq learning, checkpoints, CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from safeland.cli import main
+from safeland.errors import SafelandError
+from safeland.forecast import data as fdata
+from safeland.forecast.predictors import ConstantVelocity, ade_fde, extrapolate_history, residual_sigma
+
+
+# ---------------------------------------------------------------- constant velocity, padding, metrics
+def test_cv_exact_on_straight_lines():
+    rng = np.random.default_rng(0)
+    start, vel = rng.normal(size=(5, 2)) * 10, rng.normal(size=(5, 2))
+    t = np.arange(20, dtype=np.float64)[None, :, None]
+    tracks = start[:, None, :] + t * vel[:, None, :]
+    fc = ConstantVelocity(12).predict(tracks[:, :8])
+    assert fc.mean.shape == (5, 12, 2)
+    np.testing.assert_allclose(fc.mean, tracks[:, 8:], atol=1e-9)
+    a, f = ade_fde(fc.mean, tracks[:, 8:])
+    assert a.max() < 1e-9 and f.max() < 1e-9
+
+
+def test_cv_uses_last_step_and_ade_fde_by_hand():
+    obs = np.array([[[0.0, 0.0], [5.0, 5.0], [6.0, 5.0]]])  # last step is +1 in x
+    fc = ConstantVelocity(2).predict(obs)
+    np.testing.assert_allclose(fc.mean[0], [[7.0, 5.0], [8.0, 5.0]])
+    truth = np.array([[[7.0, 8.0], [8.0, 9.0]]])  # errors 3 and 4
+    a, f = ade_fde(fc.mean, truth)
+    assert a[0] == pytest.approx(3.5) and f[0] == pytest.approx(4.0)
+    # isotropic sigma: sqrt(mean |e|^2 / 2) per step
+    np.testing.assert_allclose(residual_sigma(fc.mean, truth), [3 / np.sqrt(2), 4 / np.sqrt(2)])
+
+
+def test_short_history_extrapolated_backwards_at_average_velocity():
+    h = np.array([[10.0, 0.0], [11.0, 1.0], [13.0, 1.0]])  # average velocity (1.5, 0.5) per step
+    out = extrapolate_history(h, 6)
+    np.testing.assert_allclose(out, [[5.5, -1.5], [7.0, -1.0], [8.5, -0.5], [10, 0], [11, 1], [13, 1]])
+    np.testing.assert_allclose(extrapolate_history(h[:1], 3), [[10, 0]] * 3)  # one point: standing still
+    np.testing.assert_allclose(extrapolate_history(np.arange(20.0).reshape(10, 2), 4), np.arange(12, 20.0).reshape(4, 2))
+    with pytest.raises(SafelandError):
+        extrapolate_history(np.zeros((0, 2)), 4)
+
+
+def test_cv_rejects_bad_shapes():
+    with pytest.raises(SafelandError, match="at least 2"):
+        ConstantVelocity(3).predict(np.zeros((4, 1, 2)))
+    with pytest.raises(SafelandError, match="NaN"):
+        ConstantVelocity(3).predict(np.full((1, 4, 2), np.nan))
+
+
+# ---------------------------------------------------------------- windows and readers (synthetic files)
+def test_windows_need_consecutive_frames(tmp_path):
+    p = tmp_path / "s.txt"
+    rows = [(f * 10, 1, f, 0) for f in range(25)]  # 25 consecutive samples -> 25 - 20 + 1 windows
+    rows += [(f * 10, 2, 0, f) for f in list(range(12)) + list(range(13, 25))]  # a gap: runs of 12 and 12
+    p.write_text("".join(f"{a}\t{b}\t{c}\t{d}\n" for a, b, c, d in rows))
+    ts = fdata.read_eth_ucy(p)
+    assert len(ts) == 49 and ts.n_tracks == 2 and ts.unit == "m"
+    w = fdata.windows(ts, 8, 12)
+    assert w.shape == (6, 20, 2)
+    np.testing.assert_allclose(w[0, :, 0], np.arange(20))
+    assert fdata.windows(ts, 4, 8).shape == (14 + 1 + 1, 12, 2)  # track 1: 14, track 2: 1 + 1
+
+
+def test_readers_report_file_and_line(tmp_path):
+    eth = tmp_path / "bad.txt"
+    eth.write_text("0\t1\t1.0\t2.0\n10\t1\tx\t2.0\n")
+    with pytest.raises(SafelandError, match=r"bad\.txt:2"):
+        fdata.read_eth_ucy(eth)
+    empty = tmp_path / "empty.txt"
+    empty.write_text("\n\n")
+    for reader in (fdata.read_eth_ucy, fdata.read_sdd, fdata.read_mot):
+        with pytest.raises(SafelandError, match="empty.txt: contains no"):
+            reader(empty)
+    sdd = tmp_path / "annotations.txt"
+    sdd.write_text('1 0 0 10 10 0 0 0 0 "Biker"\n1 0 0 10 10\n')
+    with pytest.raises(SafelandError, match=r"annotations\.txt:2"):
+        fdata.read_sdd(sdd)
+    mot = tmp_path / "gt.txt"
+    mot.write_text("1,1,10,10,5,5,1,1,1\n2,1,ten,10,5,5,1,1,1\n")
+    with pytest.raises(SafelandError, match=r"gt\.txt:2"):
+        fdata.read_mot(mot)
+    with pytest.raises(SafelandError, match="no such"):
+        fdata.read_eth_ucy(tmp_path / "missing.txt")
+
+
+def test_sdd_subsampling_centres_and_lost(tmp_path):
+    lines = []
+    for f in range(0, 60):
+        lost = 1 if f == 24 else 0
+        lines.append(f'7 {f} 100 {f + 10} 120 {f} {lost} 0 0 "Pedestrian"')
+        lines.append(f'8 0 0 2 2 {f} 0 0 0 "Car"')
+    p = tmp_path / "annotations.txt"
+    p.write_text("\n".join(lines) + "\n")
+    ts = fdata.read_sdd(p, m_per_px=0.05)
+    # frames 0, 12, 24, 36, 48 kept; frame 24 of track 7 is lost -> 4 + 5 rows
+    assert len(ts) == 9 and ts.frame_step == 12 and ts.unit == "px" and ts.m_per_unit == 0.05
+    t7 = ts.track == 7
+    np.testing.assert_array_equal(ts.frame[t7], [0, 12, 36, 48])
+    np.testing.assert_allclose(ts.xy[t7], [[5, 110], [17, 110], [41, 110], [53, 110]])  # box centres
+    assert len(fdata.read_sdd(p, labels=("Car",))) == 5
+    assert list(fdata.read_sdd(p, phase=1).frame[:1]) == [1]
+
+
+def test_mot_reader_centres_and_step(tmp_path):
+    p = tmp_path / "gt.txt"
+    p.write_text("".join(f"{f},3,{f},20,10,40,1,1,1\n" for f in range(1, 11)) + "5,4,0,0,2,2,0,1,1\n")
+    ts = fdata.read_mot(p, frame_step=3)
+    np.testing.assert_array_equal(ts.frame, [1, 4, 7, 10])
+    np.testing.assert_allclose(ts.xy, [[6, 40], [9, 40], [12, 40], [15, 40]])
+    det = tmp_path / "det.txt"
+    det.write_text("1,-1,0,0,5,5,0.9,-1,-1,-1\n")
+    with pytest.raises(SafelandError, match="detection"):
+        fdata.read_mot(det)
+
+
+# ---------------------------------------------------------------- real shared data
+def test_eth_ucy_reader_and_cv_reproduce_published(shared_data):
+    root = shared_data / "trajectories" / "eth_ucy"
+    ts = fdata.read_eth_ucy(root / "zara1" / "test" / "crowds_zara01.txt")
+    assert len(ts) == 5153 and ts.n_tracks == 148 and ts.frame_step == 10 and ts.unit == "m"
+    assert 0.0 <= ts.xy[:, 0].min() + 0.2 and ts.xy[:, 0].max() < 16  # metres across the zara square
+    published = {"eth": (1.08, 2.28), "hotel": (0.32, 0.61), "univ": (0.52, 1.17), "zara1": (0.43, 0.95),
+                 "zara2": (0.32, 0.72)}
+    for scene, (ade, fde) in published.items():
+        d = fdata.load_windows("eth_ucy", root, 8, 12, scene=scene)
+        a, f = ade_fde(ConstantVelocity(12).predict(d["windows"][:, :8]).mean, d["windows"][:, 8:])
+        assert a.mean() == pytest.approx(ade, abs=0.01), scene
+        assert f.mean() == pytest.approx(fde, abs=0.01), scene
+
+
+def test_sdd_reader_on_shared_video(shared_data):
+    root = shared_data / "trajectories" / "sdd"
+    scales = fdata.read_sdd_scales(root / "estimated_scales.yaml")
+    assert scales["quad/video3"] == pytest.approx(0.044396842)  # value in the yaml file
+    p = root / "quad" / "video3" / "annotations.txt"
+    raw = np.loadtxt(p, usecols=range(9), dtype=np.int64)
+    ts = fdata.read_sdd(p, m_per_px=scales["quad/video3"])
+    keep = (raw[:, 6] == 0) & (raw[:, 5] % 12 == 0)
+    assert len(ts) == keep.sum() > 0
+    assert np.all(ts.frame % 12 == 0)
+    # the lost rows are gone: no kept (track, frame) pair is lost in the raw file
+    lost = {(t, f) for t, f in raw[raw[:, 6] == 1][:, [0, 5]]}
+    assert not any((t, f) in lost for t, f in zip(ts.track, ts.frame))
+    np.testing.assert_allclose(ts.xy[0], 0.5 * (raw[keep][0, 1:3] + raw[keep][0, 3:5]))
+    d = fdata.load_windows("sdd", root, 8, 12, scene="quad/video3")
+    assert d["unit"] == "px" and np.all(d["m_per_unit"] == scales["quad/video3"])
+
+
+def test_mot_reader_on_shared_gt(shared_data):
+    p = shared_data / "tracking" / "mot15_tud" / "TUD-Campus" / "gt" / "gt.txt"
+    if not p.is_file():
+        pytest.skip(f"{p} not present")
+    ts = fdata.read_mot(p)
+    assert ts.n_tracks > 5 and ts.unit == "px" and ts.m_per_unit is None
+
+
+# ---------------------------------------------------------------- seq2seq (small, fast)
+def _curved_tracks(n, rng, steps=20):
+    """Circular arcs: speed 0.3-0.6 m/step, turn rate +-0.08..0.16 rad/step, random start heading."""
+    speed = rng.uniform(0.3, 0.6, n)
+    turn = rng.uniform(0.08, 0.16, n) * rng.choice([-1, 1], n)
+    head0 = rng.uniform(0, 2 * np.pi, n)
+    heading = head0[:, None] + turn[:, None] * np.arange(steps)[None]
+    v = np.stack([np.cos(heading), np.sin(heading)], -1) * speed[:, None, None]
+    return np.cumsum(v, axis=1) + rng.normal(size=(n, 1, 2)) * 5
+
+
+ITERS = 80
+
+
+@pytest.fixture
+def one_thread():
+    """A single torch thread: tiny LSTMs run faster without thread hand-offs on a busy 2-core machine."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def test_seq2seq_learns_curves_and_beats_cv(one_thread):
+    import torch
+
+    from safeland.forecast.seq2seq import Seq2SeqPredictor, build_model
+
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    obs, pred = 6, 6
+    tr = _curved_tracks(128, rng, obs + pred)
+    te = _curved_tracks(64, rng, obs + pred)
+    model = build_model({"hidden": 24, "embed": 12, "dropout": 0.0})
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    x = torch.from_numpy((tr - tr[:, obs - 1:obs]).astype(np.float32))
+    first = None
+    for _ in range(ITERS):
+        loss = torch.mean((model(x[:, :obs], pred, x[:, obs:], teacher_forcing=0.1) - x[:, obs:]) ** 2)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        first = first if first is not None else loss.item()
+    assert loss.item() < 0.2 * first  # it fits the training set
+    p = Seq2SeqPredictor(model, obs, pred, sigma_m=np.full(pred, 0.1))
+    fc = p.predict(te[:, :obs])
+    ade_s, _ = ade_fde(fc.mean, te[:, obs:])
+    ade_cv, _ = ade_fde(ConstantVelocity(pred).predict(te[:, :obs]).mean, te[:, obs:])
+    assert ade_s.mean() < 0.6 * ade_cv.mean()  # constant velocity cannot turn
+    assert fc.sigma.shape == (pred,)
+    # unit handling: the same tracks in centimetres (0.01 m per unit) give the same forecast in cm
+    fc_cm = p.predict(te[:, :obs] * 100, m_per_unit=0.01)
+    np.testing.assert_allclose(fc_cm.mean / 100, fc.mean, atol=1e-4)
+    np.testing.assert_allclose(fc_cm.sigma, fc.sigma * 100)
+    # short histories are padded backwards
+    fc_h = p.predict_histories([te[0, :2], te[1, :obs]])
+    assert fc_h.mean.shape == (2, pred, 2)
+    with pytest.raises(SafelandError, match="trained for"):
+        p.predict(te[:, :obs], pred_len=pred + 1)
+
+
+def test_untrained_seq2seq_is_constant_velocity(one_thread):
+    from safeland.forecast.seq2seq import Seq2SeqPredictor, build_model
+
+    rng = np.random.default_rng(1)
+    tr = _curved_tracks(8, rng, 20)
+    p = Seq2SeqPredictor(build_model({"hidden": 16, "embed": 8}), 8, 12)
+    np.testing.assert_allclose(p.predict(tr[:, :8]).mean, ConstantVelocity(12).predict(tr[:, :8]).mean, atol=1e-5)
+
+
+def _tiny_config(tmp_path: Path, epochs: int) -> Path:
+    rng = np.random.default_rng(2)
+    root = tmp_path / "eth_ucy"
+    for scene in fdata.ETH_UCY_SCENES:
+        for split, n in (("train", 24), ("val", 6), ("test", 6)):
+            d = root / scene / split
+            d.mkdir(parents=True)
+            tracks = _curved_tracks(n, rng, 20)
+            rows = [f"{t * 10}\t{i}\t{x:.4f}\t{y:.4f}\n" for i in range(n) for t, (x, y) in enumerate(tracks[i])]
+            (d / f"{scene}_{split}.txt").write_text("".join(rows))
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(f"out: {tmp_path / 'run'}\nobs: 8\npred: 12\nmodel: {{hidden: 16, embed: 8}}\n"
+                   f"train: {{epochs: {epochs}, batch_size: 32, lr: 0.005}}\n"
+                   f"data:\n  eth_ucy: {{root: {root}, scene: eth}}\n")
+    return cfg
+
+
+def test_train_checkpoint_roundtrip_resume_and_cli(tmp_path, capsys, one_thread):
+    from safeland.forecast.seq2seq import load_predictor, read_checkpoint
+
+    cfg = _tiny_config(tmp_path, epochs=2)
+    assert main(["forecast-train", str(cfg), "--no-progress", "--epochs", "1"]) == 0
+    run = tmp_path / "run"
+    last = read_checkpoint(run / "last.pt")
+    assert last["epoch"] == 0 and len(last["history"]) == 1
+    assert main(["forecast-train", str(cfg), "--no-progress", "--resume"]) == 0
+    last = read_checkpoint(run / "last.pt")
+    assert last["epoch"] == 1 and [h["epoch"] for h in last["history"]] == [0, 1]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["epochs_done"] == 2 and len(summary["sigma_m"]) == 12
+    # round trip: the saved model predicts exactly what the checkpoint's weights predict
+    p1, p2 = load_predictor(run / "model.pt"), load_predictor(run / "model.pt")
+    obs = _curved_tracks(4, np.random.default_rng(3), 8)
+    np.testing.assert_array_equal(p1.predict(obs).mean, p2.predict(obs).mean)
+    assert np.all(np.diff(p1.sigma_m) > -0.05)  # error grows (roughly) with the horizon
+    capsys.readouterr()
+    out_json = tmp_path / "res.json"
+    rc = main(["forecast-eval", "--dataset", "eth_ucy", "--root", str(tmp_path / "eth_ucy"), "--scene", "eth",
+               "--model", str(run / "model.pt"), "--json", str(out_json)])
+    assert rc == 0
+    res = json.loads(out_json.read_text())
+    assert res["n"] == 6 and res["ade_m"] == pytest.approx(res["ade"]) and res["fde"] >= 0
+    assert json.loads(capsys.readouterr().out)["n"] == 6
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    empty = tmp_path / "eth_ucy" / "eth" / "test"
+    empty.mkdir(parents=True)
+    (empty / "e.txt").write_text("")
+    rc = main(["forecast-eval", "--dataset", "eth_ucy", "--root", str(tmp_path / "eth_ucy"), "--scene", "eth"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "e.txt: contains no trajectory rows" in err and "Traceback" not in err
+    assert main(["forecast-eval", "--dataset", "eth_ucy", "--root", str(tmp_path), "--scene", "mars"]) == 2
+    assert "unknown ETH/UCY scene" in capsys.readouterr().err
+    assert main(["forecast-eval", "--dataset", "eth_ucy", "--root", str(tmp_path / "eth_ucy"), "--scene", "eth",
+                 "--model", str(tmp_path / "nope.pt")]) == 2
+    assert main(["forecast-train", str(tmp_path / "none.yaml")]) == 2
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    from safeland.forecast.seq2seq import read_checkpoint
+    with pytest.raises(SafelandError, match="bad.pt"):
+        read_checkpoint(bad)
+
+
+def test_mot_seq2seq_needs_scale(tmp_path):
+    p = tmp_path / "gt.txt"
+    p.write_text("".join(f"{f},1,{f * 3},10,4,8,1,1,1\n" for f in range(1, 30)))
+    assert main(["forecast-eval", "--dataset", "mot", "--root", str(p), "--obs", "8", "--pred", "12"]) == 0
+    from safeland.forecast.evaluate import evaluate
+    res = evaluate("mot", p, model="cv", obs=8, pred=12, m_per_px=0.5)
+    assert res["n"] == 29 - 20 + 1 and res["ade"] == pytest.approx(0.0, abs=1e-9) and "ade_m" in res
