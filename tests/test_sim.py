@@ -205,6 +205,13 @@ def test_camera_argument_and_bad_input():
         render_scene(seed=0, size_px=(4, 4))
     with pytest.raises(SafelandError, match="altitude"):
         render_scene(seed=0, size_px=32, altitude_m=-3.0)
+    from safeland.sim import render_view
+
+    scene = generate_scene(0)
+    tall = max((s for s in scene.solids if s.kind == "building"), key=lambda s: s.info["eave_m"])
+    x, y = tall.info["center_m"]
+    with pytest.raises(SafelandError, match="inside a building"):
+        render_view(scene, cam, (x, y, tall.info["eave_m"] / 2))
 
 
 def _ground_samples(frame, n=1500, seed=0):

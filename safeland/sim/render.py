@@ -118,6 +118,15 @@ def _hit_convex(c: np.ndarray, dx, dy, dz, planes: np.ndarray):
     return hit, t_in, face
 
 
+def _contains(solid: Solid, p: np.ndarray) -> bool:
+    if not np.all((p >= solid.aabb[0]) & (p <= solid.aabb[1])):
+        return False
+    if solid.planes is not None:
+        return bool(np.all(solid.planes[:, :3] @ p <= solid.planes[:, 3]))
+    q = (p - solid.center) / solid.radii
+    return bool(q @ q <= 1.0)
+
+
 def _hit_ellipsoid(c: np.ndarray, solid: Solid, dx, dy, dz):
     """Ray / ellipsoid: (hit bool, t float64) over a window of rays."""
     r = solid.radii
@@ -220,6 +229,10 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
     col = np.zeros((3, h, w), np.float32)
 
     solids = list(scene.solids) + list(extra_solids)
+    for solid in solids:
+        if _contains(solid, c):
+            raise SafelandError(f"the camera at {np.round(c, 2).tolist()} m is inside a {solid.kind}; "
+                                "fly higher (--altitude-m) or elsewhere")
     for solid, win in zip(solids, _object_windows(solids, c, R, K, w, h)):
         if win is None:
             continue
@@ -269,7 +282,8 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
     ground_cls = cv2.remap(scene.ground_class, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REFLECT)
     ground_rgb = cv2.remap(scene.ground_albedo, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
     ground_planes = cv2.split(ground_rgb)
-    # Solids only: the shear by height needs pz, and ground pixels have their own albedo.
+    # Texture detail for solids (ground pixels have their own albedo); sheared by height so that walls
+    # vary vertically too.
     dxc, dyc = scene.cell_of(px + np.float32(0.37) * pz, py - np.float32(0.61) * pz)
     detail = cv2.remap(scene.detail, np.clip(dxc.astype(np.float32), -lim, lim),
                        np.clip(dyc.astype(np.float32), -lim, lim), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
