@@ -482,7 +482,10 @@ def _generate_scene_cached(seed: int, half: float, res: float) -> Scene:
     # Ambient light still reaches shadowed ground; blur by ~0.2 m for a soft penumbra.
     dark = cv2.GaussianBlur(shadow, (5, 5), 0).astype(np.float32) * np.float32(SHADOW_DEPTH / 255.0)
     ground_albedo = cv2.convertScaleAbs(ground_albedo.astype(np.float32) * (1.0 - dark)[..., None])
-    return Scene(seed, half, res, cls, ground_albedo, detail.astype(np.float32), solids, lanes, sun, shadow)
+    detail = detail.astype(np.float32)
+    for arr in (cls, ground_albedo, detail, shadow):
+        arr.flags.writeable = False  # worlds are cached and shared by every frame: keep them immutable
+    return Scene(seed, half, res, cls, ground_albedo, detail, solids, lanes, sun, shadow)
 
 
 SHADOW_DEPTH = 0.45  # fraction of the light a cast shadow removes from the ground
