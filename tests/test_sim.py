@@ -69,6 +69,23 @@ def test_frame_arrays_shapes_and_types(nadir):
     assert np.abs(np.diff(gray, axis=1)).mean() > 2.0
 
 
+def test_colours_are_plausible_per_class():
+    f = render_scene(seed=0, size_px=(256, 256), altitude_m=60.0)  # wider view: every ground class
+    rgb = f.rgb.astype(np.float32)
+    mean = {k: rgb[(f.class_ids == k) & (f.instance_ids == 0)].mean(0) for k in GROUND
+            if ((f.class_ids == k) & (f.instance_ids == 0)).sum() > 50}
+    g = mean[W.GRASS]
+    assert g[1] > g[0] and g[1] > g[2]  # grass is green
+    r = mean[W.ROAD]
+    assert np.ptp(r) < 20 and r.mean() < 110  # asphalt: dark gray
+    if W.WATER in mean:
+        assert mean[W.WATER][2] > mean[W.WATER][0]  # water: bluish
+    if W.PAVEMENT in mean:
+        assert mean[W.PAVEMENT].mean() > r.mean() + 40  # pavement lighter than the road
+    trees = rgb[f.class_ids == W.TREE]
+    assert trees.size and (trees[:, 1] > trees[:, 0]).mean() > 0.9
+
+
 def test_same_seed_same_frame_other_seed_differs(nadir):
     again = render_scene(seed=0, size_px=(256, 256), altitude_m=30.0)
     for name in ("rgb", "class_ids", "depth_m", "instance_ids"):
