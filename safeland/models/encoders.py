@@ -58,24 +58,30 @@ def lite0_weights_path() -> Path:
 
 
 class _SamePadConv(nn.Conv2d):
-    """Conv2d with TensorFlow 'SAME' padding (asymmetric for stride 2), as the ported weights expect.
+    """Conv2d with TensorFlow 'SAME' padding, as the ported weights expect, without a separate Pad op.
 
-    For stride 1 this equals symmetric padding k//2. For stride 2 on even sizes TF pads (k//2 - 1) on
-    top/left and k//2 on bottom/right; with inputs that are multiples of 32 the padding is static, so
-    it exports to ONNX as a constant Pad.
+    Stride 1: identical to symmetric padding k//2. Stride 2 on even sizes: TF pads k//2 - 1 on top/left and
+    k//2 on bottom/right, i.e. output i is centred on input 2i + 1. The same result comes from a (k+1) x (k+1)
+    kernel whose first row and column are zero, with symmetric padding k//2: that keeps the op a plain Conv
+    (an explicit Pad costs ~10% of the encoder's onnxruntime time because it blocks layout fusion). The
+    stored parameter stays k x k, so the weights file loads unchanged; the exporter folds the padded kernel
+    into a constant.
     """
 
     def __init__(self, cin: int, cout: int, k: int, stride: int = 1, groups: int = 1) -> None:
-        super().__init__(cin, cout, k, stride=stride, padding=0, groups=groups, bias=False)
-        if stride == 1:
-            self._pad = (k // 2, k // 2, k // 2, k // 2)
-        else:
-            # TF SAME for even input size and stride 2: total pad = k - 2.
-            total = max(k - stride, 0)
-            self._pad = (total // 2, total - total // 2, total // 2, total - total // 2)
+        super().__init__(cin, cout, k, stride=stride, padding=k // 2, groups=groups, bias=False)
+        if stride not in (1, 2):
+            raise ValueError("only strides 1 and 2 are supported")
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # noqa: D102
-        return F.conv2d(F.pad(x, self._pad), self.weight, None, self.stride, 0, 1, self.groups)
+        if self.stride[0] == 1:
+            return F.conv2d(x, self.weight, None, 1, self.padding, 1, self.groups)
+        # zero first row and column, built by concatenation so exporters know the kernel shape
+        w = self.weight
+        o, i, kh, kw = w.shape
+        w = torch.cat([w.new_zeros(o, i, 1, kw), w], dim=2)
+        weight = torch.cat([w.new_zeros(o, i, kh + 1, 1), w], dim=3)
+        return F.conv2d(x, weight, None, self.stride, self.padding, 1, self.groups)
 
 
 class _MBConv(nn.Module):

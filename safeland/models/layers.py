@@ -49,12 +49,13 @@ def upsample_to(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
 
 
 class UpBlock(nn.Module):
-    """U-Net up block: x2 bilinear upsample, concatenate the skip, then `n_convs` 3x3 conv-BN-ReLU."""
+    """U-Net up block: x2 bilinear upsample, concatenate the skip, then `n_convs` 3x3 conv-BN-ReLU
+    (depthwise-separable when `separable`)."""
 
-    def __init__(self, cin: int, cskip: int, cout: int, n_convs: int = 1) -> None:
+    def __init__(self, cin: int, cskip: int, cout: int, n_convs: int = 1, separable: bool = False) -> None:
         super().__init__()
-        layers = [ConvBNReLU(cin + cskip, cout)]
-        layers += [ConvBNReLU(cout, cout) for _ in range(n_convs - 1)]
+        layers = [conv_block(cin + cskip, cout, separable=separable)]
+        layers += [conv_block(cout, cout, separable=separable) for _ in range(n_convs - 1)]
         self.convs = nn.Sequential(*layers)
 
     def forward(self, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:  # noqa: D102
@@ -69,12 +70,13 @@ class UNetDecoder(nn.Module):
         channels: output width of each up block; 3 blocks end at stride 4, 4 at stride 2.
         bottleneck: 1x1 projection width applied to the stride-32 features first (None = keep).
         n_convs: 3x3 convs per up block.
+        separable_last: make the last (highest-resolution, costliest) up block depthwise-separable.
 
     Input: list of 5 feature maps. Output: (B, channels[-1], H/s, W/s).
     """
 
     def __init__(self, enc_channels: tuple[int, ...], channels: tuple[int, ...] = (64, 48, 32),
-                 bottleneck: int | None = None, n_convs: int = 1) -> None:
+                 bottleneck: int | None = None, n_convs: int = 1, separable_last: bool = False) -> None:
         super().__init__()
         if not 1 <= len(channels) <= 4:
             raise SafelandError(f"decoder channels must list 1 to 4 widths, got {channels}")
@@ -86,7 +88,8 @@ class UNetDecoder(nn.Module):
         blocks = []
         cin = deep
         for i, cout in enumerate(channels):
-            blocks.append(UpBlock(cin, enc_channels[-2 - i], cout, n_convs))
+            sep = separable_last and i == len(channels) - 1
+            blocks.append(UpBlock(cin, enc_channels[-2 - i], cout, n_convs, separable=sep))
             cin = cout
         self.blocks = nn.ModuleList(blocks)
         self.out_channels = channels[-1]
@@ -105,6 +108,9 @@ class SCAB(nn.Module):
     Channel attention: global average pool -> 1x1 conv MLP (reduction r) -> sigmoid -> multiply.
     Spatial attention on the result: one standard 3x3 conv and two dilated 3x3 convs (rates 2 and 4), each to
     one channel, averaged -> sigmoid -> multiply. Output = spatial-attended features + the block input.
+    The spatial convs read a 2-channel summary of the features (mean and max over channels, as in CBAM)
+    rather than all C channels: the thesis does not say which, and C -> 1 convs are slow on CPU runtimes
+    (they cannot use blocked layouts), which made them ~20% of the model's onnxruntime time.
 
     Input/Output: float (B, C, H, W), same shape.
     """
@@ -116,13 +122,13 @@ class SCAB(nn.Module):
             nn.Conv2d(channels, hidden, 1), nn.ReLU(inplace=True), nn.Conv2d(hidden, channels, 1)
         )
         self.spatial = nn.ModuleList(
-            [nn.Conv2d(channels, 1, 3, padding=1)]
-            + [nn.Conv2d(channels, 1, 3, padding=d, dilation=d) for d in dilations]
+            [nn.Conv2d(2, 1, 3, padding=1)] + [nn.Conv2d(2, 1, 3, padding=d, dilation=d) for d in dilations]
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # noqa: D102
         y = x * torch.sigmoid(self.channel_mlp(x.mean(dim=(2, 3), keepdim=True)))
-        att = sum(conv(y) for conv in self.spatial) / len(self.spatial)
+        summary = torch.cat([y.mean(dim=1, keepdim=True), y.amax(dim=1, keepdim=True)], dim=1)
+        att = sum(conv(summary) for conv in self.spatial) / len(self.spatial)
         return y * torch.sigmoid(att) + x
 
 

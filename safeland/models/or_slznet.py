@@ -24,19 +24,22 @@ from torch import nn
 
 from safeland.errors import SafelandError
 from safeland.models.encoders import build_encoder
-from safeland.models.layers import (SCAB, ConvBNReLU, SafetyModel, SepConvBNReLU, UNetDecoder, check_mode,
-                                    conv_block, upsample_to)
+from safeland.models.layers import (SCAB, ConvBNReLU, SafetyModel, UNetDecoder, check_mode, conv_block,
+                                    upsample_to)
 
 
 class ContextModule(nn.Module):
-    """Mid level: parallel dilated depthwise-separable 3x3 convs, concatenated and fused by a 1x1 conv.
+    """Mid level: parallel dilated 3x3 convs (depthwise when `separable`), concatenated and fused by a 1x1 conv.
 
     Input (B, cin, h, w) -> output (B, cout, h, w); a 1x1 projection of the input is added as a residual.
+    Depthwise branches leave all channel mixing to the 1x1 fuse (as in a depthwise ASPP), ~2x cheaper.
     """
 
-    def __init__(self, cin: int, cout: int, dilations: tuple[int, ...] = (1, 2, 4, 8)) -> None:
+    def __init__(self, cin: int, cout: int, dilations: tuple[int, ...] = (1, 2, 4, 8),
+                 separable: bool = True) -> None:
         super().__init__()
-        self.branches = nn.ModuleList(SepConvBNReLU(cin, cin, 3, dilation=int(d)) for d in dilations)
+        groups = cin if separable else 1
+        self.branches = nn.ModuleList(ConvBNReLU(cin, cin, 3, dilation=int(d), groups=groups) for d in dilations)
         self.fuse = ConvBNReLU(cin * len(dilations), cout, k=1)
         self.skip = nn.Identity() if cin == cout else nn.Conv2d(cin, cout, 1, bias=False)
 
@@ -77,7 +80,8 @@ class ORSLZNet(SafetyModel):
         dilations: dilation rates of the context module.
         head_channels: width of each sub-task head.
         head_stride: stride (4 or 8) at which the mid level and heads run.
-        separable: depthwise-separable head convs (fast) instead of full convs (thesis).
+        separable: depthwise-separable convs in the heads, the context branches and the last up block
+            (fast) instead of full convs (thesis).
         levels: number of ranks K (K-1 sub-tasks); 5 in the thesis.
 
     forward(image, dfi=None): image float (B,3,H,W) in [0,1], dfi float (B,3,H,W) in [0,1] (modes dfi/fusion);
@@ -113,14 +117,16 @@ class ORSLZNet(SafetyModel):
         if mode in ("rgb", "fusion"):
             self.rgb_encoder = build_encoder(rgb_encoder, pretrained=pretrained, widths=tuple(dfi_widths))
             rgb_norm = self.rgb_encoder.normalization
-            self.rgb_decoder = UNetDecoder(self.rgb_encoder.out_channels, dec, bottleneck=bottleneck)
+            self.rgb_decoder = UNetDecoder(self.rgb_encoder.out_channels, dec, bottleneck=bottleneck,
+                                           separable_last=separable)
             low += dec[-1]
         if mode in ("dfi", "fusion"):
             self.dfi_encoder = build_encoder("plain", widths=tuple(dfi_widths))
-            self.dfi_decoder = UNetDecoder(self.dfi_encoder.out_channels, dec, bottleneck=None)
+            self.dfi_decoder = UNetDecoder(self.dfi_encoder.out_channels, dec, bottleneck=None,
+                                           separable_last=separable)
             low += dec[-1]
         self._init_normalization(rgb_norm, {"mean": [0.5] * 3, "std": [0.5] * 3})
-        self.context = ContextModule(low, mid_channels, tuple(dilations))
+        self.context = ContextModule(low, mid_channels, tuple(dilations), separable)
         self.heads = nn.ModuleList(SubTaskHead(mid_channels, head_channels, separable) for _ in range(levels - 1))
 
     def forward(self, image: torch.Tensor | None, dfi: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
