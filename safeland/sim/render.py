@@ -229,7 +229,9 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
     col = np.zeros((3, h, w), np.float32)
 
     solids = list(scene.solids) + list(extra_solids)
-    for solid in solids:
+    boxes = np.stack([s.aabb for s in solids]) if solids else np.zeros((0, 2, 3))
+    near = np.flatnonzero(np.all((c >= boxes[:, 0]) & (c <= boxes[:, 1]), axis=1))
+    for solid in (solids[i] for i in near):
         if _contains(solid, c):
             raise SafelandError(f"the camera at {np.round(c, 2).tolist()} m is inside a {solid.kind}; "
                                 "fly higher (--altitude-m) or elsewhere")
