@@ -60,6 +60,12 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
         raise SafelandError(f"--split {split}: the {dataset} dataset at {root} has no images in this split")
     if max_images:
         samples = samples[: int(max_images)]
+    if haze > 0:
+        missing = [s for s in samples if not s.has_depth]
+        if missing:
+            raise SafelandError(f"--haze needs depth for every image (Eq. 4.9), but {len(missing)} of the {dataset} "
+                                f"{split} images have none (first: {missing[0].image_path}); use a dataset "
+                                "with depth such as midair, or drop --haze")
     lm = label_map or reader.default_label_map
     if predictor is None:
         predictor = Predictor.load(model, backend=backend, threads=threads)

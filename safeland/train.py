@@ -78,7 +78,8 @@ DEFAULT_CONFIG: dict = {
 def _deep_merge(base: dict, update: dict) -> dict:
     out = copy.deepcopy(base)
     for k, v in (update or {}).items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
+        # Constructor/loss `kwargs` are replaced whole: merging two models' arguments makes no sense.
+        if isinstance(v, dict) and isinstance(out.get(k), dict) and k != "kwargs":
             out[k] = _deep_merge(out[k], v)
         else:
             out[k] = copy.deepcopy(v)
@@ -119,6 +120,14 @@ def load_config(path: str | os.PathLike | None, overrides: list[str] | None = No
             raise SafelandError(f"{p}: not valid YAML ({exc.__class__.__name__}); fix the file") from None
         if not isinstance(user, dict):
             raise SafelandError(f"{p}: a config must be a YAML mapping of sections (model, data, train)")
+        depth = 0
+        while user.get("base"):  # `base: other.yaml` (relative to this file): merged under this config
+            base_path = (p.parent / user.pop("base")).resolve()
+            if not base_path.is_file() or depth > 8:
+                raise SafelandError(f"{p}: base config {base_path} not found (or a base loop)")
+            base = yaml.safe_load(base_path.read_text(encoding="utf-8")) or {}
+            user = _deep_merge(base, user)
+            p, depth = base_path, depth + 1
     cfg = apply_overrides(_deep_merge(DEFAULT_CONFIG, user), overrides)
     if not cfg["data"]["train"]:
         raise SafelandError("the config lists no training data: add entries under data.train")
