@@ -32,6 +32,8 @@ class Sample:
         frame: frame id inside the sequence (a string, as in the file name).
         dataset: reader name ("aeroscapes", "semantic_drone", ...).
         hfov_deg: horizontal field of view of the camera in degrees, when the dataset documents it.
+        pitch_deg: camera optical axis from nadir in degrees (0 = looking down, 90 = level), used to
+            express the zenith in camera coordinates for the inclination cue.
     """
 
     image_path: Path
@@ -42,6 +44,7 @@ class Sample:
     frame: str = ""
     dataset: str = ""
     hfov_deg: float | None = None
+    pitch_deg: float = 0.0
 
     @property
     def id(self) -> str:
@@ -282,6 +285,7 @@ class MidAirReader(Reader):
     name = "midair"
     default_label_map = "midair"
     HFOV_DEG = 90.0
+    PITCH_DEG = 90.0  # Mid-Air's camera looks forward (level), not down
     LAYOUTS = {"shared": "images/*.jpeg + masks/*.png (+ disparity/*.png)",
                "official": "<climate>/color_left/trajectory_NNNN/*.JPEG + <climate>/segmentation/trajectory_NNNN/ "
                            "(+ depth/, stereo_disparity/)"}
@@ -316,7 +320,8 @@ class MidAirReader(Reader):
                 climate, traj, frame = (parts + ["", "", ""])[:3] if len(parts) >= 3 else ("", "", stem)
                 seq = f"{climate}_{traj}" if traj else None
                 out.append(Sample(img, mask, depth_path=depths.get(stem), disparity_path=disps.get(stem),
-                                  sequence=seq, frame=frame, dataset=self.name, hfov_deg=self.HFOV_DEG))
+                                  sequence=seq, frame=frame, dataset=self.name, hfov_deg=self.HFOV_DEG,
+                                  pitch_deg=self.PITCH_DEG))
             return out
         out = []
         for color_dir in sorted(self.root.glob("**/color_left/trajectory_*")):
@@ -336,7 +341,7 @@ class MidAirReader(Reader):
             for stem in sorted(set(images) & set(masks)):
                 out.append(Sample(images[stem], masks[stem], depth_path=depth.get(stem), disparity_path=disp.get(stem),
                                   sequence=f"{climate}_{traj}", frame=stem, dataset=self.name,
-                                  hfov_deg=self.HFOV_DEG))
+                                  hfov_deg=self.HFOV_DEG, pitch_deg=self.PITCH_DEG))
         return out
 
     def group_of(self, sample: Sample) -> str:

@@ -258,8 +258,9 @@ class SafetyDataset(Dataset):
         if self.with_dfi or hazed:
             depth = self._depth(sample, image.shape[:2])
         if self.with_dfi:
-            from safeland.cues import dfi
-            cues = np.asarray(dfi(depth, K=None, hfov_deg=sample.hfov_deg), dtype=np.float32)
+            from safeland.cues import dfi, up_from_pitch
+            cues = np.asarray(dfi(depth, K=None, hfov_deg=sample.hfov_deg, up=up_from_pitch(sample.pitch_deg)),
+                              dtype=np.float32)
             if cues.shape != image.shape[:2] + (3,):
                 raise SafelandError(f"safeland.cues.dfi returned shape {cues.shape}, expected {image.shape[:2] + (3,)}")
             layers["dfi"] = cues
