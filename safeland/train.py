@@ -239,16 +239,23 @@ def _dist_info() -> tuple[int, int, int]:
 
 
 def _rng_state() -> dict:
+    """RNG states as plain values + tensors, so that checkpoints stay loadable with weights_only=True."""
     import torch
 
-    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+    version, internal, gauss = random.getstate()
+    name, keys, pos, has_gauss, cached = np.random.get_state()
+    return {"python": [version, list(internal), gauss],
+            "numpy": [name, torch.from_numpy(keys.astype(np.int64)), int(pos), int(has_gauss), float(cached)],
+            "torch": torch.get_rng_state()}
 
 
 def _set_rng_state(state: dict) -> None:
     import torch
 
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
+    version, internal, gauss = state["python"]
+    random.setstate((version, tuple(internal), gauss))
+    name, keys, pos, has_gauss, cached = state["numpy"]
+    np.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
     torch.set_rng_state(state["torch"])
 
 
@@ -396,7 +403,9 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
     if resume:
         if not last_path.is_file():
             raise SafelandError(f"--resume: {last_path} does not exist; run without --resume to start training")
-        state = torch.load(last_path, map_location="cpu", weights_only=False)
+        from safeland.models import read_checkpoint
+
+        state = read_checkpoint(last_path)
         ts = (state.get("extra") or {}).get("train_state")
         if ts is None:
             raise SafelandError(f"{last_path}: holds no training state to resume from")
