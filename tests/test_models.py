@@ -348,3 +348,16 @@ def test_onnx_export_parity(tmp_path):
     assert np.abs(score_o - score_t.numpy()).max() < 1e-4
     assert np.abs(conf_o - conf_t.numpy()).max() < 1e-4
     assert np.array_equal(ranks_o, ranks_t.numpy())
+
+
+def test_checkpoint_normalization_comes_from_the_file(tmp_path):
+    model = _build("or-slznet", "rgb")
+    path = save_checkpoint(tmp_path / "m.pt", model)
+    data = torch.load(path, weights_only=True)
+    assert data["normalization"]["image"] == model.normalization["image"]
+    data["normalization"]["image"] = {"mean": [0.0, 0.0, 0.0], "std": [1.0, 1.0, 1.0]}
+    torch.save(data, path)
+    loaded = load_model(path)
+    assert torch.equal(loaded._rgb_mean.flatten(), torch.zeros(3))
+    assert torch.equal(loaded._rgb_std.flatten(), torch.ones(3))
+    assert loaded.normalization["image"]["std"] == [1.0, 1.0, 1.0]

@@ -129,5 +129,8 @@ def load_model(path: str | os.PathLike = "default", *, return_checkpoint: bool =
     except RuntimeError as exc:
         first = str(exc).splitlines()[0][:200]
         raise SafelandError(f"{ckpt['path']}: weights do not fit the '{spec['name']}' architecture ({first})") from None
+    if ckpt.get("normalization") and hasattr(model, "set_normalization"):
+        # the file, not today's code defaults, says how inputs were normalised in training
+        model.set_normalization(ckpt["normalization"])
     model = model.float().eval()
     return (model, ckpt) if return_checkpoint else model

@@ -155,6 +155,16 @@ class SafetyModel(nn.Module):
         self.register_buffer("_dfi_mean", torch.tensor(d["mean"]).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("_dfi_std", torch.tensor(d["std"]).view(1, 3, 1, 1), persistent=False)
 
+    def set_normalization(self, normalization: dict) -> None:
+        """Use the input normalisation recorded in a checkpoint ({"image": {"mean", "std"}, "dfi": ...})."""
+        for key, prefix in (("image", "_rgb"), ("dfi", "_dfi")):
+            norm = (normalization or {}).get(key)
+            if norm:
+                getattr(self, f"{prefix}_mean").copy_(torch.tensor(norm["mean"]).view(1, 3, 1, 1))
+                getattr(self, f"{prefix}_std").copy_(torch.tensor(norm["std"]).view(1, 3, 1, 1))
+        self.normalization = {"image": (normalization or {}).get("image") or self.normalization["image"],
+                              "dfi": (normalization or {}).get("dfi") or self.normalization["dfi"]}
+
     def _prepare(self, image: torch.Tensor | None, dfi: torch.Tensor | None):
         """Check shapes and normalise; returns (image_n or None, dfi_n or None)."""
         ref = image if image is not None else dfi
