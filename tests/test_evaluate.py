@@ -1,0 +1,141 @@
+"""`safeland evaluate` and `safeland map` in-process on tiny temporary data, plus real-data checks."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from safeland.cli import main
+from safeland.evaluate import confusion_image, evaluate
+from safeland.inference import Predictor
+from safeland.models import create_model, save_checkpoint
+
+TINY = dict(mode="rgb", rgb_encoder="plain", pretrained=False, dfi_widths=(8, 8, 16, 16, 32), bottleneck=16,
+            decoder_channels=(16, 8, 8), mid_channels=8, head_channels=4)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpt(tmp_path_factory):
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("m") / "tiny.pt"
+    save_checkpoint(path, create_model("or-slznet", **TINY), config={"data": {"resize_short_px": 64}})
+    return path
+
+
+@pytest.fixture(scope="module")
+def folder_data(tmp_path_factory):
+    """3 images of 70x90 px with sim-map masks: grass (very safe), a person (very unsafe), unknown id 255."""
+    root = tmp_path_factory.mktemp("data")
+    (root / "images").mkdir()
+    (root / "masks").mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(3):
+        mask = np.full((70, 90), 3, np.uint8)
+        mask[10:30, 20:50] = 10
+        img = rng.integers(0, 256, (70, 90, 3), dtype=np.uint8)
+        Image.fromarray(img).save(root / "images" / f"s_{i}.png")
+        Image.fromarray(mask).save(root / "masks" / f"s_{i}.png")
+    return root
+
+
+def test_evaluate_cli_json_keys_and_confusion_png(tiny_ckpt, folder_data, tmp_path):
+    out = tmp_path / "res.json"
+    rc = main(["evaluate", "--model", str(tiny_ckpt), "--dataset", "folder", "--root", str(folder_data),
+               "--split", "all", "--label-map", "sim", "--json", str(out), "--no-progress"])
+    assert rc == 0
+    res = json.loads(out.read_text())
+    for k in ("n_images", "miou", "acc", "dice", "mse"):
+        assert k in res
+    assert set(res["amse"]) == {"very_unsafe", "unsafe", "moderately_safe", "safe", "very_safe", "total"}
+    assert res["n_images"] == 3
+    assert res["n_pixels"] == 3 * 70 * 90
+    # ground truth holds only ranks 0 (person) and 4 (grass)
+    cm = np.array(res["confusion"])
+    assert cm[[1, 2, 3]].sum() == 0 and cm[0].sum() == 3 * 20 * 30
+    assert res["amse"]["unsafe"] is None
+    assert (tmp_path / "res_confusion.png").is_file()
+
+
+def test_evaluate_matches_predictor_by_hand(tiny_ckpt, folder_data):
+    """Pooled metrics equal those computed directly from the predictor's maps."""
+    from safeland import metrics
+    from safeland.labels import get_label_map, to_ranks
+
+    res = evaluate(tiny_ckpt, "folder", folder_data, split="all", label_map="sim", progress=False)
+    pred = Predictor.load(tiny_ckpt)
+    acc = metrics.RankAccumulator()
+    lm = get_label_map("sim")
+    for i in range(3):
+        rgb = np.asarray(Image.open(folder_data / "images" / f"s_{i}.png"))
+        gt = to_ranks(np.asarray(Image.open(folder_data / "masks" / f"s_{i}.png")), lm)
+        acc.update(pred.predict(rgb).ranks, gt)
+    want = acc.compute()
+    assert res["miou"] == pytest.approx(want["miou"])
+    assert res["amse"]["total"] == pytest.approx(want["amse"]["total"])
+
+
+def test_evaluate_errors(tiny_ckpt, folder_data, tmp_path, capsys):
+    base = ["evaluate", "--dataset", "folder", "--root", str(folder_data), "--split", "all", "--label-map", "sim",
+            "--no-progress"]
+    assert main(base + ["--model", str(tiny_ckpt), "--haze", "0.25"]) == 2
+    assert "--haze needs depth" in capsys.readouterr().err
+    assert main(base + ["--model", str(tmp_path / "none.pt")]) == 2
+    assert "no such checkpoint" in capsys.readouterr().err
+    assert main(["evaluate", "--model", str(tiny_ckpt), "--dataset", "folder", "--root", str(tmp_path / "x")]) == 2
+
+
+def test_confusion_image_is_rgb():
+    img = confusion_image(np.eye(5, dtype=int) * 10, "t")
+    assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
+
+
+def test_map_cli_outputs_overwrite_and_bad_image(tiny_ckpt, tmp_path, capsys):
+    a = tmp_path / "a.png"
+    Image.fromarray(np.random.default_rng(1).integers(0, 256, (75, 130, 3), dtype=np.uint8)).save(a)
+    out = tmp_path / "out"
+    assert main(["map", str(a), "--out", str(out), "--model", str(tiny_ckpt)]) == 0
+    for suffix in ("_ranks.png", "_score.png", "_heat.png", "_overlay.png"):
+        im = np.asarray(Image.open(out / f"a{suffix}"))
+        assert im.shape[:2] == (75, 130)
+    z = np.load(out / "a.npz")
+    assert z["ranks"].shape == (75, 130) and z["ranks"].dtype == np.uint8
+    assert z["score"].dtype == np.float32 and 0 <= z["confidence"].min() <= z["confidence"].max() <= 1
+    # same maps as the library call
+    smap = Predictor.load(tiny_ckpt).predict(np.asarray(Image.open(a).convert("RGB")))
+    np.testing.assert_array_equal(z["ranks"], smap.ranks)
+    assert main(["map", str(a), "--out", str(out), "--model", str(tiny_ckpt)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert main(["map", str(a), "--out", str(out), "--model", str(tiny_ckpt), "--overwrite"]) == 0
+    bad = tmp_path / "broken.jpg"
+    bad.write_bytes(b"\xff\xd8\xff not really a jpeg")
+    assert main(["map", str(bad), "--out", str(tmp_path / "o2"), "--model", str(tiny_ckpt)]) == 2
+    assert "corrupt" in capsys.readouterr().err
+    assert main(["map", str(a), "--out", str(tmp_path / "o3"), "--model", str(tmp_path / "missing.pt")]) == 2
+
+
+def test_map_cli_with_sites(tiny_ckpt, tmp_path):
+    a = tmp_path / "b.png"
+    Image.fromarray(np.full((64, 96, 3), 90, np.uint8)).save(a)
+    rc = main(["map", str(a), "--out", str(tmp_path / "o"), "--model", str(tiny_ckpt), "--sites",
+               "--footprint-px", "8"])
+    assert rc == 0
+    assert (tmp_path / "o" / "b_sites.json").is_file()
+
+
+def test_default_model_on_real_aeroscapes(aeroscapes_root):
+    """The shipped model, on two held-out AeroScapes test frames: finds the scene's layout better than chance."""
+    from safeland.models.checkpoint import DEFAULT_WEIGHTS
+
+    if not DEFAULT_WEIGHTS.is_file():
+        pytest.skip("the shipped default model is not present in this checkout")
+    res = evaluate("default", "aeroscapes", aeroscapes_root, split="test", label_map="aeroscapes-train",
+                   max_images=2, progress=False)
+    assert res["n_images"] == 2
+    assert res["acc"] > 0.5
