@@ -45,6 +45,8 @@ class HomographyInfo:
         n_inliers: RANSAC inliers among them.
         inlier_ratio: n_inliers / n_matches (0 when there are no matches).
         residual_px: RMS reprojection error of the inliers, in input pixels of frame B (inf when none).
+        coverage: area of the convex hull of the inliers in frame A / frame area, in [0, 1]: H is only
+            constrained where the inliers are, and extrapolates to the rest of the frame.
         reliable: False when H should not be trusted (see `reason`).
         reason: why the estimate is unreliable ("" when reliable).
         time_s: wall time of the estimate in seconds.
@@ -56,6 +58,7 @@ class HomographyInfo:
     n_inliers: int = 0
     inlier_ratio: float = 0.0
     residual_px: float = float("inf")
+    coverage: float = 0.0
     reliable: bool = False
     reason: str = ""
     time_s: float = 0.0
@@ -67,6 +70,7 @@ class HomographyInfo:
             "method": self.method, "n_matches": int(self.n_matches), "n_inliers": int(self.n_inliers),
             "inlier_ratio": round(float(self.inlier_ratio), 4),
             "residual_px": None if not math.isfinite(self.residual_px) else round(float(self.residual_px), 4),
+            "coverage": round(float(self.coverage), 4),
             "reliable": bool(self.reliable), "reason": self.reason, "time_s": round(float(self.time_s), 5),
             "used_prior": bool(self.used_prior),
         }
@@ -614,6 +618,9 @@ def _estimate(frame_a: np.ndarray, frame_b: np.ndarray, mask: np.ndarray | None 
     info.n_inliers = int(inl.sum())
     info.inlier_ratio = info.n_inliers / max(1, info.n_matches)
     info.residual_px = float(np.sqrt(np.mean(err[inl] ** 2))) if inl.any() else float("inf")
+    if inl.sum() >= 3:
+        hull = cv2.convexHull(src_in[inl].astype(np.float32))
+        info.coverage = float(min(1.0, cv2.contourArea(hull) / float(ga.shape[0] * ga.shape[1])))
     why = _sane(H, ga.shape, cfg.max_scale_change)
     if not why and info.n_inliers < cfg.min_inliers:
         why = f"only {info.n_inliers} inliers (need {cfg.min_inliers})"

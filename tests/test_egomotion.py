@@ -45,6 +45,7 @@ def test_recovers_known_warp_of_synthetic_texture(tex, method, tol_px):
         H, info = em.estimate_homography(tex, warp(tex, Ht), method=method)
         assert info.reliable, info
         assert info.n_inliers >= 12 and 0 < info.inlier_ratio <= 1 and info.residual_px < 2.0
+        assert 0.4 < info.coverage <= 1.0  # inliers spread over the frame
         assert em.corner_error_px(H, Ht, tex.shape) < tol_px
         assert H.shape == (3, 3) and H.dtype == np.float64 and H[2, 2] == pytest.approx(1.0)
 
@@ -96,6 +97,7 @@ def test_masked_movers_recovered_unmasked_follow_the_dominant_mover(tex):
         assert info_m.reliable, (method, info_m)
         assert em.corner_error_px(H_m, Ht, tex.shape) < (3.0 if method == "orb" else 0.6), method
         assert em.corner_error_px(H_un, Ht, tex.shape) > 10.0, method  # the mask is what made it work
+        assert info_m.coverage < 0.6  # only the unmasked part constrains H
 
 
 def test_recovers_known_warps_of_real_frames(aeroscapes_root, semantic_drone_root):
