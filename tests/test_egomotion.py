@@ -102,7 +102,8 @@ def test_masked_movers_recovered_unmasked_follow_the_dominant_mover(tex):
 
 def test_recovers_known_warps_of_real_frames(aeroscapes_root, semantic_drone_root):
     rng = np.random.default_rng(5)
-    for path in (aeroscapes_root / "images" / "040001_030.jpg", sorted((semantic_drone_root / "images").glob("*.jpg"))[20]):
+    paths = (aeroscapes_root / "images" / "040001_030.jpg", sorted((semantic_drone_root / "images").glob("*.jpg"))[20])
+    for path in paths:
         img = read_image(path)
         Ht = em.random_homography(img.shape, rng)
         b = np.clip(warp(img, Ht).astype(np.float32) * 1.03 + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
