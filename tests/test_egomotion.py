@@ -141,8 +141,9 @@ def test_blank_and_textureless_frames_flagged(method):
 
 
 def test_unrelated_frames_flagged(tex):
-    _, info = em.estimate_homography(tex, texture(seed=11), method="ncc")
-    assert not info.reliable
+    for method in ("ncc", "hybrid"):
+        _, info = em.estimate_homography(tex, texture(seed=11), method=method)
+        assert not info.reliable, method
 
 
 def test_unreliable_returns_prior_when_given():
