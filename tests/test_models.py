@@ -361,3 +361,16 @@ def test_checkpoint_normalization_comes_from_the_file(tmp_path):
     assert torch.equal(loaded._rgb_mean.flatten(), torch.zeros(3))
     assert torch.equal(loaded._rgb_std.flatten(), torch.ones(3))
     assert loaded.normalization["image"]["std"] == [1.0, 1.0, 1.0]
+
+
+def test_checkpoint_unwraps_ddp_style_module(tmp_path):
+    class Wrapped(torch.nn.Module):  # what DistributedDataParallel looks like to save_checkpoint
+        def __init__(self, inner):
+            super().__init__()
+            self.module = inner
+
+    model = _build("or-slznet", "rgb")
+    loaded = load_model(save_checkpoint(tmp_path / "m.pt", Wrapped(model)))
+    assert loaded.spec == model.spec
+    with pytest.raises(SafelandError, match="create_model"):
+        save_checkpoint(tmp_path / "x.pt", torch.nn.Linear(2, 2))

@@ -43,11 +43,12 @@ def save_checkpoint(path: str | os.PathLike, model: nn.Module, *, config: dict |
     Returns:
         The path written.
     """
+    # DistributedDataParallel keeps the real module in .module, torch.compile in ._orig_mod
+    model = getattr(model, "module", model)
+    model = getattr(model, "_orig_mod", model)
     for attr in ("spec", "output_kind", "levels", "input_mode"):
         if not hasattr(model, attr):
             raise SafelandError(f"save_checkpoint: the model has no '{attr}'; build it with create_model()")
-    # DDP / compiled wrappers keep the real module in .module
-    model = getattr(model, "module", model)
     state = {}
     for k, v in model.state_dict().items():
         v = v.detach().cpu()
