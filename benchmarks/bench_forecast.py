@@ -1,0 +1,95 @@
+"""Trajectory forecasting results table: constant velocity vs seq2seq, ADE/FDE, 8 -> 12 at 2.5 fps.
+
+ETH/UCY rows use the leave-one-out models runs/forecast/loo_<scene>/model.pt (trained without the test
+scene; `safeland forecast-train configs/forecast_loo_<scene>.yaml`); the SDD row uses the shipped default
+weights (trained on the SDD train videos only) on the held-out SDD test videos. Also times the predictors.
+
+    python benchmarks/bench_forecast.py [--data ../shared/data] [--runs runs/forecast] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default="../shared/data", help="shared data folder")
+    ap.add_argument("--runs", default="runs/forecast", help="folder with loo_<scene>/model.pt")
+    ap.add_argument("--model", default=None, help="seq2seq checkpoint for SDD (default: shipped weights)")
+    ap.add_argument("--json", help="write the rows here")
+    args = ap.parse_args()
+
+    import torch
+
+    torch.set_num_threads(1)
+    from safeland.forecast.data import ETH_UCY_SCENES, SDD_SPLITS, load_windows
+    from safeland.forecast.evaluate import evaluate_windows, make_predictor
+    from safeland.forecast.seq2seq import load_predictor
+
+    traj = Path(args.data) / "trajectories"
+    rows = []
+    cv = make_predictor("cv", 12)
+    for scene in ETH_UCY_SCENES:
+        d = load_windows("eth_ucy", traj / "eth_ucy", 8, 12, scene=scene)
+        r_cv = evaluate_windows(cv, d["windows"], 8, d["m_per_unit"])
+        ck = Path(args.runs) / f"loo_{scene}" / "model.pt"
+        r_s = evaluate_windows(load_predictor(ck), d["windows"], 8, d["m_per_unit"]) if ck.is_file() else None
+        rows.append({"set": f"eth_ucy/{scene}", "n": r_cv["n"], "unit": "m", "cv": r_cv, "seq2seq": r_s,
+                     "seq2seq_model": str(ck)})
+    d = load_windows("sdd", traj / "sdd", 8, 12, scene="test")
+    s2s = load_predictor(args.model)
+    rows.append({"set": "sdd/test (" + ", ".join(SDD_SPLITS["test"]) + ")", "n": len(d["windows"]), "unit": "px",
+                 "cv": evaluate_windows(cv, d["windows"], 8, d["m_per_unit"]),
+                 "seq2seq": evaluate_windows(s2s, d["windows"], 8, d["m_per_unit"]),
+                 "seq2seq_model": s2s.info["path"]})
+
+    def fmt(r, k):
+        return "n/a" if r is None else f"{r[k]:.3f}" if r[k] < 10 else f"{r[k]:.2f}"
+
+    print("| set | n | CV ADE | CV FDE | seq2seq ADE | seq2seq FDE | ADE ratio | FDE ratio |")
+    print("|---|---|---|---|---|---|---|---|")
+    eth = [r for r in rows if r["set"].startswith("eth_ucy") and r["seq2seq"] is not None]
+    for r in rows:
+        s = r["seq2seq"]
+        ra = "" if s is None else f"{s['ade'] / r['cv']['ade']:.3f}"
+        rf = "" if s is None else f"{s['fde'] / r['cv']['fde']:.3f}"
+        print(f"| {r['set']} ({r['unit']}) | {r['n']} | {fmt(r['cv'], 'ade')} | {fmt(r['cv'], 'fde')} | "
+              f"{fmt(s, 'ade')} | {fmt(s, 'fde')} | {ra} | {rf} |")
+        if r["unit"] == "px":
+            print(f"| {r['set']} (m, per-video scale) | {r['n']} | {r['cv']['ade_m']:.3f} | {r['cv']['fde_m']:.3f} | "
+                  f"{s['ade_m']:.3f} | {s['fde_m']:.3f} | {s['ade_m'] / r['cv']['ade_m']:.3f} | "
+                  f"{s['fde_m'] / r['cv']['fde_m']:.3f} |")
+    if len(eth) == len(ETH_UCY_SCENES):
+        m = {k: np.mean([r[m_][k] for r in eth]) for m_, k in [("cv", "ade"), ("cv", "fde")]}
+        sa = np.mean([r["seq2seq"]["ade"] for r in eth])
+        sf = np.mean([r["seq2seq"]["fde"] for r in eth])
+        ca, cf = np.mean([r["cv"]["ade"] for r in eth]), np.mean([r["cv"]["fde"] for r in eth])
+        print(f"| eth_ucy mean of 5 scenes (m) | | {ca:.3f} | {cf:.3f} | {sa:.3f} | {sf:.3f} | {sa / ca:.3f} | "
+              f"{sf / cf:.3f} |")
+        del m
+
+    # latency: one batch of 32 tracks (a busy frame) and one track, seq2seq on CPU, 1 thread
+    obs = d["windows"][:32, :8]
+    for n in (1, 32):
+        s2s.predict(obs[:n], m_per_unit=d["m_per_unit"][:n])
+        t0 = time.perf_counter()
+        reps = 20
+        for _ in range(reps):
+            s2s.predict(obs[:n], m_per_unit=d["m_per_unit"][:n])
+        print(f"seq2seq predict, {n} track(s): {1000 * (time.perf_counter() - t0) / reps:.1f} ms (CPU, 1 thread)")
+    if args.json:
+        from safeland.io import write_json
+
+        write_json(args.json, rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
