@@ -512,9 +512,9 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
                 tqdm.write(f"epoch {epoch + 1}: train loss {record['train_loss']:.4f}"
                            + (f", val mIoU {v['miou']:.3f} acc {v['acc']:.3f} VU-AMSE {v['amse']['very_unsafe']}"
                               if v else ""))
-        save_last(epoch + 1, 0)
-        if stopped:
+        if stopped:  # out of time mid-epoch: last.pt already points at the next batch of this epoch
             break
+        save_last(epoch + 1, 0)
     if val_ds is None and is_main:  # nothing to select on: the last weights are the best we know
         save_checkpoint(best_path, model, config=cfg, metrics=history[-1] if history else None)
     if world > 1:
