@@ -7,8 +7,9 @@ Per model: parameters, fp16 checkpoint size, torch forward ms (1 and 2 threads, 
 onnxruntime ms of the exported `InferenceWrapper` (1 and 2 intra-op threads) when onnx/onnxruntime are
 installed, and the peak resident memory of each measuring process (ru_maxrss: includes Python, torch and
 onnxruntime themselves). Each measurement runs in its own subprocess so peaks do not mix. Times are the
-median and the minimum of `--repeats` runs after 2 warm-up runs; on a shared machine the minimum is the
-better estimate of the model's own cost.
+median and the minimum wall time of `--repeats` runs after 2 warm-up runs, and in brackets the minimum
+process CPU time; on a shared, loaded machine the 1-thread CPU time is the best estimate of the model's own
+cost (the load average is printed in the header).
 """
 
 from __future__ import annotations
@@ -42,16 +43,22 @@ def _build(name: str, kwargs: dict):
     return create_model(name, **kw).eval()
 
 
-def _times(fn, repeats: int) -> tuple[float, float]:
+def _times(fn, repeats: int) -> tuple[float, float, float]:
+    """(median wall ms, min wall ms, min process CPU ms) over `repeats` runs after 2 warm-ups.
+
+    CPU time (all threads of this process) is much less sensitive than wall time to other processes
+    competing for the cores; with 1 thread it is the best estimate of the unloaded wall time.
+    """
     for _ in range(2):
         fn()
-    ts = []
+    ts, cs = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
         ts.append((time.perf_counter() - t0) * 1000.0)
+        cs.append((time.process_time() - c0) * 1000.0)
     ts.sort()
-    return ts[len(ts) // 2], ts[0]
+    return ts[len(ts) // 2], ts[0], min(cs)
 
 
 def _peak_mb() -> float:
@@ -75,8 +82,8 @@ def child(job: dict) -> dict:
                 "spec": model.spec}
     if job["what"] == "torch":
         with torch.inference_mode():
-            med, best = _times(lambda: model(image, dfi), job["repeats"])
-        return {"median_ms": med, "min_ms": best, "peak_mb": _peak_mb()}
+            med, best, cpu = _times(lambda: model(image, dfi), job["repeats"])
+        return {"median_ms": med, "min_ms": best, "cpu_ms": cpu, "peak_mb": _peak_mb()}
     if job["what"] == "train":
         from safeland.models import create_loss
 
@@ -96,8 +103,8 @@ def child(job: dict) -> dict:
             loss_fn(model(x, d), batch)[0].backward()
             opt.step()
 
-        med, best = _times(step, max(2, job["repeats"] // 3))
-        return {"median_ms": med, "min_ms": best, "peak_mb": _peak_mb()}
+        med, best, cpu = _times(step, max(2, job["repeats"] // 3))
+        return {"median_ms": med, "min_ms": best, "cpu_ms": cpu, "peak_mb": _peak_mb()}
     if job["what"] == "export":
         from safeland.models import InferenceWrapper
 
@@ -122,8 +129,8 @@ def ort_child(job: dict) -> dict:
     sess = ort.InferenceSession(job["path"], so, providers=["CPUExecutionProvider"])
     rng = np.random.default_rng(0)
     feed = {i.name: rng.random((1, 3, job["size"], job["size"]), dtype=np.float32) for i in sess.get_inputs()}
-    med, best = _times(lambda: sess.run(None, feed), job["repeats"])
-    return {"median_ms": med, "min_ms": best, "peak_mb": _peak_mb()}
+    med, best, cpu = _times(lambda: sess.run(None, feed), job["repeats"])
+    return {"median_ms": med, "min_ms": best, "cpu_ms": cpu, "peak_mb": _peak_mb()}
 
 
 def _run_child(job: dict) -> dict:
@@ -164,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
         except ImportError:
             have_ort = False
     print(f"# {args.size}x{args.size}, batch 1, {os.cpu_count()} CPUs, load average "
-          f"{os.getloadavg()[0]:.1f}; ms = median / min of {args.repeats} runs; peak = ru_maxrss of the process")
+          f"{os.getloadavg()[0]:.1f}; ms = median / min wall (min process CPU) of {args.repeats} runs; "
+          "peak = ru_maxrss of the measuring process")
     header = ["model", "mode", "params M", "fp16 MB"]
     for t in threads:
         header += [f"torch {t}t ms", f"peak MB"]
@@ -199,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
                     if "error" in r:
                         row += [f"error: {r['error'][:60]}", "-"]
                     else:
-                        row += [f"{r['median_ms']:.0f} / {r['min_ms']:.0f}", f"{r['peak_mb']:.0f}"]
+                        row += [f"{r['median_ms']:.0f} / {r['min_ms']:.0f} ({r['cpu_ms']:.0f})", f"{r['peak_mb']:.0f}"]
         print(" | ".join(row), flush=True)
     return 0
 
