@@ -4,7 +4,8 @@ ETH/UCY rows use the leave-one-out models runs/forecast/loo_<scene>/model.pt (tr
 scene; `safeland forecast-train configs/forecast_loo_<scene>.yaml`); the SDD row uses the shipped default
 weights (trained on the SDD train videos only) on the held-out SDD test videos. Also times the predictors.
 
-    python benchmarks/bench_forecast.py [--data ../shared/data] [--runs runs/forecast] [--json OUT]
+    python benchmarks/bench_forecast.py [--data ../shared/data] [--runs runs/forecast] [--loo-prefix loo_]
+        [--model CKPT] [--json OUT]
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="../shared/data", help="shared data folder")
     ap.add_argument("--runs", default="runs/forecast", help="folder with loo_<scene>/model.pt")
+    ap.add_argument("--loo-prefix", default="loo_", help="leave-one-out run folders are <runs>/<prefix><scene>")
     ap.add_argument("--model", default=None, help="seq2seq checkpoint for SDD (default: shipped weights)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args()
@@ -39,7 +41,7 @@ def main() -> int:
     for scene in ETH_UCY_SCENES:
         d = load_windows("eth_ucy", traj / "eth_ucy", 8, 12, scene=scene)
         r_cv = evaluate_windows(cv, d["windows"], 8, d["m_per_unit"])
-        ck = Path(args.runs) / f"loo_{scene}" / "model.pt"
+        ck = Path(args.runs) / f"{args.loo_prefix}{scene}" / "model.pt"
         r_s = evaluate_windows(load_predictor(ck), d["windows"], 8, d["m_per_unit"]) if ck.is_file() else None
         rows.append({"set": f"eth_ucy/{scene}", "n": r_cv["n"], "unit": "m", "cv": r_cv, "seq2seq": r_s,
                      "seq2seq_model": str(ck)})
@@ -67,13 +69,11 @@ def main() -> int:
                   f"{s['ade_m']:.3f} | {s['fde_m']:.3f} | {s['ade_m'] / r['cv']['ade_m']:.3f} | "
                   f"{s['fde_m'] / r['cv']['fde_m']:.3f} |")
     if len(eth) == len(ETH_UCY_SCENES):
-        m = {k: np.mean([r[m_][k] for r in eth]) for m_, k in [("cv", "ade"), ("cv", "fde")]}
         sa = np.mean([r["seq2seq"]["ade"] for r in eth])
         sf = np.mean([r["seq2seq"]["fde"] for r in eth])
         ca, cf = np.mean([r["cv"]["ade"] for r in eth]), np.mean([r["cv"]["fde"] for r in eth])
         print(f"| eth_ucy mean of 5 scenes (m) | | {ca:.3f} | {cf:.3f} | {sa:.3f} | {sf:.3f} | {sa / ca:.3f} | "
               f"{sf / cf:.3f} |")
-        del m
 
     # latency: one batch of 32 tracks (a busy frame) and one track, seq2seq on CPU, 1 thread
     obs = d["windows"][:32, :8]

@@ -305,3 +305,34 @@ def test_mot_seq2seq_needs_scale(tmp_path):
     from safeland.forecast.evaluate import evaluate
     res = evaluate("mot", p, model="cv", obs=8, pred=12, m_per_px=0.5)
     assert res["n"] == 29 - 20 + 1 and res["ade"] == pytest.approx(0.0, abs=1e-9) and "ade_m" in res
+
+
+def test_shipped_weights_load_and_behave(one_thread):
+    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS, load_predictor
+
+    assert DEFAULT_WEIGHTS.is_file(), "the default seq2seq weights must ship with the package"
+    p = load_predictor()
+    assert (p.obs_len, p.pred_len) == (8, 12)
+    assert p.sigma_m.shape == (12,) and np.all(np.diff(p.sigma_m) > 0)  # uncertainty grows with the horizon
+    walk = np.arange(8.0)[None, :, None] * np.array([0.48, 0.0])  # 1.2 m/s at 2.5 fps, along x
+    fc = p.predict(walk)
+    truth_end = np.array([0.48 * 19, 0.0])
+    assert np.linalg.norm(fc.mean[0, -1] - truth_end) < 0.6  # keeps walking straight, roughly at speed
+    assert abs(fc.mean[0, -1, 1]) < 0.3
+    still = p.predict(np.zeros((1, 8, 2)) + 3.0)
+    assert np.abs(still.mean - 3.0).max() < 0.1  # a standing person stays put
+    # pixels at 0.04 m/px: the same walk in pixels gives the same forecast in pixels
+    fc_px = p.predict(walk / 0.04, m_per_unit=0.04)
+    np.testing.assert_allclose(fc_px.mean * 0.04, fc.mean, atol=1e-4)
+
+
+def test_shipped_seq2seq_beats_cv_on_sdd_test_videos(shared_data, one_thread):
+    """Held-out SDD test videos (never trained on): the shipped model must beat CV there (docs/forecast.md)."""
+    from safeland.forecast.evaluate import evaluate
+
+    root = shared_data / "trajectories" / "sdd"
+    cv = evaluate("sdd", root, model="cv", scene="test")
+    s2s = evaluate("sdd", root, model="seq2seq", scene="test")
+    assert cv["n"] == s2s["n"] == 1591
+    assert s2s["ade"] <= 0.97 * cv["ade"] and s2s["fde"] <= 0.97 * cv["fde"]
+    assert s2s["ade_m"] < s2s["ade"]  # metres are ~0.04 of a pixel here
