@@ -374,3 +374,45 @@ def test_checkpoint_unwraps_ddp_style_module(tmp_path):
     assert loaded.spec == model.spec
     with pytest.raises(SafelandError, match="create_model"):
         save_checkpoint(tmp_path / "x.pt", torch.nn.Linear(2, 2))
+
+
+# ---------------------------------------------------------------- real data
+
+
+def test_or_slznet_fits_a_real_aeroscapes_frame(aeroscapes_root):
+    """End to end on a real frame: pretrained Lite0 OR-SLZNet + ordinal loss + decode learn its rank map."""
+    import cv2
+
+    from safeland.io import read_image, read_label_image
+    from safeland.labels import to_ranks
+
+    image = read_image(aeroscapes_root / "images" / "001101_001.jpg")
+    mask = read_label_image(aeroscapes_root / "masks" / "001101_001.png")
+    w, h = 224, 128  # 1280x720 scaled to multiples of 32
+    image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+    ranks = to_ranks(cv2.resize(mask, (w, h), interpolation=cv2.INTER_NEAREST), "aeroscapes")
+    x = torch.from_numpy(image.transpose(2, 0, 1)[None].astype(np.float32) / 255.0)
+    y = torch.from_numpy(ranks.astype(np.int64))[None]
+    valid = y != 255
+    assert valid.sum() > 1000 and len(torch.unique(y[valid])) >= 2
+
+    torch.manual_seed(0)
+    model = create_model("or-slznet", mode="rgb", pretrained=True)
+    loss_fn = create_loss("ordinal", preset="aeroscapes", alpha=1.0, beta=3.0)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(25):
+        opt.zero_grad()
+        loss, _ = loss_fn(model(x), {"ranks": y})
+        loss.backward()
+        opt.step()
+        losses.append(float(loss))
+    model.eval()
+    with torch.no_grad():
+        _, pred, _ = decode("ordinal", model(x))
+    acc = float((pred[valid] == y[valid]).float().mean())
+    majority = float(torch.bincount(y[valid]).max()) / int(valid.sum())
+    assert losses[-1] < 0.5 * losses[0]
+    # well above predicting the most common rank everywhere (0.43 here); measured 0.72 after 25 steps
+    # (eval mode, BatchNorm running statistics from 25 steps only)
+    assert acc > max(0.6, majority + 0.15)
