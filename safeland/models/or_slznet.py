@@ -71,7 +71,8 @@ class ORSLZNet(SafetyModel):
 
     Args:
         mode: "rgb" (image only), "dfi" (depth/flatness/inclination only) or "fusion" (both).
-        rgb_encoder: "lite0" (ImageNet EfficientNet-Lite0), "plain", or "smp:<name>" (needs the smp extra).
+        rgb_encoder: "lite0" (ImageNet EfficientNet-Lite0), "plain" (from scratch, widths `dfi_widths`), or
+            "smp:<name>" (needs the smp extra).
         pretrained: load the encoder's ImageNet weights (lite0: from the installed package file).
         bottleneck: width of the RGB bottleneck (1x1 projection of the stride-32 features).
         decoder_channels: widths of the up blocks (stride 16, 8, 4); the first 32/head_stride/2 are used.

@@ -11,6 +11,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from safeland.errors import SafelandError
 from safeland.models.encoders import build_encoder
 from safeland.models.layers import ConvBNReLU, SafetyModel, UNetDecoder, check_mode, upsample_to
 
@@ -37,7 +38,6 @@ class SLZRegression(SafetyModel):
         super().__init__()
         self._set_spec(dict(encoder=encoder, pretrained=pretrained, decoder_channels=decoder_channels, mode=mode))
         if check_mode(mode) != "rgb":
-            from safeland.errors import SafelandError
             raise SafelandError("slz-regression supports only mode 'rgb' (thesis Ch. 3)")
         self.encoder = build_encoder(encoder, pretrained=pretrained)
         self.decoder = UNetDecoder(self.encoder.out_channels, tuple(decoder_channels)[:4])
