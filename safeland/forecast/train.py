@@ -227,14 +227,14 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print) -> 
                 bar.set_postfix(mse=f"{total / nb:.4f}")
         sched.step()
         v_ade, v_fde, _ = _evaluate_m(model, val_rel, obs, pred)
-        history.append({"epoch": epoch, "train_mse": total / max(nb, 1), "val_ade_m": v_ade, "val_fde_m": v_fde,
+        history.append({"epoch": epoch, "train_loss": total / max(nb, 1), "val_ade_m": v_ade, "val_fde_m": v_fde,
                         "seconds": round(time.time() - t0, 1)})
         if v_ade < best["val_ade"]:
             best = {"val_ade": v_ade, "val_fde": v_fde, "epoch": epoch}
             save_checkpoint(best_path, ckpt(epoch, with_state=False))
         save_checkpoint(last_path, ckpt(epoch, with_state=True))
-        log(f"epoch {epoch + 1}/{epochs}: train mse {total / max(nb, 1):.4f}, val ADE/FDE {v_ade:.3f}/{v_fde:.3f} m "
-            f"(CV {cv_ade:.3f}/{cv_fde:.3f}), {time.time() - t0:.0f} s")
+        log(f"epoch {epoch + 1}/{epochs}: train loss ({tcfg['loss']}) {total / max(nb, 1):.4f}, "
+            f"val ADE/FDE {v_ade:.3f}/{v_fde:.3f} m (CV {cv_ade:.3f}/{cv_fde:.3f}), {time.time() - t0:.0f} s")
         if (time.time() - t0) / 60.0 > float(tcfg["max_minutes"]) and epoch + 1 < epochs:
             log(f"stopping after {tcfg['max_minutes']} minutes (train.max_minutes); --resume continues")
             stopped_early = True
