@@ -221,6 +221,10 @@ def test_seq2seq_learns_curves_and_beats_cv(one_thread):
     # short histories are padded backwards
     fc_h = p.predict_histories([te[0, :2], te[1, :obs]])
     assert fc_h.mean.shape == (2, pred, 2)
+    np.testing.assert_allclose(fc_h.mean[1], fc.mean[1], atol=1e-6)
+    short = te[:1, obs - 3:obs]  # 3 of the 6 observed steps: predict pads them like extrapolate_history
+    np.testing.assert_allclose(p.predict(short).mean, p.predict(extrapolate_history(short[0], obs)[None]).mean,
+                               atol=1e-6)
     with pytest.raises(SafelandError, match="trained for"):
         p.predict(te[:, :obs], pred_len=pred + 1)
 
@@ -291,6 +295,10 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert main(["forecast-eval", "--dataset", "eth_ucy", "--root", str(tmp_path / "eth_ucy"), "--scene", "eth",
                  "--model", str(tmp_path / "nope.pt")]) == 2
     assert main(["forecast-train", str(tmp_path / "none.yaml")]) == 2
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("out: x\ntrain: {epochz: 3}\ndata: {eth_ucy: {root: x, scene: eth}}\n")
+    assert main(["forecast-train", str(typo)]) == 2
+    assert "unknown train key(s) ['epochz']" in capsys.readouterr().err
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
     from safeland.forecast.seq2seq import read_checkpoint

@@ -106,9 +106,9 @@ class Seq2SeqPredictor:
     """`Predictor` wrapper: numpy in data units -> `Forecast`, with calibrated per-step sigma.
 
     The network works in metres. `m_per_unit` converts other units (SDD pixels: the video's scale) on the
-    way in and out; the default 1.0 treats inputs as metres. Histories shorter than the trained observation
-    length are padded by `extrapolate_history` only through `predict_histories`; `predict` takes full arrays
-    and keeps their last `obs_len` steps.
+    way in and out; the default 1.0 treats inputs as metres. `predict` keeps the last `obs_len` steps of longer
+    histories and pads shorter ones with `extrapolate_history`; `predict_histories` takes tracks of different
+    lengths.
 
     Attributes:
         model: the network (eval mode).
@@ -131,7 +131,8 @@ class Seq2SeqPredictor:
         """Forecast from observations.
 
         Args:
-            obs: float (N, T_obs, 2) in data units, T_obs >= 2 (longer histories keep the last obs_len).
+            obs: float (N, T_obs, 2) in data units, T_obs >= 2 (longer histories keep the last obs_len,
+                shorter ones are extrapolated backwards at their mean velocity).
             m_per_unit: metres per data unit, scalar or (N,).
             pred_len: steps to predict (default: the trained horizon; at most that, because sigma is
                 calibrated per step).
@@ -146,6 +147,8 @@ class Seq2SeqPredictor:
                                 f"ask for 1..{self.pred_len} or train a model with --pred {pred_len}")
         if obs.shape[1] > self.obs_len:
             obs = obs[:, -self.obs_len:]
+        elif obs.shape[1] < self.obs_len:  # the network was trained on obs_len steps: pad the past
+            obs = np.stack([extrapolate_history(o, self.obs_len) for o in obs])
         s = np.broadcast_to(np.asarray(m_per_unit, dtype=np.float64), (obs.shape[0],))
         if not (np.isfinite(s).all() and (s > 0).all()):
             raise SafelandError("the metres-per-unit scale must be positive and known for every track")

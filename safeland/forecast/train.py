@@ -61,6 +61,11 @@ def merge_defaults(cfg: dict, source: str = "config") -> dict:
         raise SafelandError(f"{source}: missing 'out' (the run folder)")
     if not out.get("data"):
         raise SafelandError(f"{source}: missing 'data' (eth_ucy and/or sdd sections)")
+    for section in ("model", "train"):
+        extra = set(out[section]) - set(DEFAULTS[section])
+        if extra:
+            raise SafelandError(f"{source}: unknown {section} key(s) {sorted(extra)}; known: "
+                                f"{', '.join(sorted(DEFAULTS[section]))}")
     unknown = set(out["data"]) - {"eth_ucy", "sdd"}
     if unknown:
         raise SafelandError(f"{source}: unknown data section(s) {sorted(unknown)}; use eth_ucy and/or sdd")
