@@ -14,6 +14,7 @@ def register(subparsers) -> None:
     p.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
     p.add_argument("--out", help="override the config's out folder")
     p.add_argument("--epochs", type=int, help="override train.epochs")
+    p.add_argument("--max-minutes", type=float, help="override train.max_minutes (stop at an epoch boundary)")
     p.add_argument("--loss", choices=["mse", "l2"], help="override train.loss (mse = thesis; l2 = mean distance)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_train)
@@ -49,6 +50,8 @@ def _train(args: argparse.Namespace) -> int:
         cfg["train"]["epochs"] = args.epochs
     if args.loss:
         cfg["train"]["loss"] = args.loss
+    if args.max_minutes is not None:
+        cfg["train"]["max_minutes"] = args.max_minutes
     s = train(cfg, resume=args.resume, progress=not args.no_progress)
     print(json.dumps({k: v for k, v in s.items() if k != "history"}, indent=2))
     return 0
