@@ -42,3 +42,15 @@ def test_safety_map_from_ranks_and_validation():
         SafetyMap(score=np.array([[np.nan]]))
     with pytest.raises(SafelandError):
         SafetyMap(score=np.zeros((2, 2)), ranks=np.zeros((3, 3), np.uint8))
+
+
+def test_import_is_light_and_submodules_load_on_use():
+    import subprocess
+    import sys
+
+    code = "import sys, safeland; assert 'torch' not in sys.modules; safeland.labels.to_ranks; print('ok')"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "ok"
+    import safeland
+    with pytest.raises(AttributeError):
+        safeland.no_such_module
