@@ -1,6 +1,6 @@
 # Rebuilds the shipped default model (safeland/weights/default.pt):
 #   safeland train configs/default.yaml
-#   safeland export-default ... (see docs/training.md: best.pt -> fp16 default.pt)
+#   cp runs/default/best_fp16.pt safeland/weights/default.pt   (the best validation epoch, float16)
 # Data: the shared AeroScapes, Semantic Drone and Mid-Air samples, split by sequence / id block / flight
 # (safeland.datasets "sequence" scheme), with the "-train" label maps that ignore catch-all classes.
 seed: 0
@@ -43,7 +43,7 @@ train:
   num_workers: 0
   ckpt_every_steps: 25
   threads: 1               # one thread: on 2 cores shared by many jobs, 2 OpenMP threads ran ~5x slower
-  max_time_min: 75         # stop cleanly after 75 min of wall time (2 shared CPU cores)
+  max_time_min: 52         # stop cleanly after 52 min of wall time (2 shared CPU cores); the shipped run
   grad_clip: 5.0
   freeze: [rgb_encoder._conv_stem, rgb_encoder._bn0, rgb_encoder._blocks.0., rgb_encoder._blocks.1., rgb_encoder._blocks.2.]
   save_half_best: true
