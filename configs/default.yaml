@@ -43,7 +43,7 @@ train:
   num_workers: 0
   ckpt_every_steps: 25
   threads: 1               # one thread: on 2 cores shared by many jobs, 2 OpenMP threads ran ~5x slower
-  max_time_min: 52         # stop cleanly after 52 min of wall time (2 shared CPU cores); the shipped run
+  max_time_min: 52         # safety stop; the shipped run did all 40 epochs in 51 min (2 shared CPU cores)
   grad_clip: 5.0
   freeze: [rgb_encoder._conv_stem, rgb_encoder._bn0, rgb_encoder._blocks.0., rgb_encoder._blocks.1., rgb_encoder._blocks.2.]
   save_half_best: true
