@@ -47,9 +47,9 @@ def midair_root() -> Path:
 
 @pytest.fixture(autouse=True, scope="session")
 def _limit_threads():
-    """Keep torch to the 2 cores of the reference machine and make runs repeatable."""
+    """One torch thread: tests run beside other processes, where extra threads only wait for cores."""
     try:
         import torch
     except ImportError:  # pragma: no cover
         return
-    torch.set_num_threads(min(2, os.cpu_count() or 1))
+    torch.set_num_threads(1)
