@@ -187,6 +187,16 @@ class SafetyModel(nn.Module):
             dfi_n = (dfi - self._dfi_mean) / self._dfi_std
         return img_n, dfi_n
 
+    def _branch_features(self, image: torch.Tensor | None, dfi: torch.Tensor | None) -> torch.Tensor:
+        """Run the RGB and/or DFI encoder-decoder branches the input mode uses; concatenate their features."""
+        img_n, dfi_n = self._prepare(image, dfi)
+        parts = []
+        if img_n is not None:
+            parts.append(self.rgb_decoder(self.rgb_encoder(img_n)))
+        if dfi_n is not None:
+            parts.append(self.dfi_decoder(self.dfi_encoder(dfi_n)))
+        return parts[0] if len(parts) == 1 else torch.cat(parts, dim=1)
+
 
 def _plain(obj: Any) -> Any:
     """Convert tuples to lists recursively so the spec survives JSON/YAML and torch weights_only loading."""

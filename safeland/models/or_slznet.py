@@ -132,13 +132,7 @@ class ORSLZNet(SafetyModel):
 
     def forward(self, image: torch.Tensor | None, dfi: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """See the class docstring."""
-        img_n, dfi_n = self._prepare(image, dfi)
-        parts = []
-        if img_n is not None:
-            parts.append(self.rgb_decoder(self.rgb_encoder(img_n)))
-        if dfi_n is not None:
-            parts.append(self.dfi_decoder(self.dfi_encoder(dfi_n)))
-        x = self.context(parts[0] if len(parts) == 1 else torch.cat(parts, dim=1))
+        x = self.context(self._branch_features(image, dfi))
         logits = torch.cat([head(x) for head in self.heads], dim=1)
         ref = image if image is not None else dfi
         return {"logits": upsample_to(logits, ref)}

@@ -79,12 +79,6 @@ class SEGSLZNet(SafetyModel):
 
     def forward(self, image: torch.Tensor | None, dfi: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """See the class docstring."""
-        img_n, dfi_n = self._prepare(image, dfi)
-        parts = []
-        if img_n is not None:
-            parts.append(self.rgb_decoder(self.rgb_encoder(img_n)))
-        if dfi_n is not None:
-            parts.append(self.dfi_decoder(self.dfi_encoder(dfi_n)))
-        logits = self.head(parts[0] if len(parts) == 1 else torch.cat(parts, dim=1))
+        logits = self.head(self._branch_features(image, dfi))
         ref = image if image is not None else dfi
         return {"logits": upsample_to(logits, ref)}
