@@ -101,3 +101,25 @@ def ensure_out_dir(path: str | os.PathLike) -> Path:
         raise SafelandError(f"--out {p}: exists and is not a folder; choose another output path")
     p.mkdir(parents=True, exist_ok=True)
     return p
+
+
+def read_yaml_mapping(path: str | os.PathLike, example: str, sections: str) -> dict:
+    """Read a YAML config whose top level is a mapping.
+
+    Args:
+        path: the YAML file.
+        example: a config to name in the missing-file message, e.g. "configs/default.yaml".
+        sections: the top-level keys expected, named in the not-a-mapping message.
+    """
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise SafelandError(f"{p}: no such config file; pass a YAML file such as {example}")
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    except yaml.YAMLError as exc:
+        raise SafelandError(f"{p}: not valid YAML ({exc.__class__.__name__}); fix the file") from None
+    if not isinstance(data, dict):
+        raise SafelandError(f"{p}: a config must be a YAML mapping of sections ({sections})")
+    return data

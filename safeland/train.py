@@ -31,6 +31,7 @@ import numpy as np
 import yaml
 
 from safeland.errors import SafelandError
+from safeland.io import read_yaml_mapping
 
 DEFAULT_CONFIG: dict = {
     "seed": 0,
@@ -112,20 +113,13 @@ def load_config(path: str | os.PathLike | None, overrides: list[str] | None = No
     user: dict = {}
     if path is not None:
         p = Path(path)
-        if not p.is_file():
-            raise SafelandError(f"{p}: no such config file; pass a YAML file such as configs/default.yaml")
-        try:
-            user = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
-        except yaml.YAMLError as exc:
-            raise SafelandError(f"{p}: not valid YAML ({exc.__class__.__name__}); fix the file") from None
-        if not isinstance(user, dict):
-            raise SafelandError(f"{p}: a config must be a YAML mapping of sections (model, data, train)")
+        user = read_yaml_mapping(p, "configs/default.yaml", "model, data, train")
         depth = 0
         while user.get("base"):  # `base: other.yaml` (relative to this file): merged under this config
             base_path = (p.parent / user.pop("base")).resolve()
             if not base_path.is_file() or depth > 8:
                 raise SafelandError(f"{p}: base config {base_path} not found (or a base loop)")
-            base = yaml.safe_load(base_path.read_text(encoding="utf-8")) or {}
+            base = read_yaml_mapping(base_path, "configs/default.yaml", "model, data, train")
             user = _deep_merge(base, user)
             p, depth = base_path, depth + 1
     cfg = apply_overrides(_deep_merge(DEFAULT_CONFIG, user), overrides)

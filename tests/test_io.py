@@ -52,3 +52,16 @@ def test_out_dir_that_is_a_file_is_refused(tmp_path):
     f.write_text("x")
     with pytest.raises(SafelandError, match="not a folder"):
         sio.ensure_out_dir(f)
+
+
+@pytest.mark.parametrize("text, message", [("a: [1", "not valid YAML"), ("- 1\n- 2\n", "mapping of sections")])
+def test_yaml_config_errors_name_the_file(tmp_path, text, message):
+    p = tmp_path / "cfg.yaml"
+    p.write_text(text)
+    with pytest.raises(SafelandError, match=message) as err:
+        sio.read_yaml_mapping(p, "configs/x.yaml", "a, b")
+    assert "cfg.yaml" in str(err.value)
+    with pytest.raises(SafelandError, match="configs/x.yaml"):
+        sio.read_yaml_mapping(tmp_path / "missing.yaml", "configs/x.yaml", "a, b")
+    p.write_text("a: 1\n")
+    assert sio.read_yaml_mapping(p, "configs/x.yaml", "a, b") == {"a": 1}

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from safeland.errors import SafelandError
+from safeland.io import read_yaml_mapping
 from safeland.forecast import data as fdata
 from safeland.forecast.predictors import ConstantVelocity, ade_fde, residual_sigma
 
@@ -36,17 +37,8 @@ DEFAULTS = {
 
 def load_config(path: str | os.PathLike) -> dict:
     """Read a YAML config and fill defaults."""
-    import yaml
-
     p = Path(path)
-    if not p.is_file():
-        raise SafelandError(f"{p}: no such config file; pass a YAML file such as configs/forecast.yaml")
-    try:
-        cfg = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
-    except yaml.YAMLError as exc:
-        raise SafelandError(f"{p}: not valid YAML ({exc})") from None
-    if not isinstance(cfg, dict):
-        raise SafelandError(f"{p}: the config must be a mapping of keys (out, obs, pred, model, train, data)")
+    cfg = read_yaml_mapping(p, "configs/forecast.yaml", "out, obs, pred, model, train, data")
     return merge_defaults(cfg, source=str(p))
 
 
