@@ -39,6 +39,7 @@ from typing import Any, Callable
 import numpy as np
 
 from safeland.errors import SafelandError
+from safeland.registry import create_from
 from safeland.io import atomic_path
 
 __all__ = [
@@ -111,15 +112,7 @@ def create_tracker(name: str, **kwargs: Any):
     Raises:
         SafelandError: unknown name or argument.
     """
-    key = str(name).lower()
-    if key not in TRACKERS:
-        raise SafelandError(f"--tracker {name!r} is unknown; choose one of {', '.join(sorted(TRACKERS))}")
-    try:
-        return TRACKERS[key](**kwargs)
-    except TypeError as exc:
-        raise SafelandError(f"tracker {key!r} does not accept these options ({exc}); check the argument names") from None
-    except ValueError as exc:
-        raise SafelandError(f"tracker {key!r}: invalid option value ({exc})") from None
+    return create_from(TRACKERS, str(name).lower(), "tracker (--tracker)", **kwargs)
 
 
 # --------------------------------------------------------------------------------------------------

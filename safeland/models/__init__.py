@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from torch import nn
 
-from safeland.errors import SafelandError
+from safeland.registry import create_from
 from safeland.models.checkpoint import load_model, read_checkpoint, save_checkpoint
 from safeland.models.decode import InferenceWrapper, decode
 from safeland.models.losses import WEIGHT_PRESETS, create_loss
@@ -36,12 +36,7 @@ def create_model(name: str, **kwargs) -> nn.Module:
     Raises:
         SafelandError: unknown name or bad arguments.
     """
-    if name not in MODELS:
-        raise SafelandError(f"unknown model {name!r}; choose one of: {', '.join(MODELS)}")
-    try:
-        return MODELS[name](**kwargs)
-    except TypeError as exc:
-        raise SafelandError(f"bad argument for model {name!r}: {exc}") from None
+    return create_from(MODELS, name, "model", **kwargs)
 
 
 __all__ = ["MODELS", "create_model", "create_loss", "decode", "InferenceWrapper", "save_checkpoint",

@@ -28,6 +28,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from safeland.errors import SafelandError
+from safeland.registry import create_from
 
 IGNORE = 255
 
@@ -172,9 +173,4 @@ def create_loss(output_kind: str, **kwargs) -> nn.Module:
     `alpha=1, beta=3`; `kind="mse"`).
     """
     table = {"ordinal": OrdinalLoss, "classes": ClassesLoss, "score": ScoreLoss}
-    if output_kind not in table:
-        raise SafelandError(f"unknown output kind {output_kind!r}; choose one of {sorted(table)}")
-    try:
-        return table[output_kind](**kwargs)
-    except TypeError as exc:
-        raise SafelandError(f"bad argument for the {output_kind} loss: {exc}") from None
+    return create_from(table, output_kind, "loss for output kind", **kwargs)
