@@ -45,7 +45,7 @@ def midair_root() -> Path:
     return _dataset_dir("midair")
 
 
-@pytest.fixture(autouse=True, scope="session")
+@pytest.fixture(autouse=True)
 def _limit_threads():
     """One torch thread: tests run beside other processes, where extra threads only wait for cores."""
     try:

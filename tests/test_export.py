@@ -9,16 +9,11 @@ from safeland.errors import SafelandError
 from safeland.export import OnnxRunner, check_parity, export_onnx, onnx_bytes
 from safeland.inference import Predictor
 from safeland.models import create_model, save_checkpoint
+from tiny import TINY_OR_SLZNET
 
 pytest.importorskip("onnxruntime")
 
-TINY_OR = dict(rgb_encoder="plain", pretrained=False, dfi_widths=(8, 8, 16, 16, 32), bottleneck=16,
-               decoder_channels=(16, 8, 8), mid_channels=8, head_channels=4)
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    torch.set_num_threads(1)
+TINY_OR = TINY_OR_SLZNET
 
 
 @pytest.mark.parametrize("name,kwargs", [

@@ -4,27 +4,18 @@ import sys
 
 import numpy as np
 import pytest
-import torch
 
 from safeland.errors import SafelandError
 from safeland.inference import Predictor, _ramp, _tile_starts
 from safeland.models import create_model, save_checkpoint
+from tiny import TINY_OR_SLZNET, write_tiny_checkpoint
 
-TINY = dict(mode="rgb", rgb_encoder="plain", pretrained=False, dfi_widths=(8, 8, 16, 16, 32), bottleneck=16,
-            decoder_channels=(16, 8, 8), mid_channels=8, head_channels=4)
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    torch.set_num_threads(1)
+TINY = dict(mode="rgb", **TINY_OR_SLZNET)
 
 
 @pytest.fixture(scope="module")
 def tiny_ckpt(tmp_path_factory):
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
-    save_checkpoint(path, create_model("or-slznet", **TINY), config={"data": {"resize_short_px": 96}})
-    return path
+    return write_tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny.pt", resize_short_px=96)
 
 
 def _pointwise_runner(calls):

@@ -15,9 +15,9 @@ from safeland.cli import main
 from safeland.errors import SafelandError
 from safeland.models import load_model, read_checkpoint
 from safeland.train import apply_overrides, epoch_order, load_config, train
+from tiny import TINY_OR_SLZNET
 
-TINY = dict(mode="rgb", rgb_encoder="plain", pretrained=False, dfi_widths=(8, 8, 16, 16, 32), bottleneck=16,
-            decoder_channels=(16, 8, 8), mid_channels=8, head_channels=4, head_stride=8)
+TINY = dict(mode="rgb", **TINY_OR_SLZNET, head_stride=8)
 # sim label map: grass (id 3) is very safe, person (id 10) very unsafe, road (id 1) safe.
 CLASSES = {3: (0, 160, 0), 10: (255, 0, 0), 1: (128, 64, 128)}
 
@@ -56,11 +56,6 @@ def tiny_config(data_root: Path, out_dir: Path, **train_over) -> dict:
 @pytest.fixture(scope="module")
 def data_root(tmp_path_factory):
     return make_folder_dataset(tmp_path_factory.mktemp("synth"))
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    torch.set_num_threads(1)
 
 
 def _write(cfg: dict, path: Path) -> Path:
