@@ -238,6 +238,35 @@ def test_untrained_seq2seq_is_constant_velocity(one_thread):
     np.testing.assert_allclose(p.predict(tr[:, :8]).mean, ConstantVelocity(12).predict(tr[:, :8]).mean, atol=1e-5)
 
 
+def test_heading_frame_model_is_rotation_invariant_and_round_trips(tmp_path, one_thread):
+    import torch
+
+    from safeland.forecast.seq2seq import build_model, load_predictor, rotate, save_checkpoint, CHECKPOINT_FORMAT
+
+    torch.manual_seed(0)
+    model = build_model({"hidden": 16, "embed": 8, "heading_frame": True}).eval()
+    torch.nn.init.normal_(model.head.weight, std=0.5)  # a non-trivial model (zero head = constant velocity)
+    obs = torch.from_numpy(_curved_tracks(16, np.random.default_rng(4), 8).astype(np.float32))
+    obs = obs - obs[:, -1:]
+    angle = torch.full((16,), 0.7)
+    with torch.no_grad():
+        turned = model(rotate(obs, angle), 12)
+        np.testing.assert_allclose(turned.numpy(), rotate(model(obs, 12), angle).numpy(), atol=1e-4)
+        plain = build_model({"hidden": 16, "embed": 8})
+        plain.load_state_dict(model.state_dict())
+        assert not torch.allclose(plain(obs, 12), model(obs, 12))  # the option changes the prediction
+        standing = model(torch.zeros(1, 8, 2), 12)  # no direction of travel: no NaN, stays finite
+    assert torch.isfinite(standing).all()
+    ck = {"format": CHECKPOINT_FORMAT, "model": {"hidden": 16, "embed": 8, "layers": 2, "dropout": 0.3,
+                                                  "heading_frame": True},
+          "obs_len": 8, "pred_len": 12, "state_dict": model.state_dict()}
+    save_checkpoint(tmp_path / "m.pt", ck)
+    p = load_predictor(tmp_path / "m.pt")
+    assert p.model.heading_frame
+    np.testing.assert_allclose(p.predict(obs.numpy().astype(np.float64)).mean,
+                               model(obs, 12).detach().numpy(), atol=1e-5)
+
+
 def _tiny_config(tmp_path: Path, epochs: int) -> Path:
     rng = np.random.default_rng(2)
     root = tmp_path / "eth_ucy"
@@ -281,6 +310,20 @@ def test_train_checkpoint_roundtrip_resume_and_cli(tmp_path, capsys, one_thread)
     res = json.loads(out_json.read_text())
     assert res["n"] == 6 and res["ade_m"] == pytest.approx(res["ade"]) and res["fde"] >= 0
     assert json.loads(capsys.readouterr().out)["n"] == 6
+
+
+def test_forecast_train_set_overrides(tmp_path, capsys, one_thread):
+    from safeland.forecast.seq2seq import read_checkpoint
+
+    cfg = _tiny_config(tmp_path, epochs=1)
+    assert main(["forecast-train", str(cfg), "--no-progress", "--set", "model.heading_frame=true",
+                 "--set", "train.mirror=true"]) == 0
+    ck = read_checkpoint(tmp_path / "run" / "model.pt")
+    assert ck["model"]["heading_frame"] is True and ck["config"]["train"]["mirror"] is True
+    capsys.readouterr()
+    assert main(["forecast-train", str(cfg), "--no-progress", "--set", "train.mirorr=true"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown train key(s) ['mirorr']" in err and len(err.strip().splitlines()) == 1
 
 
 def test_cli_errors_are_one_line(tmp_path, capsys):

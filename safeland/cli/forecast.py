@@ -17,6 +17,8 @@ def register(subparsers) -> None:
     p.add_argument("--max-minutes", type=float, help="override train.max_minutes (stop at an epoch boundary)")
     p.add_argument("--loss", choices=["mse", "l2"], help="override train.loss (mse = thesis; l2 = mean distance)")
     p.add_argument("--seed", type=int, help="override train.seed (e.g. to train ensemble members)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value, e.g. --set model.heading_frame=true (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_train)
 
@@ -50,7 +52,7 @@ def _train(args: argparse.Namespace) -> int:
     from safeland.errors import SafelandError
     from safeland.forecast.train import load_config, train
 
-    cfg = load_config(args.config)
+    cfg = load_config(args.config, args.overrides)
     if args.out:
         cfg["out"] = args.out
     if args.epochs is not None:

@@ -22,6 +22,7 @@ from safeland.errors import SafelandError
 from safeland.forecast.predictors import Forecast, check_obs, extrapolate_history
 
 CHECKPOINT_FORMAT = "safeland-forecast-seq2seq/1"
+MODEL_KEYS = ("hidden", "embed", "layers", "dropout", "heading_frame")
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "forecast_seq2seq.pt"
 
 
@@ -47,11 +48,17 @@ class Seq2SeqAttention(nn.Module):
         embed: size of the linear input embeddings.
         layers: LSTM layers in encoder and decoder.
         dropout: dropout between LSTM layers.
+        heading_frame: if True, every track is rotated so that its observed direction of travel (first to
+            last observed point) is +x before the network sees it, and the prediction is rotated back. The
+            model is then exactly rotation-invariant and need not learn each heading (a choice beyond the
+            thesis, which relies on rotation augmentation alone).
     """
 
-    def __init__(self, hidden: int = 64, embed: int = 32, layers: int = 2, dropout: float = 0.3):
+    def __init__(self, hidden: int = 64, embed: int = 32, layers: int = 2, dropout: float = 0.3,
+                 heading_frame: bool = False):
         super().__init__()
         self.hidden, self.layers = hidden, layers
+        self.heading_frame = bool(heading_frame)
         self.enc_in = nn.Linear(4, embed)
         self.encoder = nn.LSTM(embed, hidden, num_layers=layers, dropout=dropout if layers > 1 else 0.0,
                                batch_first=True)
@@ -77,6 +84,16 @@ class Seq2SeqAttention(nn.Module):
         Returns:
             float32 (B, pred_len, 2) predicted positions relative to the last observed point.
         """
+        if self.heading_frame:
+            d = obs_rel[:, -1] - obs_rel[:, 0]
+            # standing agents (no displacement) keep the data's frame
+            heading = torch.where(d.norm(dim=-1) > 1e-6, torch.atan2(d[:, 1], d[:, 0]), torch.zeros_like(d[:, 0]))
+            fut = None if future_rel is None else rotate(future_rel, -heading)
+            return rotate(self._forward(rotate(obs_rel, -heading), pred_len, fut, teacher_forcing), heading)
+        return self._forward(obs_rel, pred_len, future_rel, teacher_forcing)
+
+    def _forward(self, obs_rel: torch.Tensor, pred_len: int, future_rel: torch.Tensor | None,
+                 teacher_forcing: float) -> torch.Tensor:
         e, (h, c) = self.encoder(torch.relu(self.enc_in(obs_features(obs_rel))))  # Eq. 5.1
         y = obs_rel[:, -1] - obs_rel[:, -2]  # last observed displacement
         true_disp = None
@@ -193,14 +210,16 @@ class Seq2SeqPredictor:
         return self.predict(obs, m_per_unit)
 
 
-def _model_config(ckpt: dict) -> dict:
-    return {k: ckpt["model"][k] for k in ("hidden", "embed", "layers", "dropout")}
+def model_config(ckpt: dict) -> dict:
+    # heading_frame came later: older checkpoints lack it and were trained without it
+    return {"heading_frame": False, **{k: ckpt["model"][k] for k in MODEL_KEYS if k in ckpt["model"]}}
 
 
 def build_model(cfg: dict) -> Seq2SeqAttention:
-    """Network from a {hidden, embed, layers, dropout} dict."""
+    """Network from a {hidden, embed, layers, dropout, heading_frame} dict."""
     return Seq2SeqAttention(hidden=int(cfg.get("hidden", 64)), embed=int(cfg.get("embed", 32)),
-                            layers=int(cfg.get("layers", 2)), dropout=float(cfg.get("dropout", 0.3)))
+                            layers=int(cfg.get("layers", 2)), dropout=float(cfg.get("dropout", 0.3)),
+                            heading_frame=bool(cfg.get("heading_frame", False)))
 
 
 def save_checkpoint(path: str | os.PathLike, ckpt: dict) -> Path:
@@ -232,11 +251,11 @@ def model_from_checkpoint(ckpt: dict) -> Seq2SeqAttention | Seq2SeqEnsemble:
     if "members" in ckpt:
         members = []
         for sd in ckpt["members"]:
-            m = build_model(_model_config(ckpt))
+            m = build_model(model_config(ckpt))
             m.load_state_dict(sd)
             members.append(m)
         return Seq2SeqEnsemble(members)
-    model = build_model(_model_config(ckpt))
+    model = build_model(model_config(ckpt))
     model.load_state_dict(ckpt["state_dict"])
     return model
 
@@ -261,4 +280,4 @@ def rotate(x: torch.Tensor, angle_rad: torch.Tensor) -> torch.Tensor:
 
 __all__ = ["Seq2SeqAttention", "Seq2SeqEnsemble", "Seq2SeqPredictor", "build_model", "load_predictor",
            "model_from_checkpoint", "read_checkpoint",
-           "save_checkpoint", "rotate", "obs_features", "CHECKPOINT_FORMAT", "DEFAULT_WEIGHTS"]
+           "save_checkpoint", "rotate", "obs_features", "model_config", "CHECKPOINT_FORMAT", "DEFAULT_WEIGHTS", "MODEL_KEYS"]

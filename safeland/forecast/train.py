@@ -3,9 +3,11 @@
 Config keys (see configs/forecast.yaml):
     out: run folder (checkpoints last.pt / best.pt, history.json, model.pt = best weights + sigma).
     obs, pred: window lengths in steps (8/12 benchmark protocol, 15/8 thesis).
-    model: {hidden, embed, layers, dropout}.
-    train: {epochs, batch_size, lr, teacher_forcing, rotate, seed, threads, max_minutes, grad_clip,
-        weight_decay, loss, init_from, select}. select: how the kept epoch is chosen on validation:
+    model: {hidden, embed, layers, dropout, heading_frame} (heading_frame: predict in each track's own
+        direction-of-travel frame; see Seq2SeqAttention).
+    train: {epochs, batch_size, lr, teacher_forcing, rotate, mirror, seed, threads, max_minutes, grad_clip,
+        weight_decay, loss, init_from, select}. mirror: reflect a random half of the windows each epoch
+        (left and right turns are equally likely a priori). select: how the kept epoch is chosen on validation:
         "ade" = lowest ADE over all validation windows pooled (ETH/UCY's 5,521 windows outweigh SDD's 419),
         "ratio" = lowest mean over the data sections (eth_ucy, sdd) of ADE / constant-velocity ADE, so each
         dataset counts the same. init_from: a forecast checkpoint (or "shipped") whose weights start
@@ -33,18 +35,21 @@ from safeland.forecast.predictors import ConstantVelocity, ade_fde, residual_sig
 
 DEFAULTS = {
     "obs": 8, "pred": 12,
-    "model": {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3},
-    "train": {"epochs": 20, "batch_size": 128, "lr": 2e-3, "teacher_forcing": 0.1, "rotate": True, "seed": 0,
+    "model": {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3, "heading_frame": False},
+    "train": {"epochs": 20, "batch_size": 128, "lr": 2e-3, "teacher_forcing": 0.1, "rotate": True, "mirror": False,
+              "seed": 0,
               "threads": 1, "max_minutes": 30.0, "grad_clip": 1.0, "weight_decay": 0.0, "loss": "mse",
               "init_from": None, "select": "ade"},
 }
 
 
-def load_config(path: str | os.PathLike) -> dict:
-    """Read a YAML config and fill defaults."""
+def load_config(path: str | os.PathLike, overrides: list[str] | None = None) -> dict:
+    """Read a YAML config, apply `key.sub=value` overrides (`--set`), fill defaults and check the keys."""
+    from safeland.train import apply_overrides
+
     p = Path(path)
     cfg = read_yaml_mapping(p, "configs/forecast.yaml", "out, obs, pred, model, train, data")
-    return merge_defaults(cfg, source=str(p))
+    return merge_defaults(apply_overrides(cfg, overrides), source=str(p))
 
 
 def merge_defaults(cfg: dict, source: str = "config") -> dict:
@@ -138,11 +143,11 @@ def make_loss(name: str):
 
 def init_weights(model, spec: str, model_cfg: dict) -> None:
     """Start from a checkpoint's weights (`train.init_from`: a path or "shipped")."""
-    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS, read_checkpoint
+    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS, model_config, read_checkpoint
 
     path = DEFAULT_WEIGHTS if str(spec) == "shipped" else Path(spec)
     ck = read_checkpoint(path)
-    have = {k: ck["model"].get(k) for k in ("hidden", "embed", "layers", "dropout")}
+    have = model_config(ck)
     want = {k: model_cfg.get(k) for k in have}
     if {k: v for k, v in have.items() if k != "dropout"} != {k: v for k, v in want.items() if k != "dropout"}:
         raise SafelandError(f"train.init_from {path}: its model {have} does not match the config's model "
@@ -257,6 +262,9 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print) -> 
                 # rotation augmentation: a fresh random heading per window and epoch (the thesis used 100
                 # fixed rotations per track; sampling them is the same distribution, cheaper)
                 batch = rotate(batch, torch.from_numpy(rng.uniform(0, 2 * np.pi, len(batch)).astype(np.float32)))
+            if tcfg["mirror"]:
+                flip = torch.from_numpy(np.where(rng.random(len(batch)) < 0.5, -1.0, 1.0).astype(np.float32))
+                batch = torch.stack([batch[..., 0], batch[..., 1] * flip[:, None]], dim=-1)
             pred_rel = model(batch[:, :obs], pred, future_rel=batch[:, obs:], teacher_forcing=tf)
             loss = loss_fn(pred_rel, batch[:, obs:])
             opt.zero_grad()
