@@ -6,11 +6,12 @@
 # loss l2 (mean displacement) rather than the thesis' mse: chosen on validation ADE (0.454 vs 0.461 m for mse,
 # 16 epochs; see docs/forecast.md). `--loss mse` trains the thesis variant. select: ratio keeps the epoch with
 # the best mean of the ETH/UCY and SDD validation ADE / constant-velocity ratios (SDD's 419 validation windows
-# would otherwise hardly count next to ETH/UCY's 5,521).
+# would otherwise hardly count next to ETH/UCY's 5,521). heading_frame: each track is predicted in its own
+# direction-of-travel frame (exactly rotation-invariant); chosen on validation (select score 0.936 vs 0.942).
 out: runs/forecast/default
 obs: 8
 pred: 12
-model: {hidden: 64, embed: 32, layers: 2, dropout: 0.3}
+model: {hidden: 64, embed: 32, layers: 2, dropout: 0.3, heading_frame: true}
 train: {epochs: 16, batch_size: 256, lr: 0.002, teacher_forcing: 0.1, rotate: true, seed: 0, threads: 1,
         max_minutes: 40, loss: l2, select: ratio}
 data:

@@ -37,8 +37,7 @@ DEFAULTS = {
     "obs": 8, "pred": 12,
     "model": {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3, "heading_frame": False},
     "train": {"epochs": 20, "batch_size": 128, "lr": 2e-3, "teacher_forcing": 0.1, "rotate": True, "mirror": False,
-              "seed": 0,
-              "threads": 1, "max_minutes": 30.0, "grad_clip": 1.0, "weight_decay": 0.0, "loss": "mse",
+              "seed": 0, "threads": 1, "max_minutes": 30.0, "grad_clip": 1.0, "weight_decay": 0.0, "loss": "mse",
               "init_from": None, "select": "ade"},
 }
 
