@@ -140,8 +140,8 @@ class Seq2SeqEnsemble(nn.Module):
 class Seq2SeqPredictor:
     """`Predictor` wrapper: numpy in data units -> `Forecast`, with calibrated per-step sigma.
 
-    The network (one `Seq2SeqAttention` or a `Seq2SeqEnsemble`) works in metres. `m_per_unit` converts other units (SDD pixels: the video's scale) on the
-    way in and out; the default 1.0 treats inputs as metres. `predict` keeps the last `obs_len` steps of longer
+    The network (one `Seq2SeqAttention` or a `Seq2SeqEnsemble`) works in metres. `m_per_unit` converts other
+    units (SDD pixels: the video's scale) on the way in and out; the default 1.0 treats inputs as metres. `predict` keeps the last `obs_len` steps of longer
     histories and pads shorter ones with `extrapolate_history`; `predict_histories` takes tracks of different
     lengths.
 
@@ -211,6 +211,7 @@ class Seq2SeqPredictor:
 
 
 def model_config(ckpt: dict) -> dict:
+    """The network arguments of a checkpoint (its `model` section, MODEL_KEYS)."""
     # heading_frame came later: older checkpoints lack it and were trained without it
     return {"heading_frame": False, **{k: ckpt["model"][k] for k in MODEL_KEYS if k in ckpt["model"]}}
 
@@ -279,5 +280,5 @@ def rotate(x: torch.Tensor, angle_rad: torch.Tensor) -> torch.Tensor:
 
 
 __all__ = ["Seq2SeqAttention", "Seq2SeqEnsemble", "Seq2SeqPredictor", "build_model", "load_predictor",
-           "model_from_checkpoint", "read_checkpoint",
-           "save_checkpoint", "rotate", "obs_features", "model_config", "CHECKPOINT_FORMAT", "DEFAULT_WEIGHTS", "MODEL_KEYS"]
+           "model_from_checkpoint", "model_config", "read_checkpoint", "save_checkpoint", "rotate", "obs_features",
+           "CHECKPOINT_FORMAT", "DEFAULT_WEIGHTS", "MODEL_KEYS"]
