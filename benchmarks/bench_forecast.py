@@ -1,7 +1,9 @@
 """Trajectory forecasting results table: constant velocity vs seq2seq, ADE/FDE, 8 -> 12 at 2.5 fps.
 
-ETH/UCY rows use the leave-one-out models runs/forecast/loo_<scene>/model.pt (trained without the test
-scene; `safeland forecast-train configs/forecast_loo_<scene>.yaml`); the SDD row uses the shipped default
+ETH/UCY rows use the leave-one-out models <runs>/<prefix><scene>/model.pt, trained without the test scene:
+the shipped recipe is `safeland forecast-train configs/forecast.yaml --set data.eth_ucy.scene=<scene>
+--out runs/fc6/loo_hf_<scene>` (the docs' table: `--runs runs/fc6 --loo-prefix loo_hf_`); the older
+6-epoch ETH/UCY-only ones are `configs/forecast_loo_<scene>.yaml`. The SDD row uses the shipped default
 weights (trained on the SDD train videos only) on the held-out SDD test videos. Also times the predictors.
 
     python benchmarks/bench_forecast.py [--data ../shared/data] [--runs runs/forecast] [--loo-prefix loo_]
