@@ -7,7 +7,9 @@ Each image is run through `safeland.inference.Predictor` exactly as `safeland ma
 resolution of the model, tiling for large images) and compared with the ground-truth ranks at the image's
 own resolution. Ground truth comes from the dataset's class masks through a label map (`--label-map`; by
 default the reader's exact Table 4.1 map). Pixels whose ground truth is ignored (255) are excluded from every
-metric. Metrics are pooled over all pixels of the split (see `safeland.metrics`).
+metric. Metrics are pooled over all pixels of the split (see `safeland.metrics`). For a score model (Ch. 3
+regression) the result also holds `score_mae`, `score_mse` and `score_wmse`: its score map against the ground truth's
+3-grade scores (0 / 0.5 / 1, no margin; thesis Table 3.1), over the same valid pixels.
 
 `haze` (e.g. 0.25) hazes that fraction of the images (a seeded subset, Eq. 4.9) before prediction; it needs
 depth for every sample (Mid-Air) and fails with a clear message otherwise.
@@ -44,7 +46,8 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
 
     Returns:
         dict: n_images, miou, acc, dice, mse, mae, amse {very_unsafe..very_safe, total}, iou_per_rank,
-        dice_per_rank, n_pixels, confusion (rows = GT), plus dataset, split, label_map, model, haze.
+        dice_per_rank, n_pixels, confusion (rows = GT), plus dataset, split, label_map, model, haze; and
+        score_mae, score_mse, score_wmse for score models.
     """
     from tqdm import tqdm
 
@@ -73,12 +76,17 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
     ds = SafetyDataset(samples, lm, levels=5, target="ranks", with_dfi=with_dfi, haze_fraction=float(haze),
                        margin_px=margin_px, seed=seed)
     acc = RankAccumulator(levels=predictor.levels)
+    score_gt = None
+    if predictor.output_kind == "score":  # the 3-grade ground truth of the same images
+        score_gt = SafetyDataset(samples, lm, target="scores", margin_px=margin_px, seed=seed)
     for i in tqdm(range(len(ds)), desc=f"evaluate {dataset}/{split}", disable=not progress, unit="img"):
         item = ds[i]
         rgb = np.clip(np.rint(item["image"].numpy().transpose(1, 2, 0) * 255.0), 0, 255).astype(np.uint8)
         dfi = item["dfi"].numpy().transpose(1, 2, 0) if with_dfi else None
         smap = predictor.predict(rgb, dfi)
-        acc.update(smap.ranks, item["ranks"].numpy())
+        gt = score_gt[i] if score_gt is not None else {}
+        acc.update(smap.ranks, item["ranks"].numpy(), pred_score=smap.score if gt else None,
+                   gt_score=gt["scores"].numpy() if gt else None, valid=gt["valid"].numpy() if gt else None)
     out = acc.compute()
     out.update(dataset=dataset, split=split, label_map=str(getattr(ds.label_map, "name", lm)),
                model=str(model if predictor is None else predictor.name), haze=float(haze))
@@ -97,6 +105,8 @@ def format_table(result: dict) -> str:
              f"  mIoU {f(result['miou'])}   Acc {f(result['acc'])}   Dice {f(result['dice'])}   "
              f"MSE {f(result['mse'])}   MAE {f(result.get('mae'))}",
              "  AMSE (alpha 1, beta 3): " + "  ".join(f"{n} {f(a[n])}" for n in (*RANK_NAMES, "total"))]
+    if "score_mae" in result:
+        lines.append(f"  3-grade score (Ch. 3): MAE {f(result['score_mae'])}   MSE {f(result['score_mse'])}")
     ious = result.get("iou_per_rank")
     if ious:
         lines.append("  IoU per rank:          " + "  ".join(f"{n} {f(v)}" for n, v in zip(RANK_NAMES, ious)))

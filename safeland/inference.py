@@ -103,10 +103,11 @@ class Predictor:
         resize_short_px: working short side in px, None = native resolution.
         tile_px: largest working side run in one pass; larger images are tiled. Multiple of 32.
         overlap_px: tile overlap used for blending.
+        output_kind: what the network predicts ("ordinal", "classes" or "score": the Ch. 3 3-grade score).
     """
 
     def __init__(self, runner, *, levels: int = 5, input_mode: str = "rgb", resize_short_px: int | None = None,
-                 tile_px: int = 512, overlap_px: int = 64, name: str = ""):
+                 tile_px: int = 512, overlap_px: int = 64, name: str = "", output_kind: str = "ordinal"):
         if tile_px < MULTIPLE or tile_px % MULTIPLE:
             raise SafelandError(f"tile_px must be a positive multiple of {MULTIPLE}, got {tile_px}")
         if not (0 <= overlap_px < tile_px):
@@ -120,6 +121,7 @@ class Predictor:
         self.tile_px = int(tile_px)
         self.overlap_px = int(overlap_px)
         self.name = name
+        self.output_kind = output_kind
 
     @classmethod
     def load(cls, model: str | os.PathLike = "default", backend: str = "torch", tile_px: int = 512,
@@ -159,7 +161,8 @@ class Predictor:
                 runner = _TorchRunner(net, threads=threads, device=device)
         resize = meta.get("resize_short_px") if resize_short_px == "auto" else resize_short_px
         return cls(runner, levels=int(meta.get("levels", 5)), input_mode=meta.get("input_mode", "rgb"),
-                   resize_short_px=resize, tile_px=tile_px, overlap_px=overlap_px, name=str(model))
+                   resize_short_px=resize, tile_px=tile_px, overlap_px=overlap_px, name=str(model),
+                   output_kind=str(meta.get("output_kind", "ordinal")))
 
     # ----------------------------------------------------------------------------------------- predict
     def _check_inputs(self, rgb, dfi):

@@ -46,7 +46,8 @@ DEFAULT_CONFIG: dict = {
         "resize_px": None,  # or a fixed [h, w] for every image (an entry may set its own); None = native
         "crop_px": None,  # random square crops for training, None = whole (resized) images
         "augment": True,
-        "margin_px": 0,
+        "margin_px": 0,  # Ch. 4 band around very unsafe pixels (ranks and scores)
+        "margin_sigma_px": 0,  # Ch. 3 Gaussian margin, std in original mask pixels (target "scores" only)
         "haze_fraction": 0.0,
         "train": [],  # list of {dataset, root, split, label_map, repeat}
         "val": [],
@@ -131,6 +132,10 @@ def load_config(path: str | os.PathLike | None, overrides: list[str] | None = No
     for k in ("epochs", "batch_size"):
         if not isinstance(cfg["train"][k], int) or cfg["train"][k] < 1:
             raise SafelandError(f"train.{k} must be a positive integer, got {cfg['train'][k]!r}")
+    sigmas = [cfg["data"]["margin_sigma_px"]] + [e.get("margin_sigma_px", 0) for e in cfg["data"]["train"]]
+    if any(sg for sg in sigmas) and cfg["data"]["target"] != "scores":
+        raise SafelandError("data.margin_sigma_px (the Ch. 3 Gaussian margin) applies to score targets only: "
+                            "set data.target: scores (a regression model) or use data.margin_px for ranks")
     return cfg
 
 
@@ -172,7 +177,9 @@ def build_dataset(cfg: dict, entries: list[dict], *, training: bool, with_dfi: b
             with_dfi=with_dfi, crop_px=d["crop_px"] if training else None, resize_px=resize,
             augment=bool(d["augment"]) and training, haze_fraction=float(e.get("haze_fraction", d["haze_fraction"]))
             if training else float(e.get("haze_fraction", 0.0)),
-            margin_px=int(e.get("margin_px", d["margin_px"])), seed=int(cfg["seed"]) + 1000 * i + seed_offset)
+            margin_px=int(e.get("margin_px", d["margin_px"])),
+            margin_sigma_px=float(e.get("margin_sigma_px", d["margin_sigma_px"])) if training else 0.0,
+            seed=int(cfg["seed"]) + 1000 * i + seed_offset)
         parts.extend([ds] * int(e.get("repeat", 1)))
     return tud.ConcatDataset(parts)
 

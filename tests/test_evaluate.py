@@ -7,7 +7,7 @@ import pytest
 from PIL import Image
 
 from safeland.cli import main
-from safeland.evaluate import confusion_image, evaluate
+from safeland.evaluate import confusion_image, evaluate, format_table
 from safeland.inference import Predictor
 from tiny import write_tiny_checkpoint
 
@@ -68,6 +68,33 @@ def test_evaluate_matches_predictor_by_hand(tiny_ckpt, folder_data):
     want = acc.compute()
     assert res["miou"] == pytest.approx(want["miou"])
     assert res["amse"]["total"] == pytest.approx(want["amse"]["total"])
+
+
+def test_score_model_gets_three_grade_score_metrics(tiny_ckpt, folder_data, tmp_path):
+    """A Ch. 3 regression model is also scored on its score map against the 3-grade ground truth."""
+    import torch
+
+    from safeland.labels import get_label_map, to_scores
+    from safeland.models import create_model, save_checkpoint
+
+    torch.manual_seed(0)
+    ckpt = save_checkpoint(tmp_path / "reg.pt", create_model("slz-regression", encoder="plain", pretrained=False),
+                           config={"data": {"resize_short_px": 64}})
+    res = evaluate(ckpt, "folder", folder_data, split="all", label_map="sim", progress=False)
+    pred, lm = Predictor.load(ckpt), get_label_map("sim")
+    assert pred.output_kind == "score"
+    err = []
+    for i in range(3):
+        rgb = np.asarray(Image.open(folder_data / "images" / f"s_{i}.png"))
+        gt, valid = to_scores(np.asarray(Image.open(folder_data / "masks" / f"s_{i}.png")), lm, return_valid=True)
+        err.append(pred.predict(rgb).score[valid].astype(np.float64) - gt[valid])
+    err = np.concatenate(err)
+    assert res["score_mae"] == pytest.approx(np.abs(err).mean(), rel=1e-5)
+    assert res["score_mse"] == pytest.approx((err ** 2).mean(), rel=1e-5)
+    assert "3-grade score" in format_table(res)
+    # rank models report no score metrics (their score is on the 5-rank scale)
+    assert "score_mae" not in evaluate(tiny_ckpt, "folder", folder_data, split="all", label_map="sim",
+                                       progress=False)
 
 
 def test_evaluate_errors(tiny_ckpt, folder_data, tmp_path, capsys):

@@ -117,6 +117,31 @@ def test_config_overrides_and_errors(data_root, tmp_path):
     assert not np.array_equal(epoch_order(10, 0, 1), epoch_order(10, 0, 2))
 
 
+def test_gaussian_margin_reaches_regression_targets(data_root, tmp_path):
+    """data.margin_sigma_px blurs the safe side of the 3-grade training targets (Ch. 3); ranks refuse it."""
+    from safeland.train import build_dataset
+
+    cfg = tiny_config(data_root, tmp_path / "reg")
+    cfg["model"] = {"name": "slz-regression", "kwargs": {"encoder": "plain", "pretrained": False}}
+    cfg["data"]["target"] = "scores"
+    cfg["loss"] = {"kwargs": {"kind": "mae"}}
+    plain = load_config(_write(cfg, tmp_path / "reg.yaml"))
+    soft = load_config(tmp_path / "reg.yaml", ["data.margin_sigma_px=4"])
+
+    def targets(c):
+        ds = build_dataset(c, c["data"]["train"], training=True, with_dfi=False)
+        return np.concatenate([ds[i]["scores"].numpy().ravel() for i in range(4)])
+
+    assert set(np.unique(targets(plain))) <= {0.0, 0.5, 1.0}
+    t = targets(soft)
+    assert ((t > 0.5) & (t < 1.0)).mean() > 0.05  # safe ground ramps down near the person and the road
+    assert t.min() == 0.0  # unsafe pixels keep their value
+    train(soft, quiet=True)  # and a regression model trains on them
+    with pytest.raises(SafelandError, match="score targets only"):
+        load_config(_write(tiny_config(data_root, tmp_path / "r2"), tmp_path / "r2.yaml"),
+                    ["data.margin_sigma_px=4"])
+
+
 def test_cli_train_in_process(data_root, tmp_path, capsys):
     cfg = _write(tiny_config(data_root, tmp_path / "cli"), tmp_path / "c.yaml")
     assert main(["train", str(cfg), "--set", "train.epochs=1", "--no-progress"]) == 0
