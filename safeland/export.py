@@ -34,10 +34,14 @@ def _require_onnxruntime():
     return onnxruntime
 
 
-def model_metadata(model, config: dict | None = None) -> dict:
-    """The facts a runner needs beside the weights (levels, modes, working resolution)."""
-    resize = None
-    if config:
+def model_metadata(model, config: dict | None = None, extra: dict | None = None) -> dict:
+    """The facts a runner needs beside the weights (levels, modes, working resolution).
+
+    The working resolution is the checkpoint's `extra["inference_short_px"]` when set (a short side chosen
+    on validation after training), else the short side the model was trained at (config data section).
+    """
+    resize = (extra or {}).get("inference_short_px")
+    if resize is None and config:
         data = config.get("data") or {}
         resize = data.get("resize_short_px")
         if resize is None and data.get("resize_px") is not None:  # a fixed (h, w): its short side
@@ -160,8 +164,8 @@ def export_onnx(model, path: str | os.PathLike, *, config: dict | None = None, c
     Args:
         model: a safeland model, or a checkpoint path / "default" (loaded with `load_model`).
         path: destination .onnx file.
-        config: training config whose data.resize_px becomes the runner's working resolution; read from the
-            checkpoint when `model` is a path.
+        config: training config whose data section gives the runner's working resolution; read from the
+            checkpoint when `model` is a path (with the checkpoint's `extra["inference_short_px"]`, if set).
         check: compare against PyTorch first and refuse to write a model that disagrees.
 
     Returns:
@@ -172,9 +176,11 @@ def export_onnx(model, path: str | os.PathLike, *, config: dict | None = None, c
 
         src = model
         model = load_model(src)
-        if config is None:
-            config = _checkpoint_config(src)
-    data = onnx_bytes(model, metadata=model_metadata(model, config))
+        stored = checkpoint_state(src)
+        metadata = model_metadata(model, config or stored.get("config"), stored.get("extra"))
+    else:
+        metadata = model_metadata(model, config)
+    data = onnx_bytes(model, metadata=metadata)
     report = check_parity(model, data) if check else {"ok": True}
     if not report["ok"]:
         raise SafelandError(f"the ONNX export disagrees with PyTorch ({report}); not writing {path}")
@@ -184,18 +190,17 @@ def export_onnx(model, path: str | os.PathLike, *, config: dict | None = None, c
     return report
 
 
-def _checkpoint_config(src) -> dict | None:
-    """The training config stored in a checkpoint (None when absent)."""
+def checkpoint_state(src) -> dict:
+    """The stored `config` and `extra` of a checkpoint ("default" = the shipped file); empty when unreadable."""
     import torch
 
-    from safeland.models import load_model  # noqa: F401  (resolves "default")
-
-    path = resolve_checkpoint_path(src)
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception:
-        return None
-    return state.get("config") if isinstance(state, dict) else None
+        state = torch.load(resolve_checkpoint_path(src), map_location="cpu", weights_only=False)
+    except Exception:  # load_model has already reported unreadable files; here they only lack metadata
+        return {}
+    if not isinstance(state, dict):
+        return {}
+    return {"config": state.get("config"), "extra": state.get("extra")}
 
 
 def resolve_checkpoint_path(src) -> Path:

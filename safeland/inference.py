@@ -23,7 +23,6 @@ memory on load). Both run the same `InferenceWrapper` graph, so they agree to ~1
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -137,7 +136,7 @@ class Predictor:
             threads: intra-op threads for the backend (None = library default).
             device: torch device for the torch backend.
         """
-        from safeland.export import OnnxRunner, model_metadata, onnx_bytes, resolve_checkpoint_path
+        from safeland.export import OnnxRunner, checkpoint_state, model_metadata, onnx_bytes
 
         if backend not in ("torch", "onnx"):
             raise SafelandError(f"--backend {backend!r} is unknown; use torch or onnx")
@@ -154,7 +153,8 @@ class Predictor:
             from safeland.models import load_model
 
             net = load_model(model)
-            meta = model_metadata(net, _stored_config(resolve_checkpoint_path(model)))
+            stored = checkpoint_state(model)
+            meta = model_metadata(net, stored.get("config"), stored.get("extra"))
             if backend == "onnx":
                 runner = OnnxRunner(onnx_bytes(net, metadata=meta), threads=threads)
             else:
@@ -313,12 +313,3 @@ def merge_cautious(maps: list[SafetyMap]) -> SafetyMap:
     return SafetyMap(score=score, ranks=ranks, confidence=conf, levels=maps[0].levels)
 
 
-def _stored_config(path: Path) -> dict | None:
-    """The training config stored in a checkpoint file (None when absent or unreadable)."""
-    import torch
-
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception:
-        return None
-    return state.get("config") if isinstance(state, dict) else None

@@ -156,3 +156,23 @@ def test_merge_cautious_takes_the_lowest_reading_per_pixel():
     assert m.confidence[0].tolist() == pytest.approx([0.4, 0.9])
     with pytest.raises(SafelandError, match="one size"):
         merge_cautious([a, SafetyMap.from_ranks(np.zeros((2, 2), np.uint8))])
+
+
+def test_working_resolution_from_the_checkpoint(tmp_path):
+    """The trained short side by default; a chosen inference short side (extra) wins, in torch and in ONNX."""
+    pytest.importorskip("onnxruntime")
+    import torch
+
+    from safeland.export import export_onnx
+
+    torch.manual_seed(0)
+    net = create_model("or-slznet", mode="rgb", **TINY_OR_SLZNET)
+    trained = save_checkpoint(tmp_path / "a.pt", net, config={"data": {"resize_short_px": 64}})
+    chosen = save_checkpoint(tmp_path / "b.pt", net, config={"data": {"resize_short_px": 64}},
+                             extra={"inference_short_px": 96})
+    assert Predictor.load(trained).resize_short_px == 64
+    assert Predictor.load(chosen).resize_short_px == 96
+    assert Predictor.load(chosen, backend="onnx").resize_short_px == 96
+    export_onnx(chosen, tmp_path / "b.onnx")
+    assert Predictor.load(tmp_path / "b.onnx", backend="onnx").resize_short_px == 96
+    assert Predictor.load(chosen, resize_short_px=None).resize_short_px is None  # explicit choice wins
