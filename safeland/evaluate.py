@@ -8,8 +8,8 @@ resolution of the model, tiling for large images) and compared with the ground-t
 own resolution. Ground truth comes from the dataset's class masks through a label map (`--label-map`; by
 default the reader's exact Table 4.1 map). Pixels whose ground truth is ignored (255) are excluded from every
 metric. Metrics are pooled over all pixels of the split (see `safeland.metrics`). For a score model (Ch. 3
-regression) the result also holds `score_mae`, `score_mse` and `score_wmse`: its score map against the ground truth's
-3-grade scores (0 / 0.5 / 1, no margin; thesis Table 3.1), over the same valid pixels.
+regression) the result also holds `score_mae`, `score_mse` and `score_wmse`: its score map against the
+ground truth's 3-grade scores (0 / 0.5 / 1, no margin; thesis Table 3.1), over the same valid pixels.
 
 `haze` (e.g. 0.25) hazes that fraction of the images (a seeded subset, Eq. 4.9) before prediction; it needs
 depth for every sample (Mid-Air) and fails with a clear message otherwise.
@@ -106,7 +106,8 @@ def format_table(result: dict) -> str:
              f"MSE {f(result['mse'])}   MAE {f(result.get('mae'))}",
              "  AMSE (alpha 1, beta 3): " + "  ".join(f"{n} {f(a[n])}" for n in (*RANK_NAMES, "total"))]
     if "score_mae" in result:
-        lines.append(f"  3-grade score (Ch. 3): MAE {f(result['score_mae'])}   MSE {f(result['score_mse'])}")
+        lines.append(f"  3-grade score (Ch. 3): MAE {f(result['score_mae'])}   MSE {f(result['score_mse'])}   "
+                     f"WMSE {f(result.get('score_wmse'))}")
     ious = result.get("iou_per_rank")
     if ious:
         lines.append("  IoU per rank:          " + "  ".join(f"{n} {f(v)}" for n, v in zip(RANK_NAMES, ious)))

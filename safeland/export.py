@@ -176,8 +176,7 @@ def export_onnx(model, path: str | os.PathLike, *, config: dict | None = None, c
 
         src = model
         model = load_model(src)
-        stored = checkpoint_state(src)
-        metadata = model_metadata(model, config or stored.get("config"), stored.get("extra"))
+        metadata = checkpoint_metadata(model, src, config)
     else:
         metadata = model_metadata(model, config)
     data = onnx_bytes(model, metadata=metadata)
@@ -190,17 +189,17 @@ def export_onnx(model, path: str | os.PathLike, *, config: dict | None = None, c
     return report
 
 
-def checkpoint_state(src) -> dict:
-    """The stored `config` and `extra` of a checkpoint ("default" = the shipped file); empty when unreadable."""
+def checkpoint_metadata(model, src, config: dict | None = None) -> dict:
+    """`model_metadata` of a model loaded from checkpoint `src` ("default" = the shipped file), from the
+    training config and `extra` stored in that file (`config`, if given, replaces the stored one)."""
     import torch
 
     try:
         state = torch.load(resolve_checkpoint_path(src), map_location="cpu", weights_only=False)
     except Exception:  # load_model has already reported unreadable files; here they only lack metadata
-        return {}
-    if not isinstance(state, dict):
-        return {}
-    return {"config": state.get("config"), "extra": state.get("extra")}
+        state = None
+    state = state if isinstance(state, dict) else {}
+    return model_metadata(model, config or state.get("config"), state.get("extra"))
 
 
 def resolve_checkpoint_path(src) -> Path:

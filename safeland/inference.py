@@ -136,7 +136,7 @@ class Predictor:
             threads: intra-op threads for the backend (None = library default).
             device: torch device for the torch backend.
         """
-        from safeland.export import OnnxRunner, checkpoint_state, model_metadata, onnx_bytes
+        from safeland.export import OnnxRunner, checkpoint_metadata, onnx_bytes
 
         if backend not in ("torch", "onnx"):
             raise SafelandError(f"--backend {backend!r} is unknown; use torch or onnx")
@@ -153,8 +153,7 @@ class Predictor:
             from safeland.models import load_model
 
             net = load_model(model)
-            stored = checkpoint_state(model)
-            meta = model_metadata(net, stored.get("config"), stored.get("extra"))
+            meta = checkpoint_metadata(net, model)
             if backend == "onnx":
                 runner = OnnxRunner(onnx_bytes(net, metadata=meta), threads=threads)
             else:
