@@ -27,25 +27,25 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    from safeland.forecast import data as fd
-    from safeland.forecast.predictors import ConstantVelocity, ade_fde
     from safeland.forecast.seq2seq import load_predictor
-    from safeland.forecast.train import _eth_ucy_split_files
+    from safeland.forecast.train import build_windows, val_scores
 
     traj = Path(args.data) / "trajectories"
-    scales = fd.read_sdd_scales(traj / "sdd" / "estimated_scales.yaml")
-    sdd = [fd.windows(fd.read_sdd(traj / "sdd" / v / "annotations.txt", m_per_px=scales[v]), 8, 12) * scales[v]
-           for v in fd.SDD_SPLITS["val"]]
-    eth = [fd.windows(fd.read_eth_ucy(f), 8, 12) for f in _eth_ucy_split_files(traj / "eth_ucy", "all", "val")]
+    # the training code's own validation windows (metres; SDD phase 0), tagged by data section
+    data = build_windows({"obs": 8, "pred": 12, "data": {
+        "eth_ucy": {"root": traj / "eth_ucy", "scene": "all"},
+        "sdd": {"root": traj / "sdd", "train": "train", "val": "val", "phases": 1}}})
+    val, source = data["val"].astype(np.float64), data["val_source"]
     predictors = [load_predictor(c) for c in args.checkpoints]
+    mean = np.mean([p.predict(val[:, :8]).mean for p in predictors], axis=0)  # metres in, metres out
+    last = val[:, 7:8]
+    sc = val_scores(mean - last, val - last, 8, source)
     out = {"checkpoints": args.checkpoints}
-    for name, w in (("sdd_val", np.concatenate(sdd)), ("eth_ucy_val", np.concatenate(eth))):
-        mean = np.mean([p.predict(w[:, :8]).mean for p in predictors], axis=0)  # metres in, metres out
-        a, f = (x.mean() for x in ade_fde(mean, w[:, 8:]))
-        ca, cf = (x.mean() for x in ade_fde(ConstantVelocity(12).predict(w[:, :8]).mean, w[:, 8:]))
-        out[name] = {"n": len(w), "ade_m": round(float(a), 4), "fde_m": round(float(f), 4),
-                     "cv_ade_m": round(float(ca), 4), "cv_fde_m": round(float(cf), 4),
-                     "ade_ratio": round(float(a / ca), 4), "fde_ratio": round(float(f / cf), 4)}
+    for name, src in (("sdd_val", "sdd"), ("eth_ucy_val", "eth_ucy")):
+        a, f, ra, rf = (sc[f"{src}_{k}"] for k in ("ade_m", "fde_m", "ade_ratio", "fde_ratio"))
+        out[name] = {"n": int((source == src).sum()), "ade_m": round(a, 4), "fde_m": round(f, 4),
+                     "cv_ade_m": round(a / ra, 4), "cv_fde_m": round(f / rf, 4),
+                     "ade_ratio": round(ra, 4), "fde_ratio": round(rf, 4)}
     print(json.dumps(out))
     return 0
 

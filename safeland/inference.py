@@ -219,6 +219,13 @@ class Predictor:
         """
         return merge_cautious(self.predict_zooms(rgb, dfi, zooms))
 
+    def predict_with_cautious(self, rgb: np.ndarray, dfi: np.ndarray | None = None,
+                              zooms: tuple[float, ...] = LANDING_ZOOMS) -> tuple[SafetyMap, SafetyMap]:
+        """(`predict` map, `predict_cautious` map over `zooms`) with the 1x pass run once for both."""
+        zs = check_zooms(zooms)
+        maps = self.predict_zooms(rgb, dfi, (1.0,) + tuple(z for z in zs if z != 1.0))
+        return maps[0], merge_cautious(maps if 1.0 in zs else maps[1:])
+
     def predict_zooms(self, rgb: np.ndarray, dfi: np.ndarray | None = None,
                       zooms: tuple[float, ...] = LANDING_ZOOMS) -> list[SafetyMap]:
         """One SafetyMap per working-resolution factor in `zooms` (1 = `predict`), all at (H, W)."""

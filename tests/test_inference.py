@@ -176,3 +176,13 @@ def test_working_resolution_from_the_checkpoint(tmp_path):
     export_onnx(chosen, tmp_path / "b.onnx")
     assert Predictor.load(tmp_path / "b.onnx", backend="onnx").resize_short_px == 96
     assert Predictor.load(chosen, resize_short_px=None).resize_short_px is None  # explicit choice wins
+
+
+def test_predict_with_cautious_equals_predict_and_predict_cautious(tiny_ckpt):
+    p = Predictor.load(tiny_ckpt)
+    rgb = np.random.default_rng(5).integers(0, 256, (70, 90, 3), dtype=np.uint8)
+    for zooms in ((1, 2), (2,)):
+        one, cautious = p.predict_with_cautious(rgb, zooms=zooms)
+        np.testing.assert_array_equal(one.ranks, p.predict(rgb).ranks)
+        np.testing.assert_array_equal(cautious.ranks, p.predict_cautious(rgb, zooms=zooms).ranks)
+        np.testing.assert_allclose(cautious.score, p.predict_cautious(rgb, zooms=zooms).score)

@@ -134,7 +134,6 @@ def handle_map(args: argparse.Namespace) -> int:
     zooms = None
     if getattr(args, "sites", False):
         from safeland.cli.sites import parse_zooms
-        from safeland.inference import merge_cautious
 
         zooms = parse_zooms(args.zooms)
     predictor = Predictor.load(args.model, backend=args.backend, tile_px=args.tile_px, threads=args.threads)
@@ -154,8 +153,7 @@ def handle_map(args: argparse.Namespace) -> int:
                            up=up_from_pitch(getattr(args, "pitch_deg", 0.0) or 0.0))
         site_map = None
         if zooms is not None:  # --sites: the written map is the 1x pass; sites use the cautious merge
-            maps = predictor.predict_zooms(rgb, dfi, (1.0,) + tuple(z for z in zooms if z != 1.0))
-            smap, site_map = maps[0], merge_cautious(maps if 1.0 in zooms else maps[1:])
+            smap, site_map = predictor.predict_with_cautious(rgb, dfi, zooms)
         else:
             smap = predictor.predict(rgb, dfi)
         colour = viz.rank_palette(smap.ranks)

@@ -322,7 +322,7 @@ def build_ensemble(members: list[str | os.PathLike], out: str | os.PathLike, log
     """
     import torch
 
-    from safeland.forecast.seq2seq import model_from_checkpoint, read_checkpoint, save_checkpoint
+    from safeland.forecast.seq2seq import model_config, model_from_checkpoint, read_checkpoint, save_checkpoint
 
     if len(members) < 2:
         raise SafelandError(f"an ensemble needs at least two member checkpoints, got {len(members)}")
@@ -331,7 +331,8 @@ def build_ensemble(members: list[str | os.PathLike], out: str | os.PathLike, log
     for m, ck in zip(members, cks):
         if "members" in ck:
             raise SafelandError(f"{m}: is already an ensemble; pass single-model checkpoints (model.pt)")
-        same = (ck["obs_len"], ck["pred_len"], ck["model"]) == (first["obs_len"], first["pred_len"], first["model"])
+        same = (ck["obs_len"], ck["pred_len"], model_config(ck)) == \
+            (first["obs_len"], first["pred_len"], model_config(first))
         if not same:
             raise SafelandError(f"{m}: its window or model section differs from {members[0]}; ensemble members "
                                 "must share obs, pred and model")
