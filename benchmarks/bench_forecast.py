@@ -32,25 +32,24 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    from safeland.forecast.data import ETH_UCY_SCENES, SDD_SPLITS, load_windows
-    from safeland.forecast.evaluate import evaluate_windows, make_predictor
+    from safeland.forecast.data import ETH_UCY_SCENES, SDD_SPLITS
+    from safeland.forecast.evaluate import evaluate_predictor, make_predictor
     from safeland.forecast.seq2seq import load_predictor
 
     traj = Path(args.data) / "trajectories"
     rows = []
     cv = make_predictor("cv", 12)
     for scene in ETH_UCY_SCENES:
-        d = load_windows("eth_ucy", traj / "eth_ucy", 8, 12, scene=scene)
-        r_cv = evaluate_windows(cv, d["windows"], 8, d["m_per_unit"])
+        r_cv, _ = evaluate_predictor(cv, "eth_ucy", traj / "eth_ucy", scene=scene)
         ck = Path(args.runs) / f"{args.loo_prefix}{scene}" / "model.pt"
-        r_s = evaluate_windows(load_predictor(ck), d["windows"], 8, d["m_per_unit"]) if ck.is_file() else None
+        r_s = evaluate_predictor(load_predictor(ck), "eth_ucy", traj / "eth_ucy", scene=scene)[0] \
+            if ck.is_file() else None
         rows.append({"set": f"eth_ucy/{scene}", "n": r_cv["n"], "unit": "m", "cv": r_cv, "seq2seq": r_s,
                      "seq2seq_model": str(ck)})
-    d = load_windows("sdd", traj / "sdd", 8, 12, scene="test")
     s2s = load_predictor(args.model)
+    r_s2s, d = evaluate_predictor(s2s, "sdd", traj / "sdd", scene="test")
     rows.append({"set": "sdd/test (" + ", ".join(SDD_SPLITS["test"]) + ")", "n": len(d["windows"]), "unit": "px",
-                 "cv": evaluate_windows(cv, d["windows"], 8, d["m_per_unit"]),
-                 "seq2seq": evaluate_windows(s2s, d["windows"], 8, d["m_per_unit"]),
+                 "cv": evaluate_predictor(cv, "sdd", traj / "sdd", scene="test")[0], "seq2seq": r_s2s,
                  "seq2seq_model": s2s.info["path"]})
 
     def fmt(r, k):
@@ -78,12 +77,14 @@ def main() -> int:
 
     # latency: one batch of 32 tracks (a busy frame) and one track, seq2seq on CPU, 1 thread
     obs = d["windows"][:32, :8]
+    nbr = d.get("neighbours")
     for n in (1, 32):
-        s2s.predict(obs[:n], m_per_unit=d["m_per_unit"][:n])
+        kw = {"m_per_unit": d["m_per_unit"][:n], "neighbours": None if nbr is None else nbr[:n]}
+        s2s.predict(obs[:n], **kw)
         t0 = time.perf_counter()
         reps = 20
         for _ in range(reps):
-            s2s.predict(obs[:n], m_per_unit=d["m_per_unit"][:n])
+            s2s.predict(obs[:n], **kw)
         print(f"seq2seq predict, {n} track(s): {1000 * (time.perf_counter() - t0) / reps:.1f} ms (CPU, 1 thread)")
     if args.json:
         from safeland.io import write_json

@@ -205,20 +205,25 @@ def read_sdd_scales(path: str | os.PathLike) -> dict[str, float]:
         raise SafelandError(f"{p}: not a scales file of the form scene: videoN: scale: m_per_px ({exc})") from None
 
 
-def windows(ts: TrackSet, obs: int, pred: int, stride: int = 1) -> np.ndarray:
+def windows(ts: TrackSet, obs: int, pred: int, stride: int = 1, neighbours: int = 0):
     """Cut (obs + pred)-step windows from every agent, present in all steps.
 
     An agent's samples are split into runs of consecutive frame ids (difference = `ts.frame_step`); every
     run of length >= obs + pred gives windows starting at each `stride`-th sample. Duplicate (frame, agent)
     rows keep the first.
 
+    Args:
+        neighbours: if > 0, also return the states of up to this many other agents at each window's last
+            observed frame (`neighbour_states`).
+
     Returns:
-        float64 (N, obs + pred, 2) positions in `ts.unit`.
+        float64 (N, obs + pred, 2) positions in `ts.unit`; with `neighbours`, the tuple
+        (windows, float64 (N, neighbours, 4) neighbour states).
     """
     if obs < 2 or pred < 1:
         raise SafelandError(f"--obs must be >= 2 and --pred >= 1 steps, got obs={obs}, pred={pred}")
     n = obs + pred
-    out = []
+    out, last_rows = [], []
     order = np.lexsort((ts.frame, ts.track))
     tr, fr, xy = ts.track[order], ts.frame[order], ts.xy[order]
     bounds = np.flatnonzero(np.diff(tr)) + 1
@@ -235,9 +240,56 @@ def windows(ts: TrackSet, obs: int, pred: int, stride: int = 1) -> np.ndarray:
             starts = np.arange(0, run.size - n + 1, stride)
             sel = run[starts[:, None] + np.arange(n)[None, :]]
             out.append(xy[sel])
-    if not out:
-        return np.zeros((0, n, 2), dtype=np.float64)
-    return np.concatenate(out, axis=0)
+            last_rows.append(order[sel[:, obs - 1]])
+    wins = np.concatenate(out, axis=0) if out else np.zeros((0, n, 2), dtype=np.float64)
+    if neighbours <= 0:
+        return wins
+    rows = np.concatenate(last_rows) if last_rows else np.zeros(0, dtype=np.int64)
+    return wins, neighbour_states(ts, ts.frame[rows], ts.track[rows], neighbours)
+
+
+def neighbour_states(ts: TrackSet, frame: np.ndarray, track: np.ndarray, k: int) -> np.ndarray:
+    """The other agents around each (frame, track): position and velocity of the k nearest.
+
+    Social context for the forecaster: who else is there when the forecast is made. An agent's velocity is
+    its displacement since the previous sample (frame - `ts.frame_step`), zero where it was not seen then.
+
+    Args:
+        frame, track: int (N,) the query agents and the frame of their last observation.
+        k: neighbours kept per query, nearest first.
+
+    Returns:
+        float64 (N, k, 4) absolute [x, y, vx, vy] in `ts.unit` (velocity per sample), NaN rows where fewer
+        than k other agents are present.
+    """
+    out = np.full((len(frame), k, 4), np.nan)
+    if len(frame) == 0 or k <= 0:
+        return out
+    pos = {(int(f), int(t)): p for f, t, p in zip(ts.frame, ts.track, ts.xy)}
+    by_frame: dict[int, list[int]] = {}
+    for i, f in enumerate(ts.frame):
+        by_frame.setdefault(int(f), []).append(i)
+    queries: dict[int, list[int]] = {}
+    for q, f in enumerate(frame):
+        queries.setdefault(int(f), []).append(q)
+    for f, qs in queries.items():
+        rows = by_frame.get(f, [])
+        if not rows:
+            continue
+        rows = np.asarray(rows)
+        xy, tr = ts.xy[rows], ts.track[rows]
+        prev = np.array([pos.get((f - ts.frame_step, int(t)), p) for t, p in zip(tr, xy)])
+        state = np.concatenate([xy, xy - prev], axis=1)
+        for q in qs:
+            me = tr == track[q]
+            if not me.any():
+                continue
+            d = np.linalg.norm(xy - xy[me][0], axis=1)
+            d[tr == track[q]] = np.inf
+            nearest = np.argsort(d, kind="stable")[:k]
+            nearest = nearest[np.isfinite(d[nearest])]
+            out[q, :len(nearest)] = state[nearest]
+    return out
 
 
 def _txt_files(folder: Path) -> list[Path]:
@@ -286,7 +338,7 @@ def sdd_video_dirs(root: str | os.PathLike, videos: str | tuple[str, ...] | list
 
 def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, scene: str | None = None,
                  split: str = "test", frame_step: int | None = None, stride: int = 1,
-                 m_per_px: float | None = None, labels: tuple[str, ...] | None = None) -> dict:
+                 m_per_px: float | None = None, labels: tuple[str, ...] | None = None, neighbours: int = 0) -> dict:
     """Windows of a dataset selection, plus units.
 
     Args:
@@ -295,12 +347,15 @@ def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, sce
             "mot" (root = a MOT track/gt file, or a sequence folder holding gt/gt.txt).
         frame_step: SDD/MOT subsampling in frames (default 12 for SDD, 1 for MOT); ignored for ETH/UCY.
         m_per_px: metres per pixel for MOT (SDD reads estimated_scales.yaml).
+        neighbours: if > 0, also the states of up to this many other agents at each window's last observed
+            frame ("neighbours", see `neighbour_states`; for the social seq2seq model).
 
     Returns:
         {"windows": float64 (N, obs+pred, 2) in data units, "m_per_unit": float (N,) metres per unit per
-         window (NaN where unknown), "unit": "m"|"px", "sources": [files]}.
+         window (NaN where unknown), "unit": "m"|"px", "sources": [files]}, and "neighbours" float64
+        (N, neighbours, 4) in data units when asked for.
     """
-    wins, scales, sources = [], [], []
+    wins, scales, sources, nbrs = [], [], [], []
     if dataset == "eth_ucy":
         if scene is None:
             raise SafelandError("--scene is required for --dataset eth_ucy (eth, hotel, univ, zara1, zara2)")
@@ -324,9 +379,16 @@ def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, sce
     else:
         raise SafelandError(f"--dataset {dataset!r}: unknown; choose eth_ucy, sdd or mot")
     for ts in tsets:
-        w = windows(ts, obs, pred, stride)
+        if neighbours > 0:
+            w, nb = windows(ts, obs, pred, stride, neighbours=neighbours)
+            nbrs.append(nb)
+        else:
+            w = windows(ts, obs, pred, stride)
         wins.append(w)
         scales.append(np.full(len(w), np.nan if ts.m_per_unit is None else ts.m_per_unit))
         sources.append(ts.source)
     w = np.concatenate(wins) if wins else np.zeros((0, obs + pred, 2))
-    return {"windows": w, "m_per_unit": np.concatenate(scales), "unit": unit, "sources": sources}
+    out = {"windows": w, "m_per_unit": np.concatenate(scales), "unit": unit, "sources": sources}
+    if neighbours > 0:
+        out["neighbours"] = np.concatenate(nbrs) if nbrs else np.zeros((0, neighbours, 4))
+    return out

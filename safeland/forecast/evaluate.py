@@ -25,12 +25,15 @@ def make_predictor(model: str, pred_len: int):
     return load_predictor(model)
 
 
-def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarray | None = None) -> dict:
+def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarray | None = None,
+                     neighbours: np.ndarray | None = None) -> dict:
     """ADE/FDE of `predictor` on windows float (N, obs + pred, 2) in data units.
 
     Args:
         m_per_unit: float (N,) metres per unit of each window (NaN = unknown). Needed by the seq2seq model
             (it works in metres); ade_m/fde_m are reported when every window has a scale.
+        neighbours: float (N, K, 4) other agents at each window's last observed step (`load_windows`), for a
+            social seq2seq model.
 
     Returns:
         {"n", "ade", "fde"} in data units, plus "ade_m", "fde_m" where scales are known.
@@ -46,7 +49,7 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
         if not known:
             raise SafelandError("the seq2seq model works in metres and this data has no metres-per-pixel "
                                 "scale: pass --m-per-px (or use --model cv)")
-        fc = predictor.predict(wins[:, :obs], m_per_unit=scales, pred_len=pred_len)
+        fc = predictor.predict(wins[:, :obs], m_per_unit=scales, pred_len=pred_len, neighbours=neighbours)
     else:
         fc = predictor.predict(wins[:, :obs])
     a, f = ade_fde(fc.mean[:, :pred_len], wins[:, obs:])
@@ -57,15 +60,28 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
     return res
 
 
+def evaluate_predictor(predictor, dataset: str, root: str | os.PathLike, obs: int = 8, pred: int = 12,
+                       **selection) -> tuple[dict, dict]:
+    """Windows of a selection (`load_windows` keywords: scene, split, frame_step, m_per_px, labels), with the
+    neighbour states a social model needs, and the predictor's ADE/FDE on them.
+
+    Returns:
+        (figures of `evaluate_windows`, the `load_windows` dict)
+    """
+    k = int(getattr(predictor, "neighbours", 0))
+    d = load_windows(dataset, root, obs, pred, neighbours=k, **selection)
+    return evaluate_windows(predictor, d["windows"], obs, d["m_per_unit"], d.get("neighbours")), d
+
+
 def evaluate(dataset: str, root: str | os.PathLike, model: str = "cv", obs: int = 8, pred: int = 12,
              scene: str | None = None, split: str = "test", frame_step: int | None = None,
              m_per_px: float | None = None, labels: tuple[str, ...] | None = None) -> dict:
     """Load windows, run the predictor, return a JSON-ready dict (see `evaluate_windows`)."""
-    d = load_windows(dataset, root, obs, pred, scene=scene, split=split, frame_step=frame_step,
-                     m_per_px=m_per_px, labels=labels)
     predictor = make_predictor(model, pred)
+    figures, d = evaluate_predictor(predictor, dataset, root, obs, pred, scene=scene, split=split,
+                                    frame_step=frame_step, m_per_px=m_per_px, labels=labels)
     res = {"dataset": dataset, "root": str(root), "scene": scene, "split": split if dataset == "eth_ucy" else None,
            "model": model, "obs": obs, "pred": pred, "frame_step": frame_step, "unit": d["unit"]}
-    res.update(evaluate_windows(predictor, d["windows"], obs, d["m_per_unit"]))
+    res.update(figures)
     res["sources"] = d["sources"]
     return res

@@ -22,7 +22,7 @@ from safeland.errors import SafelandError
 from safeland.forecast.predictors import Forecast, check_obs, extrapolate_history
 
 CHECKPOINT_FORMAT = "safeland-forecast-seq2seq/1"
-MODEL_KEYS = ("hidden", "embed", "layers", "dropout", "heading_frame")
+MODEL_KEYS = ("hidden", "embed", "layers", "dropout", "heading_frame", "neighbours", "neighbour_radius_m")
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "forecast_seq2seq.pt"
 
 
@@ -52,27 +52,39 @@ class Seq2SeqAttention(nn.Module):
             last observed point) is +x before the network sees it, and the prediction is rotated back. The
             model is then exactly rotation-invariant and need not learn each heading (a choice beyond the
             thesis, which relies on rotation augmentation alone).
+        neighbours: if > 0, the model also sees the other agents present at the last observed step (up to
+            this many, nearest first: relative position and velocity), encoded per agent by a small MLP and
+            max-pooled into one social vector that the decoder reads at every step (beyond the thesis, whose
+            model sees one track; the pooling follows PointNet / Social-GAN). 0 = the thesis model.
+        neighbour_radius_m: neighbours farther than this (metres, at the last observed step) are ignored;
+            None = no limit. A limit keeps the network from reading the layout of a whole scene (parked
+            vehicles, other groups) and memorising it.
     """
 
     def __init__(self, hidden: int = 64, embed: int = 32, layers: int = 2, dropout: float = 0.3,
-                 heading_frame: bool = False):
+                 heading_frame: bool = False, neighbours: int = 0, neighbour_radius_m: float | None = None):
         super().__init__()
         self.hidden, self.layers = hidden, layers
         self.heading_frame = bool(heading_frame)
+        self.neighbours = int(neighbours)
+        self.neighbour_radius_m = None if neighbour_radius_m is None else float(neighbour_radius_m)
+        social = embed if self.neighbours > 0 else 0
+        if social:
+            self.social = nn.Sequential(nn.Linear(4, embed), nn.ReLU(), nn.Linear(embed, embed))
         self.enc_in = nn.Linear(4, embed)
         self.encoder = nn.LSTM(embed, hidden, num_layers=layers, dropout=dropout if layers > 1 else 0.0,
                                batch_first=True)
         self.dec_in = nn.Linear(2, embed)
-        self.decoder = nn.LSTM(embed + hidden, hidden, num_layers=layers,
+        self.decoder = nn.LSTM(embed + hidden + social, hidden, num_layers=layers,
                                dropout=dropout if layers > 1 else 0.0, batch_first=True)
         self.att_W = nn.Linear(2 * hidden, hidden)  # W in Eq. 5.3, applied to [h_t; e_i]
         self.att_v = nn.Linear(hidden, 1, bias=False)  # v in Eq. 5.3
-        self.head = nn.Linear(2 * hidden, 2)
+        self.head = nn.Linear(2 * hidden + social, 2)
         nn.init.zeros_(self.head.weight)  # start as constant velocity
         nn.init.zeros_(self.head.bias)
 
     def forward(self, obs_rel: torch.Tensor, pred_len: int, future_rel: torch.Tensor | None = None,
-                teacher_forcing: float = 0.0) -> torch.Tensor:
+                teacher_forcing: float = 0.0, nbr_rel: torch.Tensor | None = None) -> torch.Tensor:
         """Predict future positions relative to the last observed point.
 
         Args:
@@ -80,20 +92,38 @@ class Seq2SeqAttention(nn.Module):
             pred_len: number of steps to predict.
             future_rel: float32 (B, pred_len, 2) true future (relative), needed for teacher forcing.
             teacher_forcing: probability of feeding the true previous displacement at each step.
+            nbr_rel: float32 (B, K, 4) other agents at the last observed step: [x, y] relative to the last
+                observed point and [vx, vy] per step, metres; NaN rows = absent. Used when the model has
+                `neighbours` > 0 (None = nobody around); ignored otherwise.
 
         Returns:
             float32 (B, pred_len, 2) predicted positions relative to the last observed point.
         """
+        if self.neighbours > 0 and nbr_rel is None:
+            nbr_rel = torch.full((obs_rel.shape[0], self.neighbours, 4), float("nan"), dtype=obs_rel.dtype)
         if self.heading_frame:
             d = obs_rel[:, -1] - obs_rel[:, 0]
             # standing agents (no displacement) keep the data's frame
             heading = torch.where(d.norm(dim=-1) > 1e-6, torch.atan2(d[:, 1], d[:, 0]), torch.zeros_like(d[:, 0]))
             fut = None if future_rel is None else rotate(future_rel, -heading)
-            return rotate(self._forward(rotate(obs_rel, -heading), pred_len, fut, teacher_forcing), heading)
-        return self._forward(obs_rel, pred_len, future_rel, teacher_forcing)
+            nbr = None if self.neighbours == 0 else rotate_states(nbr_rel, -heading)
+            return rotate(self._forward(rotate(obs_rel, -heading), pred_len, fut, teacher_forcing, nbr), heading)
+        return self._forward(obs_rel, pred_len, future_rel, teacher_forcing, nbr_rel)
+
+    def social_vector(self, nbr_rel: torch.Tensor) -> torch.Tensor:
+        """Max-pooled MLP encoding of the neighbours (B, K, 4) -> (B, embed); zeros where nobody is around."""
+        nbr_rel = nbr_rel[:, :self.neighbours]
+        present = torch.isfinite(nbr_rel[..., 0])
+        if self.neighbour_radius_m is not None:
+            present = present & (torch.nan_to_num(nbr_rel[..., :2], nan=float("inf")).norm(dim=-1)
+                                 <= self.neighbour_radius_m)
+        f = self.social(torch.nan_to_num(nbr_rel, nan=0.0))
+        f = torch.where(present[..., None], f, torch.full_like(f, float("-inf"))).amax(dim=1)
+        return torch.where(present.any(dim=1, keepdim=True), f, torch.zeros_like(f))
 
     def _forward(self, obs_rel: torch.Tensor, pred_len: int, future_rel: torch.Tensor | None,
-                 teacher_forcing: float) -> torch.Tensor:
+                 teacher_forcing: float, nbr_rel: torch.Tensor | None = None) -> torch.Tensor:
+        soc = [self.social_vector(nbr_rel)] if self.neighbours > 0 else []
         e, (h, c) = self.encoder(torch.relu(self.enc_in(obs_features(obs_rel))))  # Eq. 5.1
         y = obs_rel[:, -1] - obs_rel[:, -2]  # last observed displacement
         true_disp = None
@@ -108,9 +138,9 @@ class Seq2SeqAttention(nn.Module):
             q = h[-1] @ self.att_W.weight[:, :self.hidden].T + self.att_W.bias
             alpha = torch.softmax(self.att_v(torch.tanh(q[:, None, :] + We_e)).squeeze(-1), dim=1)  # Eq. 5.3
             ctx = (alpha[:, :, None] * e).sum(1)
-            inp = torch.cat([torch.relu(self.dec_in(y)), ctx], dim=-1)[:, None, :]
+            inp = torch.cat([torch.relu(self.dec_in(y)), ctx, *soc], dim=-1)[:, None, :]
             o, (h, c) = self.decoder(inp, (h, c))  # Eq. 5.2
-            y = y + self.head(torch.cat([o[:, 0], ctx], dim=-1))
+            y = y + self.head(torch.cat([o[:, 0], ctx, *soc], dim=-1))
             pos = pos + y
             out.append(pos)
             if true_disp is not None:
@@ -132,9 +162,14 @@ class Seq2SeqEnsemble(nn.Module):
             raise SafelandError("an ensemble needs at least one member model")
         self.members = nn.ModuleList(members)
 
+    @property
+    def neighbours(self) -> int:
+        return self.members[0].neighbours
+
     def forward(self, obs_rel: torch.Tensor, pred_len: int, future_rel: torch.Tensor | None = None,
-                teacher_forcing: float = 0.0) -> torch.Tensor:
-        return torch.stack([m(obs_rel, pred_len, future_rel, teacher_forcing) for m in self.members]).mean(0)
+                teacher_forcing: float = 0.0, nbr_rel: torch.Tensor | None = None) -> torch.Tensor:
+        return torch.stack([m(obs_rel, pred_len, future_rel, teacher_forcing, nbr_rel)
+                            for m in self.members]).mean(0)
 
 
 class Seq2SeqPredictor:
@@ -160,9 +195,14 @@ class Seq2SeqPredictor:
         self.sigma_m = None if sigma_m is None else np.asarray(sigma_m, dtype=np.float64)
         self.info = info or {}
 
+    @property
+    def neighbours(self) -> int:
+        """How many other agents the network looks at (0 = the thesis model, which sees one track)."""
+        return int(getattr(self.model, "neighbours", 0))
+
     @torch.no_grad()
     def predict(self, obs: np.ndarray, m_per_unit: float | np.ndarray = 1.0, pred_len: int | None = None,
-                batch_size: int = 4096) -> Forecast:
+                batch_size: int = 4096, neighbours: np.ndarray | None = None) -> Forecast:
         """Forecast from observations.
 
         Args:
@@ -171,6 +211,10 @@ class Seq2SeqPredictor:
             m_per_unit: metres per data unit, scalar or (N,).
             pred_len: steps to predict (default: the trained horizon; at most that, because sigma is
                 calibrated per step).
+            neighbours: float (N, K, 4) the other agents at the last observed step, [x, y, vx, vy] in data
+                units (absolute positions, velocity per step; NaN rows = absent), any K and order (the
+                nearest `self.neighbours` are used). Only a social model (`neighbours` > 0) reads it; None
+                = nobody around.
 
         Returns:
             Forecast with mean (N, pred_len, 2) in data units and sigma (pred_len,) or (N, pred_len).
@@ -189,10 +233,14 @@ class Seq2SeqPredictor:
             raise SafelandError("the metres-per-unit scale must be positive and known for every track")
         last = obs[:, -1:, :]
         rel_m = (obs - last) * s[:, None, None]
+        nbr_m = None
+        if self.neighbours > 0 and neighbours is not None:
+            nbr_m = neighbour_input(neighbours, last[:, 0], s, self.neighbours)
         out = []
         for i in range(0, len(rel_m), batch_size):
             x = torch.from_numpy(rel_m[i:i + batch_size].astype(np.float32))
-            out.append(self.model(x, pred_len).numpy().astype(np.float64))
+            nb = None if nbr_m is None else torch.from_numpy(nbr_m[i:i + batch_size].astype(np.float32))
+            out.append(self.model(x, pred_len, nbr_rel=nb).numpy().astype(np.float64))
         pred_m = np.concatenate(out) if out else np.zeros((0, pred_len, 2))
         mean = last + pred_m / s[:, None, None]
         sigma = None
@@ -202,25 +250,53 @@ class Seq2SeqPredictor:
             sigma = sig / s[0] if len(s) and np.all(s == s[0]) else sig[None, :] / s[:, None]
         return Forecast(mean=mean, sigma=sigma)
 
-    def predict_histories(self, histories: list[np.ndarray], m_per_unit: float = 1.0) -> Forecast:
-        """Forecast tracks of any length >= 1 (each (T_i, 2)); short ones are extrapolated backwards."""
+    def predict_histories(self, histories: list[np.ndarray], m_per_unit: float = 1.0,
+                          neighbours: np.ndarray | None = None) -> Forecast:
+        """Forecast tracks of any length >= 1 (each (T_i, 2)); short ones are extrapolated backwards.
+        `neighbours` as in `predict`."""
         if not histories:
             raise SafelandError("no track histories given")
         obs = np.stack([extrapolate_history(h, self.obs_len) for h in histories])
-        return self.predict(obs, m_per_unit)
+        return self.predict(obs, m_per_unit, neighbours=neighbours)
+
+
+def neighbour_input(neighbours: np.ndarray, last: np.ndarray, m_per_unit: np.ndarray, k: int) -> np.ndarray:
+    """Absolute neighbour states (N, K', 4) in data units -> the network's (N, k, 4) input in metres.
+
+    Positions become relative to each track's last observed point (N, 2); the k nearest are kept, nearest
+    first, NaN-padded.
+    """
+    nb = np.asarray(neighbours, dtype=np.float64)
+    if nb.ndim != 3 or nb.shape[0] != len(last) or nb.shape[2] != 4:
+        raise SafelandError(f"neighbours must be (N={len(last)}, K, 4) [x, y, vx, vy] per track, got shape "
+                            f"{nb.shape}")
+    s = np.asarray(m_per_unit, dtype=np.float64)[:, None, None]
+    rel = np.concatenate([nb[..., :2] - last[:, None, :], nb[..., 2:]], axis=-1) * s
+    dist = np.linalg.norm(rel[..., :2], axis=-1)
+    dist[~np.isfinite(dist)] = np.inf
+    order = np.argsort(dist, axis=1, kind="stable")[:, :k]
+    rel = np.take_along_axis(rel, order[..., None], axis=1)
+    rel[~np.isfinite(np.take_along_axis(dist, order, axis=1))] = np.nan
+    if rel.shape[1] < k:
+        rel = np.concatenate([rel, np.full((len(rel), k - rel.shape[1], 4), np.nan)], axis=1)
+    return rel
 
 
 def model_config(ckpt: dict) -> dict:
     """The network arguments of a checkpoint (its `model` section, MODEL_KEYS)."""
-    # heading_frame came later: older checkpoints lack it and were trained without it
-    return {"heading_frame": False, **{k: ckpt["model"][k] for k in MODEL_KEYS if k in ckpt["model"]}}
+    # heading_frame and neighbours came later: older checkpoints lack them and were trained without them
+    return {"heading_frame": False, "neighbours": 0, "neighbour_radius_m": None,
+            **{k: ckpt["model"][k] for k in MODEL_KEYS if k in ckpt["model"]}}
 
 
 def build_model(cfg: dict) -> Seq2SeqAttention:
-    """Network from a {hidden, embed, layers, dropout, heading_frame} dict."""
+    """Network from a {hidden, embed, layers, dropout, heading_frame, neighbours, neighbour_radius_m} dict."""
+    radius = cfg.get("neighbour_radius_m")
     return Seq2SeqAttention(hidden=int(cfg.get("hidden", 64)), embed=int(cfg.get("embed", 32)),
                             layers=int(cfg.get("layers", 2)), dropout=float(cfg.get("dropout", 0.3)),
-                            heading_frame=bool(cfg.get("heading_frame", False)))
+                            heading_frame=bool(cfg.get("heading_frame", False)),
+                            neighbours=int(cfg.get("neighbours", 0)),
+                            neighbour_radius_m=None if radius is None else float(radius))
 
 
 def save_checkpoint(path: str | os.PathLike, ckpt: dict) -> Path:
@@ -279,6 +355,12 @@ def rotate(x: torch.Tensor, angle_rad: torch.Tensor) -> torch.Tensor:
     return torch.stack([c * x[..., 0] - s * x[..., 1], s * x[..., 0] + c * x[..., 1]], dim=-1)
 
 
+def rotate_states(x: torch.Tensor, angle_rad: torch.Tensor) -> torch.Tensor:
+    """Rotate (B, K, 4) [x, y, vx, vy] states (positions and velocities alike) by per-sample angles (B,)."""
+    return torch.cat([rotate(x[..., :2], angle_rad), rotate(x[..., 2:], angle_rad)], dim=-1)
+
+
 __all__ = ["Seq2SeqAttention", "Seq2SeqEnsemble", "Seq2SeqPredictor", "build_model", "load_predictor",
-           "model_from_checkpoint", "model_config", "read_checkpoint", "save_checkpoint", "rotate", "obs_features",
+           "model_from_checkpoint", "model_config", "read_checkpoint", "save_checkpoint", "rotate", "rotate_states",
+           "obs_features",
            "CHECKPOINT_FORMAT", "DEFAULT_WEIGHTS", "MODEL_KEYS"]

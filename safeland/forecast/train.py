@@ -3,8 +3,10 @@
 Config keys (see configs/forecast.yaml):
     out: run folder (checkpoints last.pt / best.pt, history.json, model.pt = best weights + sigma).
     obs, pred: window lengths in steps (8/12 benchmark protocol, 15/8 thesis).
-    model: {hidden, embed, layers, dropout, heading_frame} (heading_frame: predict in each track's own
-        direction-of-travel frame; see Seq2SeqAttention).
+    model: {hidden, embed, layers, dropout, heading_frame, neighbours} (heading_frame: predict in each track's
+        own direction-of-travel frame; neighbours: how many other agents present at the last observed step
+        the model sees, 0 = the thesis' single-track model; neighbour_radius_m: only those within this distance,
+        None = all; see Seq2SeqAttention).
     train: {epochs, batch_size, lr, teacher_forcing, rotate, mirror, seed, threads, max_minutes, grad_clip,
         weight_decay, loss, init_from, select}. mirror: reflect a random half of the windows each epoch
         (left and right turns are equally likely a priori). select: how the kept epoch is chosen on validation:
@@ -35,7 +37,8 @@ from safeland.forecast.predictors import ConstantVelocity, ade_fde, residual_sig
 
 DEFAULTS = {
     "obs": 8, "pred": 12,
-    "model": {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3, "heading_frame": False},
+    "model": {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3, "heading_frame": False,
+              "neighbours": 0, "neighbour_radius_m": None},
     "train": {"epochs": 20, "batch_size": 128, "lr": 2e-3, "teacher_forcing": 0.1, "rotate": True, "mirror": False,
               "seed": 0, "threads": 1, "max_minutes": 30.0, "grad_clip": 1.0, "weight_decay": 0.0, "loss": "mse",
               "init_from": None, "select": "ade"},
@@ -84,14 +87,29 @@ def _eth_ucy_split_files(root: Path, scene: str, split: str) -> list[Path]:
 
 
 def build_windows(cfg: dict) -> dict:
-    """Training and validation windows in metres: {"train": (N, T, 2), "val": (M, T, 2), "counts": {...}}."""
+    """Training and validation windows in metres: {"train": (N, T, 2), "val": (M, T, 2), "counts": {...}}.
+
+    With model.neighbours > 0 also "train_nbr" (N, K, 4) and "val_nbr" (M, K, 4): the other agents at each
+    window's last observed step, relative to that point, in metres (NaN = absent).
+    """
     obs, pred = int(cfg["obs"]), int(cfg["pred"])
+    k = int(cfg.get("model", {}).get("neighbours", 0))
     tr, va, counts, va_src = [], [], {}, []
+    nbrs = {"train": [], "val": []}
+
+    def cut(ts, split: str, scale: float = 1.0) -> np.ndarray:
+        if k <= 0:
+            return fdata.windows(ts, obs, pred) * scale
+        w, nb = fdata.windows(ts, obs, pred, neighbours=k)
+        last = w[:, obs - 1]
+        nbrs[split].append(np.concatenate([nb[..., :2] - last[:, None], nb[..., 2:]], axis=-1) * scale)
+        return w * scale
+
     if "eth_ucy" in cfg["data"]:
         d = cfg["data"]["eth_ucy"]
         root, scene = Path(d["root"]), str(d.get("scene", "all"))
         for split, dest in (("train", tr), ("val", va)):
-            w = [fdata.windows(fdata.read_eth_ucy(f), obs, pred) for f in _eth_ucy_split_files(root, scene, split)]
+            w = [cut(fdata.read_eth_ucy(f), split) for f in _eth_ucy_split_files(root, scene, split)]
             dest.extend(w)
             counts[f"eth_ucy_{split}"] = int(sum(len(x) for x in w))
             if split == "val":
@@ -112,7 +130,7 @@ def build_windows(cfg: dict) -> dict:
                                         "in metres")
                 for ph in range(nph):
                     ts = fdata.read_sdd(root / v / "annotations.txt", m_per_px=scales[v], labels=labels, phase=ph)
-                    w = fdata.windows(ts, obs, pred) * scales[v]
+                    w = cut(ts, split, scales[v])
                     dest.append(w)
                     n += len(w)
             counts[f"sdd_{split}"] = n
@@ -122,7 +140,11 @@ def build_windows(cfg: dict) -> dict:
     if len(train) == 0 or len(val) == 0:
         raise SafelandError(f"the config's data gives {len(train)} training and {len(val)} validation windows "
                             f"of {obs}+{pred} steps; check the data roots and splits")
-    return {"train": train, "val": val, "counts": counts, "val_source": np.concatenate(va_src)}
+    out = {"train": train, "val": val, "counts": counts, "val_source": np.concatenate(va_src)}
+    if k > 0:
+        for split in ("train", "val"):
+            out[f"{split}_nbr"] = np.concatenate(nbrs[split]).astype(np.float32)
+    return out
 
 
 def make_loss(name: str):
@@ -172,7 +194,8 @@ def val_scores(p: np.ndarray, val_rel: np.ndarray, obs: int, source: np.ndarray)
     return out
 
 
-def _evaluate_m(model, val_rel, obs: int, pred: int, batch: int = 4096) -> tuple[float, float, np.ndarray]:
+def _evaluate_m(model, val_rel, obs: int, pred: int, batch: int = 4096,
+                val_nbr: np.ndarray | None = None) -> tuple[float, float, np.ndarray]:
     import torch
 
     model.eval()
@@ -180,7 +203,8 @@ def _evaluate_m(model, val_rel, obs: int, pred: int, batch: int = 4096) -> tuple
     with torch.no_grad():
         for i in range(0, len(val_rel), batch):
             x = torch.from_numpy(val_rel[i:i + batch, :obs])
-            outs.append(model(x, pred).numpy())
+            nb = None if val_nbr is None else torch.from_numpy(val_nbr[i:i + batch])
+            outs.append(model(x, pred, nbr_rel=nb).numpy())
     p = np.concatenate(outs)
     a, f = ade_fde(p, val_rel[:, obs:])
     return float(a.mean()), float(f.mean()), p
@@ -194,7 +218,8 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print) -> 
     import torch
     from tqdm import tqdm
 
-    from safeland.forecast.seq2seq import CHECKPOINT_FORMAT, build_model, read_checkpoint, rotate, save_checkpoint
+    from safeland.forecast.seq2seq import (CHECKPOINT_FORMAT, build_model, read_checkpoint, rotate, rotate_states,
+                                           save_checkpoint)
     from safeland.io import ensure_out_dir, write_json
 
     tcfg = cfg["train"]
@@ -209,6 +234,7 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print) -> 
     # positions relative to the last observed point: translation invariance for free
     train_rel = data["train"] - data["train"][:, obs - 1:obs]
     val_rel = data["val"] - data["val"][:, obs - 1:obs]
+    train_nbr, val_nbr = data.get("train_nbr"), data.get("val_nbr")
     cv = ConstantVelocity(pred)
     cv_ade, cv_fde = (float(x.mean()) for x in ade_fde(cv.predict(val_rel[:, :obs]).mean, val_rel[:, obs:]))
     log(f"windows: {data['counts']}; validation CV ADE/FDE {cv_ade:.3f}/{cv_fde:.3f} m")
@@ -257,14 +283,19 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print) -> 
                    leave=False)
         for i in bar:
             batch = torch.from_numpy(train_rel[perm[i:i + bs]])
+            nbr = None if train_nbr is None else torch.from_numpy(train_nbr[perm[i:i + bs]])
             if tcfg["rotate"]:
                 # rotation augmentation: a fresh random heading per window and epoch (the thesis used 100
                 # fixed rotations per track; sampling them is the same distribution, cheaper)
-                batch = rotate(batch, torch.from_numpy(rng.uniform(0, 2 * np.pi, len(batch)).astype(np.float32)))
+                angle = torch.from_numpy(rng.uniform(0, 2 * np.pi, len(batch)).astype(np.float32))
+                batch = rotate(batch, angle)
+                nbr = None if nbr is None else rotate_states(nbr, angle)
             if tcfg["mirror"]:
                 flip = torch.from_numpy(np.where(rng.random(len(batch)) < 0.5, -1.0, 1.0).astype(np.float32))
                 batch = torch.stack([batch[..., 0], batch[..., 1] * flip[:, None]], dim=-1)
-            pred_rel = model(batch[:, :obs], pred, future_rel=batch[:, obs:], teacher_forcing=tf)
+                if nbr is not None:
+                    nbr = nbr * torch.stack([torch.ones_like(flip), flip] * 2, dim=-1)[:, None, :]
+            pred_rel = model(batch[:, :obs], pred, future_rel=batch[:, obs:], teacher_forcing=tf, nbr_rel=nbr)
             loss = loss_fn(pred_rel, batch[:, obs:])
             opt.zero_grad()
             loss.backward()
@@ -275,7 +306,7 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print) -> 
             if nb % 20 == 0:
                 bar.set_postfix(mse=f"{total / nb:.4f}")
         sched.step()
-        v_ade, v_fde, p = _evaluate_m(model, val_rel, obs, pred)
+        v_ade, v_fde, p = _evaluate_m(model, val_rel, obs, pred, val_nbr=val_nbr)
         sc = val_scores(p, val_rel, obs, data["val_source"])
         history.append({"epoch": epoch, "train_loss": total / max(nb, 1), **sc, "seconds": round(time.time() - t0, 1)})
         score = v_ade if select == "ade" else sc["ratio"]
@@ -295,7 +326,7 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print) -> 
     # final model: best weights + per-step sigma from their validation residuals
     ck = read_checkpoint(best_path)
     model.load_state_dict(ck["state_dict"])
-    v_ade, v_fde, p = _evaluate_m(model, val_rel, obs, pred)
+    v_ade, v_fde, p = _evaluate_m(model, val_rel, obs, pred, val_nbr=val_nbr)
     sigma = residual_sigma(p, val_rel[:, obs:])
     final = {k: v for k, v in ck.items() if k not in ("history",)}
     final["sigma_m"] = sigma.tolist()
@@ -342,7 +373,8 @@ def build_ensemble(members: list[str | os.PathLike], out: str | os.PathLike, log
     val_rel = data["val"] - data["val"][:, obs - 1:obs]
     scores = []
     for ck in cks:
-        scores.append(val_scores(_evaluate_m(model_from_checkpoint(ck), val_rel, obs, pred)[2], val_rel, obs,
+        scores.append(val_scores(_evaluate_m(model_from_checkpoint(ck), val_rel, obs, pred,
+                                             val_nbr=data.get("val_nbr"))[2], val_rel, obs,
                                  data["val_source"]))
     # the first member's window, model and config (its data section gives the validation windows), no epoch
     ens = {k: v for k, v in first.items() if k not in ("state_dict", "history", "sigma_m", "sigma_source", "best",
@@ -352,7 +384,7 @@ def build_ensemble(members: list[str | os.PathLike], out: str | os.PathLike, log
     ens["member_epochs"] = [ck.get("epoch") for ck in cks]
     ens["member_seeds"] = [ck.get("config", {}).get("train", {}).get("seed") for ck in cks]
     torch.set_num_threads(int(cfg["train"].get("threads", 1)))
-    _, _, p = _evaluate_m(model_from_checkpoint(ens), val_rel, obs, pred)
+    _, _, p = _evaluate_m(model_from_checkpoint(ens), val_rel, obs, pred, val_nbr=data.get("val_nbr"))
     ens["sigma_m"] = residual_sigma(p, val_rel[:, obs:]).tolist()
     ens["sigma_source"] = f"validation residuals of the ensemble, {len(val_rel)} windows"
     save_checkpoint(out, ens)

@@ -1,0 +1,197 @@
+"""Social context for the seq2seq forecaster: neighbour states from the data, the network's social input,
+its rotation invariance, and the predictor's conversion of absolute neighbour states."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from safeland.errors import SafelandError
+from safeland.forecast import data as fdata
+
+
+@pytest.fixture
+def one_thread():
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def _trackset(rows):
+    """rows: (frame, track, x, y) -> TrackSet in metres with frame step 10."""
+    a = np.asarray(rows, dtype=np.float64)
+    return fdata.TrackSet(frame=a[:, 0].astype(np.int64), track=a[:, 1].astype(np.int64), xy=a[:, 2:4],
+                          frame_step=10, unit="m", m_per_unit=1.0, source="test")
+
+
+def test_neighbour_states_by_hand():
+    # agent 1 walks +x; agent 2 stands 3 m away; agent 3 appears at frame 20 only, 1 m away
+    rows = [(f, 1, f / 10, 0.0) for f in range(0, 50, 10)]
+    rows += [(f, 2, 0.0, 3.0) for f in range(0, 50, 10)]
+    rows += [(20, 3, 3.0, 0.0)]
+    ts = _trackset(rows)
+    nb = fdata.neighbour_states(ts, np.array([20, 40, 20]), np.array([1, 1, 3]), k=3)
+    assert nb.shape == (3, 3, 4)
+    # at frame 20 agent 1 is at (2, 0): agent 3 (1 m, no previous sample -> velocity 0) before agent 2
+    np.testing.assert_allclose(nb[0, 0], [3.0, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(nb[0, 1], [0.0, 3.0, 0.0, 0.0])
+    assert np.isnan(nb[0, 2]).all()  # only two others present
+    # at frame 40 only agent 2 is there
+    np.testing.assert_allclose(nb[1, 0], [0.0, 3.0, 0.0, 0.0])
+    assert np.isnan(nb[1, 1:]).all()
+    # agent 3's neighbours: agent 1 (moving +1 m per step) nearest, then agent 2
+    np.testing.assert_allclose(nb[2, 0], [2.0, 0.0, 1.0, 0.0])
+    np.testing.assert_allclose(nb[2, 1], [0.0, 3.0, 0.0, 0.0])
+
+
+def test_windows_return_the_neighbours_of_each_last_observed_step():
+    rows = [(f, 1, f / 10, 0.0) for f in range(0, 200, 10)]
+    rows += [(f, 2, f / 10, 2.0) for f in range(0, 200, 10)]
+    ts = _trackset(rows)
+    w, nb = fdata.windows(ts, 8, 12, neighbours=2)
+    assert w.shape == (2, 20, 2) and nb.shape == (2, 2, 4)
+    for i in range(2):
+        me = w[i, 7]
+        other = 1 - i  # the windows are ordered by track
+        np.testing.assert_allclose(nb[i, 0, :2], w[other, 7])
+        np.testing.assert_allclose(nb[i, 0, 2:], [1.0, 0.0])
+        assert np.linalg.norm(nb[i, 0, :2] - me) == pytest.approx(2.0)
+        assert np.isnan(nb[i, 1]).all()
+    np.testing.assert_array_equal(fdata.windows(ts, 8, 12), w)  # same windows as without neighbours
+
+
+def test_social_model_uses_neighbours_and_stays_rotation_invariant(one_thread):
+    import torch
+
+    from safeland.forecast.seq2seq import build_model, rotate, rotate_states
+
+    torch.manual_seed(0)
+    model = build_model({"hidden": 16, "embed": 8, "heading_frame": True, "neighbours": 4}).eval()
+    torch.nn.init.normal_(model.head.weight, std=0.5)  # non-trivial (a zero head is constant velocity)
+    rng = np.random.default_rng(0)
+    obs = torch.from_numpy(np.cumsum(rng.normal(0.4, 0.1, (6, 8, 2)), axis=1).astype(np.float32))
+    obs = obs - obs[:, -1:]
+    nbr = torch.from_numpy(rng.normal(0, 2, (6, 4, 4)).astype(np.float32))
+    nbr[:, 3] = float("nan")  # an absent neighbour
+    nbr[0] = float("nan")  # nobody around track 0
+    angle = torch.full((6,), 1.1)
+    with torch.no_grad():
+        base = model(obs, 12, nbr_rel=nbr)
+        assert torch.isfinite(base).all()
+        turned = model(rotate(obs, angle), 12, nbr_rel=rotate_states(nbr, angle))
+        np.testing.assert_allclose(turned.numpy(), rotate(base, angle).numpy(), atol=1e-4)
+        alone = model(obs, 12)  # None = nobody around
+        np.testing.assert_allclose(alone[0].numpy(), base[0].numpy(), atol=1e-6)
+        assert not torch.allclose(alone[1:], base[1:])  # the neighbours change the forecast
+        # absent rows are ignored, whatever their position in the list
+        np.testing.assert_allclose(model(obs, 12, nbr_rel=nbr[:, [3, 0, 1, 2]]).numpy(), base.numpy(), atol=1e-5)
+
+
+def test_social_model_learns_what_a_single_track_model_cannot(one_thread):
+    """Walkers step sideways, away from a neighbour beside them: only the social model can know which way."""
+    import torch
+
+    from safeland.forecast.seq2seq import build_model
+
+    rng = np.random.default_rng(1)
+    n, obs, pred = 256, 8, 4
+    side = rng.choice([-1.0, 1.0], n)
+    past = np.zeros((n, obs, 2), np.float32)
+    past[:, :, 0] = np.arange(-obs + 1, 1) * 0.5  # straight along +x, ending at the origin
+    fut = np.zeros((n, pred, 2), np.float32)
+    fut[:, :, 0] = np.arange(1, pred + 1) * 0.5
+    fut[:, :, 1] = -side[:, None] * 0.3 * np.arange(1, pred + 1)  # away from the neighbour
+    nbr = np.full((n, 2, 4), np.nan, np.float32)
+    nbr[:, 0] = np.stack([np.zeros(n), side * 1.0, np.zeros(n), np.zeros(n)], 1)
+    x, y, nb = map(torch.from_numpy, (past, fut, nbr))
+    errors = {}
+    for k in (0, 2):
+        torch.manual_seed(0)
+        model = build_model({"hidden": 16, "embed": 8, "dropout": 0.0, "neighbours": k})
+        opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+        for _ in range(60):
+            loss = torch.mean((model(x, pred, nbr_rel=nb) - y) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            errors[k] = float(torch.linalg.norm(model(x, pred, nbr_rel=nb) - y, dim=-1).mean())
+    assert errors[0] > 0.5  # without neighbours the best guess is straight on (mean error ~0.75 m)
+    assert errors[2] < 0.5 * errors[0]
+
+
+def test_predictor_converts_absolute_neighbours(one_thread):
+    import torch
+
+    from safeland.forecast.seq2seq import Seq2SeqPredictor, build_model, neighbour_input
+
+    torch.manual_seed(0)
+    model = build_model({"hidden": 16, "embed": 8, "neighbours": 2}).eval()
+    torch.nn.init.normal_(model.head.weight, std=0.5)
+    p = Seq2SeqPredictor(model, 8, 12)
+    assert p.neighbours == 2
+    obs = np.cumsum(np.full((2, 8, 2), 10.0), axis=1)  # pixels
+    last = obs[:, -1]
+    # three neighbours given far-first in pixels; the two nearest must reach the network, in metres
+    nb_px = np.stack([np.concatenate([last[i] + d, [5.0, 0.0]]) for i in range(2) for d in
+                      ([90.0, 0.0], [30.0, 0.0], [0.0, 60.0])]).reshape(2, 3, 4)
+    rel = neighbour_input(nb_px, last, np.full(2, 0.05), 2)
+    np.testing.assert_allclose(rel[0], [[1.5, 0.0, 0.25, 0.0], [0.0, 3.0, 0.25, 0.0]])
+    fc = p.predict(obs, m_per_unit=0.05, neighbours=nb_px)
+    with torch.no_grad():
+        want = model(torch.from_numpy(((obs - last[:, None]) * 0.05).astype(np.float32)), 12,
+                     nbr_rel=torch.from_numpy(rel.astype(np.float32))).numpy() / 0.05 + last[:, None]
+    np.testing.assert_allclose(fc.mean, want, atol=1e-3)
+    assert not np.allclose(fc.mean, p.predict(obs, m_per_unit=0.05).mean)
+    with pytest.raises(SafelandError, match=r"neighbours must be \(N=2, K, 4\)"):
+        p.predict(obs, m_per_unit=0.05, neighbours=np.zeros((2, 3)))
+
+
+def test_social_config_trains_and_evaluates(tmp_path, capsys, one_thread):
+    import json
+
+    from safeland.cli import main
+    from safeland.forecast.seq2seq import load_predictor
+
+    rng = np.random.default_rng(2)
+    root = tmp_path / "eth_ucy"
+    for scene in fdata.ETH_UCY_SCENES:
+        for split in ("train", "val", "test"):
+            d = root / scene / split
+            d.mkdir(parents=True)
+            pos = np.cumsum(rng.normal(0.3, 0.05, (4, 20, 2)), axis=1) + rng.normal(0, 2, (4, 1, 2))
+            rows = [f"{t * 10}\t{i}\t{x:.4f}\t{y:.4f}\n" for i in range(4) for t, (x, y) in enumerate(pos[i])]
+            (d / f"{scene}_{split}.txt").write_text("".join(rows))
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(f"out: {tmp_path / 'run'}\nobs: 8\npred: 12\nmodel: {{hidden: 8, embed: 4, neighbours: 3}}\n"
+                   f"train: {{epochs: 1, batch_size: 8}}\ndata:\n  eth_ucy: {{root: {root}, scene: eth}}\n")
+    assert main(["forecast-train", str(cfg), "--no-progress"]) == 0
+    p = load_predictor(tmp_path / "run" / "model.pt")
+    assert p.neighbours == 3
+    out = tmp_path / "eval.json"
+    capsys.readouterr()
+    assert main(["forecast-eval", "--dataset", "eth_ucy", "--root", str(root), "--scene", "eth", "--model",
+                 str(tmp_path / "run" / "model.pt"), "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["n"] == 4 and np.isfinite(res["ade"])
+
+
+def test_neighbours_beyond_the_radius_are_ignored(one_thread):
+    import torch
+
+    from safeland.forecast.seq2seq import build_model
+
+    torch.manual_seed(0)
+    model = build_model({"hidden": 16, "embed": 8, "neighbours": 2, "neighbour_radius_m": 3.0}).eval()
+    torch.nn.init.normal_(model.head.weight, std=0.5)
+    obs = torch.cumsum(torch.full((1, 8, 2), 0.4), dim=1)
+    obs = obs - obs[:, -1:]
+    near = torch.tensor([[[2.0, 1.0, 0.1, 0.0], [float("nan")] * 4]])
+    far = torch.tensor([[[2.0, 1.0, 0.1, 0.0], [4.0, 0.0, 0.0, 0.0]]])  # the second is 4 m away
+    with torch.no_grad():
+        np.testing.assert_allclose(model(obs, 12, nbr_rel=far).numpy(), model(obs, 12, nbr_rel=near).numpy(),
+                                   atol=1e-6)
+        assert not torch.allclose(model(obs, 12, nbr_rel=near), model(obs, 12))
