@@ -31,14 +31,20 @@ def main() -> int:
     from safeland.forecast.train import build_windows, val_scores
 
     traj = Path(args.data) / "trajectories"
-    # the training code's own validation windows (metres; SDD phase 0), tagged by data section
-    data = build_windows({"obs": 8, "pred": 12, "data": {
+    predictors = [load_predictor(c) for c in args.checkpoints]
+    k = max(p.neighbours for p in predictors)
+    # the training code's own validation windows (metres; SDD phase 0), tagged by data section, with the
+    # neighbour states a social model reads
+    data = build_windows({"obs": 8, "pred": 12, "model": {"neighbours": k}, "data": {
         "eth_ucy": {"root": traj / "eth_ucy", "scene": "all"},
         "sdd": {"root": traj / "sdd", "train": "train", "val": "val", "phases": 1}}})
     val, source = data["val"].astype(np.float64), data["val_source"]
-    predictors = [load_predictor(c) for c in args.checkpoints]
-    mean = np.mean([p.predict(val[:, :8]).mean for p in predictors], axis=0)  # metres in, metres out
     last = val[:, 7:8]
+    nbr = None
+    if k > 0:  # build_windows gives them relative to the last observed point; predict wants them absolute
+        nbr = data["val_nbr"].astype(np.float64)
+        nbr[..., :2] += last
+    mean = np.mean([p.predict(val[:, :8], neighbours=nbr).mean for p in predictors], axis=0)  # metres
     sc = val_scores(mean - last, val - last, 8, source)
     out = {"checkpoints": args.checkpoints}
     for name, src in (("sdd_val", "sdd"), ("eth_ucy_val", "eth_ucy")):

@@ -63,13 +63,15 @@ def test_windows_return_the_neighbours_of_each_last_observed_step():
     np.testing.assert_array_equal(fdata.windows(ts, 8, 12), w)  # same windows as without neighbours
 
 
-def test_social_model_uses_neighbours_and_stays_rotation_invariant(one_thread):
+@pytest.mark.parametrize("rollout", [False, True])
+def test_social_model_uses_neighbours_and_stays_rotation_invariant(one_thread, rollout):
     import torch
 
     from safeland.forecast.seq2seq import build_model, rotate, rotate_states
 
     torch.manual_seed(0)
-    model = build_model({"hidden": 16, "embed": 8, "heading_frame": True, "neighbours": 4}).eval()
+    model = build_model({"hidden": 16, "embed": 8, "heading_frame": True, "neighbours": 4,
+                         "social_rollout": rollout}).eval()
     torch.nn.init.normal_(model.head.weight, std=0.5)  # non-trivial (a zero head is constant velocity)
     rng = np.random.default_rng(0)
     obs = torch.from_numpy(np.cumsum(rng.normal(0.4, 0.1, (6, 8, 2)), axis=1).astype(np.float32))
@@ -82,7 +84,7 @@ def test_social_model_uses_neighbours_and_stays_rotation_invariant(one_thread):
         base = model(obs, 12, nbr_rel=nbr)
         assert torch.isfinite(base).all()
         turned = model(rotate(obs, angle), 12, nbr_rel=rotate_states(nbr, angle))
-        np.testing.assert_allclose(turned.numpy(), rotate(base, angle).numpy(), atol=1e-4)
+        np.testing.assert_allclose(turned.numpy(), rotate(base, angle).numpy(), rtol=1e-5, atol=1e-4)
         alone = model(obs, 12)  # None = nobody around
         np.testing.assert_allclose(alone[0].numpy(), base[0].numpy(), atol=1e-6)
         assert not torch.allclose(alone[1:], base[1:])  # the neighbours change the forecast
@@ -108,9 +110,9 @@ def test_social_model_learns_what_a_single_track_model_cannot(one_thread):
     nbr[:, 0] = np.stack([np.zeros(n), side * 1.0, np.zeros(n), np.zeros(n)], 1)
     x, y, nb = map(torch.from_numpy, (past, fut, nbr))
     errors = {}
-    for k in (0, 2):
+    for k, rollout in ((0, False), (2, False), (2, True)):
         torch.manual_seed(0)
-        model = build_model({"hidden": 16, "embed": 8, "dropout": 0.0, "neighbours": k})
+        model = build_model({"hidden": 16, "embed": 8, "dropout": 0.0, "neighbours": k, "social_rollout": rollout})
         opt = torch.optim.Adam(model.parameters(), lr=1e-2)
         for _ in range(60):
             loss = torch.mean((model(x, pred, nbr_rel=nb) - y) ** 2)
@@ -118,9 +120,10 @@ def test_social_model_learns_what_a_single_track_model_cannot(one_thread):
             loss.backward()
             opt.step()
         with torch.no_grad():
-            errors[k] = float(torch.linalg.norm(model(x, pred, nbr_rel=nb) - y, dim=-1).mean())
-    assert errors[0] > 0.5  # without neighbours the best guess is straight on (mean error ~0.75 m)
-    assert errors[2] < 0.5 * errors[0]
+            errors[k, rollout] = float(torch.linalg.norm(model(x, pred, nbr_rel=nb) - y, dim=-1).mean())
+    assert errors[0, False] > 0.5  # without neighbours the best guess is straight on (mean error ~0.75 m)
+    assert errors[2, False] < 0.5 * errors[0, False]
+    assert errors[2, True] < 0.5 * errors[0, False]
 
 
 def test_predictor_converts_absolute_neighbours(one_thread):
@@ -195,3 +198,48 @@ def test_neighbours_beyond_the_radius_are_ignored(one_thread):
         np.testing.assert_allclose(model(obs, 12, nbr_rel=far).numpy(), model(obs, 12, nbr_rel=near).numpy(),
                                    atol=1e-6)
         assert not torch.allclose(model(obs, 12, nbr_rel=near), model(obs, 12))
+
+
+def test_augmentation_moves_windows_and_neighbours_together():
+    import torch
+
+    from safeland.forecast.train import augment
+
+    rng = np.random.default_rng(0)
+    w = torch.from_numpy(rng.normal(0, 1, (5, 20, 2)).astype(np.float32))
+    nb = torch.from_numpy(rng.normal(0, 1, (5, 3, 4)).astype(np.float32))
+    off = {"rotate": False, "mirror": False, "speed_scale": None}
+    for key, value in (("rotate", True), ("mirror", True), ("speed_scale", [0.5, 2.0])):
+        w2, nb2 = augment(w, nb, {**off, key: value}, np.random.default_rng(1))
+        # the same similarity transform for a window and its neighbours: pairwise geometry is kept up to scale
+        ratio = torch.linalg.norm(w2[:, 3], dim=-1) / torch.linalg.norm(w[:, 3], dim=-1)
+        np.testing.assert_allclose(torch.linalg.norm(nb2[..., :2], dim=-1).numpy(),
+                                   (torch.linalg.norm(nb[..., :2], dim=-1) * ratio[:, None]).numpy(), rtol=1e-4)
+        np.testing.assert_allclose(torch.linalg.norm(nb2[..., 2:], dim=-1).numpy(),
+                                   (torch.linalg.norm(nb[..., 2:], dim=-1) * ratio[:, None]).numpy(), rtol=1e-4)
+        # the angle between a window step and a neighbour's position is kept (mirror flips its sign)
+        cross = lambda a, b: a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]  # noqa: E731
+        c1, c2 = cross(w[:, 3:4], nb[..., :2]), cross(w2[:, 3:4], nb2[..., :2])
+        np.testing.assert_allclose(c2.abs().numpy(), (c1.abs() * ratio[:, None] ** 2).numpy(), rtol=1e-3, atol=1e-5)
+        assert not torch.allclose(w2, w)
+    scaled, _ = augment(w, None, {**off, "speed_scale": [2.0, 2.0]}, rng)
+    np.testing.assert_allclose(scaled.numpy(), 2 * w.numpy())
+    with pytest.raises(SafelandError, match="speed_scale"):
+        augment(w, None, {**off, "speed_scale": [1.2, 0.8]}, rng)
+
+
+def test_shipped_model_is_social_and_its_neighbours_help_on_real_data(shared_data, one_thread):
+    """The shipped ensemble reads neighbours (FORECAST_MODEL_CARD.md); on real ETH/UCY validation windows it is
+    better with them than without (measured 0.372 vs 0.398 m ADE on these 2,800 windows)."""
+    from safeland.forecast import load_predictor
+    from safeland.forecast.data import load_windows
+    from safeland.forecast.evaluate import evaluate_windows
+
+    p = load_predictor()
+    assert p.neighbours == 8
+    d = load_windows("eth_ucy", shared_data / "trajectories" / "eth_ucy", 8, 12, scene="univ", split="val",
+                     neighbours=p.neighbours)
+    with_nb = evaluate_windows(p, d["windows"], 8, d["m_per_unit"], d["neighbours"])
+    alone = evaluate_windows(p, d["windows"], 8, d["m_per_unit"])
+    assert with_nb["n"] == 2800
+    assert with_nb["ade"] < 0.97 * alone["ade"] and with_nb["fde"] < 0.97 * alone["fde"]

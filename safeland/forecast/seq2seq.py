@@ -22,7 +22,8 @@ from safeland.errors import SafelandError
 from safeland.forecast.predictors import Forecast, check_obs, extrapolate_history
 
 CHECKPOINT_FORMAT = "safeland-forecast-seq2seq/1"
-MODEL_KEYS = ("hidden", "embed", "layers", "dropout", "heading_frame", "neighbours", "neighbour_radius_m")
+MODEL_KEYS = ("hidden", "embed", "layers", "dropout", "heading_frame", "neighbours", "neighbour_radius_m",
+              "social_rollout")
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "forecast_seq2seq.pt"
 
 
@@ -59,15 +60,21 @@ class Seq2SeqAttention(nn.Module):
         neighbour_radius_m: neighbours farther than this (metres, at the last observed step) are ignored;
             None = no limit. A limit keeps the network from reading the layout of a whole scene (parked
             vehicles, other groups) and memorising it.
+        social_rollout: if True, the social vector is recomputed at every decoder step from where the
+            neighbours will be if they keep their velocity, relative to the agent's current predicted
+            position and velocity (who is about to be in the way); if False, it is computed once from the
+            last observed step.
     """
 
     def __init__(self, hidden: int = 64, embed: int = 32, layers: int = 2, dropout: float = 0.3,
-                 heading_frame: bool = False, neighbours: int = 0, neighbour_radius_m: float | None = None):
+                 heading_frame: bool = False, neighbours: int = 0, neighbour_radius_m: float | None = None,
+                 social_rollout: bool = False):
         super().__init__()
         self.hidden, self.layers = hidden, layers
         self.heading_frame = bool(heading_frame)
         self.neighbours = int(neighbours)
         self.neighbour_radius_m = None if neighbour_radius_m is None else float(neighbour_radius_m)
+        self.social_rollout = bool(social_rollout)
         social = embed if self.neighbours > 0 else 0
         if social:
             self.social = nn.Sequential(nn.Linear(4, embed), nn.ReLU(), nn.Linear(embed, embed))
@@ -123,7 +130,8 @@ class Seq2SeqAttention(nn.Module):
 
     def _forward(self, obs_rel: torch.Tensor, pred_len: int, future_rel: torch.Tensor | None,
                  teacher_forcing: float, nbr_rel: torch.Tensor | None = None) -> torch.Tensor:
-        soc = [self.social_vector(nbr_rel)] if self.neighbours > 0 else []
+        rollout = self.neighbours > 0 and self.social_rollout
+        soc = [self.social_vector(nbr_rel)] if self.neighbours > 0 and not rollout else []
         e, (h, c) = self.encoder(torch.relu(self.enc_in(obs_features(obs_rel))))  # Eq. 5.1
         y = obs_rel[:, -1] - obs_rel[:, -2]  # last observed displacement
         true_disp = None
@@ -138,6 +146,9 @@ class Seq2SeqAttention(nn.Module):
             q = h[-1] @ self.att_W.weight[:, :self.hidden].T + self.att_W.bias
             alpha = torch.softmax(self.att_v(torch.tanh(q[:, None, :] + We_e)).squeeze(-1), dim=1)  # Eq. 5.3
             ctx = (alpha[:, :, None] * e).sum(1)
+            if rollout:  # neighbours at constant velocity, seen from the agent's predicted state
+                ahead = nbr_rel[..., :2] + t * nbr_rel[..., 2:] - pos[:, None, :]
+                soc = [self.social_vector(torch.cat([ahead, nbr_rel[..., 2:] - y[:, None, :]], dim=-1))]
             inp = torch.cat([torch.relu(self.dec_in(y)), ctx, *soc], dim=-1)[:, None, :]
             o, (h, c) = self.decoder(inp, (h, c))  # Eq. 5.2
             y = y + self.head(torch.cat([o[:, 0], ctx, *soc], dim=-1))
@@ -285,7 +296,7 @@ def neighbour_input(neighbours: np.ndarray, last: np.ndarray, m_per_unit: np.nda
 def model_config(ckpt: dict) -> dict:
     """The network arguments of a checkpoint (its `model` section, MODEL_KEYS)."""
     # heading_frame and neighbours came later: older checkpoints lack them and were trained without them
-    return {"heading_frame": False, "neighbours": 0, "neighbour_radius_m": None,
+    return {"heading_frame": False, "neighbours": 0, "neighbour_radius_m": None, "social_rollout": False,
             **{k: ckpt["model"][k] for k in MODEL_KEYS if k in ckpt["model"]}}
 
 
@@ -296,7 +307,8 @@ def build_model(cfg: dict) -> Seq2SeqAttention:
                             layers=int(cfg.get("layers", 2)), dropout=float(cfg.get("dropout", 0.3)),
                             heading_frame=bool(cfg.get("heading_frame", False)),
                             neighbours=int(cfg.get("neighbours", 0)),
-                            neighbour_radius_m=None if radius is None else float(radius))
+                            neighbour_radius_m=None if radius is None else float(radius),
+                            social_rollout=bool(cfg.get("social_rollout", False)))
 
 
 def save_checkpoint(path: str | os.PathLike, ckpt: dict) -> Path:

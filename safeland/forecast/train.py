@@ -8,8 +8,10 @@ Config keys (see configs/forecast.yaml):
         the model sees, 0 = the thesis' single-track model; neighbour_radius_m: only those within this distance,
         None = all; see Seq2SeqAttention).
     train: {epochs, batch_size, lr, teacher_forcing, rotate, mirror, seed, threads, max_minutes, grad_clip,
-        weight_decay, loss, init_from, select}. mirror: reflect a random half of the windows each epoch
-        (left and right turns are equally likely a priori). select: how the kept epoch is chosen on validation:
+        weight_decay, loss, init_from, select, speed_scale}. mirror: reflect a random half of the windows each
+        epoch (left and right turns are equally likely a priori). speed_scale: [lo, hi] = scale every window
+        (and its neighbours) by a fresh uniform factor each epoch, i.e. the same paths walked faster or slower
+        (scenes differ in walking speed); None = off. select: how the kept epoch is chosen on validation:
         "ade" = lowest ADE over all validation windows pooled (ETH/UCY's 5,521 windows outweigh SDD's 419),
         "ratio" = lowest mean over the data sections (eth_ucy, sdd) of ADE / constant-velocity ADE, so each
         dataset counts the same. init_from: a forecast checkpoint (or "shipped") whose weights start
@@ -38,8 +40,10 @@ from safeland.forecast.predictors import ConstantVelocity, ade_fde, residual_sig
 DEFAULTS = {
     "obs": 8, "pred": 12,
     "model": {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3, "heading_frame": False,
-              "neighbours": 0, "neighbour_radius_m": None},
+              "neighbours": 0, "neighbour_radius_m": None,
+              "social_rollout": False},
     "train": {"epochs": 20, "batch_size": 128, "lr": 2e-3, "teacher_forcing": 0.1, "rotate": True, "mirror": False,
+              "speed_scale": None,
               "seed": 0, "threads": 1, "max_minutes": 30.0, "grad_clip": 1.0, "weight_decay": 0.0, "loss": "mse",
               "init_from": None, "select": "ade"},
 }
@@ -194,6 +198,34 @@ def val_scores(p: np.ndarray, val_rel: np.ndarray, obs: int, source: np.ndarray)
     return out
 
 
+def augment(batch, nbr, tcfg: dict, rng: np.random.Generator):
+    """Training augmentation of windows (B, T, 2) relative to the last observed point and their neighbour
+    states (B, K, 4) or None, applied alike to both: train.rotate, train.mirror, train.speed_scale."""
+    import torch
+
+    from safeland.forecast.seq2seq import rotate, rotate_states
+
+    if tcfg["rotate"]:
+        # a fresh random heading per window and epoch (the thesis used 100 fixed rotations per track;
+        # sampling them is the same distribution, cheaper)
+        angle = torch.from_numpy(rng.uniform(0, 2 * np.pi, len(batch)).astype(np.float32))
+        batch = rotate(batch, angle)
+        nbr = None if nbr is None else rotate_states(nbr, angle)
+    if tcfg["mirror"]:
+        flip = torch.from_numpy(np.where(rng.random(len(batch)) < 0.5, -1.0, 1.0).astype(np.float32))
+        batch = torch.stack([batch[..., 0], batch[..., 1] * flip[:, None]], dim=-1)
+        if nbr is not None:
+            nbr = nbr * torch.stack([torch.ones_like(flip), flip] * 2, dim=-1)[:, None, :]
+    if tcfg.get("speed_scale"):
+        lo, hi = (float(v) for v in tcfg["speed_scale"])
+        if not 0 < lo <= hi:
+            raise SafelandError(f"train.speed_scale must be [lo, hi] with 0 < lo <= hi, got {tcfg['speed_scale']}")
+        f = torch.from_numpy(rng.uniform(lo, hi, len(batch)).astype(np.float32))
+        batch = batch * f[:, None, None]
+        nbr = None if nbr is None else nbr * f[:, None, None]
+    return batch, nbr
+
+
 def _evaluate_m(model, val_rel, obs: int, pred: int, batch: int = 4096,
                 val_nbr: np.ndarray | None = None) -> tuple[float, float, np.ndarray]:
     import torch
@@ -218,8 +250,7 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print) -> 
     import torch
     from tqdm import tqdm
 
-    from safeland.forecast.seq2seq import (CHECKPOINT_FORMAT, build_model, read_checkpoint, rotate, rotate_states,
-                                           save_checkpoint)
+    from safeland.forecast.seq2seq import CHECKPOINT_FORMAT, build_model, read_checkpoint, save_checkpoint
     from safeland.io import ensure_out_dir, write_json
 
     tcfg = cfg["train"]
@@ -282,19 +313,9 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print) -> 
         bar = tqdm(range(0, len(perm), bs), desc=f"epoch {epoch + 1}/{epochs}", disable=not progress,
                    leave=False)
         for i in bar:
-            batch = torch.from_numpy(train_rel[perm[i:i + bs]])
-            nbr = None if train_nbr is None else torch.from_numpy(train_nbr[perm[i:i + bs]])
-            if tcfg["rotate"]:
-                # rotation augmentation: a fresh random heading per window and epoch (the thesis used 100
-                # fixed rotations per track; sampling them is the same distribution, cheaper)
-                angle = torch.from_numpy(rng.uniform(0, 2 * np.pi, len(batch)).astype(np.float32))
-                batch = rotate(batch, angle)
-                nbr = None if nbr is None else rotate_states(nbr, angle)
-            if tcfg["mirror"]:
-                flip = torch.from_numpy(np.where(rng.random(len(batch)) < 0.5, -1.0, 1.0).astype(np.float32))
-                batch = torch.stack([batch[..., 0], batch[..., 1] * flip[:, None]], dim=-1)
-                if nbr is not None:
-                    nbr = nbr * torch.stack([torch.ones_like(flip), flip] * 2, dim=-1)[:, None, :]
+            batch, nbr = augment(torch.from_numpy(train_rel[perm[i:i + bs]]),
+                                 None if train_nbr is None else torch.from_numpy(train_nbr[perm[i:i + bs]]),
+                                 tcfg, rng)
             pred_rel = model(batch[:, :obs], pred, future_rel=batch[:, obs:], teacher_forcing=tf, nbr_rel=nbr)
             loss = loss_fn(pred_rel, batch[:, obs:])
             opt.zero_grad()
