@@ -179,7 +179,7 @@ def test_social_config_trains_and_evaluates(tmp_path, capsys, one_thread):
     assert main(["forecast-eval", "--dataset", "eth_ucy", "--root", str(root), "--scene", "eth", "--model",
                  str(tmp_path / "run" / "model.pt"), "--json", str(out)]) == 0
     res = json.loads(out.read_text())
-    assert res["n"] == 4 and np.isfinite(res["ade"])
+    assert res["n"] == 4 and np.isfinite(res["ade"]) and res["neighbours"] == 3
 
 
 def test_neighbours_beyond_the_radius_are_ignored(one_thread):

@@ -81,7 +81,8 @@ def evaluate(dataset: str, root: str | os.PathLike, model: str = "cv", obs: int 
     figures, d = evaluate_predictor(predictor, dataset, root, obs, pred, scene=scene, split=split,
                                     frame_step=frame_step, m_per_px=m_per_px, labels=labels)
     res = {"dataset": dataset, "root": str(root), "scene": scene, "split": split if dataset == "eth_ucy" else None,
-           "model": model, "obs": obs, "pred": pred, "frame_step": frame_step, "unit": d["unit"]}
+           "model": model, "obs": obs, "pred": pred, "frame_step": frame_step, "unit": d["unit"],
+           "neighbours": int(getattr(predictor, "neighbours", 0))}
     res.update(figures)
     res["sources"] = d["sources"]
     return res
