@@ -53,3 +53,14 @@ def _limit_threads():
     except ImportError:  # pragma: no cover
         return
     torch.set_num_threads(1)
+
+
+@pytest.fixture
+def one_thread():
+    """A single torch thread: tiny LSTMs run faster without thread hand-offs on a busy 2-core machine."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

@@ -176,17 +176,6 @@ def _curved_tracks(n, rng, steps=20):
 ITERS = 80
 
 
-@pytest.fixture
-def one_thread():
-    """A single torch thread: tiny LSTMs run faster without thread hand-offs on a busy 2-core machine."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def test_seq2seq_learns_curves_and_beats_cv(one_thread):
     import torch
 

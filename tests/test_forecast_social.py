@@ -10,16 +10,6 @@ from safeland.errors import SafelandError
 from safeland.forecast import data as fdata
 
 
-@pytest.fixture
-def one_thread():
-    import torch
-
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _trackset(rows):
     """rows: (frame, track, x, y) -> TrackSet in metres with frame step 10."""
     a = np.asarray(rows, dtype=np.float64)
