@@ -7,6 +7,10 @@ displacement and c_t the attention context. Attention (Eq. 5.3): alpha_t = softm
 over the encoder outputs e_i, h_t the decoder's top hidden state. The output head predicts the change of
 displacement, so a zero output continues at constant velocity; positions are the running sum of
 displacements from the last observed point. Dropout 0.3 between LSTM layers; trained with MSE on positions.
+
+Two options go beyond the thesis (both on in the shipped weights): `heading_frame` (predict in each track's
+own direction-of-travel frame) and the social input (`neighbours` > 0: the decoder also reads a max-pooled
+encoding of the other agents near the track, optionally re-seen from the predicted state at every step).
 """
 
 from __future__ import annotations
