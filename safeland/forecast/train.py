@@ -3,10 +3,11 @@
 Config keys (see configs/forecast.yaml):
     out: run folder (checkpoints last.pt / best.pt, history.json, model.pt = best weights + sigma).
     obs, pred: window lengths in steps (8/12 benchmark protocol, 15/8 thesis).
-    model: {hidden, embed, layers, dropout, heading_frame, neighbours} (heading_frame: predict in each track's
-        own direction-of-travel frame; neighbours: how many other agents present at the last observed step
-        the model sees, 0 = the thesis' single-track model; neighbour_radius_m: only those within this distance,
-        None = all; see Seq2SeqAttention).
+    model: {hidden, embed, layers, dropout, heading_frame, neighbours, neighbour_radius_m, social_rollout}
+        (heading_frame: predict in each track's own direction-of-travel frame; neighbours: how many other agents
+        present at the last observed step the model sees, 0 = the thesis' single-track model;
+        neighbour_radius_m: only those within this distance, None = all; social_rollout: re-see them from the
+        predicted state at every step; see Seq2SeqAttention).
     train: {epochs, batch_size, lr, teacher_forcing, rotate, mirror, seed, threads, max_minutes, grad_clip,
         weight_decay, loss, init_from, select, speed_scale}. mirror: reflect a random half of the windows each
         epoch (left and right turns are equally likely a priori). speed_scale: [lo, hi] = scale every window
@@ -40,8 +41,7 @@ from safeland.forecast.predictors import ConstantVelocity, ade_fde, residual_sig
 DEFAULTS = {
     "obs": 8, "pred": 12,
     "model": {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3, "heading_frame": False,
-              "neighbours": 0, "neighbour_radius_m": None,
-              "social_rollout": False},
+              "neighbours": 0, "neighbour_radius_m": None, "social_rollout": False},
     "train": {"epochs": 20, "batch_size": 128, "lr": 2e-3, "teacher_forcing": 0.1, "rotate": True, "mirror": False,
               "speed_scale": None,
               "seed": 0, "threads": 1, "max_minutes": 30.0, "grad_clip": 1.0, "weight_decay": 0.0, "loss": "mse",
@@ -104,9 +104,10 @@ def build_windows(cfg: dict) -> dict:
     def cut(ts, split: str, scale: float = 1.0) -> np.ndarray:
         if k <= 0:
             return fdata.windows(ts, obs, pred) * scale
+        from safeland.forecast.seq2seq import neighbour_input  # the conversion prediction uses, too
+
         w, nb = fdata.windows(ts, obs, pred, neighbours=k)
-        last = w[:, obs - 1]
-        nbrs[split].append(np.concatenate([nb[..., :2] - last[:, None], nb[..., 2:]], axis=-1) * scale)
+        nbrs[split].append(neighbour_input(nb, w[:, obs - 1], np.full(len(w), scale), k))
         return w * scale
 
     if "eth_ucy" in cfg["data"]:
