@@ -1,0 +1,30 @@
+"""Every config shipped in configs/ loads with the code of this checkout (a renamed or removed key fails)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+@pytest.mark.parametrize("path", sorted(CONFIGS.glob("forecast*.yaml")), ids=lambda p: p.name)
+def test_forecast_configs_load(path):
+    from safeland.forecast.seq2seq import build_model
+    from safeland.forecast.train import load_config
+
+    cfg = load_config(path)
+    build_model(cfg["model"])  # the model section builds a network
+    assert cfg["data"]
+
+
+@pytest.mark.parametrize("path", sorted(p for p in CONFIGS.glob("*.yaml") if not p.name.startswith("forecast")),
+                         ids=lambda p: p.name)
+def test_training_configs_load(path):
+    from safeland.models import create_model
+    from safeland.train import load_config
+
+    cfg = load_config(path)
+    assert cfg["data"]["train"] and cfg["model"]["name"]
+    create_model(cfg["model"]["name"], **{**cfg["model"].get("kwargs", {}), "pretrained": False})
