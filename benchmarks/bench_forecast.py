@@ -33,24 +33,29 @@ def main() -> int:
 
     torch.set_num_threads(1)
     from safeland.forecast.data import ETH_UCY_SCENES, SDD_SPLITS
-    from safeland.forecast.evaluate import evaluate_predictor, make_predictor
+    from safeland.forecast.evaluate import evaluate_predictor, evaluate_windows, make_predictor
     from safeland.forecast.seq2seq import load_predictor
 
     traj = Path(args.data) / "trajectories"
     rows = []
     cv = make_predictor("cv", 12)
+
+    def both(s2s, dataset: str, root: Path, scene: str):
+        """CV and seq2seq on the same windows, read once (with the neighbours a social model needs)."""
+        if s2s is None:
+            return evaluate_predictor(cv, dataset, root, scene=scene)[0], None, None
+        r_s, d = evaluate_predictor(s2s, dataset, root, scene=scene)
+        return evaluate_windows(cv, d["windows"], 8, d["m_per_unit"]), r_s, d
+
     for scene in ETH_UCY_SCENES:
-        r_cv, _ = evaluate_predictor(cv, "eth_ucy", traj / "eth_ucy", scene=scene)
         ck = Path(args.runs) / f"{args.loo_prefix}{scene}" / "model.pt"
-        r_s = evaluate_predictor(load_predictor(ck), "eth_ucy", traj / "eth_ucy", scene=scene)[0] \
-            if ck.is_file() else None
+        r_cv, r_s, _ = both(load_predictor(ck) if ck.is_file() else None, "eth_ucy", traj / "eth_ucy", scene)
         rows.append({"set": f"eth_ucy/{scene}", "n": r_cv["n"], "unit": "m", "cv": r_cv, "seq2seq": r_s,
                      "seq2seq_model": str(ck)})
     s2s = load_predictor(args.model)
-    r_s2s, d = evaluate_predictor(s2s, "sdd", traj / "sdd", scene="test")
+    r_cv, r_s2s, d = both(s2s, "sdd", traj / "sdd", "test")
     rows.append({"set": "sdd/test (" + ", ".join(SDD_SPLITS["test"]) + ")", "n": len(d["windows"]), "unit": "px",
-                 "cv": evaluate_predictor(cv, "sdd", traj / "sdd", scene="test")[0], "seq2seq": r_s2s,
-                 "seq2seq_model": s2s.info["path"]})
+                 "cv": r_cv, "seq2seq": r_s2s, "seq2seq_model": s2s.info["path"]})
 
     def fmt(r, k):
         return "n/a" if r is None else f"{r[k]:.3f}" if r[k] < 10 else f"{r[k]:.2f}"
