@@ -73,20 +73,18 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
     if predictor is None:
         predictor = Predictor.load(model, backend=backend, threads=threads)
     with_dfi = predictor.input_mode != "rgb"
-    ds = SafetyDataset(samples, lm, levels=5, target="ranks", with_dfi=with_dfi, haze_fraction=float(haze),
-                       margin_px=margin_px, seed=seed)
+    scores = predictor.output_kind == "score"  # score models are also scored on the 3-grade ground truth
+    ds = SafetyDataset(samples, lm, levels=5, target="both" if scores else "ranks", with_dfi=with_dfi,
+                       haze_fraction=float(haze), margin_px=margin_px, seed=seed)
     acc = RankAccumulator(levels=predictor.levels)
-    score_gt = None
-    if predictor.output_kind == "score":  # the 3-grade ground truth of the same images
-        score_gt = SafetyDataset(samples, lm, target="scores", margin_px=margin_px, seed=seed)
     for i in tqdm(range(len(ds)), desc=f"evaluate {dataset}/{split}", disable=not progress, unit="img"):
         item = ds[i]
         rgb = np.clip(np.rint(item["image"].numpy().transpose(1, 2, 0) * 255.0), 0, 255).astype(np.uint8)
         dfi = item["dfi"].numpy().transpose(1, 2, 0) if with_dfi else None
         smap = predictor.predict(rgb, dfi)
-        gt = score_gt[i] if score_gt is not None else {}
-        acc.update(smap.ranks, item["ranks"].numpy(), pred_score=smap.score if gt else None,
-                   gt_score=gt["scores"].numpy() if gt else None, valid=gt["valid"].numpy() if gt else None)
+        acc.update(smap.ranks, item["ranks"].numpy(), pred_score=smap.score if scores else None,
+                   gt_score=item["scores"].numpy() if scores else None,
+                   valid=item["valid"].numpy() if scores else None)
     out = acc.compute()
     out.update(dataset=dataset, split=split, label_map=str(getattr(ds.label_map, "name", lm)),
                model=str(model if predictor is None else predictor.name), haze=float(haze))

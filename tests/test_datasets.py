@@ -407,3 +407,15 @@ def test_resizing_mask_before_conversion_equals_after(semantic_drone_root):
     ranks = to_ranks(read_label_image(sample.mask_path), "semantic_drone-train")
     expected = cv2.resize(ranks, (300, 200), interpolation=cv2.INTER_NEAREST)
     np.testing.assert_array_equal(item["ranks"].numpy(), expected)
+
+
+def test_both_target_matches_ranks_and_scores_targets(tmp_path):
+    """target="both" gives, from one read, exactly what the "ranks" and "scores" datasets give."""
+    samples = _folder(tmp_path).samples()
+    both = SafetyDataset(samples, ONEHOT_MAP, resize_px=(12, 16), target="both")[0]
+    ranks = SafetyDataset(samples, ONEHOT_MAP, resize_px=(12, 16), target="ranks")[0]
+    scores = SafetyDataset(samples, ONEHOT_MAP, resize_px=(12, 16), target="scores")[0]
+    assert torch.equal(both["ranks"], ranks["ranks"]) and torch.equal(both["image"], ranks["image"])
+    assert torch.equal(both["scores"], scores["scores"]) and torch.equal(both["valid"], scores["valid"])
+    with pytest.raises(SafelandError, match="'ranks', 'scores' or 'both'"):
+        SafetyDataset(samples, ONEHOT_MAP, target="grades")

@@ -161,7 +161,8 @@ class SafetyDataset(Dataset):
         label_map: LabelMap, built-in name or map file for the masks.
         levels: 5 (ranks 0..4) or 3 (grades 0..2) for target="ranks".
         target: "ranks" -> item["ranks"] int64 (H, W), 255 = ignored; "scores" -> item["scores"] float32
-            (H, W) in [0, 1] and item["valid"] bool (H, W) (False = ignored, exclude from the loss).
+            (H, W) in [0, 1] and item["valid"] bool (H, W) (False = ignored, exclude from the loss); "both" ->
+            all three from one read of the image and mask (evaluation of score models).
         with_dfi: add item["dfi"] float32 (3, H, W) (depth, flatness, inclination from `safeland.cues.dfi`);
             needs depth in every sample.
         crop_px: int or (h, w): random crop when augmenting, centre crop otherwise (after resizing).
@@ -187,8 +188,8 @@ class SafetyDataset(Dataset):
         self.label_map = get_label_map(label_map)
         if levels not in (3, 5):
             raise SafelandError(f"levels must be 5 or 3, got {levels!r}")
-        if target not in ("ranks", "scores"):
-            raise SafelandError(f"target must be 'ranks' or 'scores', got {target!r}")
+        if target not in ("ranks", "scores", "both"):
+            raise SafelandError(f"target must be 'ranks', 'scores' or 'both', got {target!r}")
         if not (0.0 <= float(haze_fraction) <= 1.0):
             raise SafelandError(f"haze_fraction must be in [0, 1], got {haze_fraction!r}")
         self.levels, self.target, self.with_dfi = levels, target, bool(with_dfi)
@@ -247,9 +248,9 @@ class SafetyDataset(Dataset):
             h, w = self.resize_px
             mask = cv2.resize(mask, (w, h), interpolation=cv2.INTER_NEAREST)
         layers: dict[str, np.ndarray] = {}
-        if self.target == "ranks":
+        if self.target in ("ranks", "both"):
             layers["ranks"] = to_ranks(mask, self.label_map, levels=self.levels, margin_px=self.margin_px, source=src)
-        else:
+        if self.target in ("scores", "both"):
             scores, valid = to_scores(mask, self.label_map, margin_sigma_px=self.margin_sigma_px,
                                       margin_px=self.margin_px, source=src, return_valid=True)
             layers["scores"], layers["valid"] = scores, valid.astype(np.uint8)
@@ -278,9 +279,9 @@ class SafetyDataset(Dataset):
             img = np.clip((img - 0.5) * contrast + 0.5 + brightness, 0.0, 1.0)
 
         item = {"image": torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1), dtype=np.float32))}
-        if self.target == "ranks":
+        if self.target in ("ranks", "both"):
             item["ranks"] = torch.from_numpy(np.ascontiguousarray(layers["ranks"]).astype(np.int64))
-        else:
+        if self.target in ("scores", "both"):
             item["scores"] = torch.from_numpy(np.ascontiguousarray(layers["scores"], dtype=np.float32))
             item["valid"] = torch.from_numpy(np.ascontiguousarray(layers["valid"]).astype(bool))
         if self.with_dfi:
