@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from safeland.errors import SafelandError
+from safeland.labels.scales import RANK_ABBREVIATIONS
 from safeland.types import RANK_NAMES
 
 KEYS = ("n_images", "miou", "acc", "dice", "mse", "amse")
@@ -28,7 +29,7 @@ KEYS = ("n_images", "miou", "acc", "dice", "mse", "amse")
 def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: str = "test",
              label_map=None, haze: float = 0.0, backend: str = "torch", scheme: str = "sequence",
              max_images: int | None = None, margin_px: int = 0, progress: bool = True,
-             predictor=None, threads: int | None = None, seed: int = 0) -> dict:
+             predictor=None, threads: int | None = None, seed: int = 0, per_class: bool = False) -> dict:
     """Evaluate a model on one split of a dataset.
 
     Args:
@@ -43,11 +44,15 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
         max_images: evaluate only the first N images of the split.
         margin_px: Ch. 4 unsafe band around very unsafe pixels in the ground truth.
         predictor: an existing `Predictor` to use.
+        per_class: also break the errors down by the dataset's source classes (which surfaces cause the
+            costly errors, e.g. water called ground).
 
     Returns:
         dict: n_images, miou, acc, dice, mse, mae, amse {very_unsafe..very_safe, total}, iou_per_rank,
         dice_per_rank, n_pixels, confusion (rows = GT), plus dataset, split, label_map, model, haze; and
-        score_mae, score_mse, score_wmse for score models.
+        score_mae, score_mse, score_wmse for score models; with `per_class`, "per_class": {class name:
+        {"rank": its rank in the map, "n_pixels", "amse" (alpha 1, beta 3, over its valid pixels),
+        "pred_fraction": share of its pixels predicted at each rank}} for the classes present.
     """
     from tqdm import tqdm
 
@@ -77,6 +82,8 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
     ds = SafetyDataset(samples, lm, levels=5, target="both" if scores else "ranks", with_dfi=with_dfi,
                        haze_fraction=float(haze), margin_px=margin_px, seed=seed)
     acc = RankAccumulator(levels=predictor.levels)
+    lm_obj = ds.label_map
+    class_cm = {c.name: np.zeros((predictor.levels, predictor.levels), np.int64) for c in lm_obj.classes}
     for i in tqdm(range(len(ds)), desc=f"evaluate {dataset}/{split}", disable=not progress, unit="img"):
         item = ds[i]
         rgb = np.clip(np.rint(item["image"].numpy().transpose(1, 2, 0) * 255.0), 0, 255).astype(np.uint8)
@@ -85,9 +92,40 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
         acc.update(smap.ranks, item["ranks"].numpy(), pred_score=smap.score if scores else None,
                    gt_score=item["scores"].numpy() if scores else None,
                    valid=item["valid"].numpy() if scores else None)
+        if per_class:
+            _add_per_class(class_cm, lm_obj, samples[i].mask_path, smap.ranks, item["ranks"].numpy())
     out = acc.compute()
     out.update(dataset=dataset, split=split, label_map=str(getattr(ds.label_map, "name", lm)),
                model=str(model if predictor is None else predictor.name), haze=float(haze))
+    if per_class:
+        out["per_class"] = _per_class_summary(class_cm, lm_obj, predictor.levels)
+    return out
+
+
+def _add_per_class(class_cm: dict, label_map, mask_path, pred_ranks: np.ndarray, gt_ranks: np.ndarray) -> None:
+    """Add one image's (GT rank, predicted rank) pairs to the confusion matrix of each source class."""
+    from safeland.io import read_label_image
+    from safeland.labels import class_pixels
+    from safeland.metrics import confusion_matrix
+
+    mask = read_label_image(mask_path)
+    for c in label_map.classes:
+        sel = class_pixels(mask, c, source=mask_path)
+        if sel.any():
+            class_cm[c.name] += confusion_matrix(pred_ranks[sel], gt_ranks[sel], levels=len(class_cm[c.name]))
+
+
+def _per_class_summary(class_cm: dict, label_map, levels: int) -> dict:
+    from safeland.metrics import amse_from_confusion
+
+    out = {}
+    for c in label_map.classes:
+        cm = class_cm[c.name]
+        n = int(cm.sum())
+        if n:
+            out[c.name] = {"rank": int(label_map.value_of(c, levels)), "n_pixels": n,
+                           "amse": amse_from_confusion(cm)["total"],
+                           "pred_fraction": [float(v) for v in cm.sum(0) / n]}
     return out
 
 
@@ -109,6 +147,10 @@ def format_table(result: dict) -> str:
     ious = result.get("iou_per_rank")
     if ious:
         lines.append("  IoU per rank:          " + "  ".join(f"{n} {f(v)}" for n, v in zip(RANK_NAMES, ious)))
+    for name, c in (result.get("per_class") or {}).items():
+        shares = "  ".join(f"{r} {100 * v:4.1f}%" for r, v in zip(RANK_ABBREVIATIONS, c["pred_fraction"]))
+        lines.append(f"  class {name!r} (rank {c['rank']}, {c['n_pixels']} px): AMSE {f(c['amse'])}   "
+                     f"predicted {shares}")
     return "\n".join(lines)
 
 

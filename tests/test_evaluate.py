@@ -52,6 +52,43 @@ def test_evaluate_cli_json_keys_and_confusion_png(tiny_ckpt, folder_data, tmp_pa
     assert (tmp_path / "res_confusion.png").is_file()
 
 
+
+def test_per_class_breakdown_by_hand(tiny_ckpt, folder_data):
+    """--per-class: each source class' pixel count, predicted-rank shares and AMSE, computed by hand."""
+    from safeland.labels import get_label_map
+
+    res = evaluate(tiny_ckpt, "folder", folder_data, split="all", label_map="sim", progress=False, per_class=True)
+    lm = get_label_map("sim")
+    pred = Predictor.load(tiny_ckpt)
+    names = {c.id: c.name for c in lm.classes if c.id in (3, 10)}  # the fixture's grass and person
+    assert set(res["per_class"]) == set(names.values())
+    for cid, name in names.items():
+        preds = []
+        for i in range(3):
+            rgb = np.asarray(Image.open(folder_data / "images" / f"s_{i}.png"))
+            mask = np.asarray(Image.open(folder_data / "masks" / f"s_{i}.png"))
+            preds.append(pred.predict(rgb).ranks[mask == cid])
+        p = np.concatenate(preds).astype(float)
+        c = res["per_class"][name]
+        d = p - c["rank"]
+        assert c["n_pixels"] == len(p)
+        assert c["amse"] == pytest.approx(np.mean(np.where(d > 0, 3 * d ** 2, d ** 2)))
+        assert c["pred_fraction"] == pytest.approx([np.mean(p == r) for r in range(5)])
+    assert res["per_class"][names[10]]["rank"] == 0 and res["per_class"][names[3]]["rank"] == 4
+    assert "class " in format_table(res)
+
+
+def test_class_pixels_ids_and_colours():
+    from safeland.labels import class_pixels, get_label_map
+
+    lm = get_label_map("semantic_drone")
+    grass = lm.by_name("grass")
+    ids = np.array([[grass.id, 0], [grass.id, grass.id]], np.uint8)
+    assert class_pixels(ids, grass).tolist() == [[True, False], [True, True]]
+    rgb = np.zeros((2, 2, 3), np.uint8)
+    rgb[0, 1] = grass.color
+    assert class_pixels(rgb, grass).tolist() == [[False, True], [False, False]]
+
 def test_evaluate_matches_predictor_by_hand(tiny_ckpt, folder_data):
     """Pooled metrics equal those computed directly from the predictor's maps."""
     from safeland import metrics

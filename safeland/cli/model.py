@@ -39,6 +39,8 @@ def register(subparsers) -> None:
     p.add_argument("--confusion", default=None, metavar="PNG",
                    help="confusion-matrix picture (default: beside --json as <name>_confusion.png)")
     p.add_argument("--threads", type=int, default=None, help="inference threads")
+    p.add_argument("--per-class", action="store_true",
+                   help="also AMSE and predicted ranks per source class of the label map (which surfaces err)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=handle_evaluate)
 
@@ -86,7 +88,8 @@ def handle_evaluate(args: argparse.Namespace) -> int:
 
     result = evaluate(args.model, args.dataset, args.root, split=args.split, label_map=args.label_map,
                       haze=args.haze, backend=args.backend, scheme=args.scheme, max_images=args.max_images,
-                      margin_px=args.margin_px, progress=not args.no_progress, threads=args.threads)
+                      margin_px=args.margin_px, progress=not args.no_progress, threads=args.threads,
+                      per_class=args.per_class)
     print(format_table(result))
     if args.json:
         ordered = {k: result[k] for k in KEYS}

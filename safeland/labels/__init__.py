@@ -2,11 +2,12 @@
 
 Public API (used by datasets, training, metrics):
     RANK_NAMES, GRADE_SCORES, LabelClass, LabelMap, LABEL_MAPS, get_label_map, to_ranks, to_scores,
-    apply_unsafe_band (Ch. 4 margin), gaussian_margin (Ch. 3 margin).
+    apply_unsafe_band (Ch. 4 margin), gaussian_margin (Ch. 3 margin), class_pixels (one class' pixels).
 """
 
 from safeland.labels.convert import (
     apply_unsafe_band,
+    class_pixels,
     gaussian_margin,
     margin_px_from_m,
     pack_rgb,
@@ -36,6 +37,6 @@ from safeland.labels.scales import (
 __all__ = [
     "RANK_NAMES", "RANK_ABBREVIATIONS", "GRADE_NAMES", "GRADE_SCORES", "GRADE_VALUES_8BIT", "RANK_TO_GRADE",
     "UNSAFE_RANK", "IGNORE", "LabelClass", "LabelMap", "LABEL_MAPS", "get_label_map", "load_label_map_file",
-    "parse_label_map", "to_ranks", "to_scores", "apply_unsafe_band", "gaussian_margin", "margin_px_from_m",
+    "parse_label_map", "to_ranks", "to_scores", "apply_unsafe_band", "class_pixels", "gaussian_margin", "margin_px_from_m",
     "pack_rgb", "scores_to_8bit",
 ]

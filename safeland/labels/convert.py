@@ -197,6 +197,27 @@ def to_ranks(mask: np.ndarray, label_map, levels: int = 5, margin_px: float = 0,
     return grades
 
 
+def class_pixels(mask: np.ndarray, cls, source: str | os.PathLike | None = None) -> np.ndarray:
+    """Where one class of a label map is in a class mask.
+
+    Args:
+        mask: (H, W) integer class ids or (H, W, 3|4) uint8 RGB(A) colours, as for `to_ranks`.
+        cls: a `LabelClass` (e.g. `get_label_map("midair").by_name("water plane")`).
+        source: file name used in error messages.
+
+    Returns:
+        bool (H, W): True on that class' pixels (its id in id masks, its colour in colour masks).
+    """
+    m = _as_mask(mask, source)
+    if m.ndim == 2:
+        return m == cls.id
+    if cls.color is None:
+        raise SafelandError(f"{_where(source)}class '{cls.name}' has no colour in its label map, so it cannot be "
+                            "found in an RGB mask")
+    r, g, b = cls.color
+    return pack_rgb(m) == ((r << 16) | (g << 8) | b)
+
+
 def gaussian_margin(scores: np.ndarray, valid: np.ndarray | None, sigma_px: float) -> np.ndarray:
     """Ch. 3 margin: blur the 3-level score map; only safe pixels (score 1) take the blurred value.
 
