@@ -1,0 +1,91 @@
+"""Validation mIoU of a safety model on the three shared datasets (-train maps), per dataset and pooled.
+
+The same protocol as the test tables of docs/results.md (`safeland.evaluate`: the model's `Predictor`, maps at
+the images' own resolution, ignored pixels excluded), on the validation splits, plus the pooled confusion of
+the three: the figure used to choose models. Optionally with other ordinal decoding thresholds (`--thresholds
+0.75` or `--thresholds 0.5,0.5,0.5,0.75`: rank >= k where P(Y >= k) exceeds the k-th value), to measure
+cost-sensitive decoding.
+
+Run: python benchmarks/val_static.py [--model default|PATH] [--split val] [--thresholds T[,T,T,T] ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from safeland.evaluate import evaluate  # noqa: E402
+from safeland.inference import Predictor  # noqa: E402
+from safeland.metrics import rank_metrics_from_confusion  # noqa: E402
+
+DATA = Path(os.environ.get("SAFELAND_DATA", ROOT.parent / "shared" / "data"))
+DATASETS = ("aeroscapes", "semantic_drone", "midair")
+
+
+@contextlib.contextmanager
+def decoding_thresholds(taus: list[float] | None):
+    """Temporarily decode ordinal outputs as rank = #{k : P(Y >= k) > taus[k]} (None = unchanged, 0.5)."""
+    dec = importlib.import_module("safeland.models.decode")  # the module, not the function of that name
+    original = dec.decode
+    if taus is None:
+        yield
+        return
+    import torch
+
+    def decode(kind, outputs, levels=5):
+        score, ranks, conf = original(kind, outputs, levels)
+        if kind != "ordinal":
+            return score, ranks, conf
+        p = torch.sigmoid(outputs["logits"].float())
+        q = torch.cummin(p, dim=1).values  # the consistent (non-increasing) P(Y >= k) of the decoder
+        t = torch.tensor(taus, dtype=q.dtype).view(1, -1, 1, 1)
+        return score, (q > t).long().sum(1), conf
+
+    dec.decode = decode
+    try:
+        yield
+    finally:
+        dec.decode = original
+
+
+def parse_thresholds(text: str) -> list[float]:
+    vals = [float(v) for v in text.split(",")]
+    return vals * 4 if len(vals) == 1 else vals
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default="default")
+    ap.add_argument("--split", default="val")
+    ap.add_argument("--thresholds", nargs="*", default=[], help="decoding variants besides 0.5, e.g. 0.75")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    predictor = Predictor.load(args.model, threads=args.threads)
+    for variant in [None, *args.thresholds]:
+        taus = None if variant is None else parse_thresholds(variant)
+        cms, cells = [], []
+        with decoding_thresholds(taus):
+            for ds in DATASETS:
+                r = evaluate(predictor=predictor, dataset=ds, root=DATA / ds, split=args.split,
+                             label_map=f"{ds}-train", progress=False)
+                cm = np.array(r["confusion"])
+                cms.append(cm)
+                cells.append(f"{ds} mIoU {r['miou']:.4f} VU-AMSE {r['amse']['very_unsafe']:.2f} "
+                             f"(very-safe px predicted {int(cm[:, 4].sum())})")
+        pooled = rank_metrics_from_confusion(sum(cms))
+        name = "0.5" if taus is None else ",".join(f"{t:g}" for t in taus)
+        print(f"thresholds {name}: pooled {args.split} mIoU {pooled['miou']:.4f} AMSE total "
+              f"{pooled['amse']['total']:.3f} | " + " | ".join(cells), flush=True)
+
+
+if __name__ == "__main__":
+    main()
