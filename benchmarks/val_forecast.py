@@ -3,9 +3,10 @@
 Prints one JSON line: ADE/FDE (metres) and their ratio to constant velocity on the SDD validation videos
 (phase 0 = the evaluation protocol, 419 windows) and on the ETH/UCY val files of all scenes (5,521 windows,
 de-duplicated like `data.eth_ucy.scene: all` in training). Several checkpoints = the mean of their predictions
-(what `safeland forecast-ensemble` would ship).
+(what `safeland forecast-ensemble` would ship). `--by-speed` adds, per data section, the ADE ratio of the
+windows grouped by the agent's last observed speed (where the model gains on constant velocity, and where not).
 
-    python benchmarks/val_forecast.py CKPT [CKPT ...] [--data ../shared/data]
+    python benchmarks/val_forecast.py CKPT [CKPT ...] [--data ../shared/data] [--by-speed]
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("checkpoints", nargs="+", help="seq2seq checkpoints (several: predictions averaged)")
     ap.add_argument("--data", default="../shared/data", help="shared data folder")
+    ap.add_argument("--by-speed", action="store_true", help="also the ADE ratio per last-observed-speed bin")
     args = ap.parse_args()
 
     import torch
@@ -52,8 +54,32 @@ def main() -> int:
         out[name] = {"n": int((source == src).sum()), "ade_m": round(a, 4), "fde_m": round(f, 4),
                      "cv_ade_m": round(a / ra, 4), "cv_fde_m": round(f / rf, 4),
                      "ade_ratio": round(ra, 4), "fde_ratio": round(rf, 4)}
+        if args.by_speed:
+            out[name]["by_speed"] = speed_breakdown(val[source == src], mean[source == src])
     print(json.dumps(out))
     return 0
+
+
+SPEED_BINS_M_S = (0.0, 0.3, 1.0, 1.6, np.inf)  # standing / slow, walking slowly, walking, fast (bikes, runners)
+
+
+def speed_breakdown(windows: np.ndarray, pred: np.ndarray, dt_s: float = 0.4) -> dict:
+    """ADE of seq2seq and constant velocity per bin of the last observed speed (metres, 8 observed steps)."""
+    from safeland.forecast import ade_fde
+    from safeland.forecast.predictors import ConstantVelocity
+
+    obs, fut = windows[:, :8], windows[:, 8:]
+    ade_s2s, _ = ade_fde(pred, fut)
+    ade_cv, _ = ade_fde(ConstantVelocity(fut.shape[1]).predict(obs).mean, fut)
+    speed = np.linalg.norm(obs[:, -1] - obs[:, -2], axis=-1) / dt_s
+    out = {}
+    for lo, hi in zip(SPEED_BINS_M_S[:-1], SPEED_BINS_M_S[1:]):
+        sel = (speed >= lo) & (speed < hi)
+        if sel.any():
+            out[f"{lo:g}-{hi:g} m/s"] = {"share": round(float(sel.mean()), 3),
+                                         "cv_ade_m": round(float(ade_cv[sel].mean()), 4),
+                                         "ade_ratio": round(float(ade_s2s[sel].mean() / ade_cv[sel].mean()), 4)}
+    return out
 
 
 if __name__ == "__main__":
