@@ -31,6 +31,20 @@ def _open(path: str | os.PathLike) -> Image.Image:
     return img
 
 
+def check_images(paths) -> None:
+    """Raise one SafelandError naming the first of `paths` that is missing or not an image (header check only),
+    so that a command can refuse before it writes anything."""
+    for path in paths:
+        p = Path(path)
+        if not p.is_file():
+            raise SafelandError(f"{p}: no such file; check the path")
+        try:
+            with Image.open(p) as img:
+                img.verify()
+        except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+            raise SafelandError(f"{p}: cannot be read as an image ({exc}); is the file corrupt or truncated?") from None
+
+
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """Read a photo as RGB uint8 (H, W, 3), whatever its mode (gray, RGBA, palette, 16-bit)."""
     img = _open(path)
@@ -94,11 +108,17 @@ def write_npz(path: str | os.PathLike, **arrays: np.ndarray) -> Path:
     return Path(path)
 
 
-def ensure_out_dir(path: str | os.PathLike) -> Path:
-    """Create an output folder; refuse a path that exists as a file."""
+def check_out_dir(path: str | os.PathLike) -> Path:
+    """Refuse an output path that exists as a file (creates nothing: call it before the work starts)."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise SafelandError(f"--out {p}: exists and is not a folder; choose another output path")
+    return p
+
+
+def ensure_out_dir(path: str | os.PathLike) -> Path:
+    """Create an output folder; refuse a path that exists as a file."""
+    p = check_out_dir(path)
     p.mkdir(parents=True, exist_ok=True)
     return p
 

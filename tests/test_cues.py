@@ -261,6 +261,21 @@ def test_cli_cues_midair_format(tmp_path, midair_root):
     assert incl.shape == (1024, 1024)
 
 
+def test_cli_cues_keeps_earlier_outputs_unless_overwrite(tmp_path, capsys):
+    np.save(tmp_path / "scene.npy", _box_scene())
+    out = tmp_path / "out"
+    assert main(["cues", str(tmp_path / "scene.npy"), "--out", str(out)]) == 0
+    before = (out / "scene_dfi.png").read_bytes()
+    (out / "scene_dfi.png").write_bytes(b"mine")
+    assert main(["cues", str(tmp_path / "scene.npy"), "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err and (out / "scene_dfi.png").read_bytes() == b"mine"
+    assert main(["cues", str(tmp_path / "scene.npy"), "--out", str(out), "--overwrite"]) == 0
+    assert (out / "scene_dfi.png").read_bytes() == before
+    # a missing input among good ones: refused before anything is written
+    assert main(["cues", str(tmp_path / "scene.npy"), str(tmp_path / "gone.npy"), "--out", str(tmp_path / "o2")]) == 2
+    assert "gone.npy" in capsys.readouterr().err and not (tmp_path / "o2").exists()
+
+
 def test_cli_cues_errors_exit_2(tmp_path, capsys):
     assert main(["cues", str(tmp_path / "nope.npy"), "--out", str(tmp_path)]) == 2
     assert "no such depth file" in capsys.readouterr().err

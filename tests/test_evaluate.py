@@ -168,9 +168,11 @@ def test_map_cli_outputs_overwrite_and_bad_image(tiny_ckpt, tmp_path, capsys):
     assert main(["map", str(a), "--out", str(out), "--model", str(tiny_ckpt), "--overwrite"]) == 0
     bad = tmp_path / "broken.jpg"
     bad.write_bytes(b"\xff\xd8\xff not really a jpeg")
-    assert main(["map", str(bad), "--out", str(tmp_path / "o2"), "--model", str(tiny_ckpt)]) == 2
-    assert "corrupt" in capsys.readouterr().err
+    # a bad image among good ones: refused before anything is written, not even the output folder
+    assert main(["map", str(a), str(bad), "--out", str(tmp_path / "o2"), "--model", str(tiny_ckpt)]) == 2
+    assert "broken.jpg" in capsys.readouterr().err and not (tmp_path / "o2").exists()
     assert main(["map", str(a), "--out", str(tmp_path / "o3"), "--model", str(tmp_path / "missing.pt")]) == 2
+    assert not (tmp_path / "o3").exists()
 
 
 def test_map_cli_with_sites(tiny_ckpt, tmp_path):

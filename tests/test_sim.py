@@ -352,3 +352,16 @@ def test_cli_sim_errors_exit_2(tmp_path, capsys):
     assert main(["sim", "--out", str(tmp_path), "--pitch-deg", "95", "--size", "32"]) == 2
     assert "pitch" in capsys.readouterr().err
     assert main(["sim", "--out", str(tmp_path), "--frames", "0"]) == 2
+
+
+def test_cli_sim_keeps_an_earlier_run_unless_overwrite(tmp_path, capsys):
+    out = tmp_path / "s"
+    assert main(["sim", "--out", str(out), "--size", "32"]) == 0
+    (out / "frame_0000_rgb.png").write_bytes(b"mine")
+    assert main(["sim", "--out", str(out), "--size", "32", "--seed", "1"]) == 2
+    assert "--overwrite" in capsys.readouterr().err and (out / "frame_0000_rgb.png").read_bytes() == b"mine"
+    assert main(["sim", "--out", str(out), "--size", "32", "--seed", "1", "--overwrite"]) == 0
+    assert (out / "frame_0000_rgb.png").read_bytes() != b"mine"
+    # invalid arguments create nothing
+    assert main(["sim", "--out", str(tmp_path / "bad"), "--pitch-deg", "95", "--size", "32"]) == 2
+    assert not (tmp_path / "bad").exists()

@@ -26,6 +26,7 @@ def register(subparsers) -> None:
     p.add_argument("--depth-model", default=None,
                    help="transformers depth model folder or hub id (extra 'depth'); inputs are then RGB images")
     p.add_argument("--metric", action="store_true", help="the --depth-model predicts metres (else relative)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     p.set_defaults(func=handler)
 
 
@@ -38,7 +39,7 @@ def handler(args: argparse.Namespace) -> int:
     from safeland import cues, io
     from safeland.errors import SafelandError
 
-    out = io.ensure_out_dir(args.out)
+    out = io.check_out_dir(args.out)
     midair = args.format == "midair"
     fov = args.fov_deg if args.fov_deg is not None else (cues.MIDAIR_HFOV_DEG if midair else cues.DEFAULT_HFOV_DEG)
     pitch = args.pitch_deg if args.pitch_deg is not None else (90.0 if midair else 0.0)
@@ -50,6 +51,13 @@ def handler(args: argparse.Namespace) -> int:
     if len(set(stems)) != len(stems):
         raise SafelandError("two inputs share a file name stem, so their outputs would overwrite each other; "
                             "run them into different --out folders")
+    missing = [p for p in args.inputs if not Path(p).is_file()]
+    if missing:
+        raise SafelandError(f"{missing[0]}: no such depth file; check the path")
+    suffixes = ("_depth.png", "_flatness.png", "_inclination.png", "_dfi.png") + (("_dfi.npz",) if args.npz else ())
+    if not args.overwrite:
+        io.refuse_existing([out / f"{stem}{suf}" for stem in stems for suf in suffixes], out)
+    out = io.ensure_out_dir(out)
     for path in tqdm(args.inputs, desc="cues", unit="map", disable=len(args.inputs) < 3):
         if provider is not None:
             depth = provider.estimate(io.read_image(path), source=path)

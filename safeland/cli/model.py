@@ -118,9 +118,10 @@ def handle_map(args: argparse.Namespace) -> int:
 
     from safeland import viz
     from safeland.inference import Predictor
-    from safeland.io import ensure_out_dir, read_image, refuse_existing, write_npz, write_png
+    from safeland.io import check_images, check_out_dir, ensure_out_dir, read_image, refuse_existing, write_npz, write_png
 
-    out = ensure_out_dir(args.out)
+    out = check_out_dir(args.out)
+    check_images(args.images)  # every input is checked before anything is written
     stems = [Path(p).stem for p in args.images]
     dup = {s for s in stems if stems.count(s) > 1}
     if dup:
@@ -142,6 +143,7 @@ def handle_map(args: argparse.Namespace) -> int:
     predictor = Predictor.load(args.model, backend=args.backend, tile_px=args.tile_px, threads=args.threads)
     if predictor.input_mode != "rgb" and depth_dir is None:
         raise SafelandError(f"the model is a {predictor.input_mode}-mode model and needs depth: pass --depth DIR")
+    out = ensure_out_dir(out)
     for path, stem in zip(args.images, stems):
         rgb = read_image(path)
         dfi = None

@@ -28,6 +28,7 @@ def register(subparsers) -> None:
     p.add_argument("--format", choices=["npz", "png"], default="npz",
                    help="depth/normals as frame_*_geometry.npz (float32, default) or as PNGs: depth in "
                         "centimetres (uint16, 0 = sky) and normals as RGB ((n + 1) / 2 * 255)")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier simulation in --out")
     p.set_defaults(func=handler)
 
 
@@ -61,13 +62,17 @@ def handler(args: argparse.Namespace) -> int:
     if len(args.size) not in (1, 2):
         raise SafelandError(f"--size takes N or W H, got {len(args.size)} numbers")
     size = (args.size[0], args.size[0]) if len(args.size) == 1 else tuple(args.size)
-    out = io.ensure_out_dir(args.out)
     if args.frames < 1:
         raise SafelandError(f"--frames must be at least 1, got {args.frames}")
+    out = io.check_out_dir(args.out)
+    if not args.overwrite:  # frame files or the scene/sequence description of an earlier run
+        earlier = sorted(out.glob("frame_*")) + [out / n for n in ("scene.json", "sequence.json") if (out / n).exists()]
+        io.refuse_existing(earlier[:1], out)
     meta = {"label_map": "sim", "seed": args.seed, "format": args.format}
     if args.frames == 1:
         frame = render_scene(seed=args.seed, size_px=size, altitude_m=args.altitude_m, pitch_deg=args.pitch_deg,
                              hfov_deg=args.fov_deg)
+        out = io.ensure_out_dir(out)
         _write_frame(out, 0, frame, args.format)
         cam = frame.camera
         meta.update({
@@ -85,6 +90,7 @@ def handler(args: argparse.Namespace) -> int:
                                  velocity_mps=args.velocity_mps, yaw_rate_dps=args.yaw_rate_dps,
                                  climb_mps=args.climb_mps, n_people=args.people, n_cars=args.cars,
                                  progress=True)
+    out = io.ensure_out_dir(out)
     for i, frame in enumerate(tqdm(scenario.frames, desc="writing", unit="frame")):
         _write_frame(out, i, frame, args.format)
     meta.update(scenario.to_dict())
