@@ -154,3 +154,11 @@ def read_yaml_mapping(path: str | os.PathLike, example: str, sections: str) -> d
     if not isinstance(data, dict):
         raise SafelandError(f"{p}: a config must be a YAML mapping of sections ({sections})")
     return data
+
+
+def refuse_earlier_run(out_dir: str | os.PathLike, names: tuple[str, ...], *, resume: bool, overwrite: bool) -> None:
+    """Refuse to start a new run over the checkpoints of an earlier one unless asked (resume or overwrite)."""
+    found = [n for n in names if (Path(out_dir) / n).exists()]
+    if found and not (resume or overwrite):
+        raise SafelandError(f"{out_dir} already holds a training run ({found[0]}); pass --resume to continue it, "
+                            "--overwrite to start over and replace it, or choose another output folder")

@@ -349,7 +349,8 @@ def init_weights(model, path, name: str) -> None:
                               "them from that checkpoint's config)")
 
 
-def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = None, quiet: bool = False) -> dict:
+def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = None, quiet: bool = False,
+          overwrite: bool = False) -> dict:
     """Train a model as the config says; returns a summary (best metric, steps, paths).
 
     Args:
@@ -358,11 +359,14 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         stop_after_steps: stop (as if killed) right after this global step has been checkpointed; used by
             tests to simulate an interruption mid-epoch.
         quiet: no progress bars.
+        overwrite: start afresh in an `out_dir` that already holds a run (its checkpoints are replaced);
+            without it (and without `resume`) such a folder is refused, so no trained model is lost unasked.
     """
     import torch
     import torch.distributed as dist
     from tqdm import tqdm
 
+    from safeland.io import refuse_earlier_run
     from safeland.models import create_loss, create_model, save_checkpoint
 
     rank, world, local_rank = _dist_info()
@@ -375,6 +379,7 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         torch.set_num_threads(int(tc["threads"]))
     out_dir = Path(cfg["out_dir"])
     last_path, best_path = out_dir / "last.pt", out_dir / "best.pt"
+    refuse_earlier_run(out_dir, ("last.pt", "best.pt"), resume=resume, overwrite=overwrite)
     is_main = rank == 0
     if is_main:
         out_dir.mkdir(parents=True, exist_ok=True)

@@ -291,6 +291,13 @@ def test_train_checkpoint_roundtrip_resume_and_cli(tmp_path, capsys, one_thread)
     obs = _curved_tracks(4, np.random.default_rng(3), 8)
     np.testing.assert_array_equal(p1.predict(obs).mean, p2.predict(obs).mean)
     assert np.all(np.diff(p1.sigma_m) > -0.05)  # error grows (roughly) with the horizon
+    # a second run into the same folder is refused (the trained model is kept) unless --overwrite
+    capsys.readouterr()
+    before = (run / "model.pt").read_bytes()
+    assert main(["forecast-train", str(cfg), "--no-progress", "--epochs", "1"]) == 2
+    assert "--overwrite" in capsys.readouterr().err and (run / "model.pt").read_bytes() == before
+    assert main(["forecast-train", str(cfg), "--no-progress", "--epochs", "1", "--overwrite"]) == 0
+    assert read_checkpoint(run / "last.pt")["epoch"] == 0
     capsys.readouterr()
     out_json = tmp_path / "res.json"
     rc = main(["forecast-eval", "--dataset", "eth_ucy", "--root", str(tmp_path / "eth_ucy"), "--scene", "eth",

@@ -147,6 +147,11 @@ def test_cli_train_in_process(data_root, tmp_path, capsys):
     assert main(["train", str(cfg), "--set", "train.epochs=1", "--no-progress"]) == 0
     assert "trained 4 steps" in capsys.readouterr().out
     assert main(["train", str(tmp_path / "nope.yaml")]) == 2
+    # the same folder again: refused, the trained checkpoints kept, unless --resume or --overwrite
+    best = (tmp_path / "cli" / "best.pt").read_bytes()
+    assert main(["train", str(cfg), "--set", "train.epochs=1", "--no-progress"]) == 2
+    assert "--overwrite" in capsys.readouterr().err and (tmp_path / "cli" / "best.pt").read_bytes() == best
+    assert main(["train", str(cfg), "--set", "train.epochs=1", "--no-progress", "--overwrite"]) == 0
 
 
 def test_ddp_two_processes_gloo(data_root, tmp_path):

@@ -12,6 +12,8 @@ def register(subparsers) -> None:
                                           "config's out folder; model.pt = best weights with sigma).")
     p.add_argument("config", help="YAML config, e.g. configs/forecast.yaml")
     p.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start afresh in an out folder that holds an earlier run (replaces its checkpoints)")
     p.add_argument("--out", help="override the config's out folder")
     p.add_argument("--epochs", type=int, help="override train.epochs")
     p.add_argument("--max-minutes", type=float, help="override train.max_minutes (stop at an epoch boundary)")
@@ -65,7 +67,7 @@ def _train(args: argparse.Namespace) -> int:
         cfg["train"]["seed"] = args.seed
     if args.max_minutes is not None:
         cfg["train"]["max_minutes"] = args.max_minutes
-    s = train(cfg, resume=args.resume, progress=not args.no_progress)
+    s = train(cfg, resume=args.resume, progress=not args.no_progress, overwrite=args.overwrite)
     print(json.dumps({k: v for k, v in s.items() if k != "history"}, indent=2))
     return 0
 

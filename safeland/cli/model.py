@@ -19,6 +19,8 @@ def register(subparsers) -> None:
                    help="override a config value, e.g. --set train.epochs=3 (repeatable)")
     p.add_argument("--out-dir", default=None, help="run folder (overrides out_dir)")
     p.add_argument("--resume", action="store_true", help="continue from <out_dir>/last.pt")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start afresh in an out_dir that holds an earlier run (replaces its checkpoints)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=handle_train)
 
@@ -75,7 +77,7 @@ def handle_train(args: argparse.Namespace) -> int:
     if args.out_dir:
         overrides.append(f"out_dir={args.out_dir}")
     cfg = load_config(args.config, overrides)
-    summary = train(cfg, resume=args.resume, quiet=args.no_progress)
+    summary = train(cfg, resume=args.resume, quiet=args.no_progress, overwrite=args.overwrite)
     if summary["world_size"] == 1 or int(__import__("os").environ.get("RANK", 0)) == 0:
         print(f"trained {summary['steps']} steps ({summary['epochs_done']} epochs this run); best "
               f"{summary['monitor']} {summary['best']}; checkpoints {summary['best_path']}, {summary['last']}")

@@ -243,19 +243,21 @@ def _evaluate_m(model, val_rel, obs: int, pred: int, batch: int = 4096,
     return float(a.mean()), float(f.mean()), p
 
 
-def train(cfg: dict, resume: bool = False, progress: bool = True, log=print) -> dict:
+def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, overwrite: bool = False) -> dict:
     """Train, checkpointing every epoch; returns a summary dict (also written to <out>/summary.json).
 
-    With `resume`, continues from <out>/last.pt (model, optimiser, scheduler, RNG and history).
+    With `resume`, continues from <out>/last.pt (model, optimiser, scheduler, RNG and history). A folder that
+    already holds a run is refused unless `resume` or `overwrite` (start afresh, replacing its checkpoints).
     """
     import torch
     from tqdm import tqdm
 
     from safeland.forecast.seq2seq import CHECKPOINT_FORMAT, build_model, read_checkpoint, save_checkpoint
-    from safeland.io import ensure_out_dir, write_json
+    from safeland.io import ensure_out_dir, refuse_earlier_run, write_json
 
     tcfg = cfg["train"]
     obs, pred = int(cfg["obs"]), int(cfg["pred"])
+    refuse_earlier_run(Path(cfg["out"]), ("last.pt", "best.pt", "model.pt"), resume=resume, overwrite=overwrite)
     out = ensure_out_dir(cfg["out"])
     torch.set_num_threads(int(tcfg["threads"]))
     seed = int(tcfg["seed"])
