@@ -9,7 +9,7 @@ for split in $SPLITS; do
   for ds in semantic_drone aeroscapes; do
     for map in "" "-train"; do
       safeland evaluate-landing --model "$MODEL" --dataset $ds --root ../shared/data/$ds --split $split \
-        --threads 1 --no-progress ${map:+--label-map $ds$map} --json "$OUT/${ds}_${split}${map}.json"
+        --threads 1 --no-progress --overwrite ${map:+--label-map $ds$map} --json "$OUT/${ds}_${split}${map}.json"
     done
   done
 done

@@ -123,6 +123,16 @@ def ensure_out_dir(path: str | os.PathLike) -> Path:
     return p
 
 
+def refuse_existing_files(*paths) -> None:
+    """Raise one SafelandError naming the first of `paths` (None entries skipped) that exists.
+
+    For commands that write named files (--json, --out FILE): called before any work starts.
+    """
+    for p in paths:
+        if p is not None and Path(p).exists():
+            raise SafelandError(f"{p} exists; pass --overwrite to replace it or choose another file name")
+
+
 def refuse_existing(paths, out_dir: str | os.PathLike) -> None:
     """Raise one SafelandError when any of `paths` exists: commands never overwrite outputs unasked.
 

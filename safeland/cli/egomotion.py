@@ -18,6 +18,7 @@ def register(subparsers) -> None:
     p.add_argument("--mask-b", help="image, non-zero on moving objects of frame B (excluded)")
     p.add_argument("--json", dest="json_out", help="write H and the quality report to this JSON file")
     p.add_argument("--warp", help="write frame A warped into frame B's pixel grid to this PNG")
+    p.add_argument("--overwrite", action="store_true", help="replace existing --json / --warp files")
     p.set_defaults(func=handler)
 
 
@@ -39,8 +40,10 @@ def handler(args: argparse.Namespace) -> int:
     import numpy as np
 
     from safeland import egomotion as em
-    from safeland.io import read_image, write_json, write_png
+    from safeland.io import read_image, refuse_existing_files, write_json, write_png
 
+    if not args.overwrite:
+        refuse_existing_files(args.json_out, args.warp)
     a = read_image(args.frame_a)
     b = read_image(args.frame_b)
     method = args.method or em.DEFAULT_METHOD

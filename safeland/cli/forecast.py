@@ -30,6 +30,7 @@ def register(subparsers) -> None:
                                           "re-calibrated on the first member's validation windows.")
     n.add_argument("members", nargs="+", help="member checkpoints (model.pt of forecast-train runs)")
     n.add_argument("--out", required=True, help="ensemble checkpoint to write (.pt)")
+    n.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     n.set_defaults(func=_ensemble)
 
     e = subparsers.add_parser("forecast-eval", help="ADE/FDE of a trajectory predictor on ETH/UCY, SDD or MOT",
@@ -47,6 +48,7 @@ def register(subparsers) -> None:
     e.add_argument("--m-per-px", type=float, help="metres per pixel for MOT data")
     e.add_argument("--labels", help="SDD classes to keep, comma separated (e.g. Pedestrian)")
     e.add_argument("--json", help="also write the result here")
+    e.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     e.set_defaults(func=_eval)
 
 
@@ -74,7 +76,10 @@ def _train(args: argparse.Namespace) -> int:
 
 def _ensemble(args: argparse.Namespace) -> int:
     from safeland.forecast.train import build_ensemble
+    from safeland.io import refuse_existing_files
 
+    if not args.overwrite:
+        refuse_existing_files(args.out)
     s = build_ensemble(args.members, args.out)
     print(json.dumps(s, indent=2))
     return 0
@@ -83,8 +88,10 @@ def _ensemble(args: argparse.Namespace) -> int:
 def _eval(args: argparse.Namespace) -> int:
     from safeland.errors import SafelandError
     from safeland.forecast.evaluate import evaluate
-    from safeland.io import write_json
+    from safeland.io import refuse_existing_files, write_json
 
+    if not args.overwrite:
+        refuse_existing_files(args.json)
     if args.m_per_px is not None and not args.m_per_px > 0:
         raise SafelandError(f"--m-per-px must be positive, got {args.m_per_px}")
     labels = tuple(x.strip() for x in args.labels.split(",")) if args.labels else None

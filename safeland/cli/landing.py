@@ -42,6 +42,7 @@ def register(subparsers) -> None:
                         "(Predictor.predict_cautious: landable only where every resolution agrees); 1 = one pass")
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N images")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results (with per-image decisions) here")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=handler)
 
@@ -60,8 +61,11 @@ def _table(result: dict) -> str:
 
 def handler(args) -> int:
     from safeland.errors import SafelandError
+    from safeland.io import refuse_existing_files
     from safeland.landing import evaluate_landing
 
+    if not args.overwrite:
+        refuse_existing_files(args.json)
     if args.footprint_px is not None and (args.footprint_m is not None or args.gsd_m is not None):
         raise SafelandError("give either --footprint-px or --footprint-m with --gsd-m, not both")
     if args.limit is not None and args.limit < 1:

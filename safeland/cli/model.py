@@ -41,6 +41,7 @@ def register(subparsers) -> None:
     p.add_argument("--confusion", default=None, metavar="PNG",
                    help="confusion-matrix picture (default: beside --json as <name>_confusion.png)")
     p.add_argument("--threads", type=int, default=None, help="inference threads")
+    p.add_argument("--overwrite", action="store_true", help="replace existing --json / confusion files")
     p.add_argument("--per-class", action="store_true",
                    help="also AMSE and predicted ranks per source class of the label map (which surfaces err)")
     p.add_argument("--no-progress", action="store_true")
@@ -86,8 +87,13 @@ def handle_train(args: argparse.Namespace) -> int:
 
 def handle_evaluate(args: argparse.Namespace) -> int:
     from safeland.evaluate import KEYS, confusion_image, evaluate, format_table
-    from safeland.io import write_json, write_png
+    from safeland.io import refuse_existing_files, write_json, write_png
 
+    png = args.confusion
+    if png is None and args.json:
+        png = str(Path(args.json).with_suffix("")) + "_confusion.png"
+    if not args.overwrite:
+        refuse_existing_files(args.json, png)
     result = evaluate(args.model, args.dataset, args.root, split=args.split, label_map=args.label_map,
                       haze=args.haze, backend=args.backend, scheme=args.scheme, max_images=args.max_images,
                       margin_px=args.margin_px, progress=not args.no_progress, threads=args.threads,
@@ -98,9 +104,6 @@ def handle_evaluate(args: argparse.Namespace) -> int:
         ordered.update({k: v for k, v in result.items() if k not in ordered})
         write_json(args.json, ordered)
         print(f"wrote {args.json}")
-    png = args.confusion
-    if png is None and args.json:
-        png = str(Path(args.json).with_suffix("")) + "_confusion.png"
     if png:
         write_png(png, confusion_image(result["confusion"], f"{args.dataset}/{args.split} {Path(str(args.model)).name}"))
         print(f"wrote {png}")
@@ -181,12 +184,13 @@ def handle_map(args: argparse.Namespace) -> int:
 
 def handle_export(args: argparse.Namespace) -> int:
     from safeland.export import export_onnx
+    from safeland.io import refuse_existing_files
 
     dest = Path(args.onnx)
     if dest.suffix.lower() != ".onnx":
         raise SafelandError(f"--onnx {dest}: the file name must end in .onnx")
-    if dest.exists() and not args.overwrite:
-        raise SafelandError(f"{dest} exists; pass --overwrite to replace it")
+    if not args.overwrite:
+        refuse_existing_files(dest)
     report = export_onnx(args.model, dest)
     print(f"wrote {dest} ({report['size_mb']} MB); parity with PyTorch: max score diff "
           f"{report['max_score_diff']:.2e}, rank mismatches {report['rank_mismatch']}")

@@ -22,6 +22,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--dets", required=True, help="MOTChallenge detection file (det.txt)")
     p.add_argument("--out", required=True, help="result file to write (MOTChallenge format)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--tracker", default="bytetrack", help="sort, bytetrack, ocsort or botsort (default bytetrack)")
     p.add_argument("--images", default=None,
                    help="folder of the sequence's frames (e.g. img1/): gives the frame list; needed for --cmc")
@@ -51,6 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--gt", required=True, help="ground truth gt.txt")
     e.add_argument("--res", required=True, help="tracker result file")
     e.add_argument("--json", default=None, help="also write the metrics to this JSON file")
+    e.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     e.add_argument("--iou", type=float, default=0.5, help="IoU for a match in MOTA/IDF1 (default 0.5)")
     e.add_argument("--gt-format", choices=("auto", "mot15", "mot16"), default="auto",
                    help="gt column layout (auto: 9 values per line = MOT16+, else MOT15)")
@@ -136,8 +138,11 @@ def _track(args: argparse.Namespace) -> int:
     import numpy as np
 
     from safeland.errors import SafelandError
+    from safeland.io import refuse_existing_files
     from safeland.track import TRACKERS, read_mot, run_tracker_on_mot, write_mot
 
+    if not args.overwrite:
+        refuse_existing_files(args.out)
     if args.tracker.lower() not in TRACKERS:
         raise SafelandError(f"--tracker {args.tracker!r} is unknown; choose one of {', '.join(sorted(TRACKERS))}")
     if args.cmc and not args.images:
@@ -182,9 +187,11 @@ def _track(args: argparse.Namespace) -> int:
 
 
 def _track_eval(args: argparse.Namespace) -> int:
-    from safeland.io import write_json
+    from safeland.io import refuse_existing_files, write_json
     from safeland.track import evaluate_mot_files
 
+    if not args.overwrite:
+        refuse_existing_files(args.json)
     m = evaluate_mot_files(args.gt, args.res, iou_threshold=args.iou, gt_format=args.gt_format)
     if m["num_tracker_dets"] == 0:
         print(f"safeland track-eval: {args.res} has no tracks; scored as an empty result", file=sys.stderr)
