@@ -544,6 +544,9 @@ def read_mot(path: str | os.PathLike, kind: str = "res", gt_format: str = "auto"
     if not rows:
         raise SafelandError(f"{p}: the {kind} file has no data lines; is it the right file?")
     a = np.asarray(rows, dtype=np.float64)
+    if kind in ("gt", "res") and np.all(a[:, 1] == -1):  # MOTChallenge detections carry id -1
+        raise SafelandError(f"{p}: every id is -1, so this is a detection file, not a {kind} file with tracks; "
+                            f"pass the {'ground truth (gt/gt.txt)' if kind == 'gt' else 'tracker output'} instead")
     with_classes = kind == "gt" and (gt_format == "mot16" or (gt_format == "auto" and ncols == {9}))
     return MotData(
         frame=a[:, 0].astype(np.int64),

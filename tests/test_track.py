@@ -238,6 +238,12 @@ def test_read_mot_bad_inputs(tmp_path):
         read_mot(bad)
     with pytest.raises(SafelandError, match="no such"):
         read_mot(tmp_path / "missing.txt")
+    dets = tmp_path / "dets.txt"
+    dets.write_text("1,-1,1,2,3,4,0.9\n2,-1,1,2,3,4,0.8\n")
+    assert len(read_mot(dets, kind="det")) == 2
+    for kind in ("gt", "res"):  # a detection file given as tracks
+        with pytest.raises(SafelandError, match="detection file"):
+            read_mot(dets, kind=kind)
 
 
 def test_gt_formats(tmp_path):
@@ -429,10 +435,12 @@ def test_cli_errors_exit_2_without_traceback(tmp_path, capsys):
     assert main(["track-eval", "--gt", str(empty), "--res", str(ok)]) == 2
     assert not (tmp_path / "r.txt").exists()
     capsys.readouterr()
-    assert main(["track-eval", "--gt", str(ok), "--res", str(bad)]) == 2
+    gt = tmp_path / "gt.txt"
+    gt.write_text("1,1,0,0,10,10,1,-1,-1,-1\n")
+    assert main(["track-eval", "--gt", str(gt), "--res", str(bad)]) == 2
     assert "bad.txt:2" in capsys.readouterr().err
     js = tmp_path / "m.json"
-    assert main(["track-eval", "--gt", str(ok), "--res", str(empty), "--json", str(js)]) == 0  # no tracks: scored
+    assert main(["track-eval", "--gt", str(gt), "--res", str(empty), "--json", str(js)]) == 0  # no tracks: scored
     assert "no tracks" in capsys.readouterr().err
     m = json.loads(js.read_text())
     assert (m["FN"], m["FP"], m["MOTA"], m["HOTA"]) == (1, 0, 0.0, 0.0)
