@@ -79,7 +79,7 @@ def test_ensemble_cli_roundtrip_and_errors(tmp_path, capsys):
     obs = _tracks(4, np.random.default_rng(3), 8)
     singles = [load_predictor(m).predict(obs).mean for m in members]
     np.testing.assert_allclose(ens.predict(obs).mean, np.mean(singles, axis=0), atol=1e-5)
-    assert ens.predict(obs).sigma.shape == (12,)
+    assert ens.predict(obs).sigma.shape == (4, 12)  # one row per track: its speed bin
     # the evaluation CLI takes an ensemble like any checkpoint
     assert main(["forecast-eval", "--dataset", "eth_ucy", "--root", str(tmp_path / "eth_ucy"), "--scene", "eth",
                  "--model", str(out)]) == 0

@@ -103,10 +103,43 @@ class ConstantVelocity:
         return self.sigma
 
 
-def residual_sigma(pred: np.ndarray, future: np.ndarray) -> np.ndarray:
-    """Per-step isotropic error std: sqrt(mean over windows of |error|^2 / 2), float64 (T_pred,)."""
+def residual_sigma(pred: np.ndarray, future: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Per-step isotropic error std: sqrt(mean over windows of |error|^2 / 2), float64 (T_pred,).
+
+    `weights` (N,) makes it a weighted mean (e.g. each data section weighing the same).
+    """
     err2 = ((np.asarray(pred) - np.asarray(future)) ** 2).sum(-1)
-    return np.sqrt(err2.mean(0) / 2.0)
+    w = np.ones(len(err2)) if weights is None else np.asarray(weights, dtype=np.float64)
+    return np.sqrt((err2 * w[:, None]).sum(0) / w.sum() / 2.0)
+
+
+# Speed bins of the speed-conditioned sigma, by the last observed speed (m/s): standing or slow, walking
+# slowly, walking, fast (runners, bikes). Errors grow with speed: one sigma for all would be too wide for a
+# standing person and too narrow for a cyclist.
+SIGMA_SPEED_EDGES_M_S = (0.3, 1.0, 1.6)
+
+
+def speed_bins(obs: np.ndarray, edges_per_step: np.ndarray) -> np.ndarray:
+    """Bin index (N,) of each track's last observed displacement (obs (N, T, 2)) against `edges_per_step`
+    (the inner bin edges in the same units per step)."""
+    speed = np.linalg.norm(np.asarray(obs)[:, -1] - np.asarray(obs)[:, -2], axis=-1)
+    return np.searchsorted(np.asarray(edges_per_step, dtype=np.float64), speed, side="right")
+
+
+def residual_sigma_by_speed(pred: np.ndarray, future: np.ndarray, obs: np.ndarray, edges_per_step: np.ndarray,
+                            weights: np.ndarray | None = None, min_windows: int = 30) -> np.ndarray:
+    """`residual_sigma` per speed bin (see `speed_bins`): float64 (len(edges) + 1, T_pred).
+
+    A bin with fewer than `min_windows` windows gets the sigma of all windows (too few to estimate it).
+    """
+    b = speed_bins(obs, edges_per_step)
+    w = np.ones(len(b)) if weights is None else np.asarray(weights, dtype=np.float64)
+    overall = residual_sigma(pred, future, w)
+    rows = []
+    for i in range(len(edges_per_step) + 1):
+        m = b == i
+        rows.append(residual_sigma(pred[m], future[m], w[m]) if m.sum() >= min_windows else overall)
+    return np.stack(rows)
 
 
 def ade_fde(pred: np.ndarray, future: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from safeland.errors import SafelandError
-from safeland.forecast.predictors import Forecast, check_obs, extrapolate_history
+from safeland.forecast.predictors import Forecast, check_obs, extrapolate_history, speed_bins
 
 CHECKPOINT_FORMAT = "safeland-forecast-seq2seq/1"
 MODEL_KEYS = ("hidden", "embed", "layers", "dropout", "heading_frame", "neighbours", "neighbour_radius_m",
@@ -199,15 +199,24 @@ class Seq2SeqPredictor:
         model: the network (eval mode).
         obs_len, pred_len: trained window.
         sigma_m: float64 (pred_len,) per-step, per-axis error std in metres from validation residuals.
+        sigma_m_by_speed: float64 (B, pred_len) the same per bin of the last observed speed, or None (older
+            checkpoints); bins split at `sigma_speed_edges_m` (metres per step).
     """
 
     name = "seq2seq"
 
     def __init__(self, model: Seq2SeqAttention, obs_len: int, pred_len: int, sigma_m: np.ndarray | None = None,
-                 info: dict | None = None):
+                 info: dict | None = None, sigma_m_by_speed: np.ndarray | None = None,
+                 sigma_speed_edges_m: np.ndarray | None = None):
         self.model = model.eval()
         self.obs_len, self.pred_len = int(obs_len), int(pred_len)
         self.sigma_m = None if sigma_m is None else np.asarray(sigma_m, dtype=np.float64)
+        self.sigma_m_by_speed = None if sigma_m_by_speed is None else np.asarray(sigma_m_by_speed, dtype=np.float64)
+        self.sigma_speed_edges_m = None if sigma_speed_edges_m is None else np.asarray(sigma_speed_edges_m,
+                                                                                     dtype=np.float64)
+        if (self.sigma_m_by_speed is None) != (self.sigma_speed_edges_m is None) or (
+                self.sigma_m_by_speed is not None and len(self.sigma_m_by_speed) != len(self.sigma_speed_edges_m) + 1):
+            raise SafelandError("sigma_m_by_speed needs one row per speed bin: len(sigma_speed_edges_m) + 1")
         self.info = info or {}
 
     @property
@@ -232,7 +241,9 @@ class Seq2SeqPredictor:
                 = nobody around.
 
         Returns:
-            Forecast with mean (N, pred_len, 2) in data units and sigma (pred_len,) or (N, pred_len).
+            Forecast with mean (N, pred_len, 2) in data units and sigma in data units: (N, pred_len), each
+            track's row for its last observed speed, when the checkpoint has a speed-conditioned sigma;
+            otherwise (pred_len,), or (N, pred_len) when the tracks have different scales.
         """
         obs = check_obs(obs)
         pred_len = self.pred_len if pred_len is None else int(pred_len)
@@ -259,7 +270,10 @@ class Seq2SeqPredictor:
         pred_m = np.concatenate(out) if out else np.zeros((0, pred_len, 2))
         mean = last + pred_m / s[:, None, None]
         sigma = None
-        if self.sigma_m is not None:
+        if self.sigma_m_by_speed is not None:
+            rows = self.sigma_m_by_speed[speed_bins(rel_m, self.sigma_speed_edges_m)]
+            sigma = rows[:, :pred_len] / s[:, None]
+        elif self.sigma_m is not None:
             sig = self.sigma_m[:pred_len]
             # one scale for all tracks -> (pred_len,), else per-track (N, pred_len), in data units
             sigma = sig / s[0] if len(s) and np.all(s == s[0]) else sig[None, :] / s[:, None]
@@ -362,7 +376,9 @@ def load_predictor(path: str | os.PathLike | None = None) -> Seq2SeqPredictor:
     return Seq2SeqPredictor(model, ckpt["obs_len"], ckpt["pred_len"],
                             None if sigma is None else np.asarray(sigma),
                             info={"path": str(p), "epoch": ckpt.get("epoch"),
-                                  "members": len(ckpt.get("members", [0]))})
+                                  "members": len(ckpt.get("members", [0]))},
+                            sigma_m_by_speed=ckpt.get("sigma_m_by_speed"),
+                            sigma_speed_edges_m=ckpt.get("sigma_speed_edges_m"))
 
 
 def rotate(x: torch.Tensor, angle_rad: torch.Tensor) -> torch.Tensor:

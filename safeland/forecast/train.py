@@ -36,7 +36,8 @@ import numpy as np
 from safeland.errors import SafelandError
 from safeland.io import read_yaml_mapping
 from safeland.forecast import data as fdata
-from safeland.forecast.predictors import ConstantVelocity, ade_fde, residual_sigma
+from safeland.forecast.predictors import (SIGMA_SPEED_EDGES_M_S, ConstantVelocity, ade_fde, residual_sigma,
+                                          residual_sigma_by_speed)
 
 DEFAULTS = {
     "obs": 8, "pred": 12,
@@ -227,6 +228,27 @@ def augment(batch, nbr, tcfg: dict, rng: np.random.Generator):
     return batch, nbr
 
 
+def calibration(p: np.ndarray, val_rel: np.ndarray, obs: int, source: np.ndarray, fps: float = 2.5) -> dict:
+    """The checkpoint's uncertainty from validation residuals of predictions p (N, pred, 2), metres.
+
+    Each data section (ETH/UCY, SDD) weighs the same, as in `train.select: ratio`, so the few SDD windows are
+    not drowned by ETH/UCY's. Returns the checkpoint keys: "sigma_m" (pred,), "sigma_m_by_speed" (bins, pred)
+    per bin of the last observed speed (`SIGMA_SPEED_EDGES_M_S`), "sigma_speed_edges_m" (metres per step) and
+    "sigma_source".
+    """
+    sections = sorted(set(source.tolist()))
+    w = np.zeros(len(source))
+    for src in sections:
+        w[source == src] = 1.0 / (source == src).sum()
+    edges = np.asarray(SIGMA_SPEED_EDGES_M_S) / fps
+    future = val_rel[:, obs:]
+    return {"sigma_m": residual_sigma(p, future, w).tolist(),
+            "sigma_m_by_speed": residual_sigma_by_speed(p, future, val_rel[:, :obs], edges, w).tolist(),
+            "sigma_speed_edges_m": edges.tolist(),
+            "sigma_source": f"validation residuals, {len(source)} windows, sections weighted equally "
+                            f"({', '.join(sections)}), by last observed speed {list(SIGMA_SPEED_EDGES_M_S)} m/s"}
+
+
 def _evaluate_m(model, val_rel, obs: int, pred: int, batch: int = 4096,
                 val_nbr: np.ndarray | None = None) -> tuple[float, float, np.ndarray]:
     import torch
@@ -351,10 +373,9 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
     ck = read_checkpoint(best_path)
     model.load_state_dict(ck["state_dict"])
     v_ade, v_fde, p = _evaluate_m(model, val_rel, obs, pred, val_nbr=val_nbr)
-    sigma = residual_sigma(p, val_rel[:, obs:])
     final = {k: v for k, v in ck.items() if k not in ("history",)}
-    final["sigma_m"] = sigma.tolist()
-    final["sigma_source"] = f"validation residuals, {len(val_rel)} windows"
+    final.update(calibration(p, val_rel, obs, data["val_source"]))
+    sigma = np.asarray(final["sigma_m"])
     save_checkpoint(out / "model.pt", final)
     summary = {"out": str(out), "epochs_done": len(history), "stopped_early": stopped_early, "best": best,
                "val_ade_m": v_ade, "val_fde_m": v_fde, "val_cv_ade_m": cv_ade, "val_cv_fde_m": cv_fde,
@@ -402,15 +423,15 @@ def build_ensemble(members: list[str | os.PathLike], out: str | os.PathLike, log
                                  data["val_source"]))
     # the first member's window, model and config (its data section gives the validation windows), no epoch
     ens = {k: v for k, v in first.items() if k not in ("state_dict", "history", "sigma_m", "sigma_source", "best",
-                                                        "epoch")}
+                                                        "epoch", "sigma_m_by_speed", "sigma_speed_edges_m")}
     ens["members"] = [ck["state_dict"] for ck in cks]
     ens["member_paths"] = [str(m) for m in members]
     ens["member_epochs"] = [ck.get("epoch") for ck in cks]
     ens["member_seeds"] = [ck.get("config", {}).get("train", {}).get("seed") for ck in cks]
     torch.set_num_threads(int(cfg["train"].get("threads", 1)))
     _, _, p = _evaluate_m(model_from_checkpoint(ens), val_rel, obs, pred, val_nbr=data.get("val_nbr"))
-    ens["sigma_m"] = residual_sigma(p, val_rel[:, obs:]).tolist()
-    ens["sigma_source"] = f"validation residuals of the ensemble, {len(val_rel)} windows"
+    ens.update(calibration(p, val_rel, obs, data["val_source"]))
+    ens["sigma_source"] = "the ensemble's " + ens["sigma_source"]
     save_checkpoint(out, ens)
     summary = {"out": str(out), "members": [str(m) for m in members], "member_val": scores,
                "val": val_scores(p, val_rel, obs, data["val_source"]),
