@@ -1,11 +1,13 @@
 """Calibration of the seq2seq forecaster's uncertainty on held-out data: one sigma vs speed-conditioned sigma.
 
-Scores the checkpoint's isotropic Gaussian error model on the SDD test videos (never trained on), in metres:
+Scores the checkpoint's isotropic Gaussian error model on held-out data in metres: the SDD test videos (never
+trained on; the default), or with `--eth-ucy-scene S` one ETH/UCY scene's test file (give that scene's
+leave-one-out model):
 mean negative log-likelihood of the 2-D errors (lower is better) and the share of errors within 2 sigma
 (a calibrated Gaussian gives 1 - exp(-2) = 0.865), over all windows and per bin of the last observed speed,
 once with the single per-step `sigma_m` and once with `sigma_m_by_speed`.
 
-Run: python benchmarks/calib_forecast.py [--model CKPT] [--data ../shared/data]
+Run: python benchmarks/calib_forecast.py [--model CKPT] [--data ../shared/data] [--eth-ucy-scene S]
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=None, help="seq2seq checkpoint (default: the shipped weights)")
     ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"), help="shared data folder")
+    ap.add_argument("--eth-ucy-scene", default=None, help="score on this ETH/UCY scene's test file instead of SDD")
     args = ap.parse_args()
 
     import torch
@@ -45,8 +48,14 @@ def main() -> int:
     if p.sigma_m_by_speed is None:
         print("this checkpoint has no speed-conditioned sigma (trained before it existed); retrain or re-ensemble")
         return 2
-    d = load_windows("sdd", Path(args.data) / "trajectories" / "sdd", p.obs_len, p.pred_len, scene="test",
-                     neighbours=p.neighbours)
+    traj = Path(args.data) / "trajectories"
+    if args.eth_ucy_scene:
+        d = load_windows("eth_ucy", traj / "eth_ucy", p.obs_len, p.pred_len, scene=args.eth_ucy_scene,
+                         split="test", neighbours=p.neighbours)
+        where = f"ETH/UCY {args.eth_ucy_scene} test"
+    else:
+        d = load_windows("sdd", traj / "sdd", p.obs_len, p.pred_len, scene="test", neighbours=p.neighbours)
+        where = "SDD test"
     w, s = d["windows"], d["m_per_unit"]
     mean = p.predict(w[:, :p.obs_len], m_per_unit=s, neighbours=d.get("neighbours")).mean
     w_m = w * s[:, None, None]
@@ -54,7 +63,7 @@ def main() -> int:
     bins = speed_bins(w_m[:, :p.obs_len], p.sigma_speed_edges_m)
     models = {"one sigma": np.broadcast_to(p.sigma_m, err2.shape), "by speed": p.sigma_m_by_speed[bins]}
     edges = (0.0, *SIGMA_SPEED_EDGES_M_S, np.inf)
-    print(f"SDD test, {len(w)} windows, {p.pred_len} steps; 2-sigma share of a calibrated Gaussian: "
+    print(f"{where}, {len(w)} windows, {p.pred_len} steps; 2-sigma share of a calibrated Gaussian: "
           f"{NOMINAL_2SIGMA:.3f}")
     print(f"{'windows':28s} {'n':>5s}   " + "   ".join(f"{m:>22s}" for m in models))
     print(f"{'':34s}   " + "   ".join(f"{'NLL':>10s} {'2-sigma':>11s}" for _ in models))
