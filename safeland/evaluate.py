@@ -83,7 +83,8 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
                        haze_fraction=float(haze), margin_px=margin_px, seed=seed)
     acc = RankAccumulator(levels=predictor.levels)
     lm_obj = ds.label_map
-    class_cm = {c.name: np.zeros((predictor.levels, predictor.levels), np.int64) for c in lm_obj.classes}
+    class_cm = {c.name: np.zeros((predictor.levels, predictor.levels), np.int64)
+                for c in lm_obj.classes} if per_class else {}
     for i in tqdm(range(len(ds)), desc=f"evaluate {dataset}/{split}", disable=not progress, unit="img"):
         item = ds[i]
         rgb = np.clip(np.rint(item["image"].numpy().transpose(1, 2, 0) * 255.0), 0, 255).astype(np.uint8)

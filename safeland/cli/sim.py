@@ -67,7 +67,7 @@ def handler(args: argparse.Namespace) -> int:
     out = io.check_out_dir(args.out)
     if not args.overwrite:  # frame files or the scene/sequence description of an earlier run
         earlier = sorted(out.glob("frame_*")) + [out / n for n in ("scene.json", "sequence.json") if (out / n).exists()]
-        io.refuse_existing(earlier[:1], out)
+        io.refuse_existing(earlier, out)
     meta = {"label_map": "sim", "seed": args.seed, "format": args.format}
     if args.frames == 1:
         frame = render_scene(seed=args.seed, size_px=size, altitude_m=args.altitude_m, pitch_deg=args.pitch_deg,
