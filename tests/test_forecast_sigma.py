@@ -73,3 +73,18 @@ def test_shipped_model_sigma_grows_with_speed():
     assert table is not None and table.shape == (4, p.pred_len)
     assert table[0, -1] < table[1, -1] and table[0, -1] < table[3, -1]  # standing agents: smallest spread
     assert np.all(np.diff(table, axis=1) > 0)  # and it widens with the horizon in every bin
+
+
+def test_constant_velocity_speed_calibration():
+    from safeland.forecast.predictors import ConstantVelocity
+
+    wins = _tracks([0.05] * 40 + [0.8] * 40)
+    wins[40:, 8:, 1] += np.arange(1, 13) * 0.1  # the fast tracks drift sideways: CV errs on them only
+    cv = ConstantVelocity(12)
+    flat = cv.calibrate(wins[:, :8], wins[:, 8:])
+    assert flat.shape == (12,) and cv.predict(wins[:, :8]).sigma.shape == (12,)
+    table = cv.calibrate(wins[:, :8], wins[:, 8:], speed_edges=[0.1])
+    np.testing.assert_allclose(table[0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(table[1], np.arange(1, 13) * 0.1 / np.sqrt(2))
+    sig = cv.predict(wins[[0, 50], :8]).sigma
+    np.testing.assert_allclose(sig, table[[0, 1]])

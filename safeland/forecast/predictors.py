@@ -83,24 +83,41 @@ class ConstantVelocity:
     Args:
         pred_len: number of future steps.
         sigma: optional float (pred_len,) per-step error std in data units (see `calibrate`).
+        sigma_by_speed, speed_edges: optional (bins, pred_len) sigma per bin of the last observed speed and the
+            inner bin edges (data units per step), as `calibrate(..., speed_edges=...)` sets them; then
+            `predict` gives each track its bin's row, (N, pred_len).
     """
 
     name = "cv"
 
-    def __init__(self, pred_len: int = 12, sigma: np.ndarray | None = None):
+    def __init__(self, pred_len: int = 12, sigma: np.ndarray | None = None,
+                 sigma_by_speed: np.ndarray | None = None, speed_edges: np.ndarray | None = None):
         self.pred_len = int(pred_len)
         self.sigma = None if sigma is None else np.asarray(sigma, dtype=np.float64)
+        self.sigma_by_speed = None if sigma_by_speed is None else np.asarray(sigma_by_speed, dtype=np.float64)
+        self.speed_edges = None if speed_edges is None else np.asarray(speed_edges, dtype=np.float64)
+        if (self.sigma_by_speed is None) != (self.speed_edges is None):
+            raise SafelandError("sigma_by_speed and speed_edges go together")
 
     def predict(self, obs: np.ndarray) -> Forecast:
         obs = check_obs(obs)
         v = obs[:, -1] - obs[:, -2]
         steps = np.arange(1, self.pred_len + 1, dtype=np.float64)[None, :, None]
-        return Forecast(mean=obs[:, -1:, :] + steps * v[:, None, :], sigma=self.sigma)
+        sigma = self.sigma if self.sigma_by_speed is None else self.sigma_by_speed[speed_bins(obs, self.speed_edges)]
+        return Forecast(mean=obs[:, -1:, :] + steps * v[:, None, :], sigma=sigma)
 
-    def calibrate(self, obs: np.ndarray, future: np.ndarray) -> np.ndarray:
-        """Set and return `sigma` from residuals on held-out windows (see `residual_sigma`)."""
-        self.sigma = residual_sigma(self.predict(obs).mean, future)
-        return self.sigma
+    def calibrate(self, obs: np.ndarray, future: np.ndarray, speed_edges: np.ndarray | None = None) -> np.ndarray:
+        """Set and return `sigma` from residuals on held-out windows (see `residual_sigma`); with `speed_edges`
+        (inner bin edges of the last observed speed, data units per step) also `sigma_by_speed`, which
+        `predict` then uses, and return that table."""
+        pred = self.predict(obs).mean
+        self.sigma = residual_sigma(pred, future)
+        self.sigma_by_speed = self.speed_edges = None
+        if speed_edges is None:
+            return self.sigma
+        self.speed_edges = np.asarray(speed_edges, dtype=np.float64)
+        self.sigma_by_speed = residual_sigma_by_speed(pred, future, obs, self.speed_edges)
+        return self.sigma_by_speed
 
 
 def residual_sigma(pred: np.ndarray, future: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
