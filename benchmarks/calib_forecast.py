@@ -51,10 +51,11 @@ def main() -> int:
     traj = Path(args.data) / "trajectories"
     if args.eth_ucy_scene:
         d = load_windows("eth_ucy", traj / "eth_ucy", p.obs_len, p.pred_len, scene=args.eth_ucy_scene,
-                         split="test", neighbours=p.neighbours)
+                         split="test", neighbours=p.neighbours, neighbour_history=p.neighbour_history)
         where = f"ETH/UCY {args.eth_ucy_scene} test"
     else:
-        d = load_windows("sdd", traj / "sdd", p.obs_len, p.pred_len, scene="test", neighbours=p.neighbours)
+        d = load_windows("sdd", traj / "sdd", p.obs_len, p.pred_len, scene="test", neighbours=p.neighbours,
+                         neighbour_history=p.neighbour_history)
         where = "SDD test"
     w, s = d["windows"], d["m_per_unit"]
     mean = p.predict(w[:, :p.obs_len], m_per_unit=s, neighbours=d.get("neighbours")).mean

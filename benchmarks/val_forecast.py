@@ -35,9 +35,10 @@ def main() -> int:
     traj = Path(args.data) / "trajectories"
     predictors = [load_predictor(c) for c in args.checkpoints]
     k = max(p.neighbours for p in predictors)
+    hist = max(p.neighbour_history for p in predictors)
     # the training code's own validation windows (metres; SDD phase 0), tagged by data section, with the
     # neighbour states a social model reads
-    data = build_windows({"obs": 8, "pred": 12, "model": {"neighbours": k}, "data": {
+    data = build_windows({"obs": 8, "pred": 12, "model": {"neighbours": k, "neighbour_history": hist}, "data": {
         "eth_ucy": {"root": traj / "eth_ucy", "scene": "all"},
         "sdd": {"root": traj / "sdd", "train": "train", "val": "val", "phases": 1}}})
     val, source = data["val"].astype(np.float64), data["val_source"]

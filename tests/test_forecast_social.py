@@ -53,20 +53,39 @@ def test_windows_return_the_neighbours_of_each_last_observed_step():
     np.testing.assert_array_equal(fdata.windows(ts, 8, 12), w)  # same windows as without neighbours
 
 
-@pytest.mark.parametrize("rollout", [False, True])
-def test_social_model_uses_neighbours_and_stays_rotation_invariant(one_thread, rollout):
+def test_neighbour_history_by_hand():
+    # agent 1 walks +x by 1 m per step from frame 0; agent 2 walks +y by 0.5 m per step from frame 10
+    rows = [(f, 1, f / 10, 0.0) for f in range(0, 50, 10)]
+    rows += [(f, 2, 5.0, (f - 10) / 20) for f in range(10, 50, 10)]
+    ts = _trackset(rows)
+    nb = fdata.neighbour_states(ts, np.array([40, 20]), np.array([2, 2]), k=1, history=3)
+    assert nb.shape == (2, 1, 8)
+    # agent 1 at frame 40 is at (4, 0), moving 1 m per step for the last three steps
+    np.testing.assert_allclose(nb[0, 0], [4.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0])
+    np.testing.assert_allclose(fdata.neighbour_states(ts, np.array([40]), np.array([2]), k=1)[0, 0],
+                               nb[0, 0, :4])  # history 1 = the first four values
+    # agent 1 seen from frame 20 has only two steps of past: the missing one counts as standing
+    np.testing.assert_allclose(nb[1, 0], [2.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    me = fdata.neighbour_states(ts, np.array([40]), np.array([1]), k=1, history=3)[0, 0]
+    np.testing.assert_allclose(me, [5.0, 1.5, 0.0, 0.5, 0.0, 0.5, 0.0, 0.5])  # agent 2: frames 10-40 seen
+    with pytest.raises(SafelandError, match="at least 1"):
+        fdata.neighbour_states(ts, np.array([40]), np.array([1]), k=1, history=0)
+
+
+@pytest.mark.parametrize("rollout,history", [(False, 1), (True, 1), (True, 3)])
+def test_social_model_uses_neighbours_and_stays_rotation_invariant(one_thread, rollout, history):
     import torch
 
     from safeland.forecast.seq2seq import build_model, rotate, rotate_states
 
     torch.manual_seed(0)
     model = build_model({"hidden": 16, "embed": 8, "heading_frame": True, "neighbours": 4,
-                         "social_rollout": rollout}).eval()
+                         "social_rollout": rollout, "neighbour_history": history}).eval()
     torch.nn.init.normal_(model.head.weight, std=0.5)  # non-trivial (a zero head is constant velocity)
     rng = np.random.default_rng(0)
     obs = torch.from_numpy(np.cumsum(rng.normal(0.4, 0.1, (6, 8, 2)), axis=1).astype(np.float32))
     obs = obs - obs[:, -1:]
-    nbr = torch.from_numpy(rng.normal(0, 2, (6, 4, 4)).astype(np.float32))
+    nbr = torch.from_numpy(rng.normal(0, 2, (6, 4, 2 + 2 * history)).astype(np.float32))
     nbr[:, 3] = float("nan")  # an absent neighbour
     nbr[0] = float("nan")  # nobody around track 0
     angle = torch.full((6,), 1.1)
@@ -143,7 +162,27 @@ def test_predictor_converts_absolute_neighbours(one_thread):
         p.predict(obs, m_per_unit=0.05, neighbours=np.zeros((2, 3)))
 
 
-def test_social_config_trains_and_evaluates(tmp_path, capsys, one_thread):
+def test_predictor_with_neighbour_history(one_thread):
+    """A model reading 3 displacements per neighbour needs them (clear error otherwise); a history-1 model
+    ignores extra columns."""
+    import torch
+
+    from safeland.forecast.seq2seq import Seq2SeqPredictor, build_model
+
+    torch.manual_seed(0)
+    obs = np.cumsum(np.full((2, 8, 2), 0.4), axis=1)
+    nb = np.concatenate([obs[:, -1:, :] + [[1.0, 0.5]], np.full((2, 1, 6), 0.3)], axis=-1)  # (2, 1, 8)
+    deep = Seq2SeqPredictor(build_model({"hidden": 16, "embed": 8, "neighbours": 2, "neighbour_history": 3}), 8, 12)
+    assert deep.neighbour_history == 3 and deep.model.social[0].in_features == 8
+    assert deep.predict(obs, neighbours=nb).mean.shape == (2, 12, 2)
+    with pytest.raises(SafelandError, match=r"\(N=2, K, 8\).*history=3"):
+        deep.predict(obs, neighbours=nb[..., :4])
+    flat = Seq2SeqPredictor(build_model({"hidden": 16, "embed": 8, "neighbours": 2}), 8, 12)
+    np.testing.assert_allclose(flat.predict(obs, neighbours=nb).mean, flat.predict(obs, neighbours=nb[..., :4]).mean)
+
+
+@pytest.mark.parametrize("history", [1, 3])
+def test_social_config_trains_and_evaluates(tmp_path, capsys, one_thread, history):
     import json
 
     from safeland.cli import main
@@ -159,11 +198,12 @@ def test_social_config_trains_and_evaluates(tmp_path, capsys, one_thread):
             rows = [f"{t * 10}\t{i}\t{x:.4f}\t{y:.4f}\n" for i in range(4) for t, (x, y) in enumerate(pos[i])]
             (d / f"{scene}_{split}.txt").write_text("".join(rows))
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text(f"out: {tmp_path / 'run'}\nobs: 8\npred: 12\nmodel: {{hidden: 8, embed: 4, neighbours: 3}}\n"
+    cfg.write_text(f"out: {tmp_path / 'run'}\nobs: 8\npred: 12\nmodel: {{hidden: 8, embed: 4, neighbours: 3, "
+                   f"neighbour_history: {history}, social_rollout: true}}\n"
                    f"train: {{epochs: 1, batch_size: 8}}\ndata:\n  eth_ucy: {{root: {root}, scene: eth}}\n")
     assert main(["forecast-train", str(cfg), "--no-progress"]) == 0
     p = load_predictor(tmp_path / "run" / "model.pt")
-    assert p.neighbours == 3
+    assert p.neighbours == 3 and p.neighbour_history == history  # the checkpoint keeps the setting
     out = tmp_path / "eval.json"
     capsys.readouterr()
     assert main(["forecast-eval", "--dataset", "eth_ucy", "--root", str(root), "--scene", "eth", "--model",

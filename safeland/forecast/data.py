@@ -205,7 +205,7 @@ def read_sdd_scales(path: str | os.PathLike) -> dict[str, float]:
         raise SafelandError(f"{p}: not a scales file of the form scene: videoN: scale: m_per_px ({exc})") from None
 
 
-def windows(ts: TrackSet, obs: int, pred: int, stride: int = 1, neighbours: int = 0):
+def windows(ts: TrackSet, obs: int, pred: int, stride: int = 1, neighbours: int = 0, neighbour_history: int = 1):
     """Cut (obs + pred)-step windows from every agent, present in all steps.
 
     An agent's samples are split into runs of consecutive frame ids (difference = `ts.frame_step`); every
@@ -214,11 +214,11 @@ def windows(ts: TrackSet, obs: int, pred: int, stride: int = 1, neighbours: int 
 
     Args:
         neighbours: if > 0, also return the states of up to this many other agents at each window's last
-            observed frame (`neighbour_states`).
+            observed frame (`neighbour_states`, with `neighbour_history` past displacements each).
 
     Returns:
         float64 (N, obs + pred, 2) positions in `ts.unit`; with `neighbours`, the tuple
-        (windows, float64 (N, neighbours, 4) neighbour states).
+        (windows, float64 (N, neighbours, 2 + 2 * neighbour_history) neighbour states).
     """
     if obs < 2 or pred < 1:
         raise SafelandError(f"--obs must be >= 2 and --pred >= 1 steps, got obs={obs}, pred={pred}")
@@ -245,24 +245,28 @@ def windows(ts: TrackSet, obs: int, pred: int, stride: int = 1, neighbours: int 
     if neighbours <= 0:
         return wins
     rows = np.concatenate(last_rows) if last_rows else np.zeros(0, dtype=np.int64)
-    return wins, neighbour_states(ts, ts.frame[rows], ts.track[rows], neighbours)
+    return wins, neighbour_states(ts, ts.frame[rows], ts.track[rows], neighbours, history=neighbour_history)
 
 
-def neighbour_states(ts: TrackSet, frame: np.ndarray, track: np.ndarray, k: int) -> np.ndarray:
-    """The other agents around each (frame, track): position and velocity of the k nearest.
+def neighbour_states(ts: TrackSet, frame: np.ndarray, track: np.ndarray, k: int, history: int = 1) -> np.ndarray:
+    """The other agents around each (frame, track): position and recent velocities of the k nearest.
 
     Social context for the forecaster: who else is there when the forecast is made. An agent's velocity is
-    its displacement since the previous sample (frame - `ts.frame_step`), zero where it was not seen then.
+    its displacement since the previous sample (frame - `ts.frame_step`), zero where it was not seen then;
+    with `history` > 1 the displacements of the samples before follow (the neighbour's recent past track).
 
     Args:
         frame, track: int (N,) the query agents and the frame of their last observation.
         k: neighbours kept per query, nearest first.
+        history: displacements per neighbour, newest first (1 = its current velocity only).
 
     Returns:
-        float64 (N, k, 4) absolute [x, y, vx, vy] in `ts.unit` (velocity per sample), NaN rows where fewer
-        than k other agents are present.
+        float64 (N, k, 2 + 2 * history) absolute [x, y, vx, vy, vx_-1, vy_-1, ...] in `ts.unit` (velocities
+        per sample), NaN rows where fewer than k other agents are present.
     """
-    out = np.full((len(frame), k, 4), np.nan)
+    if history < 1:
+        raise SafelandError(f"neighbour history must be at least 1 displacement, got {history}")
+    out = np.full((len(frame), k, 2 + 2 * history), np.nan)
     if len(frame) == 0 or k <= 0:
         return out
     pos = {(int(f), int(t)): p for f, t, p in zip(ts.frame, ts.track, ts.xy)}
@@ -278,8 +282,12 @@ def neighbour_states(ts: TrackSet, frame: np.ndarray, track: np.ndarray, k: int)
             continue
         rows = np.asarray(rows)
         xy, tr = ts.xy[rows], ts.track[rows]
-        prev = np.array([pos.get((f - ts.frame_step, int(t)), p) for t, p in zip(tr, xy)])
-        state = np.concatenate([xy, xy - prev], axis=1)
+        cols, later = [xy], xy
+        for j in range(1, history + 1):  # a sample missing then repeats the later one: zero displacement
+            earlier = np.array([pos.get((f - j * ts.frame_step, int(t)), p) for t, p in zip(tr, later)])
+            cols.append(later - earlier)
+            later = earlier
+        state = np.concatenate(cols, axis=1)
         for q in qs:
             me = tr == track[q]
             if not me.any():
@@ -338,7 +346,8 @@ def sdd_video_dirs(root: str | os.PathLike, videos: str | tuple[str, ...] | list
 
 def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, scene: str | None = None,
                  split: str = "test", frame_step: int | None = None, stride: int = 1,
-                 m_per_px: float | None = None, labels: tuple[str, ...] | None = None, neighbours: int = 0) -> dict:
+                 m_per_px: float | None = None, labels: tuple[str, ...] | None = None, neighbours: int = 0,
+                 neighbour_history: int = 1) -> dict:
     """Windows of a dataset selection, plus units.
 
     Args:
@@ -348,12 +357,13 @@ def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, sce
         frame_step: SDD/MOT subsampling in frames (default 12 for SDD, 1 for MOT); ignored for ETH/UCY.
         m_per_px: metres per pixel for MOT (SDD reads estimated_scales.yaml).
         neighbours: if > 0, also the states of up to this many other agents at each window's last observed
-            frame ("neighbours", see `neighbour_states`; for the social seq2seq model).
+            frame ("neighbours", see `neighbour_states`; for the social seq2seq model), each with
+            `neighbour_history` past displacements.
 
     Returns:
         {"windows": float64 (N, obs+pred, 2) in data units, "m_per_unit": float (N,) metres per unit per
          window (NaN where unknown), "unit": "m"|"px", "sources": [files]}, and "neighbours" float64
-        (N, neighbours, 4) in data units when asked for.
+        (N, neighbours, 2 + 2 * neighbour_history) in data units when asked for.
     """
     wins, scales, sources, nbrs = [], [], [], []
     if dataset == "eth_ucy":
@@ -380,7 +390,7 @@ def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, sce
         raise SafelandError(f"--dataset {dataset!r}: unknown; choose eth_ucy, sdd or mot")
     for ts in tsets:
         if neighbours > 0:
-            w, nb = windows(ts, obs, pred, stride, neighbours=neighbours)
+            w, nb = windows(ts, obs, pred, stride, neighbours=neighbours, neighbour_history=neighbour_history)
             nbrs.append(nb)
         else:
             w = windows(ts, obs, pred, stride)
@@ -390,5 +400,5 @@ def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, sce
     w = np.concatenate(wins) if wins else np.zeros((0, obs + pred, 2))
     out = {"windows": w, "m_per_unit": np.concatenate(scales), "unit": unit, "sources": sources}
     if neighbours > 0:
-        out["neighbours"] = np.concatenate(nbrs) if nbrs else np.zeros((0, neighbours, 4))
+        out["neighbours"] = np.concatenate(nbrs) if nbrs else np.zeros((0, neighbours, 2 + 2 * neighbour_history))
     return out

@@ -69,7 +69,8 @@ def evaluate_predictor(predictor, dataset: str, root: str | os.PathLike, obs: in
         (figures of `evaluate_windows`, the `load_windows` dict)
     """
     k = int(getattr(predictor, "neighbours", 0))
-    d = load_windows(dataset, root, obs, pred, neighbours=k, **selection)
+    d = load_windows(dataset, root, obs, pred, neighbours=k,
+                     neighbour_history=int(getattr(predictor, "neighbour_history", 1)), **selection)
     return evaluate_windows(predictor, d["windows"], obs, d["m_per_unit"], d.get("neighbours")), d
 
 

@@ -27,7 +27,7 @@ from safeland.forecast.predictors import Forecast, check_obs, extrapolate_histor
 
 CHECKPOINT_FORMAT = "safeland-forecast-seq2seq/1"
 MODEL_KEYS = ("hidden", "embed", "layers", "dropout", "heading_frame", "neighbours", "neighbour_radius_m",
-              "social_rollout")
+              "social_rollout", "neighbour_history")
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "forecast_seq2seq.pt"
 
 
@@ -68,20 +68,25 @@ class Seq2SeqAttention(nn.Module):
             neighbours will be if they keep their velocity, relative to the agent's current predicted
             position and velocity (who is about to be in the way); if False, it is computed once from the
             last observed step.
+        neighbour_history: displacements per neighbour the social MLP reads, newest first (1 = its current
+            velocity; more = its recent past track as well).
     """
 
     def __init__(self, hidden: int = 64, embed: int = 32, layers: int = 2, dropout: float = 0.3,
                  heading_frame: bool = False, neighbours: int = 0, neighbour_radius_m: float | None = None,
-                 social_rollout: bool = False):
+                 social_rollout: bool = False, neighbour_history: int = 1):
         super().__init__()
         self.hidden, self.layers = hidden, layers
         self.heading_frame = bool(heading_frame)
         self.neighbours = int(neighbours)
         self.neighbour_radius_m = None if neighbour_radius_m is None else float(neighbour_radius_m)
         self.social_rollout = bool(social_rollout)
+        self.neighbour_history = int(neighbour_history)
+        if self.neighbour_history < 1:
+            raise SafelandError(f"model.neighbour_history must be at least 1, got {neighbour_history}")
         social = embed if self.neighbours > 0 else 0
         if social:
-            self.social = nn.Sequential(nn.Linear(4, embed), nn.ReLU(), nn.Linear(embed, embed))
+            self.social = nn.Sequential(nn.Linear(self.neighbour_width, embed), nn.ReLU(), nn.Linear(embed, embed))
         self.enc_in = nn.Linear(4, embed)
         self.encoder = nn.LSTM(embed, hidden, num_layers=layers, dropout=dropout if layers > 1 else 0.0,
                                batch_first=True)
@@ -94,6 +99,11 @@ class Seq2SeqAttention(nn.Module):
         nn.init.zeros_(self.head.weight)  # start as constant velocity
         nn.init.zeros_(self.head.bias)
 
+    @property
+    def neighbour_width(self) -> int:
+        """Values per neighbour: position (2) and `neighbour_history` displacements (2 each)."""
+        return 2 + 2 * self.neighbour_history
+
     def forward(self, obs_rel: torch.Tensor, pred_len: int, future_rel: torch.Tensor | None = None,
                 teacher_forcing: float = 0.0, nbr_rel: torch.Tensor | None = None) -> torch.Tensor:
         """Predict future positions relative to the last observed point.
@@ -103,15 +113,17 @@ class Seq2SeqAttention(nn.Module):
             pred_len: number of steps to predict.
             future_rel: float32 (B, pred_len, 2) true future (relative), needed for teacher forcing.
             teacher_forcing: probability of feeding the true previous displacement at each step.
-            nbr_rel: float32 (B, K, 4) other agents at the last observed step: [x, y] relative to the last
-                observed point and [vx, vy] per step, metres; NaN rows = absent. Used when the model has
+            nbr_rel: float32 (B, K, `neighbour_width`) other agents at the last observed step: [x, y] relative
+                to the last observed point, then [vx, vy] per step (and the earlier displacements), metres;
+                NaN rows = absent. Used when the model has
                 `neighbours` > 0 (None = nobody around); ignored otherwise.
 
         Returns:
             float32 (B, pred_len, 2) predicted positions relative to the last observed point.
         """
         if self.neighbours > 0 and nbr_rel is None:
-            nbr_rel = torch.full((obs_rel.shape[0], self.neighbours, 4), float("nan"), dtype=obs_rel.dtype)
+            nbr_rel = torch.full((obs_rel.shape[0], self.neighbours, self.neighbour_width), float("nan"),
+                                 dtype=obs_rel.dtype)
         if self.heading_frame:
             d = obs_rel[:, -1] - obs_rel[:, 0]
             # standing agents (no displacement) keep the data's frame
@@ -122,7 +134,7 @@ class Seq2SeqAttention(nn.Module):
         return self._forward(obs_rel, pred_len, future_rel, teacher_forcing, nbr_rel)
 
     def social_vector(self, nbr_rel: torch.Tensor) -> torch.Tensor:
-        """Max-pooled MLP encoding of the neighbours (B, K, 4) -> (B, embed); zeros where nobody is around."""
+        """Max-pooled MLP encoding of the neighbours (B, K, width) -> (B, embed); zeros where nobody is around."""
         nbr_rel = nbr_rel[:, :self.neighbours]
         present = torch.isfinite(nbr_rel[..., 0])
         if self.neighbour_radius_m is not None:
@@ -151,8 +163,9 @@ class Seq2SeqAttention(nn.Module):
             alpha = torch.softmax(self.att_v(torch.tanh(q[:, None, :] + We_e)).squeeze(-1), dim=1)  # Eq. 5.3
             ctx = (alpha[:, :, None] * e).sum(1)
             if rollout:  # neighbours at constant velocity, seen from the agent's predicted state
-                ahead = nbr_rel[..., :2] + t * nbr_rel[..., 2:] - pos[:, None, :]
-                soc = [self.social_vector(torch.cat([ahead, nbr_rel[..., 2:] - y[:, None, :]], dim=-1))]
+                ahead = nbr_rel[..., :2] + t * nbr_rel[..., 2:4] - pos[:, None, :]
+                rel_v = nbr_rel[..., 2:] - y.repeat(1, self.neighbour_history)[:, None, :]
+                soc = [self.social_vector(torch.cat([ahead, rel_v], dim=-1))]
             inp = torch.cat([torch.relu(self.dec_in(y)), ctx, *soc], dim=-1)[:, None, :]
             o, (h, c) = self.decoder(inp, (h, c))  # Eq. 5.2
             y = y + self.head(torch.cat([o[:, 0], ctx, *soc], dim=-1))
@@ -180,6 +193,10 @@ class Seq2SeqEnsemble(nn.Module):
     @property
     def neighbours(self) -> int:
         return self.members[0].neighbours
+
+    @property
+    def neighbour_history(self) -> int:
+        return self.members[0].neighbour_history
 
     def forward(self, obs_rel: torch.Tensor, pred_len: int, future_rel: torch.Tensor | None = None,
                 teacher_forcing: float = 0.0, nbr_rel: torch.Tensor | None = None) -> torch.Tensor:
@@ -224,6 +241,11 @@ class Seq2SeqPredictor:
         """How many other agents the network looks at (0 = the thesis model, which sees one track)."""
         return int(getattr(self.model, "neighbours", 0))
 
+    @property
+    def neighbour_history(self) -> int:
+        """Displacements per neighbour the network reads (1 = current velocity only)."""
+        return int(getattr(self.model, "neighbour_history", 1))
+
     @torch.no_grad()
     def predict(self, obs: np.ndarray, m_per_unit: float | np.ndarray = 1.0, pred_len: int | None = None,
                 batch_size: int = 4096, neighbours: np.ndarray | None = None) -> Forecast:
@@ -237,8 +259,10 @@ class Seq2SeqPredictor:
                 calibrated per step).
             neighbours: float (N, K, 4) the other agents at the last observed step, [x, y, vx, vy] in data
                 units (absolute positions, velocity per step; NaN rows = absent), any K and order (the
-                nearest `self.neighbours` are used). Only a social model (`neighbours` > 0) reads it; None
-                = nobody around.
+                nearest `self.neighbours` are used); a model with `neighbour_history` H > 1 needs
+                (N, K, 2 + 2H), the earlier displacements after [vx, vy] (`neighbour_states(...,
+                history=H)`); extra columns are ignored. Only a social model (`neighbours` > 0) reads it;
+                None = nobody around.
 
         Returns:
             Forecast with mean (N, pred_len, 2) in data units and sigma in data units: (N, pred_len), each
@@ -261,7 +285,7 @@ class Seq2SeqPredictor:
         rel_m = (obs - last) * s[:, None, None]
         nbr_m = None
         if self.neighbours > 0 and neighbours is not None:
-            nbr_m = neighbour_input(neighbours, last[:, 0], s, self.neighbours)
+            nbr_m = neighbour_input(neighbours, last[:, 0], s, self.neighbours, width=2 + 2 * self.neighbour_history)
         out = []
         for i in range(0, len(rel_m), batch_size):
             x = torch.from_numpy(rel_m[i:i + batch_size].astype(np.float32))
@@ -289,16 +313,19 @@ class Seq2SeqPredictor:
         return self.predict(obs, m_per_unit, neighbours=neighbours)
 
 
-def neighbour_input(neighbours: np.ndarray, last: np.ndarray, m_per_unit: np.ndarray, k: int) -> np.ndarray:
-    """Absolute neighbour states (N, K', 4) in data units -> the network's (N, k, 4) input in metres.
+def neighbour_input(neighbours: np.ndarray, last: np.ndarray, m_per_unit: np.ndarray, k: int,
+                    width: int = 4) -> np.ndarray:
+    """Absolute neighbour states (N, K', >= width) in data units -> the network's (N, k, width) input in metres.
 
     Positions become relative to each track's last observed point (N, 2); the k nearest are kept, nearest
-    first, NaN-padded.
+    first, NaN-padded; columns beyond `width` (2 + 2 x the model's neighbour history) are dropped.
     """
     nb = np.asarray(neighbours, dtype=np.float64)
-    if nb.ndim != 3 or nb.shape[0] != len(last) or nb.shape[2] != 4:
-        raise SafelandError(f"neighbours must be (N={len(last)}, K, 4) [x, y, vx, vy] per track, got shape "
-                            f"{nb.shape}")
+    if nb.ndim != 3 or nb.shape[0] != len(last) or nb.shape[2] < width:
+        what = "[x, y, vx, vy]" if width == 4 else f"[x, y, vx, vy] and {width // 2 - 2} earlier displacement(s)"
+        raise SafelandError(f"neighbours must be (N={len(last)}, K, {width}) {what} per track (neighbour_states"
+                            f"(..., history={width // 2 - 1})), got shape {nb.shape}")
+    nb = nb[..., :width]
     s = np.asarray(m_per_unit, dtype=np.float64)[:, None, None]
     rel = np.concatenate([nb[..., :2] - last[:, None, :], nb[..., 2:]], axis=-1) * s
     dist = np.linalg.norm(rel[..., :2], axis=-1)
@@ -307,7 +334,7 @@ def neighbour_input(neighbours: np.ndarray, last: np.ndarray, m_per_unit: np.nda
     rel = np.take_along_axis(rel, order[..., None], axis=1)
     rel[~np.isfinite(np.take_along_axis(dist, order, axis=1))] = np.nan
     if rel.shape[1] < k:
-        rel = np.concatenate([rel, np.full((len(rel), k - rel.shape[1], 4), np.nan)], axis=1)
+        rel = np.concatenate([rel, np.full((len(rel), k - rel.shape[1], width), np.nan)], axis=1)
     return rel
 
 
@@ -319,14 +346,16 @@ def model_config(ckpt: dict) -> dict:
 
 
 def build_model(cfg: dict) -> Seq2SeqAttention:
-    """Network from a {hidden, embed, layers, dropout, heading_frame, neighbours, neighbour_radius_m} dict."""
+    """Network from a {hidden, embed, layers, dropout, heading_frame, neighbours, neighbour_radius_m,
+    social_rollout, neighbour_history} dict."""
     radius = cfg.get("neighbour_radius_m")
     return Seq2SeqAttention(hidden=int(cfg.get("hidden", 64)), embed=int(cfg.get("embed", 32)),
                             layers=int(cfg.get("layers", 2)), dropout=float(cfg.get("dropout", 0.3)),
                             heading_frame=bool(cfg.get("heading_frame", False)),
                             neighbours=int(cfg.get("neighbours", 0)),
                             neighbour_radius_m=None if radius is None else float(radius),
-                            social_rollout=bool(cfg.get("social_rollout", False)))
+                            social_rollout=bool(cfg.get("social_rollout", False)),
+                            neighbour_history=int(cfg.get("neighbour_history", 1)))
 
 
 def save_checkpoint(path: str | os.PathLike, ckpt: dict) -> Path:
@@ -388,8 +417,10 @@ def rotate(x: torch.Tensor, angle_rad: torch.Tensor) -> torch.Tensor:
 
 
 def rotate_states(x: torch.Tensor, angle_rad: torch.Tensor) -> torch.Tensor:
-    """Rotate (B, K, 4) [x, y, vx, vy] states (positions and velocities alike) by per-sample angles (B,)."""
-    return torch.cat([rotate(x[..., :2], angle_rad), rotate(x[..., 2:], angle_rad)], dim=-1)
+    """Rotate (B, K, 2m) states [x, y, vx, vy, ...] (every (x, y) pair alike) by per-sample angles (B,)."""
+    B, K, W = x.shape
+    pairs = x.reshape(B, K * W // 2, 2)
+    return rotate(pairs, angle_rad).reshape(B, K, W)
 
 
 __all__ = ["Seq2SeqAttention", "Seq2SeqEnsemble", "Seq2SeqPredictor", "build_model", "load_predictor",

@@ -3,11 +3,12 @@
 Config keys (see configs/forecast.yaml):
     out: run folder (checkpoints last.pt / best.pt, history.json, model.pt = best weights + sigma).
     obs, pred: window lengths in steps (8/12 benchmark protocol, 15/8 thesis).
-    model: {hidden, embed, layers, dropout, heading_frame, neighbours, neighbour_radius_m, social_rollout}
-        (heading_frame: predict in each track's own direction-of-travel frame; neighbours: how many other agents
-        present at the last observed step the model sees, 0 = the thesis' single-track model;
+    model: {hidden, embed, layers, dropout, heading_frame, neighbours, neighbour_radius_m, social_rollout,
+        neighbour_history} (heading_frame: predict in each track's own direction-of-travel frame; neighbours: how
+        many other agents present at the last observed step the model sees, 0 = the thesis' single-track model;
         neighbour_radius_m: only those within this distance, None = all; social_rollout: re-see them from the
-        predicted state at every step; see Seq2SeqAttention).
+        predicted state at every step; neighbour_history: displacements per neighbour, 1 = its current
+        velocity; see Seq2SeqAttention).
     train: {epochs, batch_size, lr, teacher_forcing, rotate, mirror, seed, threads, max_minutes, grad_clip,
         weight_decay, loss, init_from, select, speed_scale}. mirror: reflect a random half of the windows each
         epoch (left and right turns are equally likely a priori). speed_scale: [lo, hi] = scale every window
@@ -42,7 +43,7 @@ from safeland.forecast.predictors import (SIGMA_SPEED_EDGES_M_S, ConstantVelocit
 DEFAULTS = {
     "obs": 8, "pred": 12,
     "model": {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3, "heading_frame": False,
-              "neighbours": 0, "neighbour_radius_m": None, "social_rollout": False},
+              "neighbours": 0, "neighbour_radius_m": None, "social_rollout": False, "neighbour_history": 1},
     "train": {"epochs": 20, "batch_size": 128, "lr": 2e-3, "teacher_forcing": 0.1, "rotate": True, "mirror": False,
               "speed_scale": None,
               "seed": 0, "threads": 1, "max_minutes": 30.0, "grad_clip": 1.0, "weight_decay": 0.0, "loss": "mse",
@@ -94,11 +95,13 @@ def _eth_ucy_split_files(root: Path, scene: str, split: str) -> list[Path]:
 def build_windows(cfg: dict) -> dict:
     """Training and validation windows in metres: {"train": (N, T, 2), "val": (M, T, 2), "counts": {...}}.
 
-    With model.neighbours > 0 also "train_nbr" (N, K, 4) and "val_nbr" (M, K, 4): the other agents at each
-    window's last observed step, relative to that point, in metres (NaN = absent).
+    With model.neighbours > 0 also "train_nbr" (N, K, W) and "val_nbr" (M, K, W), W = 2 + 2 x
+    model.neighbour_history: the other agents at each window's last observed step, relative to that point, in
+    metres (NaN = absent).
     """
     obs, pred = int(cfg["obs"]), int(cfg["pred"])
     k = int(cfg.get("model", {}).get("neighbours", 0))
+    hist = int(cfg.get("model", {}).get("neighbour_history", 1))
     tr, va, counts, va_src = [], [], {}, []
     nbrs = {"train": [], "val": []}
 
@@ -107,8 +110,8 @@ def build_windows(cfg: dict) -> dict:
             return fdata.windows(ts, obs, pred) * scale
         from safeland.forecast.seq2seq import neighbour_input  # the conversion prediction uses, too
 
-        w, nb = fdata.windows(ts, obs, pred, neighbours=k)
-        nbrs[split].append(neighbour_input(nb, w[:, obs - 1], np.full(len(w), scale), k))
+        w, nb = fdata.windows(ts, obs, pred, neighbours=k, neighbour_history=hist)
+        nbrs[split].append(neighbour_input(nb, w[:, obs - 1], np.full(len(w), scale), k, width=2 + 2 * hist))
         return w * scale
 
     if "eth_ucy" in cfg["data"]:
@@ -202,7 +205,7 @@ def val_scores(p: np.ndarray, val_rel: np.ndarray, obs: int, source: np.ndarray)
 
 def augment(batch, nbr, tcfg: dict, rng: np.random.Generator):
     """Training augmentation of windows (B, T, 2) relative to the last observed point and their neighbour
-    states (B, K, 4) or None, applied alike to both: train.rotate, train.mirror, train.speed_scale."""
+    states (B, K, 2m) or None, applied alike to both: train.rotate, train.mirror, train.speed_scale."""
     import torch
 
     from safeland.forecast.seq2seq import rotate, rotate_states
@@ -217,7 +220,7 @@ def augment(batch, nbr, tcfg: dict, rng: np.random.Generator):
         flip = torch.from_numpy(np.where(rng.random(len(batch)) < 0.5, -1.0, 1.0).astype(np.float32))
         batch = torch.stack([batch[..., 0], batch[..., 1] * flip[:, None]], dim=-1)
         if nbr is not None:
-            nbr = nbr * torch.stack([torch.ones_like(flip), flip] * 2, dim=-1)[:, None, :]
+            nbr = nbr * torch.stack([torch.ones_like(flip), flip] * (nbr.shape[-1] // 2), dim=-1)[:, None, :]
     if tcfg.get("speed_scale"):
         lo, hi = (float(v) for v in tcfg["speed_scale"])
         if not 0 < lo <= hi:
