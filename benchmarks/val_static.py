@@ -4,7 +4,8 @@ The same protocol as the test tables of docs/results.md (`safeland.evaluate`: th
 the images' own resolution, ignored pixels excluded), on the validation splits, plus the pooled confusion of
 the three: the figure used to choose models. Optionally with other ordinal decoding thresholds (`--thresholds
 0.75` or `--thresholds 0.5,0.5,0.5,0.75`: rank >= k where P(Y >= k) exceeds the k-th value), to measure
-cost-sensitive decoding.
+cost-sensitive decoding (one value for all k is what `Predictor.load(..., rank_threshold=)` and the CLI's
+`--rank-threshold` offer; per-k values exist only here, for the experiment).
 
 Run: python benchmarks/val_static.py [--model default|PATH] [--split val] [--thresholds T[,T,T,T] ...]
 """
@@ -41,8 +42,8 @@ def decoding_thresholds(taus: list[float] | None):
         return
     import torch
 
-    def decode(kind, outputs, levels=5):
-        score, ranks, conf = original(kind, outputs, levels)
+    def decode(kind, outputs, levels=5, rank_threshold=0.5):
+        score, ranks, conf = original(kind, outputs, levels, rank_threshold)
         if kind != "ordinal":
             return score, ranks, conf
         p = torch.sigmoid(outputs["logits"].float())

@@ -29,7 +29,8 @@ KEYS = ("n_images", "miou", "acc", "dice", "mse", "amse")
 def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: str = "test",
              label_map=None, haze: float = 0.0, backend: str = "torch", scheme: str = "sequence",
              max_images: int | None = None, margin_px: int = 0, progress: bool = True,
-             predictor=None, threads: int | None = None, seed: int = 0, per_class: bool = False) -> dict:
+             predictor=None, threads: int | None = None, seed: int = 0, per_class: bool = False,
+             rank_threshold: float | None = None) -> dict:
     """Evaluate a model on one split of a dataset.
 
     Args:
@@ -44,6 +45,7 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
         max_images: evaluate only the first N images of the split.
         margin_px: Ch. 4 unsafe band around very unsafe pixels in the ground truth.
         predictor: an existing `Predictor` to use.
+        rank_threshold: decoding threshold of an ordinal model (`Predictor.load`; None = the model's own).
         per_class: also break the errors down by the dataset's source classes (which surfaces cause the
             costly errors, e.g. water called ground).
 
@@ -76,7 +78,7 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
                                 "with depth such as midair, or drop --haze")
     lm = label_map or reader.default_label_map
     if predictor is None:
-        predictor = Predictor.load(model, backend=backend, threads=threads)
+        predictor = Predictor.load(model, backend=backend, threads=threads, rank_threshold=rank_threshold)
     with_dfi = predictor.input_mode != "rgb"
     scores = predictor.output_kind == "score"  # score models are also scored on the 3-grade ground truth
     ds = SafetyDataset(samples, lm, levels=5, target="both" if scores else "ranks", with_dfi=with_dfi,
@@ -97,7 +99,8 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
             _add_per_class(class_cm, lm_obj, samples[i].mask_path, smap.ranks, item["ranks"].numpy())
     out = acc.compute()
     out.update(dataset=dataset, split=split, label_map=str(getattr(ds.label_map, "name", lm)),
-               model=str(model if predictor is None else predictor.name), haze=float(haze))
+               model=str(model if predictor is None else predictor.name), haze=float(haze),
+               rank_threshold=float(getattr(predictor, "rank_threshold", 0.5)))
     if per_class:
         out["per_class"] = _per_class_summary(class_cm, lm_obj, predictor.levels)
     return out
@@ -137,8 +140,10 @@ def format_table(result: dict) -> str:
     def f(v):
         return "  -  " if v is None or (isinstance(v, float) and np.isnan(v)) else f"{v:.3f}"
 
+    t = result.get("rank_threshold", 0.5)
     lines = [f"{result.get('dataset', '')} / {result.get('split', '')}  ({result['n_images']} images, "
-             f"label map {result.get('label_map', '')}, haze {result.get('haze', 0)})",
+             f"label map {result.get('label_map', '')}, haze {result.get('haze', 0)}"
+             + (f", rank threshold {t:g})" if t != 0.5 else ")"),
              f"  mIoU {f(result['miou'])}   Acc {f(result['acc'])}   Dice {f(result['dice'])}   "
              f"MSE {f(result['mse'])}   MAE {f(result.get('mae'))}",
              "  AMSE (alpha 1, beta 3): " + "  ".join(f"{n} {f(a[n])}" for n in (*RANK_NAMES, "total"))]

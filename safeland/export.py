@@ -57,7 +57,8 @@ def onnx_bytes(model, *, sample_hw: tuple[int, int] = (256, 256), metadata: dict
     Args:
         model: a safeland model (eval mode is set here).
         sample_hw: the (H, W) traced with, multiples of 32.
-        metadata: stored as JSON in metadata_props["safeland"].
+        metadata: stored as JSON in metadata_props["safeland"]; its "rank_threshold" (default 0.5) is the
+            decoding threshold baked into the graph.
     """
     import warnings
 
@@ -70,7 +71,7 @@ def onnx_bytes(model, *, sample_hw: tuple[int, int] = (256, 256), metadata: dict
     from safeland.models import InferenceWrapper
 
     model = model.float().eval()
-    wrapper = InferenceWrapper(model).eval()
+    wrapper = InferenceWrapper(model, rank_threshold=(metadata or {}).get("rank_threshold", 0.5)).eval()
     h, w = sample_hw
     image = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0))
     needs_dfi = model.input_mode != "rgb"
@@ -131,7 +132,8 @@ class OnnxRunner:
         return score[0], ranks[0], conf[0]
 
 
-def check_parity(model, data: bytes, hw_list=((256, 256), (320, 192)), atol: float = PARITY_ATOL) -> dict:
+def check_parity(model, data: bytes, hw_list=((256, 256), (320, 192)), atol: float = PARITY_ATOL,
+                 rank_threshold: float = 0.5) -> dict:
     """Compare PyTorch and onnxruntime on random inputs of several sizes.
 
     Returns:
@@ -141,7 +143,7 @@ def check_parity(model, data: bytes, hw_list=((256, 256), (320, 192)), atol: flo
 
     from safeland.models import InferenceWrapper
 
-    wrapper = InferenceWrapper(model.float().eval()).eval()
+    wrapper = InferenceWrapper(model.float().eval(), rank_threshold=rank_threshold).eval()
     runner = OnnxRunner(data)
     g = torch.Generator().manual_seed(2)
     worst = {"max_score_diff": 0.0, "max_conf_diff": 0.0, "rank_mismatch": 0}
@@ -158,7 +160,8 @@ def check_parity(model, data: bytes, hw_list=((256, 256), (320, 192)), atol: flo
     return worst
 
 
-def export_onnx(model, path: str | os.PathLike, *, config: dict | None = None, check: bool = True) -> dict:
+def export_onnx(model, path: str | os.PathLike, *, config: dict | None = None, check: bool = True,
+                rank_threshold: float = 0.5) -> dict:
     """Write the model as ONNX (atomically) after checking parity with PyTorch at two sizes.
 
     Args:
@@ -167,6 +170,7 @@ def export_onnx(model, path: str | os.PathLike, *, config: dict | None = None, c
         config: training config whose data section gives the runner's working resolution; read from the
             checkpoint when `model` is a path (with the checkpoint's `extra["inference_short_px"]`, if set).
         check: compare against PyTorch first and refuse to write a model that disagrees.
+        rank_threshold: ordinal decoding threshold baked into the file (see `decode`; 0.5 = standard).
 
     Returns:
         the parity report (see `check_parity`) plus "path" and "size_mb".
@@ -179,8 +183,11 @@ def export_onnx(model, path: str | os.PathLike, *, config: dict | None = None, c
         metadata = checkpoint_metadata(model, src, config)
     else:
         metadata = model_metadata(model, config)
+    from safeland.models.decode import check_rank_threshold
+
+    metadata["rank_threshold"] = check_rank_threshold(rank_threshold, model.output_kind)
     data = onnx_bytes(model, metadata=metadata)
-    report = check_parity(model, data) if check else {"ok": True}
+    report = check_parity(model, data, rank_threshold=metadata["rank_threshold"]) if check else {"ok": True}
     if not report["ok"]:
         raise SafelandError(f"the ONNX export disagrees with PyTorch ({report}); not writing {path}")
     with atomic_path(path) as tmp:

@@ -36,7 +36,7 @@ LANDING_ZOOMS = (1.0, 2.0)
 
 
 class _TorchRunner:
-    def __init__(self, model, threads: int | None = None, device: str = "cpu"):
+    def __init__(self, model, threads: int | None = None, device: str = "cpu", rank_threshold: float = 0.5):
         import torch
 
         from safeland.models import InferenceWrapper
@@ -44,7 +44,7 @@ class _TorchRunner:
         if threads:
             torch.set_num_threads(int(threads))
         self.device = torch.device(device)
-        self.wrapper = InferenceWrapper(model.float().eval()).eval().to(self.device)
+        self.wrapper = InferenceWrapper(model.float().eval(), rank_threshold=rank_threshold).eval().to(self.device)
         self.needs_dfi = model.input_mode != "rgb"
 
     def __call__(self, image: np.ndarray, dfi: np.ndarray | None = None):
@@ -106,7 +106,8 @@ class Predictor:
     """
 
     def __init__(self, runner, *, levels: int = 5, input_mode: str = "rgb", resize_short_px: int | None = None,
-                 tile_px: int = 512, overlap_px: int = 64, name: str = "", output_kind: str = "ordinal"):
+                 tile_px: int = 512, overlap_px: int = 64, name: str = "", output_kind: str = "ordinal",
+                 rank_threshold: float = 0.5):
         if tile_px < MULTIPLE or tile_px % MULTIPLE:
             raise SafelandError(f"tile_px must be a positive multiple of {MULTIPLE}, got {tile_px}")
         if not (0 <= overlap_px < tile_px):
@@ -121,11 +122,12 @@ class Predictor:
         self.overlap_px = int(overlap_px)
         self.name = name
         self.output_kind = output_kind
+        self.rank_threshold = float(rank_threshold)  # what the runner decodes with (reported, not applied here)
 
     @classmethod
     def load(cls, model: str | os.PathLike = "default", backend: str = "torch", tile_px: int = 512,
              overlap_px: int = 64, resize_short_px: int | None | str = "auto", threads: int | None = None,
-             device: str = "cpu") -> "Predictor":
+             device: str = "cpu", rank_threshold: float | None = None) -> "Predictor":
         """Load a model for inference.
 
         Args:
@@ -135,6 +137,9 @@ class Predictor:
             resize_short_px: "auto" = the training resolution stored with the model; None = native; or px.
             threads: intra-op threads for the backend (None = library default).
             device: torch device for the torch backend.
+            rank_threshold: ordinal models: give rank >= k only where P(Y >= k) exceeds this (None = the
+                model's own: 0.5, or what an .onnx file was exported with). 0.75 is the cost-sensitive choice
+                for the asymmetric cost (alpha 1, beta 3): fewer optimistic errors, a little less mIoU.
         """
         from safeland.export import OnnxRunner, checkpoint_metadata, onnx_bytes
 
@@ -149,19 +154,28 @@ class Predictor:
             if not meta:
                 raise SafelandError(f"{model}: not a safeland ONNX export (no 'safeland' metadata); "
                                     "export it with safeland export")
+            baked = float(meta.get("rank_threshold", 0.5))
+            if rank_threshold is not None and float(rank_threshold) != baked:
+                raise SafelandError(f"{model}: this ONNX file decodes with rank threshold {baked:g}; export it "
+                                    f"again with safeland export --rank-threshold {rank_threshold:g}")
         else:
             from safeland.models import load_model
 
+            from safeland.models.decode import check_rank_threshold
+
             net = load_model(model)
             meta = checkpoint_metadata(net, model)
+            meta["rank_threshold"] = check_rank_threshold(0.5 if rank_threshold is None else rank_threshold,
+                                                          net.output_kind)
             if backend == "onnx":
                 runner = OnnxRunner(onnx_bytes(net, metadata=meta), threads=threads)
             else:
-                runner = _TorchRunner(net, threads=threads, device=device)
+                runner = _TorchRunner(net, threads=threads, device=device, rank_threshold=meta["rank_threshold"])
         resize = meta.get("resize_short_px") if resize_short_px == "auto" else resize_short_px
         return cls(runner, levels=int(meta.get("levels", 5)), input_mode=meta.get("input_mode", "rgb"),
                    resize_short_px=resize, tile_px=tile_px, overlap_px=overlap_px, name=str(model),
-                   output_kind=str(meta.get("output_kind", "ordinal")))
+                   output_kind=str(meta.get("output_kind", "ordinal")),
+                   rank_threshold=float(meta.get("rank_threshold", 0.5)))
 
     # ----------------------------------------------------------------------------------------- predict
     def _check_inputs(self, rgb, dfi):

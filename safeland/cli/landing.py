@@ -24,6 +24,8 @@ def register(subparsers) -> None:
     p.add_argument("--backend", choices=("torch", "onnx"), default="torch")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cuda")
     p.add_argument("--threads", type=int, default=None, help="intra-op threads for the model (default: library's)")
+    p.add_argument("--rank-threshold", type=float, default=None, metavar="P",
+                   help="ordinal models: rank >= k only where P(Y >= k) exceeds this (default: the model's own, 0.5); 0.75 = cost-sensitive for the asymmetric cost: fewer optimistic errors")
     p.add_argument("--dataset", required=True, help="dataset reader name (e.g. semantic_drone, aeroscapes)")
     p.add_argument("--root", required=True, help="dataset folder")
     p.add_argument("--split", default="test", help="split to evaluate")
@@ -80,7 +82,8 @@ def handler(args) -> int:
     label_map = args.label_map or getattr(reader, "default_label_map", None)
     if label_map is None:
         raise SafelandError(f"--dataset {args.dataset}: the masks need a label map; pass --label-map NAME|FILE")
-    predictor = Predictor.load(args.model, backend=args.backend, device=args.device, threads=args.threads)
+    predictor = Predictor.load(args.model, backend=args.backend, device=args.device, threads=args.threads,
+                               rank_threshold=args.rank_threshold)
     if args.footprint_px is not None:
         fp = {"footprint_px": args.footprint_px}
     else:

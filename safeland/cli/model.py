@@ -41,6 +41,8 @@ def register(subparsers) -> None:
     p.add_argument("--confusion", default=None, metavar="PNG",
                    help="confusion-matrix picture (default: beside --json as <name>_confusion.png)")
     p.add_argument("--threads", type=int, default=None, help="inference threads")
+    p.add_argument("--rank-threshold", type=float, default=None, metavar="P",
+                   help="ordinal models: rank >= k only where P(Y >= k) exceeds this (default: the model's own, 0.5); 0.75 = cost-sensitive for the asymmetric cost: fewer optimistic errors")
     p.add_argument("--overwrite", action="store_true", help="replace existing --json / confusion files")
     p.add_argument("--per-class", action="store_true",
                    help="also AMSE and predicted ranks per source class of the label map (which surfaces err)")
@@ -58,6 +60,8 @@ def register(subparsers) -> None:
                    help="folder of depth maps <stem>.npy/.png/... (needed by dfi/fusion models)")
     p.add_argument("--tile-px", type=int, default=512, help="largest side run in one pass; larger is tiled")
     p.add_argument("--threads", type=int, default=None, help="inference threads")
+    p.add_argument("--rank-threshold", type=float, default=None, metavar="P",
+                   help="ordinal models: rank >= k only where P(Y >= k) exceeds this (default: the model's own, 0.5); 0.75 = cost-sensitive for the asymmetric cost: fewer optimistic errors")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     from safeland.cli.sites import add_site_arguments
 
@@ -68,6 +72,8 @@ def register(subparsers) -> None:
     p.add_argument("--model", default="default", help="'default' or a checkpoint .pt")
     p.add_argument("--onnx", required=True, metavar="OUT.onnx", help="destination file")
     p.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    p.add_argument("--rank-threshold", type=float, default=None, metavar="P",
+                   help="ordinal models: rank >= k only where P(Y >= k) exceeds this (default: the model's own, 0.5); 0.75 = cost-sensitive for the asymmetric cost: fewer optimistic errors")
     p.set_defaults(func=handle_export)
 
 
@@ -97,7 +103,7 @@ def handle_evaluate(args: argparse.Namespace) -> int:
     result = evaluate(args.model, args.dataset, args.root, split=args.split, label_map=args.label_map,
                       haze=args.haze, backend=args.backend, scheme=args.scheme, max_images=args.max_images,
                       margin_px=args.margin_px, progress=not args.no_progress, threads=args.threads,
-                      per_class=args.per_class)
+                      per_class=args.per_class, rank_threshold=args.rank_threshold)
     print(format_table(result))
     if args.json:
         ordered = {k: result[k] for k in KEYS}
@@ -145,7 +151,8 @@ def handle_map(args: argparse.Namespace) -> int:
         from safeland.cli.sites import parse_zooms
 
         zooms = parse_zooms(args.zooms)
-    predictor = Predictor.load(args.model, backend=args.backend, tile_px=args.tile_px, threads=args.threads)
+    predictor = Predictor.load(args.model, backend=args.backend, tile_px=args.tile_px, threads=args.threads,
+                               rank_threshold=args.rank_threshold)
     if predictor.input_mode != "rgb" and depth_dir is None:
         raise SafelandError(f"the model is a {predictor.input_mode}-mode model and needs depth: pass --depth DIR")
     out = ensure_out_dir(out)
@@ -191,7 +198,7 @@ def handle_export(args: argparse.Namespace) -> int:
         raise SafelandError(f"--onnx {dest}: the file name must end in .onnx")
     if not args.overwrite:
         refuse_existing_files(dest)
-    report = export_onnx(args.model, dest)
+    report = export_onnx(args.model, dest, rank_threshold=0.5 if args.rank_threshold is None else args.rank_threshold)
     print(f"wrote {dest} ({report['size_mb']} MB); parity with PyTorch: max score diff "
           f"{report['max_score_diff']:.2e}, rank mismatches {report['rank_mismatch']}")
     return 0

@@ -7,7 +7,9 @@ confidence float in [0, 1]. Written with plain tensor ops so it exports to ONNX 
   running minimum q_k = min(p_1..p_k), which enforces the thesis' consistency rule (a pixel passes rank k only
   if it passed every lower rank). ranks = number of q_k > 0.5 (= the leading run of passed sub-tasks, Eq. 4.5
   shifted to 0-based); score = E[rank] / (K-1) = sum_k q_k / (K-1); confidence = min_k |2 q_k - 1|, the
-  certainty of the least certain threshold decision (0 = some sub-task sits at 0.5).
+  certainty of the least certain threshold decision (0 = some sub-task sits at 0.5). `rank_threshold` t
+  replaces 0.5 in the rank rule (q_k > t): cost-sensitive decoding. Under the asymmetric cost (alpha 1, beta 3)
+  a step up is worth taking only when q_k > beta / (alpha + beta) = 0.75; docs/results.md measures the trade.
 - classes (K logits): softmax P; ranks = argmax; score = sum_r r P_r / (K-1); confidence = max_r P_r.
 - score (sigmoid score on the Ch. 3 three-grade scale 0 / 0.5 / 1): ranks = 0 where score < 0.25, 2 where
   score < 0.75, else 4 (the grades map to very unsafe / moderately safe / very safe); confidence =
@@ -22,13 +24,25 @@ from torch import nn
 from safeland.errors import SafelandError
 
 
-def decode(output_kind: str, outputs: dict[str, torch.Tensor], levels: int = 5):
+def check_rank_threshold(rank_threshold: float, output_kind: str = "ordinal") -> float:
+    """Validate a rank threshold (0.5 = the standard decoding) for a model's output kind."""
+    t = float(rank_threshold)
+    if not 0.0 < t < 1.0:
+        raise SafelandError(f"--rank-threshold must be a probability in (0, 1), e.g. 0.75, got {rank_threshold}")
+    if t != 0.5 and output_kind != "ordinal":
+        raise SafelandError(f"--rank-threshold applies to ordinal models (OR-SLZNet); this model's outputs are "
+                            f"{output_kind!r}")
+    return t
+
+
+def decode(output_kind: str, outputs: dict[str, torch.Tensor], levels: int = 5, rank_threshold: float = 0.5):
     """Decode model outputs; see the module docstring for the rules.
 
     Args:
         output_kind: "ordinal", "classes" or "score".
         outputs: the model's forward dict ("logits" (B, K-1|K, H, W) or "score" (B, 1, H, W)).
         levels: number of ranks K.
+        rank_threshold: ordinal models: rank >= k where P(Y >= k) exceeds this (0.5 = standard).
 
     Returns:
         (score float32 (B, H, W) in [0, 1], ranks int64 (B, H, W), confidence float32 (B, H, W) in [0, 1]).
@@ -42,7 +56,7 @@ def decode(output_kind: str, outputs: dict[str, torch.Tensor], levels: int = 5):
         for k in range(1, levels - 1):  # running minimum, unrolled: ONNX has no cummin
             qs.append(torch.minimum(qs[-1], p[:, k]))
         q = torch.stack(qs, dim=1)
-        ranks = (q > 0.5).long().sum(dim=1)
+        ranks = (q > rank_threshold).long().sum(dim=1)
         score = q.sum(dim=1) / (levels - 1)
         confidence = (2.0 * q - 1.0).abs().amin(dim=1)
         return score, ranks, confidence
@@ -70,15 +84,17 @@ def decode(output_kind: str, outputs: dict[str, torch.Tensor], levels: int = 5):
 class InferenceWrapper(nn.Module):
     """Model + decode: forward(image, dfi=None) -> (score, ranks, confidence), each (B, H, W).
 
-    This is what ONNX export and the Predictor run. The wrapped model is put in eval mode.
+    This is what ONNX export and the Predictor run. The wrapped model is put in eval mode. `rank_threshold`
+    (ordinal models) is the decoding threshold, baked into an export (see `decode`).
     """
 
-    def __init__(self, model: nn.Module) -> None:
+    def __init__(self, model: nn.Module, rank_threshold: float = 0.5) -> None:
         super().__init__()
         self.model = model.eval()
         self.output_kind = model.output_kind
         self.levels = model.levels
         self.input_mode = model.input_mode
+        self.rank_threshold = check_rank_threshold(rank_threshold, model.output_kind)
         self.train(False)
 
     def train(self, mode: bool = True) -> "InferenceWrapper":
@@ -86,4 +102,4 @@ class InferenceWrapper(nn.Module):
         return super().train(False)
 
     def forward(self, image: torch.Tensor | None, dfi: torch.Tensor | None = None):  # noqa: D102
-        return decode(self.output_kind, self.model(image, dfi), self.levels)
+        return decode(self.output_kind, self.model(image, dfi), self.levels, self.rank_threshold)
