@@ -136,3 +136,19 @@ def test_shipped_weights_are_a_small_three_seed_ensemble():
     assert isinstance(p.model, Seq2SeqEnsemble) and p.info["members"] == 3  # FORECAST_MODEL_CARD.md
     assert DEFAULT_WEIGHTS.stat().st_size < 5e6  # the package ships it: keep it small
     assert read_checkpoint(DEFAULT_WEIGHTS)["member_seeds"] == [0, 1, 2]
+
+
+def test_ensemble_accepts_members_saved_before_newer_model_keys(tmp_path, capsys):
+    """A checkpoint written before a model key existed (here neighbour_history) and a new one of the same
+    network are the same model to forecast-ensemble."""
+    from safeland.forecast.seq2seq import save_checkpoint
+
+    cfg = _config(tmp_path, "run")
+    for seed in (0, 1):
+        assert main(["forecast-train", str(cfg), "--no-progress", "--seed", str(seed), "--out",
+                     str(tmp_path / f"s{seed}")]) == 0
+    old = read_checkpoint(tmp_path / "s0" / "model.pt")
+    del old["model"]["neighbour_history"]
+    save_checkpoint(tmp_path / "s0" / "model.pt", old)
+    assert main(["forecast-ensemble", str(tmp_path / "s0" / "model.pt"), str(tmp_path / "s1" / "model.pt"),
+                 "--out", str(tmp_path / "ens.pt")]) == 0

@@ -340,9 +340,10 @@ def neighbour_input(neighbours: np.ndarray, last: np.ndarray, m_per_unit: np.nda
 
 def model_config(ckpt: dict) -> dict:
     """The network arguments of a checkpoint (its `model` section, MODEL_KEYS)."""
-    # heading_frame and neighbours came later: older checkpoints lack them and were trained without them
+    # heading_frame, the social keys and neighbour_history came later: older checkpoints lack them and were
+    # trained without them (so an old and a new checkpoint of the same network compare equal)
     return {"heading_frame": False, "neighbours": 0, "neighbour_radius_m": None, "social_rollout": False,
-            **{k: ckpt["model"][k] for k in MODEL_KEYS if k in ckpt["model"]}}
+            "neighbour_history": 1, **{k: ckpt["model"][k] for k in MODEL_KEYS if k in ckpt["model"]}}
 
 
 def build_model(cfg: dict) -> Seq2SeqAttention:
