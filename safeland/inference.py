@@ -155,6 +155,10 @@ class Predictor:
                 raise SafelandError(f"{model}: not a safeland ONNX export (no 'safeland' metadata); "
                                     "export it with safeland export")
             baked = float(meta.get("rank_threshold", 0.5))
+            if rank_threshold is not None:
+                from safeland.models.decode import check_rank_threshold
+
+                check_rank_threshold(rank_threshold, str(meta.get("output_kind", "ordinal")))
             if rank_threshold is not None and float(rank_threshold) != baked:
                 raise SafelandError(f"{model}: this ONNX file decodes with rank threshold {baked:g}; export it "
                                     f"again with safeland export --rank-threshold {rank_threshold:g}")
