@@ -183,9 +183,7 @@ def export_onnx(model, path: str | os.PathLike, *, config: dict | None = None, c
         metadata = checkpoint_metadata(model, src, config)
     else:
         metadata = model_metadata(model, config)
-    from safeland.models.decode import check_rank_threshold
-
-    metadata["rank_threshold"] = check_rank_threshold(rank_threshold, model.output_kind)
+    metadata["rank_threshold"] = float(rank_threshold)  # validated by the InferenceWrapper of onnx_bytes
     data = onnx_bytes(model, metadata=metadata)
     report = check_parity(model, data, rank_threshold=metadata["rank_threshold"]) if check else {"ok": True}
     if not report["ok"]:

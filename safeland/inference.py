@@ -165,12 +165,10 @@ class Predictor:
         else:
             from safeland.models import load_model
 
-            from safeland.models.decode import check_rank_threshold
-
             net = load_model(model)
             meta = checkpoint_metadata(net, model)
-            meta["rank_threshold"] = check_rank_threshold(0.5 if rank_threshold is None else rank_threshold,
-                                                          net.output_kind)
+            # InferenceWrapper (inside both runners) validates it for this model
+            meta["rank_threshold"] = 0.5 if rank_threshold is None else float(rank_threshold)
             if backend == "onnx":
                 runner = OnnxRunner(onnx_bytes(net, metadata=meta), threads=threads)
             else:

@@ -19,13 +19,14 @@ from PIL import Image, UnidentifiedImageError
 from safeland.errors import SafelandError
 
 
-def _open(path: str | os.PathLike) -> Image.Image:
+def _open(path: str | os.PathLike, verify: bool = False) -> Image.Image:
+    """Open and decode an image (`verify`: only check that it is one; the result is then unusable)."""
     p = Path(path)
     if not p.is_file():
         raise SafelandError(f"{p}: no such file; check the path")
     try:
         img = Image.open(p)
-        img.load()
+        img.verify() if verify else img.load()
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
         raise SafelandError(f"{p}: cannot be read as an image ({exc}); is the file corrupt or truncated?") from None
     return img
@@ -35,14 +36,7 @@ def check_images(paths) -> None:
     """Raise one SafelandError naming the first of `paths` that is missing or not an image (header check only),
     so that a command can refuse before it writes anything."""
     for path in paths:
-        p = Path(path)
-        if not p.is_file():
-            raise SafelandError(f"{p}: no such file; check the path")
-        try:
-            with Image.open(p) as img:
-                img.verify()
-        except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
-            raise SafelandError(f"{p}: cannot be read as an image ({exc}); is the file corrupt or truncated?") from None
+        _open(path, verify=True).close()
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:

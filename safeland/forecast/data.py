@@ -248,6 +248,11 @@ def windows(ts: TrackSet, obs: int, pred: int, stride: int = 1, neighbours: int 
     return wins, neighbour_states(ts, ts.frame[rows], ts.track[rows], neighbours, history=neighbour_history)
 
 
+def neighbour_width(history: int = 1) -> int:
+    """Values per neighbour state: position (2) and `history` displacements (2 each)."""
+    return 2 + 2 * int(history)
+
+
 def neighbour_states(ts: TrackSet, frame: np.ndarray, track: np.ndarray, k: int, history: int = 1) -> np.ndarray:
     """The other agents around each (frame, track): position and recent velocities of the k nearest.
 
@@ -266,7 +271,7 @@ def neighbour_states(ts: TrackSet, frame: np.ndarray, track: np.ndarray, k: int,
     """
     if history < 1:
         raise SafelandError(f"neighbour history must be at least 1 displacement, got {history}")
-    out = np.full((len(frame), k, 2 + 2 * history), np.nan)
+    out = np.full((len(frame), k, neighbour_width(history)), np.nan)
     if len(frame) == 0 or k <= 0:
         return out
     pos = {(int(f), int(t)): p for f, t, p in zip(ts.frame, ts.track, ts.xy)}
@@ -293,7 +298,7 @@ def neighbour_states(ts: TrackSet, frame: np.ndarray, track: np.ndarray, k: int,
             if not me.any():
                 continue
             d = np.linalg.norm(xy - xy[me][0], axis=1)
-            d[tr == track[q]] = np.inf
+            d[me] = np.inf
             nearest = np.argsort(d, kind="stable")[:k]
             nearest = nearest[np.isfinite(d[nearest])]
             out[q, :len(nearest)] = state[nearest]
@@ -400,5 +405,5 @@ def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, sce
     w = np.concatenate(wins) if wins else np.zeros((0, obs + pred, 2))
     out = {"windows": w, "m_per_unit": np.concatenate(scales), "unit": unit, "sources": sources}
     if neighbours > 0:
-        out["neighbours"] = np.concatenate(nbrs) if nbrs else np.zeros((0, neighbours, 2 + 2 * neighbour_history))
+        out["neighbours"] = np.concatenate(nbrs) if nbrs else np.zeros((0, neighbours, neighbour_width(neighbour_history)))
     return out

@@ -32,7 +32,7 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
     Args:
         m_per_unit: float (N,) metres per unit of each window (NaN = unknown). Needed by the seq2seq model
             (it works in metres); ade_m/fde_m are reported when every window has a scale.
-        neighbours: float (N, K, 4) other agents at each window's last observed step (`load_windows`), for a
+        neighbours: float (N, K, W) other agents at each window's last observed step (`load_windows`), for a
             social seq2seq model.
 
     Returns:

@@ -23,11 +23,15 @@ import torch
 from torch import nn
 
 from safeland.errors import SafelandError
+from safeland.forecast.data import neighbour_width
 from safeland.forecast.predictors import Forecast, check_obs, extrapolate_history, speed_bins
 
 CHECKPOINT_FORMAT = "safeland-forecast-seq2seq/1"
-MODEL_KEYS = ("hidden", "embed", "layers", "dropout", "heading_frame", "neighbours", "neighbour_radius_m",
-              "social_rollout", "neighbour_history")
+# The network arguments (the `model` section of configs and checkpoints) and their defaults: the thesis'
+# single-track model. Checkpoints written before a key existed were trained with its default.
+MODEL_DEFAULTS = {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3, "heading_frame": False, "neighbours": 0,
+                  "neighbour_radius_m": None, "social_rollout": False, "neighbour_history": 1}
+MODEL_KEYS = tuple(MODEL_DEFAULTS)
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "forecast_seq2seq.pt"
 
 
@@ -102,7 +106,7 @@ class Seq2SeqAttention(nn.Module):
     @property
     def neighbour_width(self) -> int:
         """Values per neighbour: position (2) and `neighbour_history` displacements (2 each)."""
-        return 2 + 2 * self.neighbour_history
+        return neighbour_width(self.neighbour_history)
 
     def forward(self, obs_rel: torch.Tensor, pred_len: int, future_rel: torch.Tensor | None = None,
                 teacher_forcing: float = 0.0, nbr_rel: torch.Tensor | None = None) -> torch.Tensor:
@@ -285,7 +289,7 @@ class Seq2SeqPredictor:
         rel_m = (obs - last) * s[:, None, None]
         nbr_m = None
         if self.neighbours > 0 and neighbours is not None:
-            nbr_m = neighbour_input(neighbours, last[:, 0], s, self.neighbours, width=2 + 2 * self.neighbour_history)
+            nbr_m = neighbour_input(neighbours, last[:, 0], s, self.neighbours, width=neighbour_width(self.neighbour_history))
         out = []
         for i in range(0, len(rel_m), batch_size):
             x = torch.from_numpy(rel_m[i:i + batch_size].astype(np.float32))
@@ -314,7 +318,7 @@ class Seq2SeqPredictor:
 
 
 def neighbour_input(neighbours: np.ndarray, last: np.ndarray, m_per_unit: np.ndarray, k: int,
-                    width: int = 4) -> np.ndarray:
+                    width: int = neighbour_width(1)) -> np.ndarray:
     """Absolute neighbour states (N, K', >= width) in data units -> the network's (N, k, width) input in metres.
 
     Positions become relative to each track's last observed point (N, 2); the k nearest are kept, nearest
@@ -340,23 +344,21 @@ def neighbour_input(neighbours: np.ndarray, last: np.ndarray, m_per_unit: np.nda
 
 def model_config(ckpt: dict) -> dict:
     """The network arguments of a checkpoint (its `model` section, MODEL_KEYS)."""
-    # heading_frame, the social keys and neighbour_history came later: older checkpoints lack them and were
-    # trained without them (so an old and a new checkpoint of the same network compare equal)
-    return {"heading_frame": False, "neighbours": 0, "neighbour_radius_m": None, "social_rollout": False,
-            "neighbour_history": 1, **{k: ckpt["model"][k] for k in MODEL_KEYS if k in ckpt["model"]}}
+    # keys that came later are missing from older checkpoints, which were trained with their defaults (so an
+    # old and a new checkpoint of the same network compare equal)
+    return {**MODEL_DEFAULTS, **{k: ckpt["model"][k] for k in MODEL_KEYS if k in ckpt["model"]}}
 
 
 def build_model(cfg: dict) -> Seq2SeqAttention:
     """Network from a {hidden, embed, layers, dropout, heading_frame, neighbours, neighbour_radius_m,
     social_rollout, neighbour_history} dict."""
-    radius = cfg.get("neighbour_radius_m")
-    return Seq2SeqAttention(hidden=int(cfg.get("hidden", 64)), embed=int(cfg.get("embed", 32)),
-                            layers=int(cfg.get("layers", 2)), dropout=float(cfg.get("dropout", 0.3)),
-                            heading_frame=bool(cfg.get("heading_frame", False)),
-                            neighbours=int(cfg.get("neighbours", 0)),
+    c = {**MODEL_DEFAULTS, **cfg}
+    radius = c["neighbour_radius_m"]
+    return Seq2SeqAttention(hidden=int(c["hidden"]), embed=int(c["embed"]), layers=int(c["layers"]),
+                            dropout=float(c["dropout"]), heading_frame=bool(c["heading_frame"]),
+                            neighbours=int(c["neighbours"]),
                             neighbour_radius_m=None if radius is None else float(radius),
-                            social_rollout=bool(cfg.get("social_rollout", False)),
-                            neighbour_history=int(cfg.get("neighbour_history", 1)))
+                            social_rollout=bool(c["social_rollout"]), neighbour_history=int(c["neighbour_history"]))
 
 
 def save_checkpoint(path: str | os.PathLike, ckpt: dict) -> Path:

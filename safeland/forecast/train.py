@@ -111,7 +111,8 @@ def build_windows(cfg: dict) -> dict:
         from safeland.forecast.seq2seq import neighbour_input  # the conversion prediction uses, too
 
         w, nb = fdata.windows(ts, obs, pred, neighbours=k, neighbour_history=hist)
-        nbrs[split].append(neighbour_input(nb, w[:, obs - 1], np.full(len(w), scale), k, width=2 + 2 * hist))
+        nbrs[split].append(neighbour_input(nb, w[:, obs - 1], np.full(len(w), scale), k,
+                                           width=fdata.neighbour_width(hist)))
         return w * scale
 
     if "eth_ucy" in cfg["data"]:
