@@ -7,7 +7,10 @@ the shipped recipe is `safeland forecast-train configs/forecast.yaml --set data.
 weights (trained on the SDD train videos only) on the held-out SDD test videos. Also times the predictors.
 
     python benchmarks/bench_forecast.py [--data ../shared/data] [--runs runs/forecast] [--loo-prefix loo_]
-        [--model CKPT] [--json OUT]
+        [--model CKPT] [--scene-memory] [--json OUT]
+
+With --scene-memory the seq2seq forecasts of each recording are corrected by a scene memory with its default
+settings (`safeland.forecast.memory`, replayed in time order); constant velocity stays as it is.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ def main() -> int:
     ap.add_argument("--runs", default="runs/forecast", help="folder with loo_<scene>/model.pt")
     ap.add_argument("--loo-prefix", default="loo_", help="leave-one-out run folders are <runs>/<prefix><scene>")
     ap.add_argument("--model", default=None, help="seq2seq checkpoint for SDD (default: shipped weights)")
+    ap.add_argument("--scene-memory", action="store_true", help="seq2seq with the scene memory (default settings)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args()
 
@@ -39,12 +43,13 @@ def main() -> int:
     traj = Path(args.data) / "trajectories"
     rows = []
     cv = make_predictor("cv", 12)
+    memory = {} if args.scene_memory else None
 
     def both(s2s, dataset: str, root: Path, scene: str):
         """CV and seq2seq on the same windows, read once (with the neighbours a social model needs)."""
         if s2s is None:
             return evaluate_predictor(cv, dataset, root, scene=scene)[0], None, None
-        r_s, d = evaluate_predictor(s2s, dataset, root, scene=scene)
+        r_s, d = evaluate_predictor(s2s, dataset, root, scene=scene, scene_memory=memory)
         return evaluate_windows(cv, d["windows"], 8, d["m_per_unit"]), r_s, d
 
     for scene in ETH_UCY_SCENES:
@@ -91,6 +96,19 @@ def main() -> int:
         for _ in range(reps):
             s2s.predict(obs[:n], **kw)
         print(f"seq2seq predict, {n} track(s): {1000 * (time.perf_counter() - t0) / reps:.1f} ms (CPU, 1 thread)")
+    if args.scene_memory:  # a full memory (its default capacity) correcting one busy frame of 32 tracks
+        from safeland.forecast.memory import SceneMemory
+
+        mem = SceneMemory()
+        rng = np.random.default_rng(0)
+        full = rng.normal(0, 10, (mem.max_items, 8, 2))
+        mem.update(full, full[:, -1:] + rng.normal(0, 1, (mem.max_items, 12, 2)), full[:, -1:].repeat(12, 1))
+        fc = s2s.predict(obs, m_per_unit=d["m_per_unit"][:32], neighbours=None if nbr is None else nbr[:32]).mean
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            mem.correct(obs, fc)
+        print(f"scene memory correct, 32 tracks, {len(mem)} remembered: "
+              f"{1000 * (time.perf_counter() - t0) / reps:.1f} ms (CPU)")
     if args.json:
         from safeland.io import write_json
 

@@ -7,7 +7,10 @@ the three: the figure used to choose models. Optionally with other ordinal decod
 cost-sensitive decoding (one value for all k is what `Predictor.load(..., rank_threshold=)` and the CLI's
 `--rank-threshold` offer; per-k values exist only here, for the experiment).
 
-Run: python benchmarks/val_static.py [--model default|PATH] [--split val] [--thresholds T[,T,T,T] ...]
+`--flip-tta` also scores test-time augmentation: the mean of the network outputs for the image and its mirror
+image (mirrored back) before decoding.
+
+Run: python benchmarks/val_static.py [--model default|PATH] [--split val] [--thresholds T[,T,T,T] ...] [--flip-tta]
 """
 
 from __future__ import annotations
@@ -58,6 +61,25 @@ def decoding_thresholds(taus: list[float] | None):
         dec.decode = original
 
 
+def flip_tta(model):
+    """`model` whose outputs are averaged with those for the left-right mirrored input (mirrored back)."""
+    import torch
+
+    class FlipTTA(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.inner = model
+            self.output_kind, self.levels, self.input_mode = model.output_kind, model.levels, model.input_mode
+
+        def forward(self, image, dfi=None):
+            a = self.inner(image, dfi)
+            b = self.inner(torch.flip(image, [-1]), None if dfi is None else torch.flip(dfi, [-1]))
+            return {k: 0.5 * (v + torch.flip(b[k], [-1])) if torch.is_tensor(v) and v.dim() == 4 else v
+                    for k, v in a.items()}
+
+    return FlipTTA()
+
+
 def parse_thresholds(text: str) -> list[float]:
     vals = [float(v) for v in text.split(",")]
     return vals * 4 if len(vals) == 1 else vals
@@ -69,23 +91,32 @@ def main() -> None:
     ap.add_argument("--split", default="val")
     ap.add_argument("--thresholds", nargs="*", default=[], help="decoding variants besides 0.5, e.g. 0.75")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--flip-tta", action="store_true", help="also score mirror test-time augmentation")
     args = ap.parse_args()
     predictor = Predictor.load(args.model, threads=args.threads)
     for variant in [None, *args.thresholds]:
-        taus = None if variant is None else parse_thresholds(variant)
-        cms, cells = [], []
-        with decoding_thresholds(taus):
-            for ds in DATASETS:
-                r = evaluate(predictor=predictor, dataset=ds, root=DATA / ds, split=args.split,
-                             label_map=f"{ds}-train", progress=False)
-                cm = np.array(r["confusion"])
-                cms.append(cm)
-                cells.append(f"{ds} mIoU {r['miou']:.4f} VU-AMSE {r['amse']['very_unsafe']:.2f} "
-                             f"(very-safe px predicted {int(cm[:, 4].sum())})")
-        pooled = rank_metrics_from_confusion(sum(cms))
-        name = "0.5" if taus is None else ",".join(f"{t:g}" for t in taus)
-        print(f"thresholds {name}: pooled {args.split} mIoU {pooled['miou']:.4f} AMSE total "
-              f"{pooled['amse']['total']:.3f} | " + " | ".join(cells), flush=True)
+        score(predictor, args.split, variant)
+    if args.flip_tta:
+        predictor.runner.wrapper.model = flip_tta(predictor.runner.wrapper.model)
+        score(predictor, args.split, None, name="0.5, flip TTA")
+
+
+def score(predictor, split: str, variant: str | None, name: str | None = None) -> None:
+    """Print the per-dataset and pooled figures of one decoding variant (None = the shipped 0.5)."""
+    taus = None if variant is None else parse_thresholds(variant)
+    cms, cells = [], []
+    with decoding_thresholds(taus):
+        for ds in DATASETS:
+            r = evaluate(predictor=predictor, dataset=ds, root=DATA / ds, split=split,
+                         label_map=f"{ds}-train", progress=False)
+            cm = np.array(r["confusion"])
+            cms.append(cm)
+            cells.append(f"{ds} mIoU {r['miou']:.4f} VU-AMSE {r['amse']['very_unsafe']:.2f} "
+                         f"(very-safe px predicted {int(cm[:, 4].sum())})")
+    pooled = rank_metrics_from_confusion(sum(cms))
+    name = name or ("0.5" if taus is None else ",".join(f"{t:g}" for t in taus))
+    print(f"thresholds {name}: pooled {split} mIoU {pooled['miou']:.4f} AMSE total "
+          f"{pooled['amse']['total']:.3f} | " + " | ".join(cells), flush=True)
 
 
 if __name__ == "__main__":

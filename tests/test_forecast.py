@@ -67,6 +67,10 @@ def test_windows_need_consecutive_frames(tmp_path):
     assert w.shape == (6, 20, 2)
     np.testing.assert_allclose(w[0, :, 0], np.arange(20))
     assert fdata.windows(ts, 4, 8).shape == (14 + 1 + 1, 12, 2)  # track 1: 14, track 2: 1 + 1
+    rows = fdata.window_rows(ts, 8, 12)  # which samples: when and whose each window is
+    np.testing.assert_array_equal(ts.xy[rows], w)
+    assert (ts.track[rows] == ts.track[rows[:, :1]]).all() and (np.diff(ts.frame[rows], axis=1) == 10).all()
+    np.testing.assert_array_equal(ts.frame[rows[:, 7]], [70, 80, 90, 100, 110, 120])  # last observed frames
 
 
 def test_readers_report_file_and_line(tmp_path):

@@ -258,6 +258,28 @@ def test_augmentation_moves_windows_and_neighbours_together():
         augment(w, None, {**off, "speed_scale": [1.2, 0.8]}, rng)
 
 
+def test_observation_noise_jitters_only_the_observed_steps():
+    import torch
+
+    from safeland.forecast.train import augment
+
+    rng = np.random.default_rng(0)
+    w = torch.from_numpy(rng.normal(0, 1, (64, 20, 2)).astype(np.float32))
+    w = w - w[:, 7:8]  # relative to the last observed point, as in training
+    nb = torch.from_numpy(rng.normal(0, 1, (64, 3, 4)).astype(np.float32))
+    cfg = {"rotate": False, "mirror": False, "speed_scale": None, "obs_noise_m": 0.1}
+    w2, nb2 = augment(w, nb, cfg, np.random.default_rng(1), obs=8)
+    shift = w[:, 8:9] - w2[:, 8:9]  # the whole future moves by the jitter of the last observed point
+    np.testing.assert_allclose(w2[:, 7].numpy(), 0.0, atol=1e-6)  # re-centred on it
+    np.testing.assert_allclose((w[:, 8:] - w2[:, 8:]).numpy(), shift.expand(-1, 12, -1).numpy(), atol=1e-5)
+    np.testing.assert_allclose((nb[..., :2] - nb2[..., :2]).numpy(), shift.expand(-1, 3, -1).numpy(), atol=1e-5)
+    np.testing.assert_allclose(nb2[..., 2:].numpy(), nb[..., 2:].numpy())  # velocities are not jittered
+    jitter = (w2[:, :7] - w[:, :7]) + shift  # each observed step's own noise
+    assert 0.08 < float(jitter.std()) < 0.12
+    with pytest.raises(SafelandError, match="obs_noise_m"):
+        augment(w, None, {**cfg, "obs_noise_m": -0.1}, rng)
+
+
 def test_shipped_model_is_social_and_its_neighbours_help_on_real_data(shared_data, one_thread):
     """The shipped ensemble reads neighbours (FORECAST_MODEL_CARD.md); on real ETH/UCY validation windows it is
     better with them than without (measured 0.372 vs 0.398 m ADE on these 2,800 windows)."""

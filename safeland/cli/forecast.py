@@ -47,6 +47,10 @@ def register(subparsers) -> None:
     e.add_argument("--model", default="cv", help="cv, seq2seq (shipped weights) or a checkpoint path")
     e.add_argument("--m-per-px", type=float, help="metres per pixel for MOT data")
     e.add_argument("--labels", help="SDD classes to keep, comma separated (e.g. Pedestrian)")
+    e.add_argument("--scene-memory", action="store_true",
+                   help="correct each forecast with the errors made on earlier agents of the same recording that "
+                        "were near and moving alike, replayed in time order (docs/forecast.md, 'Scene memory'); "
+                        "needs metres")
     e.add_argument("--json", help="also write the result here")
     e.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     e.set_defaults(func=_eval)
@@ -96,7 +100,8 @@ def _eval(args: argparse.Namespace) -> int:
         raise SafelandError(f"--m-per-px must be positive, got {args.m_per_px}")
     labels = tuple(x.strip() for x in args.labels.split(",")) if args.labels else None
     res = evaluate(args.dataset, args.root, model=args.model, obs=args.obs, pred=args.pred, scene=args.scene,
-                   split=args.split, frame_step=args.frame_step, m_per_px=args.m_per_px, labels=labels)
+                   split=args.split, frame_step=args.frame_step, m_per_px=args.m_per_px, labels=labels,
+                   scene_memory={} if args.scene_memory else None)
     print(json.dumps(res, indent=2))
     if args.json:
         write_json(args.json, res)

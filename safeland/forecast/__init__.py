@@ -5,11 +5,11 @@ The seq2seq network (and its shipped weights) works in metres at 2.5 fps; see do
 """
 
 from safeland.forecast.data import (TrackSet, load_windows, read_eth_ucy, read_mot, read_sdd, read_sdd_scales,
-                                    windows)
+                                    window_rows, windows)
 from safeland.forecast.predictors import ConstantVelocity, Forecast, ade_fde, extrapolate_history, residual_sigma
 
-__all__ = ["TrackSet", "load_windows", "read_eth_ucy", "read_mot", "read_sdd", "read_sdd_scales", "windows",
-           "ConstantVelocity", "Forecast", "ade_fde", "extrapolate_history", "residual_sigma", "load_predictor"]
+__all__ = ["TrackSet", "load_windows", "read_eth_ucy", "read_mot", "read_sdd", "read_sdd_scales", "window_rows",
+           "windows", "ConstantVelocity", "Forecast", "ade_fde", "extrapolate_history", "residual_sigma", "load_predictor"]
 
 
 def load_predictor(path=None):

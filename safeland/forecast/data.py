@@ -205,27 +205,20 @@ def read_sdd_scales(path: str | os.PathLike) -> dict[str, float]:
         raise SafelandError(f"{p}: not a scales file of the form scene: videoN: scale: m_per_px ({exc})") from None
 
 
-def windows(ts: TrackSet, obs: int, pred: int, stride: int = 1, neighbours: int = 0, neighbour_history: int = 1):
-    """Cut (obs + pred)-step windows from every agent, present in all steps.
+def window_rows(ts: TrackSet, obs: int, pred: int, stride: int = 1) -> np.ndarray:
+    """Which samples of `ts` make up each (obs + pred)-step window: int64 (N, obs + pred) row indices.
 
     An agent's samples are split into runs of consecutive frame ids (difference = `ts.frame_step`); every
     run of length >= obs + pred gives windows starting at each `stride`-th sample. Duplicate (frame, agent)
-    rows keep the first.
-
-    Args:
-        neighbours: if > 0, also return the states of up to this many other agents at each window's last
-            observed frame (`neighbour_states`, with `neighbour_history` past displacements each).
-
-    Returns:
-        float64 (N, obs + pred, 2) positions in `ts.unit`; with `neighbours`, the tuple
-        (windows, float64 (N, neighbours, 2 + 2 * neighbour_history) neighbour states).
+    rows keep the first. `ts.frame[rows]` and `ts.track[rows]` say when and whose each window is (e.g. to
+    replay a recording in time order).
     """
     if obs < 2 or pred < 1:
         raise SafelandError(f"--obs must be >= 2 and --pred >= 1 steps, got obs={obs}, pred={pred}")
     n = obs + pred
-    out, last_rows = [], []
+    out = []
     order = np.lexsort((ts.frame, ts.track))
-    tr, fr, xy = ts.track[order], ts.frame[order], ts.xy[order]
+    tr, fr = ts.track[order], ts.frame[order]
     bounds = np.flatnonzero(np.diff(tr)) + 1
     for idx in np.split(np.arange(tr.size), bounds):
         if idx.size < n:
@@ -238,14 +231,27 @@ def windows(ts: TrackSet, obs: int, pred: int, stride: int = 1, neighbours: int 
             if run.size < n:
                 continue
             starts = np.arange(0, run.size - n + 1, stride)
-            sel = run[starts[:, None] + np.arange(n)[None, :]]
-            out.append(xy[sel])
-            last_rows.append(order[sel[:, obs - 1]])
-    wins = np.concatenate(out, axis=0) if out else np.zeros((0, n, 2), dtype=np.float64)
+            out.append(order[run[starts[:, None] + np.arange(n)[None, :]]])
+    return np.concatenate(out, axis=0) if out else np.zeros((0, n), dtype=np.int64)
+
+
+def windows(ts: TrackSet, obs: int, pred: int, stride: int = 1, neighbours: int = 0, neighbour_history: int = 1):
+    """Cut (obs + pred)-step windows from every agent, present in all steps (`window_rows`).
+
+    Args:
+        neighbours: if > 0, also return the states of up to this many other agents at each window's last
+            observed frame (`neighbour_states`, with `neighbour_history` past displacements each).
+
+    Returns:
+        float64 (N, obs + pred, 2) positions in `ts.unit`; with `neighbours`, the tuple
+        (windows, float64 (N, neighbours, 2 + 2 * neighbour_history) neighbour states).
+    """
+    rows = window_rows(ts, obs, pred, stride)
+    wins = ts.xy[rows].astype(np.float64, copy=False)
     if neighbours <= 0:
         return wins
-    rows = np.concatenate(last_rows) if last_rows else np.zeros(0, dtype=np.int64)
-    return wins, neighbour_states(ts, ts.frame[rows], ts.track[rows], neighbours, history=neighbour_history)
+    last = rows[:, obs - 1]
+    return wins, neighbour_states(ts, ts.frame[last], ts.track[last], neighbours, history=neighbour_history)
 
 
 def neighbour_width(history: int = 1) -> int:
@@ -367,7 +373,9 @@ def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, sce
 
     Returns:
         {"windows": float64 (N, obs+pred, 2) in data units, "m_per_unit": float (N,) metres per unit per
-         window (NaN where unknown), "unit": "m"|"px", "sources": [files]}, and "neighbours" float64
+         window (NaN where unknown), "unit": "m"|"px", "sources": [files], "recording": int (N,) index of each
+         window's file in "sources", "last_frame": int (N,) frame id of its last observed sample,
+         "frame_steps": [frame-id step of each source]}, and "neighbours" float64
         (N, neighbours, 2 + 2 * neighbour_history) in data units when asked for.
     """
     wins, scales, sources, nbrs = [], [], [], []
@@ -393,17 +401,22 @@ def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, sce
         tsets = [read_mot(p, frame_step=frame_step or 1, m_per_px=m_per_px)]
     else:
         raise SafelandError(f"--dataset {dataset!r}: unknown; choose eth_ucy, sdd or mot")
-    for ts in tsets:
+    recording, last_frames = [], []
+    for i, ts in enumerate(tsets):
+        rows = window_rows(ts, obs, pred, stride)
+        last = rows[:, obs - 1]
         if neighbours > 0:
-            w, nb = windows(ts, obs, pred, stride, neighbours=neighbours, neighbour_history=neighbour_history)
-            nbrs.append(nb)
-        else:
-            w = windows(ts, obs, pred, stride)
-        wins.append(w)
-        scales.append(np.full(len(w), np.nan if ts.m_per_unit is None else ts.m_per_unit))
+            nbrs.append(neighbour_states(ts, ts.frame[last], ts.track[last], neighbours, history=neighbour_history))
+        wins.append(ts.xy[rows].astype(np.float64, copy=False))
+        scales.append(np.full(len(rows), np.nan if ts.m_per_unit is None else ts.m_per_unit))
         sources.append(ts.source)
+        recording.append(np.full(len(rows), i, dtype=np.int64))
+        last_frames.append(ts.frame[last])
     w = np.concatenate(wins) if wins else np.zeros((0, obs + pred, 2))
-    out = {"windows": w, "m_per_unit": np.concatenate(scales), "unit": unit, "sources": sources}
+    out = {"windows": w, "m_per_unit": np.concatenate(scales), "unit": unit, "sources": sources,
+           "recording": np.concatenate(recording) if recording else np.zeros(0, np.int64),
+           "last_frame": np.concatenate(last_frames).astype(np.int64) if last_frames else np.zeros(0, np.int64),
+           "frame_steps": [int(ts.frame_step) for ts in tsets]}
     if neighbours > 0:
         out["neighbours"] = np.concatenate(nbrs) if nbrs else np.zeros((0, neighbours, neighbour_width(neighbour_history)))
     return out

@@ -26,7 +26,8 @@ def make_predictor(model: str, pred_len: int):
 
 
 def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarray | None = None,
-                     neighbours: np.ndarray | None = None) -> dict:
+                     neighbours: np.ndarray | None = None, scene_memory: dict | None = None,
+                     timeline: dict | None = None) -> dict:
     """ADE/FDE of `predictor` on windows float (N, obs + pred, 2) in data units.
 
     Args:
@@ -34,6 +35,10 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
             (it works in metres); ade_m/fde_m are reported when every window has a scale.
         neighbours: float (N, K, W) other agents at each window's last observed step (`load_windows`), for a
             social seq2seq model.
+        scene_memory: `SceneMemory` settings ({} = its defaults): correct the forecasts of each recording
+            with the errors made on its earlier agents, replayed in time order (`safeland.forecast.memory`).
+        timeline: with scene_memory, when each window was observed: the "recording", "last_frame" and
+            "frame_steps" entries of `load_windows`.
 
     Returns:
         {"n", "ade", "fde"} in data units, plus "ade_m", "fde_m" where scales are known.
@@ -52,7 +57,10 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
         fc = predictor.predict(wins[:, :obs], m_per_unit=scales, pred_len=pred_len, neighbours=neighbours)
     else:
         fc = predictor.predict(wins[:, :obs])
-    a, f = ade_fde(fc.mean[:, :pred_len], wins[:, obs:])
+    mean = fc.mean[:, :pred_len]
+    if scene_memory is not None:
+        mean = with_scene_memory(mean, wins, obs, scales, scene_memory, timeline)
+    a, f = ade_fde(mean, wins[:, obs:])
     res = {"n": int(n), "ade": float(a.mean()), "fde": float(f.mean())}
     if known:
         res["ade_m"] = float((a * scales).mean())
@@ -60,10 +68,32 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
     return res
 
 
+def with_scene_memory(pred: np.ndarray, wins: np.ndarray, obs: int, scales: np.ndarray, settings: dict,
+                      timeline: dict | None) -> np.ndarray:
+    """Forecasts (N, P, 2, data units) corrected by a fresh scene memory per recording, in metres."""
+    from safeland.forecast.memory import SceneMemory, replay
+
+    if timeline is None:
+        raise SafelandError("scene memory needs to know when each window was observed (load_windows' "
+                            "recording, last_frame and frame_steps)")
+    if not np.isfinite(scales).all():
+        raise SafelandError("the scene memory works in metres and this data has no metres-per-pixel scale: "
+                            "pass --m-per-px")
+    out = pred.copy()
+    s = scales[:, None, None]
+    for r in np.unique(timeline["recording"]):
+        m = timeline["recording"] == r
+        corrected = replay(wins[m] * s[m], pred[m] * s[m], timeline["last_frame"][m],
+                           timeline["frame_steps"][int(r)], SceneMemory(**settings), obs=obs)
+        out[m] = corrected / s[m]
+    return out
+
+
 def evaluate_predictor(predictor, dataset: str, root: str | os.PathLike, obs: int = 8, pred: int = 12,
-                       **selection) -> tuple[dict, dict]:
+                       scene_memory: dict | None = None, **selection) -> tuple[dict, dict]:
     """Windows of a selection (`load_windows` keywords: scene, split, frame_step, m_per_px, labels), with the
-    neighbour states a social model needs, and the predictor's ADE/FDE on them.
+    neighbour states a social model needs, and the predictor's ADE/FDE on them (with `scene_memory`
+    settings: corrected by a scene memory, see `evaluate_windows`).
 
     Returns:
         (figures of `evaluate_windows`, the `load_windows` dict)
@@ -71,19 +101,25 @@ def evaluate_predictor(predictor, dataset: str, root: str | os.PathLike, obs: in
     k = int(getattr(predictor, "neighbours", 0))
     d = load_windows(dataset, root, obs, pred, neighbours=k,
                      neighbour_history=int(getattr(predictor, "neighbour_history", 1)), **selection)
-    return evaluate_windows(predictor, d["windows"], obs, d["m_per_unit"], d.get("neighbours")), d
+    return evaluate_windows(predictor, d["windows"], obs, d["m_per_unit"], d.get("neighbours"),
+                            scene_memory=scene_memory, timeline=d), d
 
 
 def evaluate(dataset: str, root: str | os.PathLike, model: str = "cv", obs: int = 8, pred: int = 12,
              scene: str | None = None, split: str = "test", frame_step: int | None = None,
-             m_per_px: float | None = None, labels: tuple[str, ...] | None = None) -> dict:
+             m_per_px: float | None = None, labels: tuple[str, ...] | None = None,
+             scene_memory: dict | None = None) -> dict:
     """Load windows, run the predictor, return a JSON-ready dict (see `evaluate_windows`)."""
+    from safeland.forecast.memory import SceneMemory
+
     predictor = make_predictor(model, pred)
     figures, d = evaluate_predictor(predictor, dataset, root, obs, pred, scene=scene, split=split,
-                                    frame_step=frame_step, m_per_px=m_per_px, labels=labels)
+                                    frame_step=frame_step, m_per_px=m_per_px, labels=labels,
+                                    scene_memory=scene_memory)
     res = {"dataset": dataset, "root": str(root), "scene": scene, "split": split if dataset == "eth_ucy" else None,
            "model": model, "obs": obs, "pred": pred, "frame_step": frame_step, "unit": d["unit"],
-           "neighbours": int(getattr(predictor, "neighbours", 0))}
+           "neighbours": int(getattr(predictor, "neighbours", 0)),
+           "scene_memory": None if scene_memory is None else SceneMemory(**scene_memory).settings()}
     res.update(figures)
     res["sources"] = d["sources"]
     return res

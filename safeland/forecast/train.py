@@ -10,10 +10,11 @@ Config keys (see configs/forecast.yaml):
         predicted state at every step; neighbour_history: displacements per neighbour, 1 = its current
         velocity; see Seq2SeqAttention).
     train: {epochs, batch_size, lr, teacher_forcing, rotate, mirror, seed, threads, max_minutes, grad_clip,
-        weight_decay, loss, init_from, select, speed_scale}. mirror: reflect a random half of the windows each
+        weight_decay, loss, init_from, select, speed_scale, obs_noise_m}. mirror: reflect a random half of the windows each
         epoch (left and right turns are equally likely a priori). speed_scale: [lo, hi] = scale every window
         (and its neighbours) by a fresh uniform factor each epoch, i.e. the same paths walked faster or slower
-        (scenes differ in walking speed); None = off. select: how the kept epoch is chosen on validation:
+        (scenes differ in walking speed); None = off. obs_noise_m: standard deviation (metres) of Gaussian
+        jitter added to the observed positions only, each window and epoch (0 = off). select: how the kept epoch is chosen on validation:
         "ade" = lowest ADE over all validation windows pooled (ETH/UCY's 5,521 windows outweigh SDD's 419),
         "ratio" = lowest mean over the data sections (eth_ucy, sdd) of ADE / constant-velocity ADE, so each
         dataset counts the same. init_from: a forecast checkpoint (or "shipped") whose weights start
@@ -45,7 +46,7 @@ DEFAULTS = {
     "model": {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3, "heading_frame": False,
               "neighbours": 0, "neighbour_radius_m": None, "social_rollout": False, "neighbour_history": 1},
     "train": {"epochs": 20, "batch_size": 128, "lr": 2e-3, "teacher_forcing": 0.1, "rotate": True, "mirror": False,
-              "speed_scale": None,
+              "speed_scale": None, "obs_noise_m": 0.0,
               "seed": 0, "threads": 1, "max_minutes": 30.0, "grad_clip": 1.0, "weight_decay": 0.0, "loss": "mse",
               "init_from": None, "select": "ade"},
 }
@@ -204,9 +205,10 @@ def val_scores(p: np.ndarray, val_rel: np.ndarray, obs: int, source: np.ndarray)
     return out
 
 
-def augment(batch, nbr, tcfg: dict, rng: np.random.Generator):
+def augment(batch, nbr, tcfg: dict, rng: np.random.Generator, obs: int = 8):
     """Training augmentation of windows (B, T, 2) relative to the last observed point and their neighbour
-    states (B, K, 2m) or None, applied alike to both: train.rotate, train.mirror, train.speed_scale."""
+    states (B, K, 2m) or None, applied alike to both: train.rotate, train.mirror, train.speed_scale,
+    train.obs_noise_m (the first `obs` steps are the observed ones)."""
     import torch
 
     from safeland.forecast.seq2seq import rotate, rotate_states
@@ -229,6 +231,20 @@ def augment(batch, nbr, tcfg: dict, rng: np.random.Generator):
         f = torch.from_numpy(rng.uniform(lo, hi, len(batch)).astype(np.float32))
         batch = batch * f[:, None, None]
         nbr = None if nbr is None else nbr * f[:, None, None]
+    sd = float(tcfg.get("obs_noise_m") or 0.0)
+    if sd < 0:
+        raise SafelandError(f"train.obs_noise_m must be >= 0 metres, got {sd}")
+    if sd > 0:
+        # jitter of the observed positions only (trackers and annotators are noisy, futures are what
+        # happened); then re-centre on the jittered last point, as the model sees real tracks
+        noise = torch.from_numpy(rng.normal(0.0, sd, (len(batch), obs, 2)).astype(np.float32))
+        batch = batch.clone()
+        batch[:, :obs] += noise
+        shift = batch[:, obs - 1:obs].clone()
+        batch = batch - shift
+        if nbr is not None:
+            nbr = nbr.clone()
+            nbr[..., :2] -= shift
     return batch, nbr
 
 
@@ -344,7 +360,7 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
         for i in bar:
             batch, nbr = augment(torch.from_numpy(train_rel[perm[i:i + bs]]),
                                  None if train_nbr is None else torch.from_numpy(train_nbr[perm[i:i + bs]]),
-                                 tcfg, rng)
+                                 tcfg, rng, obs=obs)
             pred_rel = model(batch[:, :obs], pred, future_rel=batch[:, obs:], teacher_forcing=tf, nbr_rel=nbr)
             loss = loss_fn(pred_rel, batch[:, obs:])
             opt.zero_grad()

@@ -1,0 +1,106 @@
+"""Scene memory for ETH/UCY leave-one-out forecasts: does the scene's own past traffic correct the model?
+
+A drone hovering over a scene sees people walk through it for minutes. `safeland.forecast.memory.replay`
+corrects each forecast with the errors the forecaster made on earlier agents of the same recording that were
+near and moving alike, using only futures that had happened by the window's last observed frame. The memory's
+settings (radius_m, velocity_m_s, shrink) are chosen on the leave-one-out validation files (mean over the five
+scenes of ADE / constant-velocity ADE) and only then scored on the test recordings.
+
+    python benchmarks/scene_memory_forecast.py [--data ../shared/data] [--runs runs/fc8] [--loo-prefix loo_mix4e_]
+        [--radius 1,2,3] [--velocity 0.15,0.3,0.6] [--shrink 8,16,32]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+OBS, PRED = 8, 12
+
+
+def recordings(predictor, root: Path, scene: str, split: str) -> list[dict]:
+    """Each file of a leave-one-out split: its windows, last observed frames and the model's forecasts."""
+    from safeland.forecast.data import eth_ucy_files, neighbour_states, read_eth_ucy, window_rows
+
+    out = []
+    for f in eth_ucy_files(root, scene, split):
+        ts = read_eth_ucy(f)
+        rows = window_rows(ts, OBS, PRED)
+        last = rows[:, OBS - 1]
+        w = ts.xy[rows]
+        nb = neighbour_states(ts, ts.frame[last], ts.track[last], predictor.neighbours,
+                              history=predictor.neighbour_history)
+        out.append({"windows": w, "last_frame": ts.frame[last], "frame_step": ts.frame_step,
+                    "pred": predictor.predict(w[:, :OBS], neighbours=nb).mean})  # ETH/UCY: metres
+    return out
+
+
+def ratios(recs: list[dict], preds: list[np.ndarray]) -> tuple[float, float]:
+    """ADE and FDE of the given forecasts / those of constant velocity, over all windows of the recordings."""
+    from safeland.forecast import ade_fde
+    from safeland.forecast.predictors import ConstantVelocity
+
+    w = np.concatenate([r["windows"] for r in recs])
+    ade, fde = ade_fde(np.concatenate(preds), w[:, OBS:])
+    ade_cv, fde_cv = ade_fde(ConstantVelocity(PRED).predict(w[:, :OBS]).mean, w[:, OBS:])
+    return float(ade.mean() / ade_cv.mean()), float(fde.mean() / fde_cv.mean())
+
+
+def floats(text: str) -> list[float]:
+    return [float(v) for v in text.split(",")]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default="../shared/data", help="shared data folder")
+    ap.add_argument("--runs", default="runs/fc8", help="folder with <prefix><scene>/model.pt")
+    ap.add_argument("--loo-prefix", default="loo_mix4e_", help="leave-one-out model folders <runs>/<prefix><scene>")
+    ap.add_argument("--radius", type=floats, default=[1.0, 2.0, 3.0], help="radius_m values to try")
+    ap.add_argument("--velocity", type=floats, default=[0.15, 0.3, 0.6], help="velocity_m_s values to try")
+    ap.add_argument("--shrink", type=floats, default=[8.0, 16.0, 32.0], help="shrink values to try")
+    args = ap.parse_args()
+
+    import torch
+
+    torch.set_num_threads(1)
+    from safeland.forecast.data import ETH_UCY_SCENES
+    from safeland.forecast.memory import SceneMemory, replay
+    from safeland.forecast.seq2seq import load_predictor
+
+    root = Path(args.data) / "trajectories" / "eth_ucy"
+    data = {}
+    for s in ETH_UCY_SCENES:
+        p = load_predictor(Path(args.runs) / f"{args.loo_prefix}{s}" / "model.pt")
+        data[s] = {split: recordings(p, root, s, split) for split in ("val", "test")}
+
+    def mean_ratios(split: str, setting: dict | None) -> dict:
+        """Mean over the scenes of the ADE and FDE ratios to constant velocity, and each scene's ADE ratio."""
+        per = {}
+        for s in ETH_UCY_SCENES:
+            recs = data[s][split]
+            preds = [r["pred"] if setting is None else
+                     replay(r["windows"], r["pred"], r["last_frame"], r["frame_step"], SceneMemory(**setting))
+                     for r in recs]
+            per[s] = ratios(recs, preds)
+        return {"ade_ratio": round(float(np.mean([v[0] for v in per.values()])), 4),
+                "fde_ratio": round(float(np.mean([v[1] for v in per.values()])), 4),
+                "ade_ratio_per_scene": {s: round(v[0], 4) for s, v in per.items()}}
+
+    rows = []
+    for r, v, k in itertools.product(args.radius, args.velocity, args.shrink):
+        setting = {"radius_m": r, "velocity_m_s": v, "shrink": k}
+        rows.append({"setting": setting, "val": mean_ratios("val", setting)})
+        print(json.dumps(rows[-1]), flush=True)
+    best = min(rows, key=lambda row: row["val"]["ade_ratio"])
+    print(json.dumps({"model alone": {"val": mean_ratios("val", None), "test": mean_ratios("test", None)},
+                      "chosen on val": {**best, "test": mean_ratios("test", best["setting"])}}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,123 @@
+"""Scene memory (safeland.forecast.memory): causal replay, the online object, evaluation and the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from safeland.errors import SafelandError
+from safeland.forecast.memory import SceneMemory, replay
+
+OBS, PRED = 8, 12
+
+
+def _walks(n: int, y0: float = 0.0) -> np.ndarray:
+    """n identical straight walks at 1 m/s along x (2.5 fps), obs + pred steps."""
+    t = np.arange(OBS + PRED, dtype=float)
+    return np.stack([np.stack([t * 0.4, np.full_like(t, y0)], -1)] * n)
+
+
+def test_replay_is_causal_and_learns_a_shared_error():
+    windows = _walks(6)
+    pred = windows[:, OBS:] - np.array([0.0, 1.0])  # every forecast is 1 m off to the right
+    last_frame = np.arange(6) * 100  # window i's future ends at 100 i + 120 (12 steps of 10 frames)
+    out = replay(windows, pred, last_frame, 10, SceneMemory(shrink=0.01))
+    err = np.abs(out - windows[:, OBS:]).max(axis=(1, 2))
+    np.testing.assert_allclose(err[:2], 1.0)  # nothing had happened yet when they were made: unchanged
+    assert (err[2:] < 0.01).all()  # windows 0 .. i-2 had finished: their error is learnt
+
+
+def test_replay_equals_the_online_object_used_frame_by_frame():
+    rng = np.random.default_rng(0)
+    windows = np.cumsum(rng.normal(0, 0.3, (40, OBS + PRED, 2)), axis=1)
+    pred = windows[:, OBS - 1:OBS] + rng.normal(0, 0.5, (40, PRED, 2))
+    last_frame = rng.integers(0, 30, 40) * 10
+    want = replay(windows, pred, last_frame, 10)
+    live, got, seen = SceneMemory(), np.empty_like(pred), np.zeros(40, bool)
+    for t in range(0, 300, 10):  # a live system: at each frame, learn what has happened, then forecast
+        done = ~seen & (last_frame + PRED * 10 <= t)
+        live.update(windows[done, :OBS], pred[done], windows[done, OBS:])
+        seen |= done
+        now = last_frame == t
+        got[now] = live.correct(windows[now, :OBS], pred[now])
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    assert not np.allclose(want, pred)
+
+
+def test_memory_only_uses_agents_near_and_moving_alike():
+    mem = SceneMemory(radius_m=1.0, velocity_m_s=0.3, shrink=1e-3)
+    past = _walks(1)
+    mem.update(past[:, :OBS], past[:, OBS:] + 1.0, past[:, OBS:])  # its forecast was 1 m too far (x and y)
+    here = past[:, :OBS]
+    far = _walks(1, y0=10.0)[:, :OBS]
+    back = here[:, ::-1] + (here[:, -1:] - here[:, :1])  # same last place, walking the other way
+    base = np.zeros((1, PRED, 2))
+    np.testing.assert_allclose(mem.correct(here, base), -1.0, rtol=1e-2)
+    np.testing.assert_allclose(mem.correct(far, base), 0.0, atol=1e-6)
+    np.testing.assert_allclose(mem.correct(back, base), 0.0, atol=1e-6)
+
+
+def test_memory_capacity_empty_state_and_errors():
+    mem = SceneMemory(max_items=3)
+    w = _walks(5)
+    np.testing.assert_array_equal(mem.correct(w[:, :OBS], w[:, OBS:]), w[:, OBS:])  # empty: unchanged
+    mem.update(w[:, :OBS], w[:, OBS:], w[:, OBS:])
+    assert len(mem) == 3  # the oldest two were dropped
+    nan = w.copy()
+    nan[0, OBS - 1] = np.nan
+    mem.update(nan[:1, :OBS], w[:1, OBS:], w[:1, OBS:])
+    assert len(mem) == 3  # a track with an unknown last position teaches nothing
+    with pytest.raises(SafelandError, match="radius_m"):
+        SceneMemory(radius_m=0)
+    with pytest.raises(SafelandError, match="shrink"):
+        SceneMemory(shrink=-1)
+    with pytest.raises(SafelandError, match="holds 12-step"):
+        mem.correct(w[:, :OBS], w[:, OBS:OBS + 6])
+    with pytest.raises(SafelandError, match="update needs"):
+        mem.update(w[:, :OBS], w[:, OBS:], w[:2, OBS:])
+    with pytest.raises(SafelandError, match="must agree"):
+        replay(w, w[:, OBS:], np.zeros(4), 10)
+
+
+def test_forecast_eval_scene_memory_cli(tmp_path, capsys):
+    """On a recording where everyone swerves the same way at the same place, the memory learns the swerve."""
+    from safeland.cli import main
+
+    rows = []
+    for agent in range(30):  # one agent every 4 s, each walking 20 steps along x, then swerving in y
+        for k in range(20):
+            frame = (agent * 10 + k) * 10
+            rows.append((frame, agent, k * 0.4, 0.0 if k < 8 else 0.05 * (k - 7) ** 2))
+    root = tmp_path / "eth_ucy"
+    (root / "hotel" / "test").mkdir(parents=True)
+    (root / "hotel" / "test" / "walk.txt").write_text("".join(f"{f}\t{a}\t{x:.4f}\t{y:.4f}\n" for f, a, x, y in rows))
+    args = ["forecast-eval", "--dataset", "eth_ucy", "--root", str(root), "--scene", "hotel", "--model", "cv"]
+    assert main(args + ["--json", str(tmp_path / "cv.json")]) == 0
+    assert main(args + ["--scene-memory", "--json", str(tmp_path / "mem.json")]) == 0
+    cv, mem = (json.loads((tmp_path / f).read_text()) for f in ("cv.json", "mem.json"))
+    assert cv["scene_memory"] is None and mem["scene_memory"]["radius_m"] == 2.0
+    assert cv["n"] == mem["n"] == 30
+    assert mem["ade"] < 0.8 * cv["ade"]  # the later agents' swerve is foreseen (in part: shrink 32 vs 30 agents)
+    capsys.readouterr()
+    assert main(["forecast-eval", "--dataset", "mot", "--root", str(_mot(tmp_path)), "--model", "cv",
+                 "--obs", "4", "--pred", "4", "--scene-memory"]) == 2
+    assert "--m-per-px" in capsys.readouterr().err
+
+
+def _mot(tmp_path):
+    p = tmp_path / "gt.txt"
+    p.write_text("".join(f"{f},1,{10 * f},10,5,5,1,1,1\n" for f in range(1, 12)))
+    return p
+
+
+def test_scene_memory_improves_the_shipped_model_on_a_real_recording(shared_data, one_thread):
+    """hotel test recording (the shipped model saw its train part, so only the relative gain is checked)."""
+    from safeland.forecast import load_predictor
+    from safeland.forecast.evaluate import evaluate_predictor
+
+    p = load_predictor()
+    root = shared_data / "trajectories" / "eth_ucy"
+    plain, _ = evaluate_predictor(p, "eth_ucy", root, scene="hotel")
+    mem, _ = evaluate_predictor(p, "eth_ucy", root, scene="hotel", scene_memory={})
+    assert plain["n"] == mem["n"] == 1197
+    assert mem["ade"] < 0.98 * plain["ade"] and mem["fde"] < 0.98 * plain["fde"]
