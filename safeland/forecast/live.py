@@ -1,0 +1,129 @@
+"""Live forecasting from a tracker's output, one call per sampled frame, with the scene memory learning as it goes.
+
+    from safeland.forecast.live import LiveForecaster
+    live = LiveForecaster(m_per_unit=0.05, frame_step=12)      # shipped seq2seq, scene memory on
+    for frame, ids, xy in tracker_output:                       # every 12th video frame (2.5 fps at 30 fps)
+        fc = live.update(frame, ids, xy)                        # Forecast: mean (N, 12, 2), sigma, in xy's units
+
+It keeps each track's recent past, feeds the forecaster the other tracks of the frame as neighbours, corrects
+the forecasts with a `SceneMemory`, and hands the memory every forecast (made from a full history) once its
+future has been seen. Positions must be in one ground-fixed frame (under a moving camera: ego-motion compensated).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from safeland.errors import SafelandError
+from safeland.forecast.data import TrackSet, neighbour_states
+from safeland.forecast.memory import SceneMemory
+from safeland.forecast.predictors import Forecast, extrapolate_history
+
+
+class LiveForecaster:
+    """Forecasts for the tracks of each new frame.
+
+    Args:
+        predictor: a forecaster with `predict` (default: the shipped seq2seq ensemble); the seq2seq model gets
+            `m_per_unit` and the neighbours, others (constant velocity) only the tracks.
+        memory: True = a `SceneMemory` with its defaults, a `SceneMemory` to use, or None = no memory.
+        m_per_unit: metres per unit of the positions given (1.0 = metres).
+        frame_step: frame-id difference between successive calls (one sample; 0.4 s at the models' 2.5 fps).
+    """
+
+    def __init__(self, predictor=None, memory: SceneMemory | bool | None = True, m_per_unit: float = 1.0,
+                 frame_step: int = 1):
+        if predictor is None:
+            from safeland.forecast.seq2seq import load_predictor
+
+            predictor = load_predictor()
+        if not (np.isfinite(m_per_unit) and m_per_unit > 0) or int(frame_step) < 1:
+            raise SafelandError(f"live forecaster: m_per_unit must be > 0 and frame_step >= 1, got {m_per_unit}, "
+                                f"{frame_step}")
+        self.predictor = predictor
+        self.memory = SceneMemory() if memory is True else (memory or None)
+        self.m_per_unit, self.frame_step = float(m_per_unit), int(frame_step)
+        self.obs_len = int(getattr(predictor, "obs_len", 8))
+        self.pred_len = int(predictor.pred_len)
+        self.frame: int | None = None
+        self._seen: dict[int, dict[int, np.ndarray]] = {}  # track id -> {frame: position}
+        self._pending: list[tuple[int, int, np.ndarray, np.ndarray]] = []  # (frame, id, obs m, forecast m)
+
+    def update(self, frame: int, ids, xy) -> Forecast:
+        """The tracks seen at `frame` (ids (N,), positions (N, 2)) -> their forecasts, rows in the same order."""
+        frame = int(frame)
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2) if len(ids) else np.zeros((0, 2))
+        if self.frame is not None and frame <= self.frame:
+            raise SafelandError(f"live forecaster: frame {frame} is not after the previous frame {self.frame}")
+        if len(xy) != len(ids) or len(np.unique(ids)) != len(ids) or not np.isfinite(xy).all():
+            raise SafelandError(f"live forecaster: frame {frame} needs unique ids (N,) and finite positions (N, 2), "
+                                f"got {len(ids)} ids and {xy.shape} positions")
+        self.frame = frame
+        for i, p in zip(ids, xy):
+            self._seen.setdefault(int(i), {})[frame] = p
+        self._learn(frame)
+        self._forget(frame)
+        if not len(ids):
+            return Forecast(mean=np.zeros((0, self.pred_len, 2)), sigma=None)
+        hist = [self._history(int(i), frame) for i in ids]
+        obs = np.stack([extrapolate_history(h, self.obs_len) for h in hist])
+        if getattr(self.predictor, "name", "") == "seq2seq":
+            nb = self._neighbours(frame, ids) if self.predictor.neighbours > 0 else None
+            fc = self.predictor.predict(obs, m_per_unit=self.m_per_unit, neighbours=nb)
+        else:
+            fc = self.predictor.predict(obs)
+        if self.memory is None:
+            return fc
+        s = self.m_per_unit
+        for i, h, o, p in zip(ids, hist, obs, fc.mean):
+            if len(h) == self.obs_len:  # remembered only when made from a full history, as in `replay`
+                self._pending.append((frame, int(i), o * s, p * s))
+        return Forecast(mean=self.memory.correct(obs * s, fc.mean * s) / s, sigma=fc.sigma)
+
+    def _history(self, track: int, frame: int) -> np.ndarray:
+        """The track's consecutive samples up to `frame` (at most obs_len), oldest first."""
+        seen, out = self._seen[track], []
+        for j in range(self.obs_len):
+            p = seen.get(frame - j * self.frame_step)
+            if p is None:
+                break
+            out.append(p)
+        return np.array(out[::-1])
+
+    def _neighbours(self, frame: int, ids: np.ndarray) -> np.ndarray:
+        """Neighbour states of each track, as `neighbour_states` gives them for recorded data."""
+        hist = int(getattr(self.predictor, "neighbour_history", 1))
+        frames = {frame - j * self.frame_step for j in range(hist + 1)}
+        rows = [(f, t, p) for t, seen in self._seen.items() for f, p in seen.items() if f in frames]
+        ts = TrackSet(frame=np.array([r[0] for r in rows], np.int64), track=np.array([r[1] for r in rows], np.int64),
+                      xy=np.array([r[2] for r in rows], np.float64).reshape(-1, 2), frame_step=self.frame_step,
+                      unit="live", m_per_unit=self.m_per_unit, source="live")
+        return neighbour_states(ts, np.full(len(ids), frame), ids, self.predictor.neighbours, history=hist)
+
+    def _learn(self, frame: int) -> None:
+        """Hand the memory the forecasts whose future has now been seen in full."""
+        due = [e for e in self._pending if e[0] + self.pred_len * self.frame_step <= frame]
+        if not due:
+            return
+        self._pending = [e for e in self._pending if e[0] + self.pred_len * self.frame_step > frame]
+        obs, pred, truth = [], [], []
+        for made, track, o, p in due:
+            seen = self._seen.get(track, {})
+            fut = [seen.get(made + k * self.frame_step) for k in range(1, self.pred_len + 1)]
+            if all(f is not None for f in fut):
+                obs.append(o)
+                pred.append(p)
+                truth.append(np.array(fut) * self.m_per_unit)
+        if obs:
+            self.memory.update(np.stack(obs), np.stack(pred), np.stack(truth))
+
+    def _forget(self, frame: int) -> None:
+        """Drop positions older than any pending forecast or history can need."""
+        oldest = frame - (self.obs_len + self.pred_len) * self.frame_step
+        for track in list(self._seen):
+            seen = self._seen[track]
+            for f in [f for f in seen if f < oldest]:
+                del seen[f]
+            if not seen:
+                del self._seen[track]
