@@ -25,18 +25,16 @@ OBS, PRED = 8, 12
 
 def recordings(predictor, root: Path, scene: str, split: str) -> list[dict]:
     """Each file of a leave-one-out split: its windows, last observed frames and the model's forecasts."""
-    from safeland.forecast.data import eth_ucy_files, neighbour_states, read_eth_ucy, window_rows
+    from safeland.forecast.data import load_windows
 
+    d = load_windows("eth_ucy", root, OBS, PRED, scene=scene, split=split, neighbours=predictor.neighbours,
+                     neighbour_history=predictor.neighbour_history)
+    pred = predictor.predict(d["windows"][:, :OBS], neighbours=d["neighbours"]).mean  # ETH/UCY: metres
     out = []
-    for f in eth_ucy_files(root, scene, split):
-        ts = read_eth_ucy(f)
-        rows = window_rows(ts, OBS, PRED)
-        last = rows[:, OBS - 1]
-        w = ts.xy[rows]
-        nb = neighbour_states(ts, ts.frame[last], ts.track[last], predictor.neighbours,
-                              history=predictor.neighbour_history)
-        out.append({"windows": w, "last_frame": ts.frame[last], "frame_step": ts.frame_step,
-                    "pred": predictor.predict(w[:, :OBS], neighbours=nb).mean})  # ETH/UCY: metres
+    for r, step in enumerate(d["frame_steps"]):
+        m = d["recording"] == r
+        out.append({"windows": d["windows"][m], "last_frame": d["last_frame"][m], "frame_step": step,
+                    "pred": pred[m]})
     return out
 
 
