@@ -81,3 +81,28 @@ def test_live_forecaster_forgets_old_positions():
         live.update(f, [f % 3], [[float(f), 0.0]])
     assert max(len(s) for s in live._seen.values()) <= OBS + PRED + 1
     assert all(made > 100 - PRED - 2 for made, *_ in live._pending)
+
+
+def test_live_forecaster_under_a_moving_camera():
+    """Image positions + the camera's ego-motion give the ground-frame forecasts, seen in the current image."""
+    from safeland.egomotion import map_points, random_homography
+
+    ts = _recording(1)
+    ground = LiveForecaster(ConstantVelocity(PRED), frame_step=STEP)
+    camera = LiveForecaster(ConstantVelocity(PRED), frame_step=STEP)
+    rng = np.random.default_rng(3)
+    H = np.eye(3)
+    for f in np.unique(ts.frame):
+        H = random_homography((100, 100), rng, max_shift_frac=0.02, max_rot_deg=2) @ H  # ground -> this image
+        m = ts.frame == f
+        want = ground.update(int(f), ts.track[m], ts.xy[m]).mean
+        got = camera.update(int(f), ts.track[m], map_points(H, ts.xy[m]), H_ref_to_cur=H).mean
+        np.testing.assert_allclose(got, map_points(H, want.reshape(-1, 2)).reshape(want.shape), atol=1e-6)
+    assert len(camera.memory) == len(ground.memory) > 0
+    # a new reference (the ego-motion lost track): the past can no longer be placed, so it is dropped
+    fc = camera.update(int(ts.frame.max()) + STEP, [0], [[5.0, 5.0]], H_ref_to_cur=np.eye(3), reference_index=1)
+    np.testing.assert_allclose(fc.mean[0], 5.0)  # one point: a standing agent
+    assert len(camera.memory) == 0 and camera.reference_index == 1
+    with pytest.raises(SafelandError, match="invertible"):
+        camera.update(int(ts.frame.max()) + 2 * STEP, [0], [[5.0, 5.0]], H_ref_to_cur=np.zeros((3, 3)),
+                      reference_index=1)

@@ -7,13 +7,22 @@
 
 It keeps each track's recent past, feeds the forecaster the other tracks of the frame as neighbours, corrects
 the forecasts with a `SceneMemory`, and hands the memory every forecast (made from a full history) once its
-future has been seen. Positions must be in one ground-fixed frame (under a moving camera: ego-motion compensated).
+future has been seen. Everything it keeps is in one ground-fixed frame. Under a moving camera, pass the
+ego-motion of each frame (`safeland.egomotion.EgoMotion`):
+
+    H, info = ego.update(image, mask)
+    fc = live.update(frame, ids, centres_px, H_ref_to_cur=ego.H_ref_to_cur, reference_index=ego.reference_index)
+
+Positions are then mapped into the reference frame, forecast there, and the forecasts mapped back into the
+current image; when the ego-motion starts a new reference (an unreliable estimate), what was kept in the old
+one can no longer be placed, so the tracks' past, the pending forecasts and the memory start afresh.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from safeland.egomotion import map_points
 from safeland.errors import SafelandError
 from safeland.forecast.data import TrackSet, neighbour_states
 from safeland.forecast.memory import SceneMemory
@@ -46,11 +55,28 @@ class LiveForecaster:
         self.obs_len = int(getattr(predictor, "obs_len", 8))
         self.pred_len = int(predictor.pred_len)
         self.frame: int | None = None
+        self.reference_index: int | None = None
         self._seen: dict[int, dict[int, np.ndarray]] = {}  # track id -> {frame: position}
         self._pending: list[tuple[int, int, np.ndarray, np.ndarray]] = []  # (frame, id, obs m, forecast m)
 
-    def update(self, frame: int, ids, xy) -> Forecast:
-        """The tracks seen at `frame` (ids (N,), positions (N, 2)) -> their forecasts, rows in the same order."""
+    def update(self, frame: int, ids, xy, H_ref_to_cur: np.ndarray | None = None,
+               reference_index: int = 0) -> Forecast:
+        """The tracks seen at `frame` (ids (N,), positions (N, 2)) -> their forecasts, rows in the same order.
+
+        With `H_ref_to_cur` (3, 3), `xy` are current-image positions and the forecasts come back in the current
+        image; `reference_index` names the reference frame (a new one clears what was kept in the old)."""
+        if reference_index != self.reference_index:
+            if self.reference_index is not None:
+                self._restart()
+            self.reference_index = reference_index
+        if H_ref_to_cur is not None:
+            H = np.asarray(H_ref_to_cur, dtype=np.float64)
+            if H.shape != (3, 3) or not np.isfinite(H).all() or abs(np.linalg.det(H)) < 1e-12:
+                raise SafelandError(f"live forecaster: H_ref_to_cur must be an invertible 3x3 homography, got {H}")
+            fc = self.update(frame, ids, map_points(np.linalg.inv(H), np.asarray(xy, np.float64).reshape(-1, 2)),
+                             reference_index=reference_index)
+            mean = map_points(H, fc.mean.reshape(-1, 2)).reshape(fc.mean.shape)
+            return Forecast(mean=mean, sigma=fc.sigma)  # sigma stays in reference-frame units
         frame = int(frame)
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2) if len(ids) else np.zeros((0, 2))
@@ -80,6 +106,13 @@ class LiveForecaster:
             if len(h) == self.obs_len:  # remembered only when made from a full history, as in `replay`
                 self._pending.append((frame, int(i), o * s, p * s))
         return Forecast(mean=self.memory.correct(obs * s, fc.mean * s) / s, sigma=fc.sigma)
+
+    def _restart(self) -> None:
+        """Forget every position, pending forecast and memory (they were kept in a reference now lost)."""
+        self._seen.clear()
+        self._pending.clear()
+        if self.memory is not None:
+            self.memory = SceneMemory(**self.memory.settings())
 
     def _history(self, track: int, frame: int) -> np.ndarray:
         """The track's consecutive samples up to `frame` (at most obs_len), oldest first."""
