@@ -7,7 +7,10 @@ settings (radius_m, velocity_m_s, shrink) are chosen on the leave-one-out valida
 scenes of ADE / constant-velocity ADE) and only then scored on the test recordings.
 
     python benchmarks/scene_memory_forecast.py [--data ../shared/data] [--runs runs/fc8] [--loo-prefix loo_mix4e_]
-        [--radius 1,2,3] [--velocity 0.15,0.3,0.6] [--shrink 8,16,32]
+        [--radius 1,2,3] [--velocity 0.15,0.3,0.6] [--shrink 8,16,32] [--standing-m-s 0]
+
+The models run without the standing-agent rule by default (`--standing-m-s 0`, as when the memory settings were
+chosen); `--standing-m-s 0.1` gives the shipped predictor's behaviour.
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ def main() -> int:
     ap.add_argument("--radius", type=floats, default=[1.0, 2.0, 3.0], help="radius_m values to try")
     ap.add_argument("--velocity", type=floats, default=[0.15, 0.3, 0.6], help="velocity_m_s values to try")
     ap.add_argument("--shrink", type=floats, default=[8.0, 16.0, 32.0], help="shrink values to try")
+    ap.add_argument("--standing-m-s", type=float, default=0.0, help="standing-agent rule of the predictor (m/s)")
     args = ap.parse_args()
 
     import torch
@@ -73,7 +77,7 @@ def main() -> int:
     root = Path(args.data) / "trajectories" / "eth_ucy"
     data = {}
     for s in ETH_UCY_SCENES:
-        p = load_predictor(Path(args.runs) / f"{args.loo_prefix}{s}" / "model.pt")
+        p = load_predictor(Path(args.runs) / f"{args.loo_prefix}{s}" / "model.pt", standing_m_s=args.standing_m_s)
         data[s] = {split: recordings(p, root, s, split) for split in ("val", "test")}
 
     def mean_ratios(split: str, setting: dict | None) -> dict:

@@ -370,11 +370,29 @@ def test_shipped_weights_load_and_behave(one_thread):
     truth_end = np.array([0.48 * 19, 0.0])
     assert np.linalg.norm(fc.mean[0, -1] - truth_end) < 0.6  # keeps walking straight, roughly at speed
     assert abs(fc.mean[0, -1, 1]) < 0.3
-    still = p.predict(np.zeros((1, 8, 2)) + 3.0)
-    assert np.abs(still.mean - 3.0).max() < 0.1  # a standing person stays put
+    still = load_predictor(standing_m_s=0).predict(np.zeros((1, 8, 2)) + 3.0)
+    assert np.abs(still.mean - 3.0).max() < 0.1  # a standing person stays put (the network alone)
     # pixels at 0.04 m/px: the same walk in pixels gives the same forecast in pixels
     fc_px = p.predict(walk / 0.04, m_per_unit=0.04)
     np.testing.assert_allclose(fc_px.mean * 0.04, fc.mean, atol=1e-4)
+
+
+def test_standing_tracks_get_the_constant_velocity_forecast(one_thread):
+    from safeland.forecast.seq2seq import STANDING_M_S, load_predictor
+
+    gated, network = load_predictor(), load_predictor(standing_m_s=0)
+    assert gated.standing_m_s == STANDING_M_S > 0
+    rng = np.random.default_rng(0)
+    shuffle = np.cumsum(rng.normal(0, 0.05, (3, 8, 2)), axis=1)  # someone shifting on the spot...
+    shuffle[:, -1] = shuffle[:, -2] + [0.01, 0.0]  # ... last step 1 cm in 0.4 s: 0.025 m/s
+    walk = np.arange(8.0)[None, :, None] * np.array([0.48, 0.0])
+    np.testing.assert_allclose(gated.predict(shuffle).mean, ConstantVelocity(12).predict(shuffle).mean)
+    assert not np.allclose(network.predict(shuffle).mean, gated.predict(shuffle).mean)
+    np.testing.assert_array_equal(gated.predict(walk).mean, network.predict(walk).mean)  # walkers: the network
+    px = gated.predict(shuffle / 0.04, m_per_unit=0.04).mean * 0.04  # the threshold is in metres, not units
+    np.testing.assert_allclose(px, gated.predict(shuffle).mean, atol=1e-9)
+    with pytest.raises(SafelandError, match="standing_m_s"):
+        load_predictor(standing_m_s=-1)
 
 
 def test_shipped_seq2seq_beats_cv_on_sdd_test_videos(shared_data, one_thread):

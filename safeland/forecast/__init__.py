@@ -12,8 +12,9 @@ __all__ = ["TrackSet", "load_windows", "read_eth_ucy", "read_mot", "read_sdd", "
            "windows", "ConstantVelocity", "Forecast", "ade_fde", "extrapolate_history", "residual_sigma", "load_predictor"]
 
 
-def load_predictor(path=None):
-    """Seq2seq predictor from a checkpoint (default: the shipped weights); imports torch lazily."""
+def load_predictor(path=None, **kwargs):
+    """Seq2seq predictor from a checkpoint (default: the shipped weights); imports torch lazily. Keywords:
+    `safeland.forecast.seq2seq.load_predictor`'s (standing_m_s)."""
     from safeland.forecast.seq2seq import load_predictor as _load
 
-    return _load(path)
+    return _load(path, **kwargs)

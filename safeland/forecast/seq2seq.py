@@ -33,6 +33,11 @@ MODEL_DEFAULTS = {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3, "headi
                   "neighbour_radius_m": None, "social_rollout": False, "neighbour_history": 1}
 MODEL_KEYS = tuple(MODEL_DEFAULTS)
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "forecast_seq2seq.pt"
+# Tracks slower than this at their last observed step are forecast by constant velocity: the network, trained
+# mostly on walkers, lets standing agents drift. Chosen on the ETH/UCY leave-one-out and SDD validation
+# windows (docs/forecast.md, "Standing agents").
+STANDING_M_S = 0.1
+STEP_S = 0.4  # the network's time step (2.5 fps)
 
 
 def obs_features(obs_rel: torch.Tensor) -> torch.Tensor:
@@ -219,6 +224,8 @@ class Seq2SeqPredictor:
     Attributes:
         model: the network (eval mode).
         obs_len, pred_len: trained window.
+        standing_m_s: tracks slower than this at their last observed step get the constant-velocity forecast
+            (`STANDING_M_S`; 0 = the network for every track).
         sigma_m: float64 (pred_len,) per-step, per-axis error std in metres from validation residuals.
         sigma_m_by_speed: float64 (B, pred_len) the same per bin of the last observed speed, or None (older
             checkpoints); bins split at `sigma_speed_edges_m` (metres per step).
@@ -228,7 +235,10 @@ class Seq2SeqPredictor:
 
     def __init__(self, model: Seq2SeqAttention, obs_len: int, pred_len: int, sigma_m: np.ndarray | None = None,
                  info: dict | None = None, sigma_m_by_speed: np.ndarray | None = None,
-                 sigma_speed_edges_m: np.ndarray | None = None):
+                 sigma_speed_edges_m: np.ndarray | None = None, standing_m_s: float = STANDING_M_S):
+        if not (np.isfinite(standing_m_s) and standing_m_s >= 0):
+            raise SafelandError(f"standing_m_s must be >= 0 m/s (0 = the network for every track), got {standing_m_s}")
+        self.standing_m_s = float(standing_m_s)
         self.model = model.eval()
         self.obs_len, self.pred_len = int(obs_len), int(pred_len)
         self.sigma_m = None if sigma_m is None else np.asarray(sigma_m, dtype=np.float64)
@@ -296,6 +306,10 @@ class Seq2SeqPredictor:
             nb = None if nbr_m is None else torch.from_numpy(nbr_m[i:i + batch_size].astype(np.float32))
             out.append(self.model(x, pred_len, nbr_rel=nb).numpy().astype(np.float64))
         pred_m = np.concatenate(out) if out else np.zeros((0, pred_len, 2))
+        if self.standing_m_s > 0 and len(pred_m):
+            step_m = -rel_m[:, -2]  # the last observed displacement (rel_m ends at 0)
+            still = np.linalg.norm(step_m, axis=1) < self.standing_m_s * STEP_S
+            pred_m[still] = step_m[still, None, :] * np.arange(1, pred_len + 1)[None, :, None]
         mean = last + pred_m / s[:, None, None]
         sigma = None
         if self.sigma_m_by_speed is not None:
@@ -399,8 +413,9 @@ def model_from_checkpoint(ckpt: dict) -> Seq2SeqAttention | Seq2SeqEnsemble:
     return model
 
 
-def load_predictor(path: str | os.PathLike | None = None) -> Seq2SeqPredictor:
-    """Seq2SeqPredictor from a checkpoint (default: the shipped weights); ensembles average their members."""
+def load_predictor(path: str | os.PathLike | None = None, standing_m_s: float = STANDING_M_S) -> Seq2SeqPredictor:
+    """Seq2SeqPredictor from a checkpoint (default: the shipped weights); ensembles average their members.
+    `standing_m_s`: see `Seq2SeqPredictor` (0 = the network alone, as before the sixth session)."""
     p = Path(path) if path is not None else DEFAULT_WEIGHTS
     ckpt = read_checkpoint(p)
     model = model_from_checkpoint(ckpt)
@@ -410,7 +425,7 @@ def load_predictor(path: str | os.PathLike | None = None) -> Seq2SeqPredictor:
                             info={"path": str(p), "epoch": ckpt.get("epoch"),
                                   "members": len(ckpt.get("members", [0]))},
                             sigma_m_by_speed=ckpt.get("sigma_m_by_speed"),
-                            sigma_speed_edges_m=ckpt.get("sigma_speed_edges_m"))
+                            sigma_speed_edges_m=ckpt.get("sigma_speed_edges_m"), standing_m_s=standing_m_s)
 
 
 def rotate(x: torch.Tensor, angle_rad: torch.Tensor) -> torch.Tensor:
