@@ -9,7 +9,8 @@ from safeland.forecast.data import (TrackSet, load_windows, read_eth_ucy, read_m
 from safeland.forecast.predictors import ConstantVelocity, Forecast, ade_fde, extrapolate_history, residual_sigma
 
 __all__ = ["TrackSet", "load_windows", "read_eth_ucy", "read_mot", "read_sdd", "read_sdd_scales", "window_rows",
-           "windows", "ConstantVelocity", "Forecast", "ade_fde", "extrapolate_history", "residual_sigma", "load_predictor"]
+           "windows", "ConstantVelocity", "Forecast", "ade_fde", "extrapolate_history", "residual_sigma",
+           "load_predictor"]
 
 
 def load_predictor(path=None, **kwargs):

@@ -10,11 +10,12 @@ Config keys (see configs/forecast.yaml):
         predicted state at every step; neighbour_history: displacements per neighbour, 1 = its current
         velocity; see Seq2SeqAttention).
     train: {epochs, batch_size, lr, teacher_forcing, rotate, mirror, seed, threads, max_minutes, grad_clip,
-        weight_decay, loss, init_from, select, speed_scale, obs_noise_m}. mirror: reflect a random half of the windows each
-        epoch (left and right turns are equally likely a priori). speed_scale: [lo, hi] = scale every window
-        (and its neighbours) by a fresh uniform factor each epoch, i.e. the same paths walked faster or slower
-        (scenes differ in walking speed); None = off. obs_noise_m: standard deviation (metres) of Gaussian
-        jitter added to the observed positions only, each window and epoch (0 = off). select: how the kept epoch is chosen on validation:
+        weight_decay, loss, init_from, select, speed_scale, obs_noise_m}. mirror: reflect a random half of the
+        windows each epoch (left and right turns are equally likely a priori). speed_scale: [lo, hi] = scale
+        every window (and its neighbours) by a fresh uniform factor each epoch, i.e. the same paths walked faster
+        or slower (scenes differ in walking speed); None = off. obs_noise_m: standard deviation (metres) of
+        Gaussian jitter added to the observed positions only, each window and epoch (0 = off). select: how the
+        kept epoch is chosen on validation:
         "ade" = lowest ADE over all validation windows pooled (ETH/UCY's 5,521 windows outweigh SDD's 419),
         "ratio" = lowest mean over the data sections (eth_ucy, sdd) of ADE / constant-velocity ADE, so each
         dataset counts the same. init_from: a forecast checkpoint (or "shipped") whose weights start
