@@ -27,9 +27,6 @@ DEFAULT_SHRINK = 32.0
 DEFAULT_MAX_ITEMS = 50_000
 
 
-def _last_state(obs: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Last observed position (N, 2) and velocity (N, 2, m/s) of tracks (N, T, 2)."""
-    return obs[:, -1], (obs[:, -1] - obs[:, -2]) / dt_s
 
 
 class SceneMemory:
@@ -52,10 +49,16 @@ class SceneMemory:
             raise SafelandError(f"scene memory: shrink must be >= 0 and max_items >= 1, got {shrink}, {max_items}")
         self.radius_m, self.velocity_m_s, self.shrink = float(radius_m), float(velocity_m_s), float(shrink)
         self.max_items, self.dt_s = int(max_items), float(dt_s)
-        self._pos = self._vel = self._err = None
+        self._state = self._err = None  # (M, 4) scaled last states (`_scaled_state`), (M, P, 2) errors
 
     def __len__(self) -> int:
-        return 0 if self._pos is None else len(self._pos)
+        return 0 if self._state is None else len(self._state)
+
+    def _scaled_state(self, obs: np.ndarray) -> np.ndarray:
+        """Last position / radius_m and last velocity / velocity_m_s of tracks (N, T, 2): (N, 4), so that both
+        Gaussian weights are one squared distance."""
+        vel = (obs[:, -1] - obs[:, -2]) / self.dt_s
+        return np.concatenate([obs[:, -1] / self.radius_m, vel / self.velocity_m_s], axis=1)
 
     def settings(self) -> dict:
         return {"radius_m": self.radius_m, "velocity_m_s": self.velocity_m_s, "shrink": self.shrink,
@@ -72,12 +75,11 @@ class SceneMemory:
             raise SafelandError(f"scene memory: forecasts of {pred.shape[1]} steps, but it holds "
                                 f"{self._err.shape[1]}-step ones")
         ok = np.isfinite(obs[:, -2:]).all(axis=(1, 2)) & np.isfinite(pred - future).all(axis=(1, 2))
-        pos, vel = _last_state(obs[ok], self.dt_s)
-        err = (future - pred)[ok]
-        if self._pos is not None:
-            pos, vel, err = (np.concatenate([a, b]) for a, b in ((self._pos, pos), (self._vel, vel), (self._err, err)))
-        keep = slice(max(0, len(pos) - self.max_items), None)
-        self._pos, self._vel, self._err = pos[keep], vel[keep], err[keep]
+        state, err = self._scaled_state(obs[ok]), (future - pred)[ok]
+        if self._state is not None:
+            state, err = np.concatenate([self._state, state]), np.concatenate([self._err, err])
+        keep = slice(max(0, len(state) - self.max_items), None)
+        self._state, self._err = state[keep], err[keep]
 
     def correct(self, obs: np.ndarray, pred: np.ndarray) -> np.ndarray:
         """Forecasts (N, P, 2) made from observed tracks (N, T, 2), plus the remembered errors of agents that
@@ -91,11 +93,8 @@ class SceneMemory:
         if pred.shape[1:] != self._err.shape[1:]:
             raise SafelandError(f"scene memory: forecasts of {pred.shape[1]} steps, but it holds "
                                 f"{self._err.shape[1]}-step ones")
-        pos, vel = _last_state(obs, self.dt_s)
-        # one scaled 4-d state per track, so that both Gaussians are one squared distance (matrix products)
-        q = np.concatenate([pos / self.radius_m, vel / self.velocity_m_s], axis=1)
-        m = np.concatenate([self._pos / self.radius_m, self._vel / self.velocity_m_s], axis=1)
-        d2 = (q * q).sum(1)[:, None] + (m * m).sum(1)[None] - 2.0 * q @ m.T
+        q, m = self._scaled_state(obs), self._state
+        d2 = (q * q).sum(1)[:, None] + (m * m).sum(1)[None] - 2.0 * q @ m.T  # matrix products
         w = np.nan_to_num(np.exp(-0.5 * np.maximum(d2, 0.0)))  # tracks with unknown last states: no correction
         corr = (w @ self._err.reshape(len(m), -1)) / (w.sum(1)[:, None] + self.shrink + 1e-12)
         return pred + corr.reshape(pred.shape)
@@ -127,13 +126,14 @@ def replay(windows: np.ndarray, pred: np.ndarray, last_frame: np.ndarray, frame_
     out = pred.copy()
     ended = last_frame + pred.shape[1] * int(frame_step)
     by_end = np.argsort(ended, kind="stable")
+    by_frame = np.argsort(last_frame, kind="stable")
+    frames, starts = np.unique(last_frame[by_frame], return_index=True)
     done = 0
-    for t in np.unique(last_frame):
+    for t, q in zip(frames, np.split(by_frame, starts[1:])):
         stop = int(np.searchsorted(ended[by_end], t, side="right"))
         if stop > done:
             j = by_end[done:stop]
             memory.update(windows[j, :obs], pred[j], windows[j, obs:])
             done = stop
-        q = np.flatnonzero(last_frame == t)
         out[q] = memory.correct(windows[q, :obs], pred[q])
     return out
