@@ -3,8 +3,10 @@
 A drone hovering over a scene sees people walk through it for minutes. `safeland.forecast.memory.replay`
 corrects each forecast with the errors the forecaster made on earlier agents of the same recording that were
 near and moving alike, using only futures that had happened by the window's last observed frame. The memory's
-settings (radius_m, velocity_m_s, shrink) are chosen on the leave-one-out validation files (mean over the five
-scenes of ADE / constant-velocity ADE) and only then scored on the test recordings.
+settings (radius_m, velocity_m_s, shrink) are scored on the leave-one-out validation files (mean over the five
+scenes of ADE / constant-velocity ADE) and the best is only then scored on the test recordings, beside the
+default memory, which picks among its candidate settings online (see also scene_memory_nested.py: validation
+files are seen scenes, and unseen ones want other settings).
 
     python benchmarks/scene_memory_forecast.py [--data ../shared/data] [--runs runs/fc8] [--loo-prefix loo_mix4e_]
         [--radius 1,2,3] [--velocity 0.15,0.3,0.6] [--shrink 8,16,32] [--standing-m-s 0]
@@ -100,7 +102,8 @@ def main() -> int:
         print(json.dumps(rows[-1]), flush=True)
     best = min(rows, key=lambda row: row["val"]["ade_ratio"])
     print(json.dumps({"model alone": {"val": mean_ratios("val", None), "test": mean_ratios("test", None)},
-                      "chosen on val": {**best, "test": mean_ratios("test", best["setting"])}}))
+                      "chosen on val": {**best, "test": mean_ratios("test", best["setting"])},
+                      "default (online choice)": {"val": mean_ratios("val", {}), "test": mean_ratios("test", {})}}))
     return 0
 
 

@@ -140,6 +140,33 @@ def test_eth_ucy_reader_and_cv_reproduce_published(shared_data):
         assert f.mean() == pytest.approx(fde, abs=0.01), scene
 
 
+def test_leave_two_out_split_drops_the_second_scene(tmp_path):
+    from safeland.forecast.train import build_windows, load_config
+
+    rng = np.random.default_rng(4)
+    for split in ("train", "val"):
+        d = tmp_path / "eth_ucy" / "hotel" / split
+        d.mkdir(parents=True)
+        for name in ("biwi_eth", "students001", "students003", "uni_examples"):
+            tracks = _curved_tracks(3, rng, 20)
+            rows = [f"{t * 10}\t{i}\t{x:.4f}\t{y:.4f}\n" for i in range(3) for t, (x, y) in enumerate(tracks[i])]
+            (d / f"{name}_{split}.txt").write_text("".join(rows))
+    root = tmp_path / "eth_ucy"
+    names = [f.name for f in fdata.eth_ucy_files(root, "hotel", "train", exclude_scene="univ")]
+    assert names == ["biwi_eth_train.txt", "uni_examples_train.txt"]  # uni_examples belongs to no test scene
+    assert len(fdata.eth_ucy_files(root, "hotel", "val", exclude_scene="eth")) == 3
+    for bad in ("hotel", "mars"):
+        with pytest.raises(SafelandError, match="exclude_scene"):
+            fdata.eth_ucy_files(root, "hotel", "train", exclude_scene=bad)
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(f"out: {tmp_path / 'run'}\ndata:\n  eth_ucy: {{root: {root}, scene: hotel}}\n")
+    full = build_windows(load_config(cfg))["counts"]
+    cut = build_windows(load_config(cfg, ["data.eth_ucy.exclude_scene=univ"]))["counts"]
+    assert cut["eth_ucy_train"] == full["eth_ucy_train"] // 2 and cut["eth_ucy_val"] == full["eth_ucy_val"] // 2
+    with pytest.raises(SafelandError, match="exclude_scene needs"):
+        build_windows(load_config(cfg, ["data.eth_ucy.scene=all", "data.eth_ucy.exclude_scene=univ"]))
+
+
 def test_sdd_reader_on_shared_video(shared_data):
     root = shared_data / "trajectories" / "sdd"
     scales = fdata.read_sdd_scales(root / "estimated_scales.yaml")

@@ -34,14 +34,40 @@ def test_replay_equals_the_online_object_used_frame_by_frame():
     last_frame = rng.integers(0, 30, 40) * 10
     want = replay(windows, pred, last_frame, 10)
     live, got, seen = SceneMemory(), np.empty_like(pred), np.zeros(40, bool)
+    every = np.empty((len(live.candidates),) + pred.shape)  # each candidate setting's forecasts, to score them
     for t in range(0, 300, 10):  # a live system: at each frame, learn what has happened, then forecast
         done = ~seen & (last_frame + PRED * 10 <= t)
-        live.update(windows[done, :OBS], pred[done], windows[done, OBS:])
+        live.update(windows[done, :OBS], pred[done], windows[done, OBS:], candidates=every[:, done])
         seen |= done
         now = last_frame == t
-        got[now] = live.correct(windows[now, :OBS], pred[now])
+        got[now], every[:, now] = live.correct(windows[now, :OBS], pred[now], candidates=True)
     np.testing.assert_allclose(got, want, atol=1e-12)
     assert not np.allclose(want, pred)
+    assert live.scored == 40 - (last_frame + PRED * 10 > 290).sum()
+
+
+def test_memory_follows_the_setting_that_has_erred_least():
+    """A shared bias (everyone's forecast 1 m off) wants the weakest shrink; errors that are noise, none."""
+    rng = np.random.default_rng(1)
+    n = 60
+    windows = _walks(n) + rng.normal(0, 0.02, (n, OBS + PRED, 2))
+    last_frame = np.arange(n) * 40  # one agent every 1.6 s: many forecasts are scored before the last ones
+    biased = windows[:, OBS:] - np.array([0.0, 1.0])
+    mem = SceneMemory()
+    assert mem.leader() == {"radius_m": 2.0, "velocity_m_s": 0.3, "shrink": 32.0}  # before any score
+    out = replay(windows, biased, last_frame, 10, mem)
+    assert mem.leader()["shrink"] == 1.0
+    assert np.abs(out - windows[:, OBS:])[-10:].max() < 0.15  # the late agents' forecasts are nearly right
+    noisy = windows[:, OBS:] + rng.normal(0, 0.5, (n, PRED, 2))  # errors that carry nothing from agent to agent
+    mem = SceneMemory()
+    out = replay(windows, noisy, last_frame, 10, mem)
+    assert mem.leader() is None  # no correction scored best
+    np.testing.assert_array_equal(out[-10:], noisy[-10:])
+    again = SceneMemory(**mem.settings())  # settings() rebuilds an empty memory with the same candidates
+    assert again.candidates == mem.candidates and len(again) == 0 and again.scored == 0
+    one = SceneMemory(radius_m=1.0, velocity_m_s=0.3, shrink=8.0)  # single values: one fixed setting
+    assert one.candidates == [(1.0, 0.3, 8.0)] and one.leader() == {"radius_m": 1.0, "velocity_m_s": 0.3,
+                                                                    "shrink": 8.0}
 
 
 def test_memory_only_uses_agents_near_and_moving_alike():
@@ -75,6 +101,10 @@ def test_memory_capacity_empty_state_and_errors():
         mem.correct(w[:, :OBS], w[:, OBS:OBS + 6])
     with pytest.raises(SafelandError, match="update needs"):
         mem.update(w[:, :OBS], w[:, OBS:], w[:2, OBS:])
+    with pytest.raises(SafelandError, match="candidates must be"):
+        mem.update(w[:, :OBS], w[:, OBS:], w[:, OBS:], candidates=np.zeros((2, 5, PRED, 2)))
+    with pytest.raises(SafelandError, match="at least one value"):
+        SceneMemory(shrink=())
     with pytest.raises(SafelandError, match="must agree"):
         replay(w, w[:, OBS:], np.zeros(4), 10)
 
@@ -95,9 +125,9 @@ def test_forecast_eval_scene_memory_cli(tmp_path, capsys):
     assert main(args + ["--json", str(tmp_path / "cv.json")]) == 0
     assert main(args + ["--scene-memory", "--json", str(tmp_path / "mem.json")]) == 0
     cv, mem = (json.loads((tmp_path / f).read_text()) for f in ("cv.json", "mem.json"))
-    assert cv["scene_memory"] is None and mem["scene_memory"]["radius_m"] == 2.0
+    assert cv["scene_memory"] is None and mem["scene_memory"]["radius_m"] == [2.0]
     assert cv["n"] == mem["n"] == 30
-    assert mem["ade"] < 0.8 * cv["ade"]  # the later agents' swerve is foreseen (in part: shrink 32 vs 30 agents)
+    assert mem["ade"] < 0.5 * cv["ade"]  # the later agents' swerve is foreseen
     capsys.readouterr()
     assert main(["forecast-eval", "--dataset", "mot", "--root", str(_mot(tmp_path)), "--model", "cv",
                  "--obs", "4", "--pred", "4", "--scene-memory"]) == 2

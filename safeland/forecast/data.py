@@ -16,6 +16,10 @@ import numpy as np
 from safeland.errors import SafelandError
 
 ETH_UCY_SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
+# Which recordings belong to each scene (file-name prefixes of the leave-one-out splits). uni_examples and
+# crowds_zara03 belong to no test scene: the standard splits keep them in every scene's training portion.
+ETH_UCY_SCENE_FILES = {"eth": ("biwi_eth",), "hotel": ("biwi_hotel",), "univ": ("students001", "students003"),
+                       "zara1": ("crowds_zara01",), "zara2": ("crowds_zara02",)}
 # Held-out split of the shared SDD videos (by video, never by frame): see docs/forecast.md.
 SDD_SPLITS = {
     "test": ("deathCircle/video2", "hyang/video14", "quad/video3"),
@@ -318,15 +322,24 @@ def _txt_files(folder: Path) -> list[Path]:
     return files
 
 
-def eth_ucy_files(root: str | os.PathLike, scene: str, split: str) -> list[Path]:
-    """Files of one leave-one-out split: `<root>/<scene>/<split>/*.txt` (root = the eth_ucy folder)."""
+def eth_ucy_files(root: str | os.PathLike, scene: str, split: str, exclude_scene: str | None = None) -> list[Path]:
+    """Files of one leave-one-out split: `<root>/<scene>/<split>/*.txt` (root = the eth_ucy folder).
+
+    exclude_scene: also leave out the recordings of this second scene (leave-two-out splits: models that have
+    seen neither scene, so that the other one can stand in for an unseen test scene; see
+    benchmarks/scene_memory_nested.py).
+    """
     root = Path(root)
-    if scene not in ETH_UCY_SCENES:
-        raise SafelandError(f"--scene {scene!r}: unknown ETH/UCY scene; choose one of {', '.join(ETH_UCY_SCENES)}")
+    for name, s in (("--scene", scene), ("exclude_scene", exclude_scene)):
+        if s is not None and s not in ETH_UCY_SCENES:
+            raise SafelandError(f"{name} {s!r}: unknown ETH/UCY scene; choose one of {', '.join(ETH_UCY_SCENES)}")
+    if exclude_scene == scene:
+        raise SafelandError(f"exclude_scene {exclude_scene!r} is the split's own scene; name another scene")
     folder = root / scene / split
     if not folder.is_dir():
         raise SafelandError(f"{folder}: not found; --root must be the eth_ucy folder holding <scene>/{split}/")
-    return _txt_files(folder)
+    drop = ETH_UCY_SCENE_FILES[exclude_scene] if exclude_scene else ()
+    return [f for f in _txt_files(folder) if not f.name.startswith(drop)]
 
 
 def sdd_video_dirs(root: str | os.PathLike, videos: str | tuple[str, ...] | list[str] | None) -> list[str]:

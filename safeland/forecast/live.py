@@ -7,7 +7,8 @@
 
 It keeps each track's recent past, feeds the forecaster the other tracks of the frame as neighbours, corrects
 the forecasts with a `SceneMemory`, and hands the memory every forecast (made from a full history) once its
-future has been seen. Everything it keeps is in one ground-fixed frame. Under a moving camera, pass the
+future has been seen, with what each of the memory's candidate settings forecast for it (their scores pick the
+setting it uses). Everything it keeps is in one ground-fixed frame. Under a moving camera, pass the
 ego-motion of each frame (`safeland.egomotion.EgoMotion`):
 
     H, info = ego.update(image, mask)
@@ -57,7 +58,8 @@ class LiveForecaster:
         self.frame: int | None = None
         self.reference_index: int | None = None
         self._seen: dict[int, dict[int, np.ndarray]] = {}  # track id -> {frame: position}
-        self._pending: list[tuple[int, int, np.ndarray, np.ndarray]] = []  # (frame, id, obs m, forecast m)
+        # (frame, id, obs m, forecast m, what each of the memory's candidate settings forecast, m)
+        self._pending: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]] = []
 
     def update(self, frame: int, ids, xy, H_ref_to_cur: np.ndarray | None = None,
                reference_index: int = 0) -> Forecast:
@@ -102,10 +104,11 @@ class LiveForecaster:
         if self.memory is None:
             return fc
         s = self.m_per_unit
-        for i, h, o, p in zip(ids, hist, obs, fc.mean):
+        corrected, every = self.memory.correct(obs * s, fc.mean * s, candidates=True)
+        for k, (i, h, o, p) in enumerate(zip(ids, hist, obs, fc.mean)):
             if len(h) == self.obs_len:  # remembered only when made from a full history, as in `replay`
-                self._pending.append((frame, int(i), o * s, p * s))
-        return Forecast(mean=self.memory.correct(obs * s, fc.mean * s) / s, sigma=fc.sigma)
+                self._pending.append((frame, int(i), o * s, p * s, every[:, k]))
+        return Forecast(mean=corrected / s, sigma=fc.sigma)
 
     def _restart(self) -> None:
         """Forget every position, pending forecast and memory (they were kept in a reference now lost)."""
@@ -140,16 +143,17 @@ class LiveForecaster:
         if not due:
             return
         self._pending = [e for e in self._pending if e[0] + self.pred_len * self.frame_step > frame]
-        obs, pred, truth = [], [], []
-        for made, track, o, p in due:
+        obs, pred, truth, every = [], [], [], []
+        for made, track, o, p, c in due:
             seen = self._seen.get(track, {})
             fut = [seen.get(made + k * self.frame_step) for k in range(1, self.pred_len + 1)]
             if all(f is not None for f in fut):
                 obs.append(o)
                 pred.append(p)
                 truth.append(np.array(fut) * self.m_per_unit)
+                every.append(c)
         if obs:
-            self.memory.update(np.stack(obs), np.stack(pred), np.stack(truth))
+            self.memory.update(np.stack(obs), np.stack(pred), np.stack(truth), candidates=np.stack(every, axis=1))
 
     def _forget(self, frame: int) -> None:
         """Drop positions older than any pending forecast or history can need."""

@@ -9,6 +9,12 @@ velocity), shrunk towards zero while little is known:
 
     correction = sum_j w_j * error_j / (sum_j w_j + shrink)
 
+How far to trust the memory depends on the scene: where the forecaster was trained (other hours of the same
+place) its errors are mostly noise and a strong shrink is best; in a place it never saw they are a bias that
+the memory should follow closely (docs/forecast.md, "Scene memory"). So by default the memory runs several
+settings side by side, plus "no correction", and uses the one whose forecasts have erred least so far in this
+recording (follow the leader, scored with each setting's own forecasts once their futures have happened).
+
 Everything is in metres in one ground-fixed frame (under a moving camera: map tracks through the ego-motion
 homography first). Strictly causal in use: call `update` only with futures that have happened.
 `replay` runs a whole recording in time order for evaluation. Measured in docs/forecast.md ("Scene memory").
@@ -20,17 +26,29 @@ import numpy as np
 
 from safeland.errors import SafelandError
 
-# Chosen on the ETH/UCY leave-one-out validation files (benchmarks/scene_memory_forecast.py)
-DEFAULT_RADIUS_M = 2.0
-DEFAULT_VELOCITY_M_S = 0.3
-DEFAULT_SHRINK = 32.0
+# The settings run side by side (every combination, plus no correction). Seen scenes want the strong
+# shrink (2 m, 0.3 m/s, 32: best on the leave-one-out validation files), unseen ones a weak one (2 m,
+# 0.2 m/s, 1: best over the leave-two-out pseudo-targets); benchmarks/scene_memory_nested.py.
+DEFAULT_RADIUS_M = (2.0,)
+DEFAULT_VELOCITY_M_S = (0.2, 0.3)
+DEFAULT_SHRINK = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
+DEFAULT_START = (2.0, 0.3, 32.0)  # used until a forecast's future has happened
 DEFAULT_MAX_ITEMS = 50_000
 
 
+def _values(name: str, v) -> tuple[float, ...]:
+    vals = tuple(float(x) for x in (v if isinstance(v, (tuple, list)) else (v,)))
+    if not vals:
+        raise SafelandError(f"scene memory: {name} needs at least one value")
+    return vals
 
 
 class SceneMemory:
     """Online, causal correction of forecasts from the scene's own past traffic.
+
+    Each of radius_m, velocity_m_s and shrink is one value or several; with several, every combination is a
+    candidate setting, "no correction" is one more, and `correct` uses the candidate with the lowest total ADE
+    so far (see `update`). One value each gives the single fixed setting.
 
     Args:
         radius_m: Gaussian width on the last observed position (metres).
@@ -38,35 +56,56 @@ class SceneMemory:
         shrink: pseudo-count that pulls the correction to zero where few similar agents were seen.
         max_items: how many remembered forecasts to keep (the oldest are dropped first).
         dt_s: time between track samples (0.4 s at the 2.5 fps protocol).
+        start: the (radius_m, velocity_m_s, shrink) candidate used before any score is known; when it is not
+            one of the candidates, the strongest shrink of the largest widths.
     """
 
-    def __init__(self, radius_m: float = DEFAULT_RADIUS_M, velocity_m_s: float = DEFAULT_VELOCITY_M_S,
-                 shrink: float = DEFAULT_SHRINK, max_items: int = DEFAULT_MAX_ITEMS, dt_s: float = 0.4):
-        for name, v in (("radius_m", radius_m), ("velocity_m_s", velocity_m_s), ("dt_s", dt_s)):
-            if not float(v) > 0:
-                raise SafelandError(f"scene memory: {name} must be > 0, got {v}")
-        if not float(shrink) >= 0 or int(max_items) < 1:
+    def __init__(self, radius_m=DEFAULT_RADIUS_M, velocity_m_s=DEFAULT_VELOCITY_M_S, shrink=DEFAULT_SHRINK,
+                 max_items: int = DEFAULT_MAX_ITEMS, dt_s: float = 0.4, start: tuple | None = DEFAULT_START):
+        radius_m, velocity_m_s, shrink = (_values(n, v) for n, v in
+                                          (("radius_m", radius_m), ("velocity_m_s", velocity_m_s), ("shrink", shrink)))
+        for name, vals in (("radius_m", radius_m), ("velocity_m_s", velocity_m_s), ("dt_s", (dt_s,))):
+            if not all(float(v) > 0 for v in vals):
+                raise SafelandError(f"scene memory: {name} must be > 0, got {vals}")
+        if not all(k >= 0 for k in shrink) or int(max_items) < 1:
             raise SafelandError(f"scene memory: shrink must be >= 0 and max_items >= 1, got {shrink}, {max_items}")
-        self.radius_m, self.velocity_m_s, self.shrink = float(radius_m), float(velocity_m_s), float(shrink)
+        self.radius_m, self.velocity_m_s, self.shrink = radius_m, velocity_m_s, shrink
         self.max_items, self.dt_s = int(max_items), float(dt_s)
-        self._state = self._err = None  # (M, 4) scaled last states (`_scaled_state`), (M, P, 2) errors
+        self.candidates = [(r, v, k) for r in radius_m for v in velocity_m_s for k in shrink]
+        if len(self.candidates) > 1:
+            self.candidates.append(None)  # no correction: the memory may also learn to keep out of the way
+        start = tuple(float(x) for x in start) if start is not None else None
+        self._start = self.candidates.index(start) if start in self.candidates else \
+            self.candidates.index((max(radius_m), max(velocity_m_s), max(shrink)))
+        self.score = np.zeros(len(self.candidates))  # total ADE (m) of each candidate's scored forecasts
+        self.scored = 0
+        self._last = self._vel = self._err = None  # (M, 2) last positions, (M, 2) velocities, (M, P, 2) errors
 
     def __len__(self) -> int:
-        return 0 if self._state is None else len(self._state)
-
-    def _scaled_state(self, obs: np.ndarray) -> np.ndarray:
-        """Last position / radius_m and last velocity / velocity_m_s of tracks (N, T, 2): (N, 4), so that both
-        Gaussian weights are one squared distance."""
-        vel = (obs[:, -1] - obs[:, -2]) / self.dt_s
-        return np.concatenate([obs[:, -1] / self.radius_m, vel / self.velocity_m_s], axis=1)
+        return 0 if self._last is None else len(self._last)
 
     def settings(self) -> dict:
-        return {"radius_m": self.radius_m, "velocity_m_s": self.velocity_m_s, "shrink": self.shrink,
-                "max_items": self.max_items, "dt_s": self.dt_s}
+        """The constructor's arguments (a fresh memory with the same settings: `SceneMemory(**settings())`)."""
+        return {"radius_m": list(self.radius_m), "velocity_m_s": list(self.velocity_m_s), "shrink": list(self.shrink),
+                "max_items": self.max_items, "dt_s": self.dt_s, "start": list(self.candidates[self._start])}
 
-    def update(self, obs: np.ndarray, pred: np.ndarray, future: np.ndarray) -> None:
+    def leader(self) -> dict | None:
+        """The candidate `correct` uses now: {radius_m, velocity_m_s, shrink}, or None for no correction."""
+        c = self.candidates[self._leader()]
+        return None if c is None else dict(zip(("radius_m", "velocity_m_s", "shrink"), c))
+
+    def _leader(self) -> int:
+        return self._start if not self.scored else int(np.argmin(self.score))
+
+    def _last_state(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return obs[:, -1], (obs[:, -1] - obs[:, -2]) / self.dt_s
+
+    def update(self, obs: np.ndarray, pred: np.ndarray, future: np.ndarray,
+               candidates: np.ndarray | None = None) -> None:
         """Remember forecasts whose future has happened: observed tracks (N, T, 2), the forecasts made from
-        them (N, P, 2) and what the agents then did (N, P, 2), metres."""
+        them (N, P, 2) and what the agents then did (N, P, 2), metres. `candidates` (C, N, P, 2): what each
+        candidate setting forecast for them at the time (`correct(..., candidates=True)`); they score the
+        candidates, without them the choice does not learn."""
         obs, pred, future = (np.asarray(a, np.float64) for a in (obs, pred, future))
         if obs.ndim != 3 or obs.shape[1] < 2 or pred.shape != future.shape or len(pred) != len(obs):
             raise SafelandError(f"scene memory: update needs obs (N, T>=2, 2) and pred, future (N, P, 2) alike, "
@@ -74,30 +113,57 @@ class SceneMemory:
         if self._err is not None and pred.shape[1:] != self._err.shape[1:]:
             raise SafelandError(f"scene memory: forecasts of {pred.shape[1]} steps, but it holds "
                                 f"{self._err.shape[1]}-step ones")
+        if candidates is not None:
+            candidates = np.asarray(candidates, np.float64)
+            if candidates.shape != (len(self.candidates),) + pred.shape:
+                raise SafelandError(f"scene memory: candidates must be ({len(self.candidates)}, N, P, 2) for "
+                                    f"forecasts {pred.shape}, got {candidates.shape}")
+            ok = np.isfinite(candidates - future).all(axis=(0, 2, 3))
+            self.score += np.linalg.norm(candidates[:, ok] - future[ok], axis=-1).mean(-1).sum(1)
+            self.scored += int(ok.sum())
         ok = np.isfinite(obs[:, -2:]).all(axis=(1, 2)) & np.isfinite(pred - future).all(axis=(1, 2))
-        state, err = self._scaled_state(obs[ok]), (future - pred)[ok]
-        if self._state is not None:
-            state, err = np.concatenate([self._state, state]), np.concatenate([self._err, err])
-        keep = slice(max(0, len(state) - self.max_items), None)
-        self._state, self._err = state[keep], err[keep]
+        (last, vel), err = self._last_state(obs[ok]), (future - pred)[ok]
+        if self._last is not None:
+            last, vel, err = (np.concatenate([a, b]) for a, b in ((self._last, last), (self._vel, vel), (self._err, err)))
+        keep = slice(max(0, len(last) - self.max_items), None)
+        self._last, self._vel, self._err = last[keep], vel[keep], err[keep]
 
-    def correct(self, obs: np.ndarray, pred: np.ndarray) -> np.ndarray:
+    def correct(self, obs: np.ndarray, pred: np.ndarray, candidates: bool = False):
         """Forecasts (N, P, 2) made from observed tracks (N, T, 2), plus the remembered errors of agents that
-        were near and moving alike (unchanged while the memory is empty)."""
+        were near and moving alike, by the leading setting (unchanged while the memory is empty). With
+        `candidates=True` returns (corrected, every candidate's forecasts (C, N, P, 2)) for `update`."""
         obs, pred = np.asarray(obs, np.float64), np.asarray(pred, np.float64)
         if obs.ndim != 3 or obs.shape[1] < 2 or pred.ndim != 3 or len(pred) != len(obs):
             raise SafelandError(f"scene memory: correct needs obs (N, T>=2, 2) and pred (N, P, 2), "
                                 f"got {obs.shape}, {pred.shape}")
-        if not len(self) or not len(pred):
-            return pred.copy()
-        if pred.shape[1:] != self._err.shape[1:]:
+        if len(self) and pred.shape[1:] != self._err.shape[1:]:
             raise SafelandError(f"scene memory: forecasts of {pred.shape[1]} steps, but it holds "
                                 f"{self._err.shape[1]}-step ones")
-        q, m = self._scaled_state(obs), self._state
-        d2 = (q * q).sum(1)[:, None] + (m * m).sum(1)[None] - 2.0 * q @ m.T  # matrix products
-        w = np.nan_to_num(np.exp(-0.5 * np.maximum(d2, 0.0)))  # tracks with unknown last states: no correction
-        corr = (w @ self._err.reshape(len(m), -1)) / (w.sum(1)[:, None] + self.shrink + 1e-12)
-        return pred + corr.reshape(pred.shape)
+        if not len(self) or not len(pred):
+            every = np.broadcast_to(pred, (len(self.candidates),) + pred.shape).copy()
+        else:
+            every = self._every_candidate(obs, pred)
+        out = every[self._leader()].copy()
+        return (out, every) if candidates else out
+
+    def _every_candidate(self, obs: np.ndarray, pred: np.ndarray) -> np.ndarray:
+        last, vel = self._last_state(obs)
+        err = self._err.reshape(len(self._err), -1)
+        sums = {}
+        for r, v in {(c[0], c[1]) for c in self.candidates if c is not None}:
+            q = np.concatenate([last / r, vel / v], axis=1)
+            m = np.concatenate([self._last / r, self._vel / v], axis=1)
+            d2 = (q * q).sum(1)[:, None] + (m * m).sum(1)[None] - 2.0 * q @ m.T  # matrix products
+            w = np.nan_to_num(np.exp(-0.5 * np.maximum(d2, 0.0)))  # unknown last states: no correction
+            sums[(r, v)] = (w @ err, w.sum(1)[:, None])
+        out = np.empty((len(self.candidates),) + pred.shape)
+        for i, c in enumerate(self.candidates):
+            if c is None:
+                out[i] = pred
+                continue
+            num, den = sums[(c[0], c[1])]
+            out[i] = pred + (num / (den + c[2] + 1e-12)).reshape(pred.shape)
+        return out
 
 
 def replay(windows: np.ndarray, pred: np.ndarray, last_frame: np.ndarray, frame_step: int,
@@ -105,7 +171,8 @@ def replay(windows: np.ndarray, pred: np.ndarray, last_frame: np.ndarray, frame_
     """Scene-memory forecasts for one recording, as a live system would have made them.
 
     Windows are visited in the order of their last observed frame t; before the forecasts at t are corrected,
-    every window whose whole future had happened by t (last future frame <= t) is remembered.
+    every window whose whole future had happened by t (last future frame <= t) is remembered, and scores
+    the candidate settings with what each forecast for it.
 
     Args:
         windows: (N, obs + P, 2) observed + true future positions, metres.
@@ -128,12 +195,13 @@ def replay(windows: np.ndarray, pred: np.ndarray, last_frame: np.ndarray, frame_
     by_end = np.argsort(ended, kind="stable")
     by_frame = np.argsort(last_frame, kind="stable")
     frames, starts = np.unique(last_frame[by_frame], return_index=True)
+    every = np.empty((len(memory.candidates),) + pred.shape)  # what each candidate forecast, for its score
     done = 0
     for t, q in zip(frames, np.split(by_frame, starts[1:])):
         stop = int(np.searchsorted(ended[by_end], t, side="right"))
         if stop > done:
             j = by_end[done:stop]
-            memory.update(windows[j, :obs], pred[j], windows[j, obs:])
+            memory.update(windows[j, :obs], pred[j], windows[j, obs:], candidates=every[:, j])
             done = stop
-        out[q] = memory.correct(windows[q, :obs], pred[q])
+        out[q], every[:, q] = memory.correct(windows[q, :obs], pred[q], candidates=True)
     return out

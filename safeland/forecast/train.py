@@ -20,8 +20,9 @@ Config keys (see configs/forecast.yaml):
         "ratio" = lowest mean over the data sections (eth_ucy, sdd) of ADE / constant-velocity ADE, so each
         dataset counts the same. init_from: a forecast checkpoint (or "shipped") whose weights start
         the run (fine-tuning); its model section must match.
-    data.eth_ucy: {root, scene}: scene "all" = every scene's train/val portion (files de-duplicated by
-        name), or one scene name = that scene's leave-one-out train/val splits (test scene unseen).
+    data.eth_ucy: {root, scene, exclude_scene}: scene "all" = every scene's train/val portion (files
+        de-duplicated by name), or one scene name = that scene's leave-one-out train/val splits (test scene
+        unseen); exclude_scene (optional, with one scene) = also leave out a second scene's recordings.
     data.sdd: {root, train, val, phases, labels}: train/val = SDD split names or video lists; phases = how
         many 2.5 fps sampling phases of each training video to use (1..12; validation always uses phase 0).
 Relative paths are resolved against the current folder. All windows are converted to metres.
@@ -84,9 +85,11 @@ def merge_defaults(cfg: dict, source: str = "config") -> dict:
     return out
 
 
-def _eth_ucy_split_files(root: Path, scene: str, split: str) -> list[Path]:
+def _eth_ucy_split_files(root: Path, scene: str, split: str, exclude_scene: str | None = None) -> list[Path]:
     if scene != "all":
-        return fdata.eth_ucy_files(root, scene, split)
+        return fdata.eth_ucy_files(root, scene, split, exclude_scene=exclude_scene)
+    if exclude_scene is not None:
+        raise SafelandError("data.eth_ucy.exclude_scene needs data.eth_ucy.scene to name one scene, not 'all'")
     by_name: dict[str, Path] = {}
     for s in fdata.ETH_UCY_SCENES:
         for f in fdata.eth_ucy_files(root, s, split):
@@ -119,9 +122,9 @@ def build_windows(cfg: dict) -> dict:
 
     if "eth_ucy" in cfg["data"]:
         d = cfg["data"]["eth_ucy"]
-        root, scene = Path(d["root"]), str(d.get("scene", "all"))
+        root, scene, exclude = Path(d["root"]), str(d.get("scene", "all")), d.get("exclude_scene")
         for split, dest in (("train", tr), ("val", va)):
-            w = [cut(fdata.read_eth_ucy(f), split) for f in _eth_ucy_split_files(root, scene, split)]
+            w = [cut(fdata.read_eth_ucy(f), split) for f in _eth_ucy_split_files(root, scene, split, exclude)]
             dest.extend(w)
             counts[f"eth_ucy_{split}"] = int(sum(len(x) for x in w))
             if split == "val":
