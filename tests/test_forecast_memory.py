@@ -65,6 +65,16 @@ def test_memory_follows_the_setting_that_has_erred_least():
     np.testing.assert_array_equal(out[-10:], noisy[-10:])
     again = SceneMemory(**mem.settings())  # settings() rebuilds an empty memory with the same candidates
     assert again.candidates == mem.candidates and len(again) == 0 and again.scored == 0
+    forget = SceneMemory(half_life=10)  # scores: summed ADE, halved by every 10 newly scored forecasts
+    w = _walks(10)
+    off = np.arange(len(forget.candidates))[:, None, None, None] * np.array([0.1, 0.0])  # candidate i: 0.1 i m
+    forget.update(w[:, :OBS], w[:, OBS:], w[:, OBS:], candidates=w[None, :, OBS:] + off)
+    np.testing.assert_allclose(forget.score, 10 * 0.1 * np.arange(len(forget.candidates)))
+    forget.update(w[:, :OBS], w[:, OBS:], w[:, OBS:], candidates=np.broadcast_to(w[None, :, OBS:], off.shape[:1] +
+                                                                                 w[:, OBS:].shape))
+    np.testing.assert_allclose(forget.score, 0.5 * np.arange(len(forget.candidates)))
+    with pytest.raises(SafelandError, match="half_life"):
+        SceneMemory(half_life=0)
     one = SceneMemory(radius_m=1.0, velocity_m_s=0.3, shrink=8.0)  # single values: one fixed setting
     assert one.candidates == [(1.0, 0.3, 8.0)] and one.leader() == {"radius_m": 1.0, "velocity_m_s": 0.3,
                                                                     "shrink": 8.0}

@@ -28,11 +28,13 @@ from safeland.errors import SafelandError
 
 # The settings run side by side (every combination, plus no correction). Seen scenes want the strong
 # shrink (2 m, 0.3 m/s, 32: best on the leave-one-out validation files), unseen ones a weak one (2 m,
-# 0.2 m/s, 1: best over the leave-two-out pseudo-targets); benchmarks/scene_memory_nested.py.
+# 0.2 m/s, 1: best over the leave-two-out pseudo-targets); benchmarks/scene_memory_nested.py. The candidate
+# grid and the half-life were chosen on both (docs/forecast.md, "Scene memory").
 DEFAULT_RADIUS_M = (2.0,)
-DEFAULT_VELOCITY_M_S = (0.2, 0.3)
+DEFAULT_VELOCITY_M_S = (0.15, 0.2, 0.3)
 DEFAULT_SHRINK = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
 DEFAULT_START = (2.0, 0.3, 32.0)  # used until a forecast's future has happened
+DEFAULT_HALF_LIFE = 500.0  # scored forecasts: the choice follows what the scene does now, not an hour ago
 DEFAULT_MAX_ITEMS = 50_000
 
 
@@ -48,7 +50,8 @@ class SceneMemory:
 
     Each of radius_m, velocity_m_s and shrink is one value or several; with several, every combination is a
     candidate setting, "no correction" is one more, and `correct` uses the candidate with the lowest total ADE
-    so far (see `update`). One value each gives the single fixed setting.
+    so far (see `update`), older forecasts counting less (`half_life`). One value each gives the single fixed
+    setting.
 
     Args:
         radius_m: Gaussian width on the last observed position (metres).
@@ -58,10 +61,12 @@ class SceneMemory:
         dt_s: time between track samples (0.4 s at the 2.5 fps protocol).
         start: the (radius_m, velocity_m_s, shrink) candidate used before any score is known; when it is not
             one of the candidates, the strongest shrink of the largest widths.
+        half_life: how many scored forecasts halve the weight of the earlier scores (None: never forget).
     """
 
     def __init__(self, radius_m=DEFAULT_RADIUS_M, velocity_m_s=DEFAULT_VELOCITY_M_S, shrink=DEFAULT_SHRINK,
-                 max_items: int = DEFAULT_MAX_ITEMS, dt_s: float = 0.4, start: tuple | None = DEFAULT_START):
+                 max_items: int = DEFAULT_MAX_ITEMS, dt_s: float = 0.4, start: tuple | None = DEFAULT_START,
+                 half_life: float | None = DEFAULT_HALF_LIFE):
         radius_m, velocity_m_s, shrink = (_values(n, v) for n, v in
                                           (("radius_m", radius_m), ("velocity_m_s", velocity_m_s), ("shrink", shrink)))
         for name, vals in (("radius_m", radius_m), ("velocity_m_s", velocity_m_s), ("dt_s", (dt_s,))):
@@ -69,6 +74,9 @@ class SceneMemory:
                 raise SafelandError(f"scene memory: {name} must be > 0, got {vals}")
         if not all(k >= 0 for k in shrink) or int(max_items) < 1:
             raise SafelandError(f"scene memory: shrink must be >= 0 and max_items >= 1, got {shrink}, {max_items}")
+        if half_life is not None and not float(half_life) > 0:
+            raise SafelandError(f"scene memory: half_life must be > 0 (or None), got {half_life}")
+        self.half_life = None if half_life is None else float(half_life)
         self.radius_m, self.velocity_m_s, self.shrink = radius_m, velocity_m_s, shrink
         self.max_items, self.dt_s = int(max_items), float(dt_s)
         self.candidates = [(r, v, k) for r in radius_m for v in velocity_m_s for k in shrink]
@@ -77,7 +85,7 @@ class SceneMemory:
         start = tuple(float(x) for x in start) if start is not None else None
         self._start = self.candidates.index(start) if start in self.candidates else \
             self.candidates.index((max(radius_m), max(velocity_m_s), max(shrink)))
-        self.score = np.zeros(len(self.candidates))  # total ADE (m) of each candidate's scored forecasts
+        self.score = np.zeros(len(self.candidates))  # each candidate's ADE (m) summed over scored forecasts
         self.scored = 0
         self._last = self._vel = self._err = None  # (M, 2) last positions, (M, 2) velocities, (M, P, 2) errors
 
@@ -87,7 +95,8 @@ class SceneMemory:
     def settings(self) -> dict:
         """The constructor's arguments (a fresh memory with the same settings: `SceneMemory(**settings())`)."""
         return {"radius_m": list(self.radius_m), "velocity_m_s": list(self.velocity_m_s), "shrink": list(self.shrink),
-                "max_items": self.max_items, "dt_s": self.dt_s, "start": list(self.candidates[self._start])}
+                "max_items": self.max_items, "dt_s": self.dt_s, "start": list(self.candidates[self._start]),
+                "half_life": self.half_life}
 
     def leader(self) -> dict | None:
         """The candidate `correct` uses now: {radius_m, velocity_m_s, shrink}, or None for no correction."""
@@ -95,7 +104,9 @@ class SceneMemory:
         return None if c is None else dict(zip(("radius_m", "velocity_m_s", "shrink"), c))
 
     def _leader(self) -> int:
-        return self._start if not self.scored else int(np.argmin(self.score))
+        """The lowest score; among equals (e.g. forecasts made while the memory was empty) the start."""
+        tied = np.flatnonzero(self.score <= self.score.min() + 1e-9)
+        return self._start if self._start in tied else int(tied[0])
 
     def _last_state(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return obs[:, -1], (obs[:, -1] - obs[:, -2]) / self.dt_s
@@ -119,6 +130,8 @@ class SceneMemory:
                 raise SafelandError(f"scene memory: candidates must be ({len(self.candidates)}, N, P, 2) for "
                                     f"forecasts {pred.shape}, got {candidates.shape}")
             ok = np.isfinite(candidates - future).all(axis=(0, 2, 3))
+            if self.half_life is not None:
+                self.score *= 0.5 ** (ok.sum() / self.half_life)
             self.score += np.linalg.norm(candidates[:, ok] - future[ok], axis=-1).mean(-1).sum(1)
             self.scored += int(ok.sum())
         ok = np.isfinite(obs[:, -2:]).all(axis=(1, 2)) & np.isfinite(pred - future).all(axis=(1, 2))
@@ -148,13 +161,14 @@ class SceneMemory:
 
     def _every_candidate(self, obs: np.ndarray, pred: np.ndarray) -> np.ndarray:
         last, vel = self._last_state(obs)
+        unknown = ~np.isfinite(np.concatenate([last, vel], axis=1)).all(1)  # these tracks get no correction
+        last, vel = np.where(unknown[:, None], 0.0, last), np.where(unknown[:, None], 0.0, vel)
+        pos2, vel2 = _sq_dist(last, self._last), _sq_dist(vel, self._vel)  # (N, M) each, metres^2, (m/s)^2
         err = self._err.reshape(len(self._err), -1)
         sums = {}
         for r, v in {(c[0], c[1]) for c in self.candidates if c is not None}:
-            q = np.concatenate([last / r, vel / v], axis=1)
-            m = np.concatenate([self._last / r, self._vel / v], axis=1)
-            d2 = (q * q).sum(1)[:, None] + (m * m).sum(1)[None] - 2.0 * q @ m.T  # matrix products
-            w = np.nan_to_num(np.exp(-0.5 * np.maximum(d2, 0.0)))  # unknown last states: no correction
+            w = np.exp(-0.5 * (pos2 / r**2 + vel2 / v**2))
+            w[unknown] = 0.0
             sums[(r, v)] = (w @ err, w.sum(1)[:, None])
         out = np.empty((len(self.candidates),) + pred.shape)
         for i, c in enumerate(self.candidates):
@@ -164,6 +178,11 @@ class SceneMemory:
             num, den = sums[(c[0], c[1])]
             out[i] = pred + (num / (den + c[2] + 1e-12)).reshape(pred.shape)
         return out
+
+
+def _sq_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Squared Euclidean distances between the rows of a (N, D) and b (M, D), by matrix products."""
+    return np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None] - 2.0 * a @ b.T, 0.0)
 
 
 def replay(windows: np.ndarray, pred: np.ndarray, last_frame: np.ndarray, frame_step: int,
