@@ -75,6 +75,8 @@ def test_memory_follows_the_setting_that_has_erred_least():
     np.testing.assert_allclose(forget.score, 0.5 * np.arange(len(forget.candidates)))
     with pytest.raises(SafelandError, match="half_life"):
         SceneMemory(half_life=0)
+    with pytest.raises(SafelandError, match="not one of the candidate"):
+        SceneMemory(start=(2.0, 0.3, 5.0))
     one = SceneMemory(radius_m=1.0, velocity_m_s=0.3, shrink=8.0)  # single values: one fixed setting
     assert one.candidates == [(1.0, 0.3, 8.0)] and one.leader() == {"radius_m": 1.0, "velocity_m_s": 0.3,
                                                                     "shrink": 8.0}

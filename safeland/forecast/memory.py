@@ -59,13 +59,14 @@ class SceneMemory:
         shrink: pseudo-count that pulls the correction to zero where few similar agents were seen.
         max_items: how many remembered forecasts to keep (the oldest are dropped first).
         dt_s: time between track samples (0.4 s at the 2.5 fps protocol).
-        start: the (radius_m, velocity_m_s, shrink) candidate used before any score is known; when it is not
-            one of the candidates, the strongest shrink of the largest widths.
+        start: the (radius_m, velocity_m_s, shrink) candidate used before any score is known (and among equal
+            scores); None = `DEFAULT_START` when it is a candidate, else the strongest shrink of the largest
+            widths.
         half_life: how many scored forecasts halve the weight of the earlier scores (None: never forget).
     """
 
     def __init__(self, radius_m=DEFAULT_RADIUS_M, velocity_m_s=DEFAULT_VELOCITY_M_S, shrink=DEFAULT_SHRINK,
-                 max_items: int = DEFAULT_MAX_ITEMS, dt_s: float = 0.4, start: tuple | None = DEFAULT_START,
+                 max_items: int = DEFAULT_MAX_ITEMS, dt_s: float = 0.4, start: tuple | None = None,
                  half_life: float | None = DEFAULT_HALF_LIFE):
         radius_m, velocity_m_s, shrink = (_values(n, v) for n, v in
                                           (("radius_m", radius_m), ("velocity_m_s", velocity_m_s), ("shrink", shrink)))
@@ -82,9 +83,14 @@ class SceneMemory:
         self.candidates = [(r, v, k) for r in radius_m for v in velocity_m_s for k in shrink]
         if len(self.candidates) > 1:
             self.candidates.append(None)  # no correction: the memory may also learn to keep out of the way
-        start = tuple(float(x) for x in start) if start is not None else None
-        self._start = self.candidates.index(start) if start in self.candidates else \
-            self.candidates.index((max(radius_m), max(velocity_m_s), max(shrink)))
+        if start is None:
+            start = DEFAULT_START if DEFAULT_START in self.candidates else (max(radius_m), max(velocity_m_s),
+                                                                             max(shrink))
+        start = tuple(float(x) for x in start)
+        if start not in self.candidates:
+            raise SafelandError(f"scene memory: start {start} is not one of the candidate settings "
+                                f"(radius_m x velocity_m_s x shrink)")
+        self._start = self.candidates.index(start)
         self.score = np.zeros(len(self.candidates))  # each candidate's ADE (m) summed over scored forecasts
         self.scored = 0
         self._last = self._vel = self._err = None  # (M, 2) last positions, (M, 2) velocities, (M, P, 2) errors
@@ -137,7 +143,8 @@ class SceneMemory:
         ok = np.isfinite(obs[:, -2:]).all(axis=(1, 2)) & np.isfinite(pred - future).all(axis=(1, 2))
         (last, vel), err = self._last_state(obs[ok]), (future - pred)[ok]
         if self._last is not None:
-            last, vel, err = (np.concatenate([a, b]) for a, b in ((self._last, last), (self._vel, vel), (self._err, err)))
+            last, vel, err = (np.concatenate([old, new]) for old, new in
+                              ((self._last, last), (self._vel, vel), (self._err, err)))
         keep = slice(max(0, len(last) - self.max_items), None)
         self._last, self._vel, self._err = last[keep], vel[keep], err[keep]
 
