@@ -140,6 +140,8 @@ def test_forecast_eval_scene_memory_cli(tmp_path, capsys):
     assert cv["scene_memory"] is None and mem["scene_memory"]["radius_m"] == [2.0]
     assert cv["n"] == mem["n"] == 30
     assert mem["ade"] < 0.5 * cv["ade"]  # the later agents' swerve is foreseen
+    (choice,) = mem["scene_memory_choice"]  # one recording: the memory ended up correcting, trusting it closely
+    assert choice["recording"].endswith("walk.txt") and choice["scored"] > 20 and choice["leader"]["shrink"] <= 4
     capsys.readouterr()
     assert main(["forecast-eval", "--dataset", "mot", "--root", str(_mot(tmp_path)), "--model", "cv",
                  "--obs", "4", "--pred", "4", "--scene-memory"]) == 2

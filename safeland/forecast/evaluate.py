@@ -41,7 +41,9 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
             "frame_steps" entries of `load_windows`.
 
     Returns:
-        {"n", "ade", "fde"} in data units, plus "ade_m", "fde_m" where scales are known.
+        {"n", "ade", "fde"} in data units, plus "ade_m", "fde_m" where scales are known, and with scene_memory
+        "scene_memory_choice": per recording, the setting the memory was using at its end (None = no
+        correction) and how many forecasts it had scored.
     """
     n = len(wins)
     if n == 0:
@@ -57,20 +59,23 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
         fc = predictor.predict(wins[:, :obs], m_per_unit=scales, pred_len=pred_len, neighbours=neighbours)
     else:
         fc = predictor.predict(wins[:, :obs])
-    mean = fc.mean[:, :pred_len]
+    mean, choice = fc.mean[:, :pred_len], None
     if scene_memory is not None:
-        mean = with_scene_memory(mean, wins, obs, scales, scene_memory, timeline)
+        mean, choice = with_scene_memory(mean, wins, obs, scales, scene_memory, timeline)
     a, f = ade_fde(mean, wins[:, obs:])
     res = {"n": int(n), "ade": float(a.mean()), "fde": float(f.mean())}
     if known:
         res["ade_m"] = float((a * scales).mean())
         res["fde_m"] = float((f * scales).mean())
+    if choice is not None:
+        res["scene_memory_choice"] = choice
     return res
 
 
 def with_scene_memory(pred: np.ndarray, wins: np.ndarray, obs: int, scales: np.ndarray, settings: dict,
-                      timeline: dict | None) -> np.ndarray:
-    """Forecasts (N, P, 2, data units) corrected by a fresh scene memory per recording, in metres."""
+                      timeline: dict | None) -> tuple[np.ndarray, list[dict]]:
+    """Forecasts (N, P, 2, data units) corrected by a fresh scene memory per recording (working in metres),
+    and per recording the memory's final choice: {"recording", "leader", "scored"}."""
     from safeland.forecast.memory import SceneMemory, replay
 
     if timeline is None:
@@ -79,14 +84,18 @@ def with_scene_memory(pred: np.ndarray, wins: np.ndarray, obs: int, scales: np.n
     if not np.isfinite(scales).all():
         raise SafelandError("the scene memory works in metres and this data has no metres-per-pixel scale: "
                             "pass --m-per-px")
-    out = pred.copy()
+    out, choice = pred.copy(), []
     s = scales[:, None, None]
     for r in np.unique(timeline["recording"]):
         m = timeline["recording"] == r
+        memory = SceneMemory(**settings)
         corrected = replay(wins[m] * s[m], pred[m] * s[m], timeline["last_frame"][m],
-                           timeline["frame_steps"][int(r)], SceneMemory(**settings), obs=obs)
+                           timeline["frame_steps"][int(r)], memory, obs=obs)
         out[m] = corrected / s[m]
-    return out
+        sources = timeline.get("sources")
+        choice.append({"recording": str(sources[int(r)]) if sources else int(r), "leader": memory.leader(),
+                       "scored": memory.scored})
+    return out, choice
 
 
 def evaluate_predictor(predictor, dataset: str, root: str | os.PathLike, obs: int = 8, pred: int = 12,
