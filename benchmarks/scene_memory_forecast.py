@@ -43,6 +43,15 @@ def recordings(predictor, root: Path, scene: str, split: str) -> list[dict]:
     return out
 
 
+def memory_forecasts(recs: list[dict], setting: dict | None) -> list[np.ndarray]:
+    """Each recording's forecasts replayed with a fresh scene memory of these settings ({} = the defaults,
+    None = no memory: the model's own forecasts)."""
+    from safeland.forecast.memory import SceneMemory, replay
+
+    return [r["pred"] if setting is None else
+            replay(r["windows"], r["pred"], r["last_frame"], r["frame_step"], SceneMemory(**setting)) for r in recs]
+
+
 def ratios(recs: list[dict], preds: list[np.ndarray]) -> tuple[float, float]:
     """ADE and FDE of the given forecasts / those of constant velocity, over all windows of the recordings."""
     from safeland.forecast import ade_fde
@@ -73,7 +82,6 @@ def main() -> int:
 
     torch.set_num_threads(1)
     from safeland.forecast.data import ETH_UCY_SCENES
-    from safeland.forecast.memory import SceneMemory, replay
     from safeland.forecast.seq2seq import load_predictor
 
     root = Path(args.data) / "trajectories" / "eth_ucy"
@@ -87,10 +95,7 @@ def main() -> int:
         per = {}
         for s in ETH_UCY_SCENES:
             recs = data[s][split]
-            preds = [r["pred"] if setting is None else
-                     replay(r["windows"], r["pred"], r["last_frame"], r["frame_step"], SceneMemory(**setting))
-                     for r in recs]
-            per[s] = ratios(recs, preds)
+            per[s] = ratios(recs, memory_forecasts(recs, setting))
         return {"ade_ratio": round(float(np.mean([v[0] for v in per.values()])), 4),
                 "fde_ratio": round(float(np.mean([v[1] for v in per.values()])), 4),
                 "ade_ratio_per_scene": {s: round(v[0], 4) for s, v in per.items()}}

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from scene_memory_forecast import OBS, PRED, floats, ratios, recordings  # noqa: E402
+from scene_memory_forecast import OBS, PRED, floats, memory_forecasts, ratios, recordings  # noqa: E402
 
 
 def train_missing(pairs, nested: Path, eth_ucy: Path, jobs: int) -> None:
@@ -49,13 +49,6 @@ def train_missing(pairs, nested: Path, eth_ucy: Path, jobs: int) -> None:
     nested.mkdir(parents=True, exist_ok=True)
     with ThreadPoolExecutor(max(1, jobs)) as pool:
         list(pool.map(train, todo))
-
-
-def memory_forecasts(recs: list[dict], setting: dict | None) -> list[np.ndarray]:
-    from safeland.forecast.memory import SceneMemory, replay
-
-    return [r["pred"] if setting is None else
-            replay(r["windows"], r["pred"], r["last_frame"], r["frame_step"], SceneMemory(**setting)) for r in recs]
 
 
 def main() -> int:

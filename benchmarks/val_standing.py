@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from scene_memory_forecast import OBS, floats, ratios, recordings  # noqa: E402
+from scene_memory_forecast import OBS, floats, memory_forecasts, ratios, recordings  # noqa: E402
 
 
 def main() -> int:
@@ -33,7 +33,6 @@ def main() -> int:
 
     torch.set_num_threads(1)
     from safeland.forecast.data import ETH_UCY_SCENES, load_windows
-    from safeland.forecast.memory import replay
     from safeland.forecast.seq2seq import load_predictor
 
     traj = Path(args.data) / "trajectories"
@@ -44,8 +43,7 @@ def main() -> int:
             p = load_predictor(Path(args.runs) / f"{args.loo_prefix}{s}" / "model.pt", standing_m_s=t)
             recs = recordings(p, traj / "eth_ucy", s, "val")
             eth.append(ratios(recs, [r["pred"] for r in recs])[0])
-            eth_mem.append(ratios(recs, [replay(r["windows"], r["pred"], r["last_frame"], r["frame_step"])
-                                         for r in recs])[0])
+            eth_mem.append(ratios(recs, memory_forecasts(recs, {}))[0])
         shipped = load_predictor(standing_m_s=t)
         s = sdd["m_per_unit"][:, None, None]
         pred = shipped.predict(sdd["windows"][:, :OBS], m_per_unit=sdd["m_per_unit"], neighbours=sdd["neighbours"]).mean

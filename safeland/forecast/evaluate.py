@@ -86,13 +86,13 @@ def with_scene_memory(pred: np.ndarray, wins: np.ndarray, obs: int, scales: np.n
                             "pass --m-per-px")
     out, choice = pred.copy(), []
     s = scales[:, None, None]
+    sources = timeline.get("sources")
     for r in np.unique(timeline["recording"]):
         m = timeline["recording"] == r
         memory = SceneMemory(**settings)
         corrected = replay(wins[m] * s[m], pred[m] * s[m], timeline["last_frame"][m],
                            timeline["frame_steps"][int(r)], memory, obs=obs)
         out[m] = corrected / s[m]
-        sources = timeline.get("sources")
         choice.append({"recording": str(sources[int(r)]) if sources else int(r), "leader": memory.leader(),
                        "scored": memory.scored})
     return out, choice
