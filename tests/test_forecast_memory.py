@@ -54,14 +54,14 @@ def test_memory_follows_the_setting_that_has_erred_least():
     last_frame = np.arange(n) * 40  # one agent every 1.6 s: many forecasts are scored before the last ones
     biased = windows[:, OBS:] - np.array([0.0, 1.0])
     mem = SceneMemory()
-    assert mem.leader() == {"radius_m": 2.0, "velocity_m_s": 0.3, "shrink": 32.0}  # before any score
+    assert mem.leader(speed_m_s=1.0) == {"radius_m": 2.0, "velocity_m_s": 0.3, "shrink": 32.0}  # before any score
     out = replay(windows, biased, last_frame, 10, mem)
-    assert mem.leader()["shrink"] == 1.0
+    assert mem.leader(speed_m_s=1.0)["shrink"] == 1.0
     assert np.abs(out - windows[:, OBS:])[-10:].max() < 0.15  # the late agents' forecasts are nearly right
     noisy = windows[:, OBS:] + rng.normal(0, 0.5, (n, PRED, 2))  # errors that carry nothing from agent to agent
     mem = SceneMemory()
     out = replay(windows, noisy, last_frame, 10, mem)
-    assert mem.leader() is None  # no correction scored best
+    assert mem.leader(speed_m_s=1.0) is None  # no correction scored best
     np.testing.assert_array_equal(out[-10:], noisy[-10:])
     again = SceneMemory(**mem.settings())  # settings() rebuilds an empty memory with the same candidates
     assert again.candidates == mem.candidates and len(again) == 0 and again.scored == 0
@@ -69,17 +69,48 @@ def test_memory_follows_the_setting_that_has_erred_least():
     w = _walks(10)
     off = np.arange(len(forget.candidates))[:, None, None, None] * np.array([0.1, 0.0])  # candidate i: 0.1 i m
     forget.update(w[:, :OBS], w[:, OBS:], w[:, OBS:], candidates=w[None, :, OBS:] + off)
-    np.testing.assert_allclose(forget.score, 10 * 0.1 * np.arange(len(forget.candidates)))
+    walking = 2  # 1 m/s is in the third speed group (0.6-1.2 m/s); the other groups have scored nothing
+    np.testing.assert_allclose(forget.score[walking], 10 * 0.1 * np.arange(len(forget.candidates)))
+    assert forget.scored == 10 and not np.delete(forget.score, walking, axis=0).any()
     forget.update(w[:, :OBS], w[:, OBS:], w[:, OBS:], candidates=np.broadcast_to(w[None, :, OBS:], off.shape[:1] +
                                                                                  w[:, OBS:].shape))
-    np.testing.assert_allclose(forget.score, 0.5 * np.arange(len(forget.candidates)))
+    np.testing.assert_allclose(forget.score[walking], 0.5 * np.arange(len(forget.candidates)))
     with pytest.raises(SafelandError, match="half_life"):
         SceneMemory(half_life=0)
     with pytest.raises(SafelandError, match="not one of the candidate"):
         SceneMemory(start=(2.0, 0.3, 5.0))
+    with pytest.raises(SafelandError, match="speed_groups_m_s"):
+        SceneMemory(speed_groups_m_s=(1.0, 0.5))
+    with pytest.raises(SafelandError, match="per speed group"):
+        SceneMemory().leader()
     one = SceneMemory(radius_m=1.0, velocity_m_s=0.3, shrink=8.0)  # single values: one fixed setting
     assert one.candidates == [(1.0, 0.3, 8.0)] and one.leader() == {"radius_m": 1.0, "velocity_m_s": 0.3,
                                                                     "shrink": 8.0}
+
+
+def test_memory_chooses_per_speed_group():
+    """Walkers share a bias the memory should follow; standing agents' errors are noise it should leave alone."""
+    rng = np.random.default_rng(2)
+    n = 80
+    walk = _walks(n) + rng.normal(0, 0.02, (n, OBS + PRED, 2))
+    stand = np.broadcast_to(np.array([0.0, 5.0]), walk.shape) + rng.normal(0, 0.01, walk.shape)
+    windows = np.concatenate([walk, stand])
+    pred = np.concatenate([walk[:, OBS:] - np.array([0.0, 1.0]),  # walkers: 1 m off, all the same way
+                           stand[:, OBS:] + rng.normal(0, 0.5, (n, PRED, 2))])  # standing: noise
+    last_frame = np.tile(np.arange(n) * 40, 2)
+    mem = SceneMemory()
+    out = replay(windows, pred, last_frame, 10, mem)
+    groups = mem.leaders()
+    assert [g["speed_m_s"] for g in groups] == [[0.0, 0.2], [0.2, 0.6], [0.6, 1.2], [1.2, None]]
+    assert groups[0]["setting"] is None and groups[0]["scored"] > 50  # standing: no correction
+    assert groups[2]["setting"]["shrink"] == 1.0 and groups[2]["scored"] > 50  # walking: follow the bias
+    assert groups[1]["scored"] == groups[3]["scored"] == 0
+    assert mem.leader(speed_m_s=0.0) is None and mem.leader(speed_m_s=1.0) == groups[2]["setting"]
+    np.testing.assert_array_equal(out[n:][-10:], pred[n:][-10:])  # the late standing agents: left alone
+    one = SceneMemory(speed_groups_m_s=())  # one choice for all: the walkers' setting also moves standing agents
+    single = replay(windows, pred, last_frame, 10, one)
+    assert len(one.leaders()) == 1 and one.leader() == groups[2]["setting"]
+    assert not np.allclose(single[n:][-10:], pred[n:][-10:])
 
 
 def test_memory_only_uses_agents_near_and_moving_alike():
@@ -141,7 +172,9 @@ def test_forecast_eval_scene_memory_cli(tmp_path, capsys):
     assert cv["n"] == mem["n"] == 30
     assert mem["ade"] < 0.5 * cv["ade"]  # the later agents' swerve is foreseen
     (choice,) = mem["scene_memory_choice"]  # one recording: the memory ended up correcting, trusting it closely
-    assert choice["recording"].endswith("walk.txt") and choice["scored"] > 20 and choice["leader"]["shrink"] <= 4
+    walking = choice["leaders"][2]  # they walk at 1 m/s
+    assert walking["speed_m_s"] == [0.6, 1.2] and walking["scored"] == choice["scored"] > 20
+    assert choice["recording"].endswith("walk.txt") and walking["setting"]["shrink"] <= 4
     capsys.readouterr()
     assert main(["forecast-eval", "--dataset", "mot", "--root", str(_mot(tmp_path)), "--model", "cv",
                  "--obs", "4", "--pred", "4", "--scene-memory"]) == 2

@@ -42,8 +42,8 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
 
     Returns:
         {"n", "ade", "fde"} in data units, plus "ade_m", "fde_m" where scales are known, and with scene_memory
-        "scene_memory_choice": per recording, the setting the memory was using at its end (None = no
-        correction) and how many forecasts it had scored.
+        "scene_memory_choice": per recording, the settings the memory was using at its end in each speed group
+        (None = no correction) and how many forecasts it had scored.
     """
     n = len(wins)
     if n == 0:
@@ -75,7 +75,7 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
 def with_scene_memory(pred: np.ndarray, wins: np.ndarray, obs: int, scales: np.ndarray, settings: dict,
                       timeline: dict | None) -> tuple[np.ndarray, list[dict]]:
     """Forecasts (N, P, 2, data units) corrected by a fresh scene memory per recording (working in metres),
-    and per recording the memory's final choice: {"recording", "leader", "scored"}."""
+    and per recording the memory's final choice: {"recording", "leaders" (per speed group), "scored"}."""
     from safeland.forecast.memory import SceneMemory, replay
 
     if timeline is None:
@@ -93,7 +93,7 @@ def with_scene_memory(pred: np.ndarray, wins: np.ndarray, obs: int, scales: np.n
         corrected = replay(wins[m] * s[m], pred[m] * s[m], timeline["last_frame"][m],
                            timeline["frame_steps"][int(r)], memory, obs=obs)
         out[m] = corrected / s[m]
-        choice.append({"recording": str(sources[int(r)]) if sources else int(r), "leader": memory.leader(),
+        choice.append({"recording": str(sources[int(r)]) if sources else int(r), "leaders": memory.leaders(),
                        "scored": memory.scored})
     return out, choice
 

@@ -14,6 +14,9 @@ place) its errors are mostly noise and a strong shrink is best; in a place it ne
 the memory should follow closely (docs/forecast.md, "Scene memory"). So by default the memory runs several
 settings side by side, plus "no correction", and uses the one whose forecasts have erred least so far in this
 recording (follow the leader, scored with each setting's own forecasts once their futures have happened).
+The choice is made separately for agents at different speeds (standing, slow, walking, fast): the memory
+mostly adds noise to a standing agent's forecast while it corrects a walker's bias, and one global choice has
+to trade the two.
 
 Everything is in metres in one ground-fixed frame (under a moving camera: map tracks through the ego-motion
 homography first). Strictly causal in use: call `update` only with futures that have happened.
@@ -35,6 +38,9 @@ DEFAULT_VELOCITY_M_S = (0.15, 0.2, 0.3)
 DEFAULT_SHRINK = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
 DEFAULT_START = (2.0, 0.3, 32.0)  # used until a forecast's future has happened
 DEFAULT_HALF_LIFE = 500.0  # scored forecasts: the choice follows what the scene does now, not an hour ago
+# Last observed speed (m/s) at which one group's choice hands over to the next: standing / slow / walking / fast.
+# Chosen over the pseudo-targets and validation like the grid (docs/forecast.md, "Scene memory").
+DEFAULT_SPEED_GROUPS_M_S = (0.2, 0.6, 1.2)
 DEFAULT_MAX_ITEMS = 50_000
 
 
@@ -50,8 +56,9 @@ class SceneMemory:
 
     Each of radius_m, velocity_m_s and shrink is one value or several; with several, every combination is a
     candidate setting, "no correction" is one more, and `correct` uses the candidate with the lowest total ADE
-    so far (see `update`), older forecasts counting less (`half_life`). One value each gives the single fixed
-    setting.
+    so far (see `update`), older forecasts counting less (`half_life`). The totals are kept, and the choice
+    made, separately for each group of agents by last observed speed (`speed_groups_m_s`). One value each
+    gives the single fixed setting.
 
     Args:
         radius_m: Gaussian width on the last observed position (metres).
@@ -62,12 +69,15 @@ class SceneMemory:
         start: the (radius_m, velocity_m_s, shrink) candidate used before any score is known (and among equal
             scores); None = `DEFAULT_START` when it is a candidate, else the strongest shrink of the largest
             widths.
-        half_life: how many scored forecasts halve the weight of the earlier scores (None: never forget).
+        half_life: how many scored forecasts (of a speed group) halve the weight of its earlier scores (None:
+            never forget).
+        speed_groups_m_s: increasing speeds (m/s) that split the agents into groups by their last observed
+            speed, each with its own choice of setting; () = one choice for all.
     """
 
     def __init__(self, radius_m=DEFAULT_RADIUS_M, velocity_m_s=DEFAULT_VELOCITY_M_S, shrink=DEFAULT_SHRINK,
                  max_items: int = DEFAULT_MAX_ITEMS, dt_s: float = 0.4, start: tuple | None = None,
-                 half_life: float | None = DEFAULT_HALF_LIFE):
+                 half_life: float | None = DEFAULT_HALF_LIFE, speed_groups_m_s=DEFAULT_SPEED_GROUPS_M_S):
         radius_m, velocity_m_s, shrink = (_values(n, v) for n, v in
                                           (("radius_m", radius_m), ("velocity_m_s", velocity_m_s), ("shrink", shrink)))
         for name, vals in (("radius_m", radius_m), ("velocity_m_s", velocity_m_s), ("dt_s", (dt_s,))):
@@ -78,6 +88,11 @@ class SceneMemory:
         if half_life is not None and not float(half_life) > 0:
             raise SafelandError(f"scene memory: half_life must be > 0 (or None), got {half_life}")
         self.half_life = None if half_life is None else float(half_life)
+        self.speed_groups_m_s = tuple(float(x) for x in speed_groups_m_s)
+        if not (np.isfinite(self.speed_groups_m_s).all() and np.all(np.diff(self.speed_groups_m_s) > 0)
+                and all(x > 0 for x in self.speed_groups_m_s)):
+            raise SafelandError(f"scene memory: speed_groups_m_s must be increasing speeds > 0 (m/s), got "
+                                f"{speed_groups_m_s}")
         self.radius_m, self.velocity_m_s, self.shrink = radius_m, velocity_m_s, shrink
         self.max_items, self.dt_s = int(max_items), float(dt_s)
         self.candidates = [(r, v, k) for r in radius_m for v in velocity_m_s for k in shrink]
@@ -91,31 +106,59 @@ class SceneMemory:
             raise SafelandError(f"scene memory: start {start} is not one of the candidate settings "
                                 f"(radius_m x velocity_m_s x shrink)")
         self._start = self.candidates.index(start)
-        self.score = np.zeros(len(self.candidates))  # each candidate's ADE (m) summed over scored forecasts
-        self.scored = 0
+        groups = len(self.speed_groups_m_s) + 1
+        self.score = np.zeros((groups, len(self.candidates)))  # per speed group and candidate: summed ADE (m)
+        self.scored_by_group = np.zeros(groups, np.int64)
         self._last = self._vel = self._err = None  # (M, 2) last positions, (M, 2) velocities, (M, P, 2) errors
 
     def __len__(self) -> int:
         return 0 if self._last is None else len(self._last)
 
+    @property
+    def scored(self) -> int:
+        """How many forecasts have scored the candidates."""
+        return int(self.scored_by_group.sum())
+
     def settings(self) -> dict:
         """The constructor's arguments (a fresh memory with the same settings: `SceneMemory(**settings())`)."""
         return {"radius_m": list(self.radius_m), "velocity_m_s": list(self.velocity_m_s), "shrink": list(self.shrink),
                 "max_items": self.max_items, "dt_s": self.dt_s, "start": list(self.candidates[self._start]),
-                "half_life": self.half_life}
+                "half_life": self.half_life, "speed_groups_m_s": list(self.speed_groups_m_s)}
 
-    def leader(self) -> dict | None:
-        """The candidate `correct` uses now: {radius_m, velocity_m_s, shrink}, or None for no correction."""
-        c = self.candidates[self._leader()]
+    def leader(self, speed_m_s: float | None = None) -> dict | None:
+        """The candidate `correct` uses now for an agent last seen at this speed: {radius_m, velocity_m_s,
+        shrink}, or None for no correction. speed_m_s may be left out with one speed group or one setting."""
+        if speed_m_s is None and len(self.score) > 1 and len(self.candidates) > 1:
+            raise SafelandError("scene memory: this memory chooses per speed group; give leader(speed_m_s=...) "
+                                "or use leaders()")
+        group = 0 if speed_m_s is None else int(np.searchsorted(self.speed_groups_m_s, float(speed_m_s),
+                                                                side="right"))
+        return self._named(self._leader(group))
+
+    def leaders(self) -> list[dict]:
+        """Per speed group: {"speed_m_s": [from, to (None = no limit)], "setting": `leader`'s dict or None,
+        "scored": forecasts scored in the group}."""
+        edges = (0.0,) + self.speed_groups_m_s + (None,)
+        return [{"speed_m_s": [edges[g], edges[g + 1]], "setting": self._named(self._leader(g)),
+                 "scored": int(self.scored_by_group[g])} for g in range(len(self.score))]
+
+    def _named(self, i: int) -> dict | None:
+        c = self.candidates[i]
         return None if c is None else dict(zip(("radius_m", "velocity_m_s", "shrink"), c))
 
-    def _leader(self) -> int:
-        """The lowest score; among equals (e.g. forecasts made while the memory was empty) the start."""
-        tied = np.flatnonzero(self.score <= self.score.min() + 1e-9)
+    def _leader(self, group: int) -> int:
+        """The group's lowest score; among equals (e.g. before anything was scored) the start."""
+        score = self.score[group]
+        tied = np.flatnonzero(score <= score.min() + 1e-9)
         return self._start if self._start in tied else int(tied[0])
 
     def _last_state(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return obs[:, -1], (obs[:, -1] - obs[:, -2]) / self.dt_s
+
+    def _speed_group(self, obs: np.ndarray) -> np.ndarray:
+        """(N,) index of each track's speed group (unknown speeds: the first, they get no correction anyway)."""
+        speed = np.linalg.norm(self._last_state(obs)[1], axis=-1)
+        return np.searchsorted(self.speed_groups_m_s, np.nan_to_num(speed, nan=0.0), side="right")
 
     def update(self, obs: np.ndarray, pred: np.ndarray, future: np.ndarray,
                candidates: np.ndarray | None = None) -> None:
@@ -136,10 +179,14 @@ class SceneMemory:
                 raise SafelandError(f"scene memory: candidates must be ({len(self.candidates)}, N, P, 2) for "
                                     f"forecasts {pred.shape}, got {candidates.shape}")
             ok = np.isfinite(candidates - future).all(axis=(0, 2, 3))
-            if self.half_life is not None:
-                self.score *= 0.5 ** (ok.sum() / self.half_life)
-            self.score += np.linalg.norm(candidates[:, ok] - future[ok], axis=-1).mean(-1).sum(1)
-            self.scored += int(ok.sum())
+            ade = np.linalg.norm(candidates[:, ok] - future[ok], axis=-1).mean(-1)  # (C, n)
+            group = self._speed_group(obs[ok])
+            for g in np.unique(group):
+                n = int((group == g).sum())
+                if self.half_life is not None:
+                    self.score[g] *= 0.5 ** (n / self.half_life)
+                self.score[g] += ade[:, group == g].sum(1)
+                self.scored_by_group[g] += n
         ok = np.isfinite(obs[:, -2:]).all(axis=(1, 2)) & np.isfinite(pred - future).all(axis=(1, 2))
         (last, vel), err = self._last_state(obs[ok]), (future - pred)[ok]
         if self._last is not None:
@@ -150,8 +197,9 @@ class SceneMemory:
 
     def correct(self, obs: np.ndarray, pred: np.ndarray, candidates: bool = False):
         """Forecasts (N, P, 2) made from observed tracks (N, T, 2), plus the remembered errors of agents that
-        were near and moving alike, by the leading setting (unchanged while the memory is empty). With
-        `candidates=True` returns (corrected, every candidate's forecasts (C, N, P, 2)) for `update`."""
+        were near and moving alike, by the setting leading in each track's speed group (unchanged while the
+        memory is empty). With `candidates=True` returns (corrected, every candidate's forecasts (C, N, P, 2))
+        for `update`."""
         obs, pred = np.asarray(obs, np.float64), np.asarray(pred, np.float64)
         if obs.ndim != 3 or obs.shape[1] < 2 or pred.ndim != 3 or len(pred) != len(obs):
             raise SafelandError(f"scene memory: correct needs obs (N, T>=2, 2) and pred (N, P, 2), "
@@ -163,7 +211,8 @@ class SceneMemory:
             every = np.broadcast_to(pred, (len(self.candidates),) + pred.shape).copy()
         else:
             every = self._every_candidate(obs, pred)
-        out = every[self._leader()].copy()
+        lead = np.array([self._leader(g) for g in range(len(self.score))])
+        out = every[lead[self._speed_group(obs)], np.arange(len(pred))]
         return (out, every) if candidates else out
 
     def _every_candidate(self, obs: np.ndarray, pred: np.ndarray) -> np.ndarray:
