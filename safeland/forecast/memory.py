@@ -266,17 +266,18 @@ def replay(windows: np.ndarray, pred: np.ndarray, last_frame: np.ndarray, frame_
                             f"must agree, got {windows.shape}, {pred.shape}, {last_frame.shape}")
     memory = SceneMemory() if memory is None else memory  # (an empty memory is falsy: len 0)
     out = pred.copy()
-    ended = last_frame + pred.shape[1] * int(frame_step)
-    by_end = np.argsort(ended, kind="stable")
+    horizon = pred.shape[1] * int(frame_step)  # every window observed at t has seen its future by t + horizon
     by_frame = np.argsort(last_frame, kind="stable")
     frames, starts = np.unique(last_frame[by_frame], return_index=True)
-    every = np.empty((len(memory.candidates),) + pred.shape)  # what each candidate forecast, for its score
-    done = 0
+    # Windows not yet learnt from, by last observed frame: their indices and what each candidate forecast for
+    # them (kept only until their future has happened: a few frames' worth, not the whole recording).
+    pending: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     for t, q in zip(frames, np.split(by_frame, starts[1:])):
-        stop = int(np.searchsorted(ended[by_end], t, side="right"))
-        if stop > done:
-            j = by_end[done:stop]
-            memory.update(windows[j, :obs], pred[j], windows[j, obs:], candidates=every[:, j])
-            done = stop
-        out[q], every[:, q] = memory.correct(windows[q, :obs], pred[q], candidates=True)
+        done = [f for f in pending if f + horizon <= t]  # in time order (dicts keep insertion order)
+        if done:
+            j = np.concatenate([pending[f][0] for f in done])
+            every = np.concatenate([pending.pop(f)[1] for f in done], axis=1)
+            memory.update(windows[j, :obs], pred[j], windows[j, obs:], candidates=every)
+        out[q], every = memory.correct(windows[q, :obs], pred[q], candidates=True)
+        pending[int(t)] = (q, every)
     return out
