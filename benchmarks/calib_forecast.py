@@ -5,9 +5,10 @@ trained on; the default), or with `--eth-ucy-scene S` one ETH/UCY scene's test f
 leave-one-out model):
 mean negative log-likelihood of the 2-D errors (lower is better) and the share of errors within 2 sigma
 (a calibrated Gaussian gives 1 - exp(-2) = 0.865), over all windows and per bin of the last observed speed,
-once with the single per-step `sigma_m` and once with `sigma_m_by_speed`.
+once with the single per-step `sigma_m` and once with `sigma_m_by_speed`. With `--scene-memory` the errors are
+those of the forecasts corrected by the default scene memory (replayed per recording; sigma is unchanged by it).
 
-Run: python benchmarks/calib_forecast.py [--model CKPT] [--data ../shared/data] [--eth-ucy-scene S]
+Run: python benchmarks/calib_forecast.py [--model CKPT] [--data ../shared/data] [--eth-ucy-scene S] [--scene-memory]
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ def main() -> int:
     ap.add_argument("--model", default=None, help="seq2seq checkpoint (default: the shipped weights)")
     ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"), help="shared data folder")
     ap.add_argument("--eth-ucy-scene", default=None, help="score on this ETH/UCY scene's test file instead of SDD")
+    ap.add_argument("--scene-memory", action="store_true", help="score the forecasts corrected by the scene memory")
     args = ap.parse_args()
 
     import torch
@@ -59,6 +61,11 @@ def main() -> int:
         where = "SDD test"
     w, s = d["windows"], d["m_per_unit"]
     mean = p.predict(w[:, :p.obs_len], m_per_unit=s, neighbours=d.get("neighbours")).mean
+    if args.scene_memory:
+        from safeland.forecast.evaluate import with_scene_memory
+
+        mean = with_scene_memory(mean, w, p.obs_len, s, {}, d)[0]
+        where += ", with the scene memory"
     w_m = w * s[:, None, None]
     err2 = (((mean - w[:, p.obs_len:]) * s[:, None, None]) ** 2).sum(-1)
     bins = speed_bins(w_m[:, :p.obs_len], p.sigma_speed_edges_m)
