@@ -6,7 +6,9 @@ leave-one-out model):
 mean negative log-likelihood of the 2-D errors (lower is better) and the share of errors within 2 sigma
 (a calibrated Gaussian gives 1 - exp(-2) = 0.865), over all windows and per bin of the last observed speed,
 once with the single per-step `sigma_m` and once with `sigma_m_by_speed`. With `--scene-memory` the errors are
-those of the forecasts corrected by the default scene memory (replayed per recording; sigma is unchanged by it).
+those of the forecasts corrected by the default scene memory (replayed per recording), and a third column
+scores the memory's own sigma (`SceneMemory.sigma`: `sigma_m_by_speed` blended with the errors made so far in
+the recording).
 
 Run: python benchmarks/calib_forecast.py [--model CKPT] [--data ../shared/data] [--eth-ucy-scene S] [--scene-memory]
 """
@@ -60,16 +62,21 @@ def main() -> int:
                          neighbour_history=p.neighbour_history)
         where = "SDD test"
     w, s = d["windows"], d["m_per_unit"]
-    mean = p.predict(w[:, :p.obs_len], m_per_unit=s, neighbours=d.get("neighbours")).mean
-    if args.scene_memory:
-        from safeland.forecast.evaluate import with_scene_memory
-
-        mean = with_scene_memory(mean, w, p.obs_len, s, {}, d)[0]
-        where += ", with the scene memory"
     w_m = w * s[:, None, None]
-    err2 = (((mean - w[:, p.obs_len:]) * s[:, None, None]) ** 2).sum(-1)
+    mean = p.predict(w[:, :p.obs_len], m_per_unit=s, neighbours=d.get("neighbours")).mean * s[:, None, None]
     bins = speed_bins(w_m[:, :p.obs_len], p.sigma_speed_edges_m)
-    models = {"one sigma": np.broadcast_to(p.sigma_m, err2.shape), "by speed": p.sigma_m_by_speed[bins]}
+    models = {"one sigma": np.broadcast_to(p.sigma_m, mean.shape[:2]), "by speed": p.sigma_m_by_speed[bins]}
+    if args.scene_memory:
+        from safeland.forecast.memory import SceneMemory, replay
+
+        memory_sigma = np.empty(mean.shape[:2])
+        for r in np.unique(d["recording"]):
+            m = d["recording"] == r
+            mean[m], memory_sigma[m] = replay(w_m[m], mean[m], d["last_frame"][m], d["frame_steps"][int(r)],
+                                              SceneMemory(), obs=p.obs_len, sigma=models["by speed"][m])
+        models["memory's sigma"] = memory_sigma
+        where += ", with the scene memory"
+    err2 = ((mean - w_m[:, p.obs_len:]) ** 2).sum(-1)
     edges = (0.0, *SIGMA_SPEED_EDGES_M_S, np.inf)
     print(f"{where}, {len(w)} windows, {p.pred_len} steps; 2-sigma share of a calibrated Gaussian: "
           f"{NOMINAL_2SIGMA:.3f}")

@@ -33,8 +33,9 @@ def _run_live(live: LiveForecaster, ts: TrackSet) -> dict:
     for f in np.unique(ts.frame):
         m = ts.frame == f
         fc = live.update(int(f), ts.track[m], ts.xy[m])
-        for t, mean in zip(ts.track[m], fc.mean):
-            out[int(f), int(t)] = mean
+        sigma = np.broadcast_to(fc.sigma, fc.mean.shape[:2]) if fc.sigma is not None else [None] * len(fc.mean)
+        for t, mean, sig in zip(ts.track[m], fc.mean, sigma):
+            out[int(f), int(t)] = (mean, sig)
     return out
 
 
@@ -53,11 +54,18 @@ def test_live_forecasts_equal_the_replay_of_the_recording():
     got = _run_live(live, ts)
     assert len(rows) > 50 and len(live.memory) > 0
     for i, (f, t) in enumerate(zip(ts.frame[last], ts.track[last])):
-        np.testing.assert_allclose(got[int(f), int(t)], want[i], atol=1e-5)
+        np.testing.assert_allclose(got[int(f), int(t)][0], want[i], atol=1e-5)
+    # the memory also re-calibrates sigma, the same live as in the replay
+    prior = p.predict(w[:, :OBS], neighbours=nb).sigma
+    _, want_sigma = replay(w, raw, ts.frame[last], STEP, SceneMemory(), sigma=prior)
+    for i, (f, t) in enumerate(zip(ts.frame[last], ts.track[last])):
+        np.testing.assert_allclose(got[int(f), int(t)][1], want_sigma[i], atol=1e-5)
+    assert not np.allclose(want_sigma, prior)
     assert not np.allclose(want, raw)  # the memory did correct them
     plain = _run_live(LiveForecaster(p, memory=None, frame_step=STEP), ts)
     for i, (f, t) in enumerate(zip(ts.frame[last], ts.track[last])):
-        np.testing.assert_allclose(plain[int(f), int(t)], raw[i], atol=1e-5)
+        np.testing.assert_allclose(plain[int(f), int(t)][0], raw[i], atol=1e-5)
+        np.testing.assert_allclose(plain[int(f), int(t)][1], prior[i], atol=1e-6)
 
 
 def test_live_forecaster_short_tracks_units_and_errors():

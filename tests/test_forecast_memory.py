@@ -113,6 +113,32 @@ def test_memory_chooses_per_speed_group():
     assert not np.allclose(single[n:][-10:], pred[n:][-10:])
 
 
+def test_memory_sigma_blends_the_forecasters_spread_with_the_scenes_errors():
+    """sigma^2 = (k prior^2 + sum |error|^2 / 2) / (k + n) in the track's speed group, for the setting in use."""
+    walk = _walks(10)  # 1 m/s: the walking group (0.6-1.2 m/s)
+    off = np.zeros((10, PRED, 2))
+    off[:, :, 0] = 0.3 * np.arange(1, PRED + 1)  # every forecast falls behind by 0.3 m per step
+    mem = SceneMemory(radius_m=1.0, velocity_m_s=0.3, shrink=8.0, half_life=None, sigma_prior_count=5.0)
+    prior = np.full(PRED, 0.2)
+    np.testing.assert_array_equal(mem.sigma(walk[:2, :OBS], prior), np.full((2, PRED), 0.2))  # nothing scored yet
+    forecast = walk[:, OBS:] - off
+    mem.update(walk[:, :OBS], forecast, walk[:, OBS:], candidates=forecast[None])
+    want = np.sqrt((5.0 * 0.2 ** 2 + 10 * off[0, :, 0] ** 2 / 2.0) / (5.0 + 10))
+    np.testing.assert_allclose(mem.sigma(walk[:3, :OBS], prior), np.tile(want, (3, 1)))
+    standing = np.zeros((1, OBS, 2))  # another speed group: nothing scored there, the forecaster's sigma stays
+    np.testing.assert_allclose(mem.sigma(standing, np.full((1, PRED), 0.4)), 0.4)
+    assert mem.sigma(standing, None) is None
+    fixed = SceneMemory(sigma_prior_count=None)
+    fixed.update(walk[:, :OBS], forecast, walk[:, OBS:], candidates=np.repeat(forecast[None], 19, 0))
+    np.testing.assert_array_equal(fixed.sigma(walk[:1, :OBS], prior), prior[None])
+    with pytest.raises(SafelandError, match="sigma_prior_count"):
+        SceneMemory(sigma_prior_count=0)
+    with pytest.raises(SafelandError, match="prior of shape"):
+        mem.sigma(walk[:3, :OBS], np.ones((2, PRED)))
+    with pytest.raises(SafelandError, match="sigma of 6 steps"):
+        mem.sigma(walk[:3, :OBS], np.ones(6))
+
+
 def test_memory_only_uses_agents_near_and_moving_alike():
     mem = SceneMemory(radius_m=1.0, velocity_m_s=0.3, shrink=1e-3)
     past = _walks(1)

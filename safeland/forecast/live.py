@@ -108,7 +108,8 @@ class LiveForecaster:
         for k, (i, h, o, p) in enumerate(zip(ids, hist, obs, fc.mean)):
             if len(h) == self.obs_len:  # remembered only when made from a full history, as in `replay`
                 self._pending.append((frame, int(i), o * s, p * s, every[:, k]))
-        return Forecast(mean=corrected / s, sigma=fc.sigma)
+        sigma = self.memory.sigma(obs * s, None if fc.sigma is None else fc.sigma * s)  # re-calibrated here
+        return Forecast(mean=corrected / s, sigma=None if sigma is None else sigma / s)
 
     def _restart(self) -> None:
         """Forget every position, pending forecast and memory (they were kept in a reference now lost)."""

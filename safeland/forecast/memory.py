@@ -18,6 +18,10 @@ The choice is made separately for agents at different speeds (standing, slow, wa
 mostly adds noise to a standing agent's forecast while it corrects a walker's bias, and one global choice has
 to trade the two.
 
+The memory also re-calibrates the forecaster's uncertainty for the scene: `sigma` blends the forecaster's own
+per-step spread (fitted on its validation data) with the errors the leading setting has made here, so buffers
+widen where the scene is harder than the validation data and narrow where it is easier.
+
 Everything is in metres in one ground-fixed frame (under a moving camera: map tracks through the ego-motion
 homography first). Strictly causal in use: call `update` only with futures that have happened.
 `replay` runs a whole recording in time order for evaluation. Measured in docs/forecast.md ("Scene memory").
@@ -42,6 +46,9 @@ DEFAULT_HALF_LIFE = 500.0  # scored forecasts: the choice follows what the scene
 # Chosen over the pseudo-targets and validation like the grid (docs/forecast.md, "Scene memory").
 DEFAULT_SPEED_GROUPS_M_S = (0.2, 0.6, 1.2)
 DEFAULT_MAX_ITEMS = 50_000
+# How many scored forecasts of a speed group weigh as much as the forecaster's own sigma (docs/forecast.md,
+# "Uncertainty with the memory"; chosen over the pseudo-targets and validation).
+DEFAULT_SIGMA_PRIOR_COUNT = 100.0
 
 
 def _values(name: str, v) -> tuple[float, ...]:
@@ -73,11 +80,14 @@ class SceneMemory:
             never forget).
         speed_groups_m_s: increasing speeds (m/s) that split the agents into groups by their last observed
             speed, each with its own choice of setting; () = one choice for all.
+        sigma_prior_count: in `sigma`, how many scored forecasts of a group weigh as much as the forecaster's
+            own sigma (None: `sigma` returns the forecaster's sigma unchanged).
     """
 
     def __init__(self, radius_m=DEFAULT_RADIUS_M, velocity_m_s=DEFAULT_VELOCITY_M_S, shrink=DEFAULT_SHRINK,
                  max_items: int = DEFAULT_MAX_ITEMS, dt_s: float = 0.4, start: tuple | None = None,
-                 half_life: float | None = DEFAULT_HALF_LIFE, speed_groups_m_s=DEFAULT_SPEED_GROUPS_M_S):
+                 half_life: float | None = DEFAULT_HALF_LIFE, speed_groups_m_s=DEFAULT_SPEED_GROUPS_M_S,
+                 sigma_prior_count: float | None = DEFAULT_SIGMA_PRIOR_COUNT):
         radius_m, velocity_m_s, shrink = (_values(n, v) for n, v in
                                           (("radius_m", radius_m), ("velocity_m_s", velocity_m_s), ("shrink", shrink)))
         for name, vals in (("radius_m", radius_m), ("velocity_m_s", velocity_m_s), ("dt_s", (dt_s,))):
@@ -87,7 +97,10 @@ class SceneMemory:
             raise SafelandError(f"scene memory: shrink must be >= 0 and max_items >= 1, got {shrink}, {max_items}")
         if half_life is not None and not float(half_life) > 0:
             raise SafelandError(f"scene memory: half_life must be > 0 (or None), got {half_life}")
+        if sigma_prior_count is not None and not float(sigma_prior_count) > 0:
+            raise SafelandError(f"scene memory: sigma_prior_count must be > 0 (or None), got {sigma_prior_count}")
         self.half_life = None if half_life is None else float(half_life)
+        self.sigma_prior_count = None if sigma_prior_count is None else float(sigma_prior_count)
         self.speed_groups_m_s = tuple(float(x) for x in speed_groups_m_s)
         if not (np.isfinite(self.speed_groups_m_s).all() and np.all(np.diff(self.speed_groups_m_s) > 0)
                 and all(x > 0 for x in self.speed_groups_m_s)):
@@ -109,6 +122,8 @@ class SceneMemory:
         groups = len(self.speed_groups_m_s) + 1
         self.score = np.zeros((groups, len(self.candidates)))  # per speed group and candidate: summed ADE (m)
         self.scored_by_group = np.zeros(groups, np.int64)
+        self._sq_err = None  # (groups, C, P) each candidate's squared errors (m^2) per step, decayed like score
+        self._weight = np.zeros(groups)  # scored forecasts per group, decayed like score
         self._last = self._vel = self._err = None  # (M, 2) last positions, (M, 2) velocities, (M, P, 2) errors
 
     def __len__(self) -> int:
@@ -123,7 +138,8 @@ class SceneMemory:
         """The constructor's arguments (a fresh memory with the same settings: `SceneMemory(**settings())`)."""
         return {"radius_m": list(self.radius_m), "velocity_m_s": list(self.velocity_m_s), "shrink": list(self.shrink),
                 "max_items": self.max_items, "dt_s": self.dt_s, "start": list(self.candidates[self._start]),
-                "half_life": self.half_life, "speed_groups_m_s": list(self.speed_groups_m_s)}
+                "half_life": self.half_life, "speed_groups_m_s": list(self.speed_groups_m_s),
+                "sigma_prior_count": self.sigma_prior_count}
 
     def leader(self, speed_m_s: float | None = None) -> dict | None:
         """The candidate `correct` uses now for an agent last seen at this speed: {radius_m, velocity_m_s,
@@ -179,13 +195,21 @@ class SceneMemory:
                 raise SafelandError(f"scene memory: candidates must be ({len(self.candidates)}, N, P, 2) for "
                                     f"forecasts {pred.shape}, got {candidates.shape}")
             ok = np.isfinite(candidates - future).all(axis=(0, 2, 3))
-            ade = np.linalg.norm(candidates[:, ok] - future[ok], axis=-1).mean(-1)  # (C, n)
+            sq = ((candidates[:, ok] - future[ok]) ** 2).sum(-1)  # (C, n, P) squared errors, m^2
+            ade = np.sqrt(sq).mean(-1)  # (C, n)
+            if self._sq_err is None:
+                self._sq_err = np.zeros((len(self.score), len(self.candidates), pred.shape[1]))
             group = self._speed_group(obs[ok])
             for g in np.unique(group):
                 n = int((group == g).sum())
                 if self.half_life is not None:
-                    self.score[g] *= 0.5 ** (n / self.half_life)
+                    keep = 0.5 ** (n / self.half_life)
+                    self.score[g] *= keep
+                    self._sq_err[g] *= keep
+                    self._weight[g] *= keep
                 self.score[g] += ade[:, group == g].sum(1)
+                self._sq_err[g] += sq[:, group == g].sum(1)
+                self._weight[g] += n
                 self.scored_by_group[g] += n
         ok = np.isfinite(obs[:, -2:]).all(axis=(1, 2)) & np.isfinite(pred - future).all(axis=(1, 2))
         (last, vel), err = self._last_state(obs[ok]), (future - pred)[ok]
@@ -215,6 +239,31 @@ class SceneMemory:
         out = every[lead[self._speed_group(obs)], np.arange(len(pred))]
         return (out, every) if candidates else out
 
+    def sigma(self, obs: np.ndarray, prior) -> np.ndarray | None:
+        """Per-track, per-step, per-axis error std (N, P), metres, for the corrected forecasts of observed tracks
+        (N, T, 2): the forecaster's own sigma (`prior`: (P,) or (N, P) metres, e.g. `Forecast.sigma` times
+        metres per unit) blended with the errors the leading setting has made in each track's speed group,
+
+            sigma^2 = (k * prior^2 + sum |error|^2 / 2) / (k + n),    k = sigma_prior_count, n = scored forecasts
+
+        (older ones counting less, as in the scores). None when `prior` is None."""
+        if prior is None:
+            return None
+        obs, prior = np.asarray(obs, np.float64), np.asarray(prior, np.float64)
+        if prior.ndim not in (1, 2) or (prior.ndim == 2 and len(prior) != len(obs)):
+            raise SafelandError(f"scene memory: sigma needs a prior of shape (P,) or (N, P) for {len(obs)} tracks, "
+                                f"got {prior.shape}")
+        prior = np.broadcast_to(prior, (len(obs), prior.shape[-1]))
+        if self.sigma_prior_count is None or self._sq_err is None or not len(obs):
+            return prior.copy()
+        if prior.shape[1] != self._sq_err.shape[2]:
+            raise SafelandError(f"scene memory: sigma of {prior.shape[1]} steps, but it holds "
+                                f"{self._sq_err.shape[2]}-step forecasts")
+        group = self._speed_group(obs)
+        lead = np.array([self._leader(g) for g in range(len(self.score))])[group]
+        k = self.sigma_prior_count
+        return np.sqrt((k * prior ** 2 + self._sq_err[group, lead] / 2.0) / (k + self._weight[group][:, None]))
+
     def _every_candidate(self, obs: np.ndarray, pred: np.ndarray) -> np.ndarray:
         last, vel = self._last_state(obs)
         unknown = ~np.isfinite(np.concatenate([last, vel], axis=1)).all(1)  # these tracks get no correction
@@ -242,7 +291,7 @@ def _sq_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def replay(windows: np.ndarray, pred: np.ndarray, last_frame: np.ndarray, frame_step: int,
-           memory: SceneMemory | None = None, obs: int = 8) -> np.ndarray:
+           memory: SceneMemory | None = None, obs: int = 8, sigma: np.ndarray | None = None):
     """Scene-memory forecasts for one recording, as a live system would have made them.
 
     Windows are visited in the order of their last observed frame t; before the forecasts at t are corrected,
@@ -255,9 +304,10 @@ def replay(windows: np.ndarray, pred: np.ndarray, last_frame: np.ndarray, frame_
         last_frame: (N,) frame id of each window's last observed sample.
         frame_step: frame-id difference between samples.
         memory: the memory to use (default settings if None); it is filled as the replay goes.
+        sigma: (N, P) or (P,) the forecaster's sigma, metres: also return the memory's (`SceneMemory.sigma`).
 
     Returns:
-        (N, P, 2) corrected forecasts, in the input order.
+        (N, P, 2) corrected forecasts, in the input order; with `sigma`, (those, (N, P) sigma).
     """
     windows, pred = np.asarray(windows, np.float64), np.asarray(pred, np.float64)
     last_frame = np.asarray(last_frame, np.int64)
@@ -266,6 +316,7 @@ def replay(windows: np.ndarray, pred: np.ndarray, last_frame: np.ndarray, frame_
                             f"must agree, got {windows.shape}, {pred.shape}, {last_frame.shape}")
     memory = SceneMemory() if memory is None else memory  # (an empty memory is falsy: len 0)
     out = pred.copy()
+    out_sigma = None if sigma is None else np.broadcast_to(np.asarray(sigma, np.float64), pred.shape[:2]).copy()
     horizon = pred.shape[1] * int(frame_step)  # every window observed at t has seen its future by t + horizon
     by_frame = np.argsort(last_frame, kind="stable")
     frames, starts = np.unique(last_frame[by_frame], return_index=True)
@@ -278,6 +329,8 @@ def replay(windows: np.ndarray, pred: np.ndarray, last_frame: np.ndarray, frame_
             j = np.concatenate([pending[f][0] for f in done])
             every = np.concatenate([pending.pop(f)[1] for f in done], axis=1)
             memory.update(windows[j, :obs], pred[j], windows[j, obs:], candidates=every)
+        if sigma is not None:
+            out_sigma[q] = memory.sigma(windows[q, :obs], out_sigma[q])
         out[q], every = memory.correct(windows[q, :obs], pred[q], candidates=True)
         pending[int(t)] = (q, every)
-    return out
+    return out if sigma is None else (out, out_sigma)
