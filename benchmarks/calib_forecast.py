@@ -29,8 +29,9 @@ NOMINAL_2SIGMA = 1.0 - np.exp(-2.0)
 
 def scores(err2: np.ndarray, sigma: np.ndarray) -> tuple[float, float]:
     """(mean NLL, share within 2 sigma) of squared 2-D errors err2 (N, T) under sigma (N, T), same units."""
-    nll = np.log(2.0 * np.pi * sigma ** 2) + err2 / (2.0 * sigma ** 2)
-    return float(nll.mean()), float((np.sqrt(err2) < 2.0 * sigma).mean())
+    from safeland.forecast.evaluate import gaussian_nll
+
+    return gaussian_nll(err2, sigma), float((np.sqrt(err2) < 2.0 * sigma).mean())
 
 
 def main() -> int:

@@ -224,3 +224,23 @@ def test_scene_memory_improves_the_shipped_model_on_a_real_recording(shared_data
     mem, _ = evaluate_predictor(p, "eth_ucy", root, scene="hotel", scene_memory={})
     assert plain["n"] == mem["n"] == 1197
     assert mem["ade"] < 0.98 * plain["ade"] and mem["fde"] < 0.98 * plain["fde"]
+    # the calibration of sigma is reported; the memory's sigma fits this recording's errors better
+    assert 0 < plain["within_2sigma"] < 1 and plain["nll_m"] == pytest.approx(plain["nll"])  # metres already
+    assert mem["nll"] < plain["nll"]
+    fixed, _ = evaluate_predictor(p, "eth_ucy", root, scene="hotel", scene_memory={"sigma_prior_count": None})
+    assert fixed["ade"] == pytest.approx(mem["ade"]) and fixed["nll"] > mem["nll"]
+
+
+def test_gaussian_nll_and_calibration_keys():
+    from safeland.forecast.evaluate import evaluate_windows, gaussian_nll
+    from safeland.forecast.predictors import ConstantVelocity
+
+    np.testing.assert_allclose(gaussian_nll(np.array([[2.0]]), np.array([[1.0]])), np.log(2 * np.pi) + 1.0)
+    w = _walks(4)
+    w[:, OBS:, 1] += 0.5  # everyone drifts 0.5 m sideways after the last observation
+    cv = ConstantVelocity(PRED, sigma=np.full(PRED, 0.3))
+    res = evaluate_windows(cv, w, OBS, np.full(4, 2.0))  # 2 m per unit
+    assert res["within_2sigma"] == 1.0  # 0.5 < 2 * 0.3 at every step
+    assert res["nll"] == pytest.approx(np.log(2 * np.pi * 0.09) + 0.25 / 0.18)
+    assert res["nll_m"] == pytest.approx(np.log(2 * np.pi * 0.36) + 1.0 / 0.72)
+    assert "nll" not in evaluate_windows(ConstantVelocity(PRED), w, OBS)

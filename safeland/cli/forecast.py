@@ -35,7 +35,8 @@ def register(subparsers) -> None:
 
     e = subparsers.add_parser("forecast-eval", help="ADE/FDE of a trajectory predictor on ETH/UCY, SDD or MOT",
                               description="Evaluate constant velocity or a seq2seq checkpoint; prints JSON with "
-                                          "n, ade, fde (data units) and ade_m/fde_m where a scale is known.")
+                                          "n, ade, fde (data units), ade_m/fde_m where a scale is known, and "
+                                          "nll, nll_m, within_2sigma where the model gives a sigma.")
     e.add_argument("--dataset", required=True, choices=["eth_ucy", "sdd", "mot"])
     e.add_argument("--root", required=True, help="eth_ucy folder, sdd folder, or a MOT file / sequence folder")
     e.add_argument("--scene", help="ETH/UCY scene; SDD split (train/val/test/all), scene or scene/videoN "

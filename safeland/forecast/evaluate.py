@@ -41,9 +41,12 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
             "frame_steps" entries of `load_windows`.
 
     Returns:
-        {"n", "ade", "fde"} in data units, plus "ade_m", "fde_m" where scales are known, and with scene_memory
-        "scene_memory_choice": per recording, the settings the memory was using at its end in each speed group
-        (None = no correction) and how many forecasts it had scored.
+        {"n", "ade", "fde"} in data units, plus "ade_m", "fde_m" where scales are known; where the predictor
+        gives a sigma, its calibration: "nll" (mean Gaussian negative log-likelihood of the 2-D errors per
+        step, data units; "nll_m" in metres) and "within_2sigma" (share of errors within 2 sigma; 0.865 for a
+        calibrated Gaussian); with scene_memory, "scene_memory_choice": per recording, the settings the memory
+        was using at its end in each speed group (None = no correction) and how many forecasts it had scored,
+        and the calibration is that of the memory's sigma.
     """
     n = len(wins)
     if n == 0:
@@ -60,22 +63,36 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
     else:
         fc = predictor.predict(wins[:, :obs])
     mean, choice = fc.mean[:, :pred_len], None
+    sigma = None if fc.sigma is None else np.broadcast_to(fc.sigma, fc.mean.shape[:2])[:, :pred_len]
     if scene_memory is not None:
-        mean, choice = with_scene_memory(mean, wins, obs, scales, scene_memory, timeline)
+        mean, choice, sigma = with_scene_memory(mean, wins, obs, scales, scene_memory, timeline, sigma)
     a, f = ade_fde(mean, wins[:, obs:])
     res = {"n": int(n), "ade": float(a.mean()), "fde": float(f.mean())}
     if known:
         res["ade_m"] = float((a * scales).mean())
         res["fde_m"] = float((f * scales).mean())
+    if sigma is not None:
+        err2 = ((mean - wins[:, obs:]) ** 2).sum(-1)
+        res["nll"] = gaussian_nll(err2, sigma)
+        if known:
+            res["nll_m"] = gaussian_nll(err2 * scales[:, None] ** 2, sigma * scales[:, None])
+        res["within_2sigma"] = float((np.sqrt(err2) < 2.0 * sigma).mean())
     if choice is not None:
         res["scene_memory_choice"] = choice
     return res
 
 
+def gaussian_nll(err2: np.ndarray, sigma: np.ndarray) -> float:
+    """Mean negative log-likelihood of 2-D errors (squared norms err2, (N, P)) under an isotropic Gaussian of
+    per-axis std sigma (N, P), same units."""
+    return float((np.log(2.0 * np.pi * sigma ** 2) + err2 / (2.0 * sigma ** 2)).mean())
+
+
 def with_scene_memory(pred: np.ndarray, wins: np.ndarray, obs: int, scales: np.ndarray, settings: dict,
-                      timeline: dict | None) -> tuple[np.ndarray, list[dict]]:
+                      timeline: dict | None, sigma: np.ndarray | None = None):
     """Forecasts (N, P, 2, data units) corrected by a fresh scene memory per recording (working in metres),
-    and per recording the memory's final choice: {"recording", "leaders" (per speed group), "scored"}."""
+    per recording the memory's final choice: {"recording", "leaders" (per speed group), "scored"}, and the
+    memory's sigma (N, P, data units) for the forecaster's `sigma` (None if not given)."""
     from safeland.forecast.memory import SceneMemory, replay
 
     if timeline is None:
@@ -85,17 +102,22 @@ def with_scene_memory(pred: np.ndarray, wins: np.ndarray, obs: int, scales: np.n
         raise SafelandError("the scene memory works in metres and this data has no metres-per-pixel scale: "
                             "pass --m-per-px")
     out, choice = pred.copy(), []
+    out_sigma = None if sigma is None else np.array(sigma, np.float64)
     s = scales[:, None, None]
     sources = timeline.get("sources")
     for r in np.unique(timeline["recording"]):
         m = timeline["recording"] == r
         memory = SceneMemory(**settings)
         corrected = replay(wins[m] * s[m], pred[m] * s[m], timeline["last_frame"][m],
-                           timeline["frame_steps"][int(r)], memory, obs=obs)
+                           timeline["frame_steps"][int(r)], memory, obs=obs,
+                           sigma=None if sigma is None else out_sigma[m] * s[m, 0])
+        if sigma is not None:
+            corrected, memory_sigma = corrected
+            out_sigma[m] = memory_sigma / s[m, 0]
         out[m] = corrected / s[m]
         choice.append({"recording": str(sources[int(r)]) if sources else int(r), "leaders": memory.leaders(),
                        "scored": memory.scored})
-    return out, choice
+    return out, choice, out_sigma
 
 
 def evaluate_predictor(predictor, dataset: str, root: str | os.PathLike, obs: int = 8, pred: int = 12,
