@@ -168,6 +168,10 @@ class SceneMemory:
         tied = np.flatnonzero(score <= score.min() + 1e-9)
         return self._start if self._start in tied else int(tied[0])
 
+    def _leading(self) -> np.ndarray:
+        """(groups,) the candidate each speed group uses now."""
+        return np.array([self._leader(g) for g in range(len(self.score))])
+
     def _last_state(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return obs[:, -1], (obs[:, -1] - obs[:, -2]) / self.dt_s
 
@@ -235,8 +239,7 @@ class SceneMemory:
             every = np.broadcast_to(pred, (len(self.candidates),) + pred.shape).copy()
         else:
             every = self._every_candidate(obs, pred)
-        lead = np.array([self._leader(g) for g in range(len(self.score))])
-        out = every[lead[self._speed_group(obs)], np.arange(len(pred))]
+        out = every[self._leading()[self._speed_group(obs)], np.arange(len(pred))]
         return (out, every) if candidates else out
 
     def sigma(self, obs: np.ndarray, prior) -> np.ndarray | None:
@@ -260,7 +263,7 @@ class SceneMemory:
             raise SafelandError(f"scene memory: sigma of {prior.shape[1]} steps, but it holds "
                                 f"{self._sq_err.shape[2]}-step forecasts")
         group = self._speed_group(obs)
-        lead = np.array([self._leader(g) for g in range(len(self.score))])[group]
+        lead = self._leading()[group]
         k = self.sigma_prior_count
         return np.sqrt((k * prior ** 2 + self._sq_err[group, lead] / 2.0) / (k + self._weight[group][:, None]))
 
