@@ -49,7 +49,7 @@ DEFAULT_CONFIG: dict = {
         "margin_px": 0,  # Ch. 4 band around very unsafe pixels (ranks and scores)
         "margin_sigma_px": 0,  # Ch. 3 Gaussian margin, std in original mask pixels (target "scores" only)
         "haze_fraction": 0.0,
-        "train": [],  # list of {dataset, root, split, label_map, repeat}
+        "train": [],  # list of {dataset, root, split, scheme, label_map, repeat}
         "val": [],
     },
     "train": {
@@ -165,7 +165,8 @@ def build_dataset(cfg: dict, entries: list[dict], *, training: bool, with_dfi: b
         root = Path(e.get("root") or e["dataset"])
         if not root.is_absolute():
             root = data_root(cfg) / root
-        samples = create_reader(e["dataset"], root).samples(e.get("split", "train"))
+        samples = create_reader(e["dataset"], root).samples(e.get("split", "train"),
+                                                            scheme=e.get("scheme", "sequence"))
         if not samples:
             raise SafelandError(f"{root}: no samples for split {e.get('split', 'train')!r} of {e['dataset']}")
         label_map = get_label_map(e.get("label_map") or e["dataset"])

@@ -23,7 +23,7 @@ from safeland.datasets import (
     create_reader,
     detect_reader,
 )
-from safeland.datasets.splits import hashed_group_split
+from safeland.datasets.splits import group_fold_split, hashed_group_split
 from safeland.errors import SafelandError
 from safeland.labels import parse_label_map
 
@@ -230,6 +230,27 @@ def test_hashed_group_split_fractions():
     assert n == {"train": 80, "val": 10, "test": 10}
     assert hashed_group_split(samples) == table
     assert set(hashed_group_split(samples[:10]).values()) == {"train"}  # 2 groups: too few to split
+
+
+def test_group_folds_test_every_group_once(tmp_path):
+    class S:
+        def __init__(self, seq, i):
+            self.sequence, self.id = seq, f"{seq}_{i}"
+    samples = [S(f"seq{g:02d}", i) for g in range(12) for i in range(3)]
+    tables = [group_fold_split(samples, f, 5) for f in range(5)]
+    for f, t in enumerate(tables):  # each fold: test, val (the next fold) and train are disjoint groups
+        assert set(t.values()) == {"train", "val", "test"}
+        assert {g for g, sp in t.items() if sp == "val"} == {g for g, sp in tables[(f + 1) % 5].items() if sp == "test"}
+    tested = [g for t in tables for g, sp in t.items() if sp == "test"]
+    assert sorted(tested) == sorted({s.sequence for s in samples})  # every group tested exactly once
+    with pytest.raises(SafelandError, match="only 12 groups"):
+        group_fold_split(samples, 0, 13)
+    r = _folder(tmp_path, n=6)  # a folder: every frame is its own group
+    fold = {sp: {s.id for s in r.samples(sp, scheme="fold:1/3")} for sp in ("train", "val", "test")}
+    assert sum(map(len, fold.values())) == 6 and not (fold["train"] & fold["test"]) and fold["val"]
+    for bad in ("fold:3/3", "fold:0/2", "fold:x"):
+        with pytest.raises(SafelandError, match="fold:F/N"):
+            r.samples("test", scheme=bad)
 
 
 # ---- SafetyDataset ------------------------------------------------------------------------------------

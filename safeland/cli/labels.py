@@ -31,8 +31,8 @@ def register(subparsers) -> None:
                    help="Ch. 3 Gaussian margin for the score PNGs (standard deviation, pixels)")
     p.add_argument("--no-ranks", action="store_true", help="do not write rank PNGs (with --scores)")
     p.add_argument("--split", default="all", choices=("train", "val", "test", "all"), help="which split to convert")
-    p.add_argument("--scheme", default="sequence", choices=("sequence", "random", "official"),
-                   help="split scheme (see docs/datasets.md)")
+    p.add_argument("--scheme", default="sequence",
+                   help="split scheme: sequence, random, official or fold:F/N (see docs/datasets.md)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random split scheme")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.set_defaults(func=handler)

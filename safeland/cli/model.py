@@ -30,8 +30,9 @@ def register(subparsers) -> None:
     p.add_argument("--dataset", required=True, help="reader name: aeroscapes, semantic_drone, midair, uavid, valid, folder")
     p.add_argument("--root", required=True, help="dataset folder")
     p.add_argument("--split", default="test", help="train, val, test or all (default test)")
-    p.add_argument("--scheme", default="sequence", choices=("sequence", "random", "official"),
-                   help="split scheme (default sequence: whole sequences/flights per split)")
+    p.add_argument("--scheme", default="sequence",
+                   help="split scheme: sequence (default: whole sequences/flights per split), random, official, "
+                        "or fold:F/N (cross-validation fold F of N over whole sequences/flights)")
     p.add_argument("--label-map", default=None, help="label map name or file (default: the dataset's Table 4.1 map)")
     p.add_argument("--haze", type=float, default=0.0, help="fraction of images to haze (needs depth), e.g. 0.25")
     p.add_argument("--margin-px", type=int, default=0, help="unsafe band around very unsafe GT pixels")

@@ -129,7 +129,8 @@ class Reader:
             split: "train", "val", "test" or "all".
             scheme: "sequence" (default: whole sequences/flights/id blocks per split, see docs/datasets.md),
                 "random" (the thesis' random 80/10/10 frame split; correlated frames leak across splits)
-                or "official" (the dataset's own lists, where the layout has them).
+                "official" (the dataset's own lists, where the layout has them) or "fold:F/N" (cross-validation
+                fold F of N over whole groups).
             seed: shuffling seed of the "random" scheme.
         """
         from safeland.datasets.splits import split_samples
