@@ -8,7 +8,8 @@ each fold of the `fold:F/N` scheme (fold F tests, fold F+1 selects the checkpoin
 each fold's test frames, and pools the confusion matrices of all folds, so every one of the 30 frames is
 scored once by a model that never saw its flight group.
 
-    python benchmarks/midair_crossval.py [--train] [--runs runs/midair_cv] [--folds 5] [--data ../shared/data]
+    python benchmarks/midair_crossval.py [--train] [--runs runs/midair_cv] [--folds 5] [--seed 0]
+        [--models or_rgb,seg_rgb,or_fusion,seg_fusion] [--data ../shared/data]
 
 Without --train it only scores the runs that exist (`<runs>/<model>_f<F>/best.pt`).
 """
@@ -44,6 +45,8 @@ def main() -> int:
     ap.add_argument("--train", action="store_true", help="train the runs that are missing (1-4 min each here)")
     ap.add_argument("--runs", default="runs/midair_cv", help="folder of the runs <model>_f<F>")
     ap.add_argument("--folds", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=0, help="training seed of the runs it trains")
+    ap.add_argument("--models", default=",".join(MODELS), help="comma-separated subset of " + ", ".join(MODELS))
     ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"), help="shared data folder")
     args = ap.parse_args()
 
@@ -51,15 +54,16 @@ def main() -> int:
     from safeland.metrics import rank_metrics_from_confusion
 
     runs = Path(args.runs)
+    models = [m for m in MODELS if m in args.models.split(",")]
     pooled, per_fold = {}, {}
-    for model in MODELS:
+    for model in models:
         for f in range(args.folds):
             out = runs / f"{model}_f{f}"
             if not (out / "best.pt").is_file():
                 if not args.train:
                     continue
                 cmd = ["safeland", "train", str(fold_config(model, f, args.folds, out)), "--no-progress",
-                       "--set", f"data.root={args.data}"]
+                       "--set", f"data.root={args.data}", "--set", f"seed={args.seed}"]
                 print("+", " ".join(cmd), flush=True)
                 subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
             r = evaluate(str(out / "best.pt"), "midair", Path(args.data) / "midair", split="test",
@@ -69,7 +73,7 @@ def main() -> int:
     print(f"\nMid-Air, {args.folds}-fold cross-validation over flight groups, -train map, alpha 1, beta 3")
     print("| model | VU AMSE per fold | pooled mIoU | pooled AMSE " + " | ".join(RANKS) + " | total |")
     print("|---|---|---|" + "---|" * (len(RANKS) + 1))
-    for model in MODELS:
+    for model in models:
         if model not in pooled:
             continue
         m = rank_metrics_from_confusion(pooled[model])
