@@ -64,20 +64,16 @@ def main() -> int:
         where = "SDD test"
     w, s = d["windows"], d["m_per_unit"]
     w_m = w * s[:, None, None]
-    mean = p.predict(w[:, :p.obs_len], m_per_unit=s, neighbours=d.get("neighbours")).mean * s[:, None, None]
+    mean = p.predict(w[:, :p.obs_len], m_per_unit=s, neighbours=d.get("neighbours")).mean
     bins = speed_bins(w_m[:, :p.obs_len], p.sigma_speed_edges_m)
     models = {"one sigma": np.broadcast_to(p.sigma_m, mean.shape[:2]), "by speed": p.sigma_m_by_speed[bins]}
     if args.scene_memory:
-        from safeland.forecast.memory import SceneMemory, replay
+        from safeland.forecast.evaluate import with_scene_memory
 
-        memory_sigma = np.empty(mean.shape[:2])
-        for r in np.unique(d["recording"]):
-            m = d["recording"] == r
-            mean[m], memory_sigma[m] = replay(w_m[m], mean[m], d["last_frame"][m], d["frame_steps"][int(r)],
-                                              SceneMemory(), obs=p.obs_len, sigma=models["by speed"][m])
-        models["memory's sigma"] = memory_sigma
+        mean, _, memory_sigma = with_scene_memory(mean, w, p.obs_len, s, {}, d, models["by speed"] / s[:, None])
+        models["memory's sigma"] = memory_sigma * s[:, None]
         where += ", with the scene memory"
-    err2 = ((mean - w_m[:, p.obs_len:]) ** 2).sum(-1)
+    err2 = (((mean - w[:, p.obs_len:]) * s[:, None, None]) ** 2).sum(-1)
     edges = (0.0, *SIGMA_SPEED_EDGES_M_S, np.inf)
     print(f"{where}, {len(w)} windows, {p.pred_len} steps; 2-sigma share of a calibrated Gaussian: "
           f"{NOMINAL_2SIGMA:.3f}")

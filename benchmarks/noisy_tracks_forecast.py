@@ -36,7 +36,7 @@ def main() -> int:
     torch.set_num_threads(1)
     from safeland.forecast import ade_fde
     from safeland.forecast.data import ETH_UCY_SCENES, load_windows
-    from safeland.forecast.memory import SceneMemory, replay
+    from safeland.forecast.evaluate import with_scene_memory
     from safeland.forecast.predictors import ConstantVelocity
     from safeland.forecast.seq2seq import load_predictor
 
@@ -56,12 +56,8 @@ def main() -> int:
             future = clean[:, OBS:]
             forecasts = {"cv": ConstantVelocity(PRED).predict(noisy[:, :OBS]).mean,
                          "alone": p.predict(noisy[:, :OBS], neighbours=d["neighbours"]).mean}
-            for name, base in (("memory", "alone"), ("cv_memory", "cv")):
-                out = np.empty_like(forecasts[base])
-                for r, step in enumerate(d["frame_steps"]):
-                    m = d["recording"] == r
-                    out[m] = replay(noisy[m], forecasts[base][m], d["last_frame"][m], step, SceneMemory())
-                forecasts[name] = out
+            for name, base in (("memory", "alone"), ("cv_memory", "cv")):  # ETH/UCY: metres already
+                forecasts[name] = with_scene_memory(forecasts[base], noisy, OBS, d["m_per_unit"], {}, d)[0]
             for k, f in forecasts.items():
                 a, fd = ade_fde(f, future)
                 sums[k] += [a.mean(), fd.mean()]
