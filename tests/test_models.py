@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
 
 import numpy as np
@@ -312,14 +313,10 @@ def test_lite0_imagenet_weights_are_real():
 
 
 def test_smp_encoder_needs_extra():
-    try:
-        import segmentation_models_pytorch  # noqa: F401
-    except ImportError:
+    """Without the smp extra an smp encoder is one clear error (tests/test_smp.py covers it installed)."""
+    if importlib.util.find_spec("segmentation_models_pytorch") is None:
         with pytest.raises(SafelandError, match="smp"):
             create_model("or-slznet", rgb_encoder="smp:mobilenet_v2", pretrained=False)
-    else:  # pragma: no cover - only where the extra is installed
-        model = create_model("or-slznet", rgb_encoder="smp:mobilenet_v2", pretrained=False)
-        assert model(torch.rand(1, 3, 64, 64))["logits"].shape == (1, 4, 64, 64)
     with pytest.raises(SafelandError, match="unknown encoder"):
         create_model("or-slznet", rgb_encoder="resnet", pretrained=False)
 

@@ -224,8 +224,12 @@ class PlainEncoder(nn.Module):
 class SmpEncoder(nn.Module):
     """An encoder from segmentation-models-pytorch (optional extra `smp`), e.g. "mobilenet_v2".
 
-    Weights: ImageNet when `pretrained` (smp downloads them on first use; only use this on machines that
-    reach the model hubs). Output: the 5 deepest feature maps (strides 2..32).
+    Weights: with `pretrained`, the ImageNet weights that smp takes from the Hugging Face hub (its "smp-hub"
+    repositories; timm's for "tu-" names). On a machine without network they come from the hub cache: fetch
+    them once where the hub is reachable (or copy that machine's `HF_HOME`) and set `HF_HUB_OFFLINE=1`;
+    a missing file is a `SafelandError`, never a hang. Without `pretrained` nothing is fetched and inputs
+    are normalised with the ImageNet mean/std (a checkpoint records the normalisation it was trained with).
+    Output: the 5 deepest feature maps (strides 2..32).
     """
 
     def __init__(self, name: str, pretrained: bool = True) -> None:
@@ -234,13 +238,23 @@ class SmpEncoder(nn.Module):
             import segmentation_models_pytorch as smp
         except ImportError:
             raise missing_extra("segmentation-models-pytorch", "smp") from None
+        weights = None
+        if pretrained:  # smp names the ImageNet weights "imagenet", except for timm-universal encoders
+            weights = True if name.startswith("tu-") else "imagenet"
+        params: dict = {}
         try:
-            self.encoder = smp.encoders.get_encoder(name, in_channels=3, depth=5,
-                                                    weights="imagenet" if pretrained else None)
-        except (KeyError, ValueError) as exc:
+            self.encoder = smp.encoders.get_encoder(name, in_channels=3, depth=5, weights=weights)
+            if pretrained:  # the weights' own mean/std, from the config.json fetched beside them
+                params = smp.encoders.get_preprocessing_params(name)
+        except OSError as exc:  # hub unreachable and not cached (huggingface_hub's errors are OSErrors)
+            raise SafelandError(
+                f"encoder 'smp:{name}': its ImageNet weights are not in the Hugging Face cache and the hub "
+                f"cannot be reached ({type(exc).__name__}); fetch them once on a machine with network (or copy "
+                "its HF_HOME cache here) and set HF_HUB_OFFLINE=1, or build the model with pretrained=False"
+            ) from None
+        except (KeyError, ValueError, RuntimeError) as exc:  # unknown smp or timm name
             raise SafelandError(f"encoder 'smp:{name}' is not available in segmentation-models-pytorch ({exc})") from None
         self.out_channels = tuple(self.encoder.out_channels[-5:])
-        params = smp.encoders.get_preprocessing_params(name)
         self.normalization = {"mean": list(params.get("mean") or IMAGENET_MEAN),
                               "std": list(params.get("std") or IMAGENET_STD)}
 
