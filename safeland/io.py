@@ -22,6 +22,8 @@ from safeland.errors import SafelandError
 def _open(path: str | os.PathLike, verify: bool = False) -> Image.Image:
     """Open and decode an image (`verify`: only check that it is one; the result is then unusable)."""
     p = Path(path)
+    if p.is_dir():
+        raise SafelandError(f"{p}: is a folder, not an image; pass the image files (e.g. {p}/*.jpg)")
     if not p.is_file():
         raise SafelandError(f"{p}: no such file; check the path")
     try:

@@ -274,6 +274,13 @@ def test_cli_cues_keeps_earlier_outputs_unless_overwrite(tmp_path, capsys):
     # a missing input among good ones: refused before anything is written
     assert main(["cues", str(tmp_path / "scene.npy"), str(tmp_path / "gone.npy"), "--out", str(tmp_path / "o2")]) == 2
     assert "gone.npy" in capsys.readouterr().err and not (tmp_path / "o2").exists()
+    # a bad file after a good one: every input is read first, so still nothing is written
+    (tmp_path / "later.npy").write_bytes(b"not an array")
+    assert main(["cues", str(tmp_path / "scene.npy"), str(tmp_path / "later.npy"), "--out", str(tmp_path / "o3")]) == 2
+    assert "later.npy" in capsys.readouterr().err and not (tmp_path / "o3").exists()
+    np.save(tmp_path / "empty.npy", np.zeros((8, 8)))
+    assert main(["cues", str(tmp_path / "scene.npy"), str(tmp_path / "empty.npy"), "--out", str(tmp_path / "o4")]) == 2
+    assert "no valid depth" in capsys.readouterr().err and not (tmp_path / "o4").exists()
 
 
 def test_cli_cues_errors_exit_2(tmp_path, capsys):

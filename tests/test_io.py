@@ -26,6 +26,8 @@ def test_corrupt_and_missing_images_give_one_clear_error(tmp_path):
         sio.read_image(bad)
     with pytest.raises(SafelandError, match="no such file"):
         sio.read_image(tmp_path / "missing.png")
+    with pytest.raises(SafelandError, match="is a folder"):
+        sio.read_image(tmp_path)
 
 
 def test_label_image_keeps_ids_for_palette_png(tmp_path):

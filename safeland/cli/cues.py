@@ -51,9 +51,12 @@ def handler(args: argparse.Namespace) -> int:
     if len(set(stems)) != len(stems):
         raise SafelandError("two inputs share a file name stem, so their outputs would overwrite each other; "
                             "run them into different --out folders")
-    missing = [p for p in args.inputs if not Path(p).is_file()]
-    if missing:
-        raise SafelandError(f"{missing[0]}: no such depth file; check the path")
+    # every input is read once before anything is written, so a bad file leaves no partial output folder
+    if provider is not None:
+        io.check_images(args.inputs)
+    else:
+        for path in args.inputs:
+            _read_valid_depth(path, args)
     suffixes = ("_depth.png", "_flatness.png", "_inclination.png", "_dfi.png") + (("_dfi.npz",) if args.npz else ())
     if not args.overwrite:
         io.refuse_existing([out / f"{stem}{suf}" for stem in stems for suf in suffixes], out)
@@ -61,10 +64,9 @@ def handler(args: argparse.Namespace) -> int:
     for path in tqdm(args.inputs, desc="cues", unit="map", disable=len(args.inputs) < 3):
         if provider is not None:
             depth = provider.estimate(io.read_image(path), source=path)
+            _require_valid_depth(depth, path)
         else:
-            depth = cues.read_depth(path, args.format, args.scale)
-        if not cues.valid_depth_mask(depth).any():
-            raise SafelandError(f"{path}: has no valid depth (all NaN, infinite or <= 0); check --format/--scale")
+            depth = _read_valid_depth(path, args)
         stack = cues.dfi(depth, hfov_deg=fov, ksize=args.ksize, up=up)
         u8 = np.round(np.clip(stack, 0, 1) * 255).astype(np.uint8)
         stem = Path(path).stem
@@ -76,3 +78,19 @@ def handler(args: argparse.Namespace) -> int:
             io.write_npz(out / f"{stem}_dfi.npz", dfi=stack, depth=depth.astype(np.float32))
     print(f"wrote cues for {len(args.inputs)} map(s) to {out}")
     return 0
+
+
+def _require_valid_depth(depth, path) -> None:
+    from safeland import cues
+    from safeland.errors import SafelandError
+
+    if not cues.valid_depth_mask(depth).any():
+        raise SafelandError(f"{path}: has no valid depth (all NaN, infinite or <= 0); check --format/--scale")
+
+
+def _read_valid_depth(path, args: argparse.Namespace):
+    from safeland import cues
+
+    depth = cues.read_depth(path, args.format, args.scale)
+    _require_valid_depth(depth, path)
+    return depth
