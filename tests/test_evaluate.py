@@ -202,7 +202,14 @@ def test_map_cli_with_sites(tiny_ckpt, tmp_path):
     assert json.loads((tmp_path / "o1" / "b_sites.json").read_text())["zooms"] == [1.0]
     assert main(["map", str(a), "--out", str(tmp_path / "o2"), "--model", str(tiny_ckpt), "--sites",
                  "--footprint-px", "8", "--zooms", "0,2"]) == 2
-    assert not (tmp_path / "o2").exists() or not any((tmp_path / "o2").iterdir())
+    assert not (tmp_path / "o2").exists()
+    # every site option is checked before the first map is made, so a bad one writes nothing either
+    for bad_options in (["--footprint-m", "-1"], ["--altitude-m", "40"], ["--footprint-px", "8", "--top-k", "0"],
+                        ["--footprint-px", "8", "--mavlink", "udpout:127.0.0.1:14550"],
+                        ["--gsd-m", "0.05", "--altitude-m", "20", "--mavlink", "nonsense"]):
+        assert main(["map", str(a), "--out", str(tmp_path / "o3"), "--model", str(tiny_ckpt), "--sites",
+                     *bad_options]) == 2, bad_options
+        assert not (tmp_path / "o3").exists(), bad_options
 
 
 def test_default_model_on_real_aeroscapes(aeroscapes_root):

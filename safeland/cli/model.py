@@ -149,9 +149,13 @@ def handle_map(args: argparse.Namespace) -> int:
         raise SafelandError(f"--depth {depth_dir}: no such folder")
     zooms = None
     if getattr(args, "sites", False):
-        from safeland.cli.sites import parse_zooms
+        from PIL import Image
+
+        from safeland.cli.sites import check_site_arguments, parse_zooms
 
         zooms = parse_zooms(args.zooms)
+        with Image.open(args.images[0]) as first:
+            check_site_arguments(args, *first.size)
     predictor = Predictor.load(args.model, backend=args.backend, tile_px=args.tile_px, threads=args.threads,
                                rank_threshold=args.rank_threshold)
     if predictor.input_mode != "rgb" and depth_dir is None:

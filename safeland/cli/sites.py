@@ -172,6 +172,40 @@ def draw_sites(image_rgb: np.ndarray, safety_map, selection) -> np.ndarray:
     return out
 
 
+def check_site_arguments(args, width_px: int, height_px: int) -> None:
+    """Raise the SafelandError that `handle_sites` would raise for these options, before any map is made.
+
+    It is a dry run of the same code on a small, uniformly safe map with the first image's aspect ratio, so
+    a bad option stops `map --sites` before it writes anything (whether an option is valid depends neither
+    on what the model predicts nor on the map's size; a full-size dry run would cost seconds on 12 MP).
+    """
+    from safeland.types import SafetyMap
+
+    parse_zooms(args.zooms)
+    w = 64
+    h = max(1, round(w * height_px / max(width_px, 1)))
+    camera = camera_from_args(args, w, h)
+    ranks = np.full((h, w), 3, np.uint8)
+    selection_from_args(args, SafetyMap(score=np.full(ranks.shape, 0.75, np.float32), ranks=ranks,
+                                        confidence=np.ones(ranks.shape, np.float32)), camera)
+    if args.mavlink:
+        from safeland.mavlink import parse_endpoint
+
+        parse_endpoint(args.mavlink)
+        if camera is None:
+            raise SafelandError(MAVLINK_NEEDS_CAMERA)
+        import importlib.util
+
+        if importlib.util.find_spec("pymavlink") is None:
+            from safeland.errors import missing_extra
+
+            raise missing_extra("pymavlink", "mavlink")
+
+
+MAVLINK_NEEDS_CAMERA = ("--mavlink needs the camera intrinsics: pass --fov-deg (and --altitude-m), "
+                        "or --gsd-m with --altitude-m")
+
+
 def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str) -> None:
     """Choose sites for one image and write `<stem>_sites.json` and `<stem>_sites.png` in `out_dir`.
 
@@ -192,8 +226,7 @@ def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str) ->
     if args.mavlink:
         from safeland.mavlink import send_landing_target
         if camera is None:
-            raise SafelandError("--mavlink needs the camera intrinsics: pass --fov-deg (and --altitude-m), "
-                                "or --gsd-m with --altitude-m")
+            raise SafelandError(MAVLINK_NEEDS_CAMERA)
         doc["mavlink"] = {"endpoint": args.mavlink, "sent": False}
         if selection.best is not None:
             fields = send_landing_target(args.mavlink, selection.best, camera)
