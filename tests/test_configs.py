@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import pytest
@@ -27,4 +28,8 @@ def test_training_configs_load(path):
 
     cfg = load_config(path)
     assert cfg["data"]["train"] and cfg["model"]["name"]
-    create_model(cfg["model"]["name"], **{**cfg["model"].get("kwargs", {}), "pretrained": False})
+    kwargs = cfg["model"].get("kwargs", {})
+    if any(str(v).startswith("smp:") for v in kwargs.values()) and importlib.util.find_spec(
+            "segmentation_models_pytorch") is None:
+        pytest.skip("an smp encoder: built by tests/test_smp.py where the smp extra is installed")
+    create_model(cfg["model"]["name"], **{**kwargs, "pretrained": False})

@@ -186,3 +186,20 @@ def test_smp_encoder_through_safeland_train(tmp_path):
     with torch.no_grad():
         logits = model(torch.rand(1, 3, 64, 64))["logits"]
     assert np.isfinite(logits.numpy()).all()
+
+
+def test_thesis_ch3_config_trains_on_real_data(tmp_path, shared_data):
+    """configs/thesis_ch3_regression_mobilenetv2.yaml (Ch. 3: MobileNetV2 U-Net regression) builds and takes
+    real training steps on the shared Semantic Drone and Mid-Air samples (random init: the ImageNet weights
+    are not on this machine)."""
+    from pathlib import Path
+
+    config = Path(__file__).resolve().parents[1] / "configs" / "thesis_ch3_regression_mobilenetv2.yaml"
+    cfg = load_config(config, [f"out_dir={tmp_path / 'run'}", f"data.root={shared_data}", "model.kwargs.pretrained=false",
+                               "train.epochs=1", "train.steps_per_epoch=2", "train.batch_size=2", "data.crop_px=96",
+                               "data.resize_short_px=128", "val.max_images=2"])
+    assert cfg["model"]["kwargs"]["encoder"] == "smp:mobilenet_v2" and cfg["train"]["optimizer"] == "adam"
+    summary = train(cfg, quiet=True)
+    assert summary["steps"] == 2 and np.isfinite(summary["history"][0]["train_loss"])
+    model = load_model(tmp_path / "run" / "best.pt")
+    assert model.output_kind == "score" and model.spec["kwargs"]["encoder"] == "smp:mobilenet_v2"
