@@ -162,6 +162,35 @@ def read_yaml_mapping(path: str | os.PathLike, example: str, sections: str) -> d
     return data
 
 
+def deep_merge(base: dict, update: dict) -> dict:
+    """`update` merged over a copy of `base`, section by section. Constructor/loss `kwargs` are replaced whole:
+    merging two models' arguments makes no sense."""
+    import copy
+
+    out = copy.deepcopy(base)
+    for k, v in (update or {}).items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict) and k != "kwargs":
+            out[k] = deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def read_yaml_config(path: str | os.PathLike, example: str, sections: str) -> dict:
+    """`read_yaml_mapping`, then follow `base: other.yaml` (relative to the file that names it): each base is
+    merged under the config that names it, up to 8 levels."""
+    p = Path(path)
+    cfg = read_yaml_mapping(p, example, sections)
+    depth = 0
+    while cfg.get("base"):
+        base_path = (p.parent / str(cfg.pop("base"))).resolve()
+        if not base_path.is_file() or depth > 8:
+            raise SafelandError(f"{p}: base config {base_path} not found (or a base loop)")
+        cfg = deep_merge(read_yaml_mapping(base_path, example, sections), cfg)
+        p, depth = base_path, depth + 1
+    return cfg
+
+
 def refuse_earlier_run(out_dir: str | os.PathLike, names: tuple[str, ...], *, resume: bool, overwrite: bool) -> None:
     """Refuse to start a new run over the checkpoints of an earlier one unless asked (resume or overwrite)."""
     found = [n for n in names if (Path(out_dir) / n).exists()]

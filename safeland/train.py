@@ -31,7 +31,7 @@ import numpy as np
 import yaml
 
 from safeland.errors import SafelandError
-from safeland.io import read_yaml_mapping
+from safeland.io import deep_merge, read_yaml_config
 
 DEFAULT_CONFIG: dict = {
     "seed": 0,
@@ -80,17 +80,6 @@ DEFAULT_CONFIG: dict = {
 
 # ----------------------------------------------------------------------------------------------- config
 
-def _deep_merge(base: dict, update: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in (update or {}).items():
-        # Constructor/loss `kwargs` are replaced whole: merging two models' arguments makes no sense.
-        if isinstance(v, dict) and isinstance(out.get(k), dict) and k != "kwargs":
-            out[k] = _deep_merge(out[k], v)
-        else:
-            out[k] = copy.deepcopy(v)
-    return out
-
-
 def apply_overrides(config: dict, overrides: list[str] | None) -> dict:
     """Apply `key.sub=value` overrides (values parsed as YAML: numbers, booleans, lists, null)."""
     config = copy.deepcopy(config)
@@ -114,19 +103,8 @@ def apply_overrides(config: dict, overrides: list[str] | None) -> dict:
 
 def load_config(path: str | os.PathLike | None, overrides: list[str] | None = None) -> dict:
     """Read a YAML config, merge it over `DEFAULT_CONFIG`, apply overrides, check the main keys."""
-    user: dict = {}
-    if path is not None:
-        p = Path(path)
-        user = read_yaml_mapping(p, "configs/default.yaml", "model, data, train")
-        depth = 0
-        while user.get("base"):  # `base: other.yaml` (relative to this file): merged under this config
-            base_path = (p.parent / user.pop("base")).resolve()
-            if not base_path.is_file() or depth > 8:
-                raise SafelandError(f"{p}: base config {base_path} not found (or a base loop)")
-            base = read_yaml_mapping(base_path, "configs/default.yaml", "model, data, train")
-            user = _deep_merge(base, user)
-            p, depth = base_path, depth + 1
-    cfg = apply_overrides(_deep_merge(DEFAULT_CONFIG, user), overrides)
+    user = {} if path is None else read_yaml_config(path, "configs/default.yaml", "model, data, train")
+    cfg = apply_overrides(deep_merge(DEFAULT_CONFIG, user), overrides)
     if not cfg["data"]["train"]:
         raise SafelandError("the config lists no training data: add entries under data.train")
     for k in ("epochs", "batch_size"):
@@ -382,9 +360,6 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
     last_path, best_path = out_dir / "last.pt", out_dir / "best.pt"
     refuse_earlier_run(out_dir, ("last.pt", "best.pt"), resume=resume, overwrite=overwrite)
     is_main = rank == 0
-    if is_main:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
 
     seed = int(cfg["seed"])
     _seed_all(seed)
@@ -441,6 +416,9 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         best, history = ts["best"], ts["history"]
         _set_rng_state(ts["rng"][rank] if isinstance(ts["rng"], list) and rank < len(ts["rng"]) else ts["rng"])
 
+    if is_main:  # only now: a config that fails above (data, model, freeze, resume) leaves no run folder
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None)

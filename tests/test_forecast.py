@@ -432,3 +432,33 @@ def test_shipped_seq2seq_beats_cv_on_sdd_test_videos(shared_data, one_thread):
     assert cv["n"] == s2s["n"] == 1591
     assert s2s["ade"] <= 0.97 * cv["ade"] and s2s["fde"] <= 0.97 * cv["fde"]
     assert s2s["ade_m"] < s2s["ade"]  # metres are ~0.04 of a pixel here
+
+
+def test_forecast_config_base_out_and_dropped_section(tmp_path, capsys):
+    """Forecast configs take `base:` like training configs; `--out` stands in for a missing `out`; a null
+    data section drops the base's."""
+    from safeland.cli import main
+    from safeland.forecast.train import load_config
+
+    base = tmp_path / "base.yaml"
+    base.write_text("out: runs/base\nmodel: {hidden: 32}\ntrain: {epochs: 3}\n"
+                    "data:\n  eth_ucy: {root: E, scene: hotel}\n  sdd: {root: S}\n")
+    child = tmp_path / "child.yaml"
+    child.write_text("base: base.yaml\ntrain: {lr: 0.01}\ndata: {sdd: null}\n")
+    cfg = load_config(child)
+    assert cfg["out"] == "runs/base" and cfg["model"]["hidden"] == 32
+    assert cfg["train"]["epochs"] == 3 and cfg["train"]["lr"] == 0.01
+    assert cfg["data"] == {"eth_ucy": {"root": "E", "scene": "hotel"}}
+    assert load_config(child, ["train.epochs=5"], out=tmp_path / "r")["out"] == str(tmp_path / "r")
+    assert load_config(child, ["train.epochs=5"])["train"]["epochs"] == 5
+
+    no_out = tmp_path / "no_out.yaml"
+    no_out.write_text("data:\n  eth_ucy: {root: E}\n")
+    with pytest.raises(SafelandError, match="missing 'out'.*--out"):
+        load_config(no_out)
+    assert load_config(no_out, out="runs/x")["out"] == "runs/x"
+    # the CLI's --out reaches the check (it used to be applied after it): the next error is about the data
+    assert main(["forecast-train", str(no_out), "--out", str(tmp_path / "run"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "missing 'out'" not in err and "E" in err
+    assert not (tmp_path / "run").exists()

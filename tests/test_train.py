@@ -113,6 +113,11 @@ def test_config_overrides_and_errors(data_root, tmp_path):
         load_config(base, ["train.epochs=0"])
     with pytest.raises(SafelandError, match="resume"):
         train(load_config(base, [f"out_dir={tmp_path / 'empty'}"]), resume=True, quiet=True)
+    assert not (tmp_path / "empty").exists()  # a run that cannot start leaves no run folder
+    with pytest.raises(SafelandError, match="no such folder"):
+        train(load_config(base, [f"out_dir={tmp_path / 'nodata'}", f"data.train=[{{dataset: folder, root: "
+                                 f"{tmp_path / 'missing'}, split: all, label_map: sim}}]"]), quiet=True)
+    assert not (tmp_path / "nodata").exists()
     np.testing.assert_array_equal(epoch_order(10, 0, 1), epoch_order(10, 0, 1))
     assert not np.array_equal(epoch_order(10, 0, 1), epoch_order(10, 0, 2))
 

@@ -61,9 +61,7 @@ def _train(args: argparse.Namespace) -> int:
     from safeland.errors import SafelandError
     from safeland.forecast.train import load_config, train
 
-    cfg = load_config(args.config, args.overrides)
-    if args.out:
-        cfg["out"] = args.out
+    cfg = load_config(args.config, args.overrides, out=args.out or None)
     if args.epochs is not None:
         if args.epochs < 1:
             raise SafelandError(f"--epochs must be >= 1, got {args.epochs}")

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from safeland.errors import SafelandError
-from safeland.io import read_yaml_mapping
+from safeland.io import read_yaml_config
 from safeland.forecast import data as fdata
 from safeland.forecast.predictors import (SIGMA_SPEED_EDGES_M_S, ConstantVelocity, ade_fde, residual_sigma,
                                           residual_sigma_by_speed)
@@ -54,13 +54,18 @@ DEFAULTS = {
 }
 
 
-def load_config(path: str | os.PathLike, overrides: list[str] | None = None) -> dict:
-    """Read a YAML config, apply `key.sub=value` overrides (`--set`), fill defaults and check the keys."""
+def load_config(path: str | os.PathLike, overrides: list[str] | None = None, *,
+                out: str | os.PathLike | None = None) -> dict:
+    """Read a YAML config (with its `base:` configs, as for `safeland train`), apply `key.sub=value` overrides
+    (`--set`) and `out` (the run folder, `--out`), fill defaults and check the keys."""
     from safeland.train import apply_overrides
 
     p = Path(path)
-    cfg = read_yaml_mapping(p, "configs/forecast.yaml", "out, obs, pred, model, train, data")
-    return merge_defaults(apply_overrides(cfg, overrides), source=str(p))
+    cfg = apply_overrides(read_yaml_config(p, "configs/forecast.yaml", "out, obs, pred, model, train, data"),
+                          overrides)
+    if out is not None:
+        cfg["out"] = str(out)
+    return merge_defaults(cfg, source=str(p))
 
 
 def merge_defaults(cfg: dict, source: str = "config") -> dict:
@@ -71,7 +76,9 @@ def merge_defaults(cfg: dict, source: str = "config") -> dict:
         else:
             out[k] = v
     if "out" not in out:
-        raise SafelandError(f"{source}: missing 'out' (the run folder)")
+        raise SafelandError(f"{source}: missing 'out' (the run folder); add one or pass --out")
+    # `sdd: null` (or --set data.sdd=null) drops a data section that a base config brought in
+    out["data"] = {k: v for k, v in (out.get("data") or {}).items() if v is not None}
     if not out.get("data"):
         raise SafelandError(f"{source}: missing 'data' (eth_ucy and/or sdd sections)")
     for section in ("model", "train"):
@@ -299,12 +306,12 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
     from tqdm import tqdm
 
     from safeland.forecast.seq2seq import CHECKPOINT_FORMAT, build_model, read_checkpoint, save_checkpoint
-    from safeland.io import ensure_out_dir, refuse_earlier_run, write_json
+    from safeland.io import check_out_dir, ensure_out_dir, refuse_earlier_run, write_json
 
     tcfg = cfg["train"]
     obs, pred = int(cfg["obs"]), int(cfg["pred"])
     refuse_earlier_run(Path(cfg["out"]), ("last.pt", "best.pt", "model.pt"), resume=resume, overwrite=overwrite)
-    out = ensure_out_dir(cfg["out"])
+    out = check_out_dir(cfg["out"])  # created below, once data and model are known to be good
     torch.set_num_threads(int(tcfg["threads"]))
     seed = int(tcfg["seed"])
     torch.manual_seed(seed)
@@ -326,6 +333,7 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
     epochs = int(tcfg["epochs"])
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(epochs, 1), eta_min=float(tcfg["lr"]) * 0.05)
     start_epoch, history, best = 0, [], {"val_ade": float("inf"), "epoch": -1}
+    out = ensure_out_dir(out)
     last_path, best_path = out / "last.pt", out / "best.pt"
     if resume:
         ck = read_checkpoint(last_path)
