@@ -1,0 +1,144 @@
+"""Dynamic safety maps: corridor geometry, combination with the static map, the frame-by-frame object, landing."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from safeland.dynamic import DynamicSafety, apply_dynamic, corridors, dynamic_score
+from safeland.errors import SafelandError
+from safeland.forecast.live import LiveForecaster
+from safeland.forecast.predictors import ConstantVelocity
+from safeland.landing import select_sites
+from safeland.types import SafetyMap
+
+
+def _walker(steps: int = 12, speed: float = 5.0):
+    """One agent at (20, 50) walking +x at `speed` px per step, with sigma growing 0.5 px per step."""
+    pos = np.array([[20.0, 50.0]])
+    path = np.array([[[20.0 + speed * i, 50.0] for i in range(1, steps + 1)]])
+    return pos, path, 0.5 * np.arange(1, steps + 1)
+
+
+def _uniform(h: int, w: int, rank: int = 3) -> SafetyMap:
+    ranks = np.full((h, w), rank, np.uint8)
+    return SafetyMap(score=np.full((h, w), 0.75, np.float32), ranks=ranks, confidence=np.ones((h, w), np.float32))
+
+
+def test_corridor_is_a_triangle_widening_with_sigma():
+    pos, path, sigma = _walker()
+    inside, on_path = corridors((100, 120), pos, path, sigma, radius_px=4, z=2)
+    half_width = lambda x: int(inside[:, x].sum()) // 2  # noqa: E731
+    assert abs(half_width(20) - 4) <= 1  # the body radius at the current position
+    assert abs(half_width(80) - (4 + 2 * 6)) <= 1  # r + z * sigma_12 at the last step (x = 80)
+    assert half_width(20) < half_width(50) < half_width(80)
+    assert on_path[50, 20:81].all() and not on_path[40].any()
+    assert not inside[:, :15].any() and not inside[:, 97:].any()
+
+
+def test_score_falls_towards_the_path_and_recovers_over_the_falloff():
+    pos, path, sigma = _walker()
+    score, cap = dynamic_score((100, 120), pos, path, sigma, radius_px=4, z=2, falloff_px=10)
+    assert score[50, 50] == 0 and cap[50, 50] == 0  # on the path
+    column = score[:, 60]  # half-width there: 4 + 2 * 4 = 12 px
+    assert column[50] < column[45] < column[40] <= 0.5 + 1e-6  # inside: rises towards the edge, 0.5 at it
+    assert cap[39, 60] == 0 and cap[36, 60] == 2 and cap[26, 60] == 4  # band of 10 px beyond the edge
+    assert 0.5 < column[35] < column[32] < 1.0 and column[20] == 1.0
+    assert np.abs(np.diff(column)).max() < 0.2  # no step at the corridor's edge
+    far = score[:, 110]
+    assert (far == 1).all()
+
+
+def test_apply_dynamic_keeps_the_lower_of_static_and_dynamic():
+    pos, path, sigma = _walker()
+    static = _uniform(100, 120)
+    static.ranks[:5] = 1
+    static.score[:5] = 0.2
+    static.ranks[:, 100:] = 255  # unknown stays unknown
+    dyn = apply_dynamic(static, pos, path, sigma, radius_px=4)
+    assert dyn.ranks[50, 50] == 0 and dyn.score[50, 50] == 0
+    assert (dyn.ranks[:5, :90] == 1).all() and np.allclose(dyn.score[:5, :90], 0.2)
+    assert (dyn.ranks[:, 100:] == 255).all()
+    assert dyn.ranks[90, 50] == 3 and dyn.score[90, 50] == pytest.approx(0.75)
+    assert dyn.confidence is static.confidence
+    # no agents: the static map itself
+    same = apply_dynamic(static, np.zeros((0, 2)))
+    np.testing.assert_array_equal(same.ranks, static.ranks)
+
+
+def test_bad_agents_are_one_clear_error():
+    static = _uniform(20, 20)
+    with pytest.raises(SafelandError, match="paths must be"):
+        apply_dynamic(static, [[1, 1], [2, 2]], np.zeros((1, 3, 2)))
+    with pytest.raises(SafelandError, match="finite"):
+        apply_dynamic(static, [[np.nan, 1]])
+    with pytest.raises(SafelandError, match="radius_px"):
+        apply_dynamic(static, [[1, 1]], radius_px=0)
+    with pytest.raises(SafelandError, match="sigma"):
+        apply_dynamic(static, [[1, 1]], np.zeros((1, 2, 2)), sigma_px=[-1.0, 1.0])
+    with pytest.raises(SafelandError, match="5-rank"):
+        apply_dynamic(SafetyMap(score=np.ones((4, 4)), ranks=np.zeros((4, 4), np.uint8), levels=3), [[1, 1]])
+    with pytest.raises(SafelandError, match="m_per_px"):
+        DynamicSafety(m_per_px=0, forecaster="current")
+
+
+def _walk_towards_the_pad(dyn: DynamicSafety, static: SafetyMap, shift_px_per_step=(0.0, 0.0)):
+    """An agent walks +x at 1 m per sample towards a free pad; the camera may drift by `shift_px_per_step`."""
+    update = None
+    for k in range(8):
+        shift = np.array(shift_px_per_step) * k
+        H = np.array([[1, 0, shift[0]], [0, 1, shift[1]], [0, 0, 1]], float)  # reference -> current image
+        centre = np.array([[10.0 + 4 * k, 40.0]]) + shift  # 4 px = 1 m per sample at 0.25 m/px
+        update = dyn.update(k, static, [7], centre, H_ref_to_cur=H, reference_index=0)
+    return update
+
+
+def test_a_walker_heading_for_the_only_pad_closes_it():
+    """Static map: one free pad ahead of a walker. The snapshot keeps it; the forecast corridor closes it."""
+    static = _uniform(80, 120, rank=0)
+    static.ranks[30:50, 60:80] = 4  # a 5 x 5 m very safe pad at x 60..80, the walker's line y = 40
+    static.score[30:50, 60:80] = 1.0
+    cv = ConstantVelocity(12, sigma=np.full(12, 0.5))  # px, as fed to the live forecaster
+    snapshot = _walk_towards_the_pad(DynamicSafety(m_per_px=0.25, forecaster="current", radius_m=0.5), static)
+    forecast = _walk_towards_the_pad(DynamicSafety(m_per_px=0.25, radius_m=0.5, forecaster=LiveForecaster(
+        predictor=cv, memory=None, m_per_unit=0.25)), static)
+    kwargs = dict(gsd_m=0.25, footprint_m=1.5, margin_m=0.25, mode="nominal", top_k=1)
+    assert select_sites(snapshot.map, **kwargs).best is not None  # the agent is still 6 m from the pad
+    assert forecast.forecast.mean[0, -1, 0] == pytest.approx(38 + 4 * 12)  # the line runs through the pad
+    refused = select_sites(forecast.map, **kwargs)
+    assert refused.best is None and refused.refusal
+
+
+def test_camera_motion_is_compensated():
+    """The same walk under a camera drifting 3 px per sample: the corridor is the drift-free one, shifted."""
+    static = _uniform(80, 160)
+    cv = ConstantVelocity(12, sigma=np.full(12, 0.5))
+    make = lambda: DynamicSafety(m_per_px=0.25, radius_m=0.5, forecaster=LiveForecaster(  # noqa: E731
+        predictor=cv, memory=None, m_per_unit=0.25))
+    still = _walk_towards_the_pad(make(), static)
+    moving = _walk_towards_the_pad(make(), static, shift_px_per_step=(3.0, 0.0))
+    np.testing.assert_allclose(moving.forecast.mean, still.forecast.mean + [21.0, 0.0], atol=1e-6)
+    differ = moving.map.ranks[:, 21:] != still.map.ranks[:, :-21]
+    assert differ.mean() < 1e-3  # the same corridor, 21 px on (up to a few pixels of rounding at its edge)
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_forecast_corridors_keep_landings_clear_on_real_sdd(shared_data):
+    """benchmarks/dynamic_landing.py on one held-out SDD video (7 requests): ignoring the people makes most
+    landings intruded; drawing them (now, or as forecast corridors) makes none of these intruded."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import dynamic_landing as bench
+
+    root = shared_data / "trajectories" / "sdd"
+    args = bench.main.__globals__["argparse"].Namespace(window_m=12.0, cell_m=0.25, footprint_m=1.5, margin_m=0.5,
+                                                        radius_m=0.5, horizon=12, every=5)
+    res = bench.run_video("quad/video3", root, args, bench.calibrated_cv(root, 8, 12), np.random.default_rng([0, 2]))
+    assert res["none"]["requests"] == res["seq2seq"]["requests"] >= 5
+    assert res["none"]["intruded"] >= 0.5 * res["none"]["sites"]
+    for m in ("current", "cv", "seq2seq"):
+        assert res[m]["intruded"] == 0, m
+    for m in ("current", "seq2seq"):  # constant velocity's wide sigma closes most windows (docs/dynamic.md)
+        assert res[m]["sites"] >= 0.8 * res[m]["requests"], m
