@@ -92,16 +92,13 @@ def run_video(video: str, root: Path, args, cv_m: ConstantVelocity, rng: np.rand
             static = SafetyMap(score=np.full(ranks.shape, 0.75, np.float32), ranks=ranks,
                                confidence=np.ones(ranks.shape, np.float32))
             future = [samples[g][1] for g in frames[k:k + args.horizon + 1]]
-        else:
-            static = SafetyMap(score=np.zeros((1, 1), np.float32), ranks=np.zeros((1, 1), np.uint8))
         for m in METHODS:
-            # every method's forecaster sees every sample (its history); only decisions build a full map
-            if m == "none":
-                update_map = static
-            else:
-                update_map = dyn[m].update(f, static, ids, xy_m / args.cell_m).map
+            # every method's forecaster sees every sample (its history); only decisions draw a map
             if not decide:
+                if m != "none":
+                    dyn[m].observe(f, ids, xy_m / args.cell_m)
                 continue
+            update_map = static if m == "none" else dyn[m].update(f, static, ids, xy_m / args.cell_m).map
             r = results[m]
             r["requests"] += 1
             # the drone looks straight down at the requested window: its map is the window's part of the scene

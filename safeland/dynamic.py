@@ -187,18 +187,23 @@ class DynamicSafety:
         self.z = float(z)
         self.falloff_px = None if falloff_m is None else falloff_m / self.m_per_px
 
-    def update(self, frame: int, static: SafetyMap, ids, centres_px, H_ref_to_cur: np.ndarray | None = None,
-               reference_index: int = 0) -> DynamicUpdate:
-        """The agents seen at `frame` (ids (N,), centres (N, 2) in map pixels) -> the dynamic map of `static`."""
+    def observe(self, frame: int, ids, centres_px, H_ref_to_cur: np.ndarray | None = None,
+                reference_index: int = 0) -> Forecast:
+        """Feed the agents seen at `frame` (ids (N,), centres (N, 2) in map pixels) to the forecaster and return
+        their forecasts, without drawing a map (call it on every sample; `update` where a map is wanted)."""
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         centres = np.asarray(centres_px, dtype=np.float64).reshape(-1, 2)
         if isinstance(self.forecaster, str):
             if self.forecaster != "current":
                 raise SafelandError(f"dynamic map: forecaster {self.forecaster!r} is unknown; use a LiveForecaster "
                                     "or 'current'")
-            fc = Forecast(mean=np.zeros((len(ids), 0, 2)), sigma=None)
-        else:
-            fc = self.forecaster.update(frame, ids, centres, H_ref_to_cur=H_ref_to_cur,
-                                        reference_index=reference_index)
+            return Forecast(mean=np.zeros((len(ids), 0, 2)), sigma=None)
+        return self.forecaster.update(frame, ids, centres, H_ref_to_cur=H_ref_to_cur, reference_index=reference_index)
+
+    def update(self, frame: int, static: SafetyMap, ids, centres_px, H_ref_to_cur: np.ndarray | None = None,
+               reference_index: int = 0) -> DynamicUpdate:
+        """`observe`, then the dynamic map of `static` (a map of the current image, in the same pixels)."""
+        fc = self.observe(frame, ids, centres_px, H_ref_to_cur, reference_index)
+        centres = np.asarray(centres_px, dtype=np.float64).reshape(-1, 2)
         dyn = apply_dynamic(static, centres, fc.mean, fc.sigma, self.radius_px, self.z, self.falloff_px)
-        return DynamicUpdate(map=dyn, forecast=fc, ids=ids)
+        return DynamicUpdate(map=dyn, forecast=fc, ids=np.asarray(ids, dtype=np.int64).reshape(-1))
