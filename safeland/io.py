@@ -34,6 +34,29 @@ def _open(path: str | os.PathLike, verify: bool = False) -> Image.Image:
     return img
 
 
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
+
+
+def numbered_images(folder: str | os.PathLike, option: str = "--images") -> list[tuple[int, Path]]:
+    """The images of a video's frame folder as (frame number, path), in frame order.
+
+    Names that hold one number each (MOTChallenge `000001.jpg`, `frame_0042.png`) give the frame numbers;
+    otherwise the frames are numbered 1, 2, ... in sorted order (MOTChallenge frames are 1-based).
+    """
+    import re
+
+    d = Path(folder)
+    if not d.is_dir():
+        raise SafelandError(f"{option} {d}: no such folder; pass the sequence's image folder (e.g. img1/)")
+    files = sorted(f for f in d.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+    if not files:
+        raise SafelandError(f"{option} {d}: no .jpg/.png images found")
+    nums = [re.fullmatch(r"\D*(\d+)", f.stem) for f in files]
+    if all(nums) and len({int(m.group(1)) for m in nums}) == len(files):
+        return sorted((int(m.group(1)), f) for m, f in zip(nums, files))
+    return [(i + 1, f) for i, f in enumerate(files)]
+
+
 def check_images(paths) -> None:
     """Raise one SafelandError naming the first of `paths` that is missing or not an image (header check only),
     so that a command can refuse before it writes anything."""

@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 import time
 from pathlib import Path
-
-_IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -59,44 +56,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.set_defaults(func=_track_eval)
 
 
-def _list_images(folder: str) -> list[tuple[int, Path]]:
-    from safeland.errors import SafelandError
-
-    d = Path(folder)
-    if not d.is_dir():
-        raise SafelandError(f"--images {d}: no such folder; pass the sequence's image folder (e.g. img1/)")
-    files = sorted(f for f in d.iterdir() if f.suffix.lower() in _IMAGE_SUFFIXES)
-    if not files:
-        raise SafelandError(f"--images {d}: no .jpg/.png images found")
-    nums = [re.fullmatch(r"\D*(\d+)", f.stem) for f in files]
-    if all(nums) and len({int(m.group(1)) for m in nums}) == len(files):
-        pairs = sorted((int(m.group(1)), f) for m, f in zip(nums, files))
-    else:  # names without frame numbers: MOTChallenge frames are 1-based in sorted order
-        pairs = [(i + 1, f) for i, f in enumerate(files)]
-    return pairs
-
-
 def _homographies(images: list[tuple[int, Path]], dets, method: str | None, progress: bool) -> dict:
     """Frame -> homography from the previous image to this one, or nothing where unreliable."""
     import numpy as np
 
+    from safeland.egomotion import boxes_to_mask, estimate_homography
     from safeland.errors import SafelandError
     from safeland.io import read_image
 
-    try:
-        from safeland import egomotion
-    except ImportError:
-        raise SafelandError("--cmc needs safeland.egomotion, which this installation lacks; run without --cmc") from None
-    est = getattr(egomotion, "estimate_homography", None)
-    if est is None:
-        raise SafelandError("--cmc needs safeland.egomotion.estimate_homography; run without --cmc")
-    to_mask = getattr(egomotion, "boxes_to_mask", None)
-
     def mask_for(frame: int, shape: tuple[int, int]):
         r = dets.rows(frame)
-        if to_mask is None or not len(r):
-            return None
-        return to_mask(dets.boxes_xyxy[r], shape, pad_px=4.0)
+        return boxes_to_mask(dets.boxes_xyxy[r], shape, pad_px=4.0) if len(r) else None
 
     out: dict[int, np.ndarray] = {}
     prev = None
@@ -117,11 +87,8 @@ def _homographies(images: list[tuple[int, Path]], dets, method: str | None, prog
             kw = {"mask": mask_for(pf, pimg.shape[:2]), "prior": prior}
             if method:
                 kw["method"] = method
-            try:
-                h, info = est(pimg, img, mask_b=mask_for(f, img.shape[:2]), **kw)
-            except TypeError:  # an egomotion without mask_b
-                h, info = est(pimg, img, **kw)
-            if getattr(info, "reliable", True):
+            h, info = estimate_homography(pimg, img, mask_b=mask_for(f, img.shape[:2]), **kw)
+            if info.reliable:
                 out[f] = np.asarray(h, dtype=np.float64)
                 prior = out[f]
             else:
@@ -138,7 +105,7 @@ def _track(args: argparse.Namespace) -> int:
     import numpy as np
 
     from safeland.errors import SafelandError
-    from safeland.io import refuse_existing_files
+    from safeland.io import numbered_images, refuse_existing_files
     from safeland.track import TRACKERS, read_mot, run_tracker_on_mot, write_mot
 
     if not args.overwrite:
@@ -161,7 +128,7 @@ def _track(args: argparse.Namespace) -> int:
     frames = None
     homs = None
     if args.images:
-        images = _list_images(args.images)
+        images = numbered_images(args.images)
         frames = [f for f, _ in images]
         beyond = int((~np.isin(dets.frame, frames)).sum())
         if beyond == len(dets):
