@@ -142,3 +142,96 @@ def test_forecast_corridors_keep_landings_clear_on_real_sdd(shared_data):
         assert res[m]["intruded"] == 0, m
     for m in ("current", "seq2seq"):  # constant velocity's wide sigma closes most windows (docs/dynamic.md)
         assert res[m]["sites"] >= 0.8 * res[m]["requests"], m
+
+
+# ---------------------------------------------------------------- the `safeland dynamic` command
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    """A simulated nadir flight (16 frames at 2.5 fps, 25 m): frames, its agents' boxes as a tracker result."""
+    from PIL import Image
+
+    from safeland.sim import simulate_sequence
+    from safeland.track import write_mot
+
+    root = tmp_path_factory.mktemp("flight")
+    scen = simulate_sequence(seed=3, n_frames=16, fps=2.5, size_px=(320, 240), altitude_m=25.0)
+    (root / "img1").mkdir()
+    rows = []
+    for t, fr in enumerate(scen.frames):
+        Image.fromarray(fr.rgb).save(root / "img1" / f"{t + 1:06d}.png")
+        for a in scen.agents:
+            b = a.boxes_xyxy[t]
+            if np.isfinite(b).all() and a.visible_px[t] >= 10:
+                rows.append((t + 1, a.agent_id, b[0], b[1], b[2] - b[0], b[3] - b[1]))
+    r = np.array(rows, float)
+    write_mot(root / "tracks.txt", r[:, 0].astype(int), r[:, 1].astype(int), r[:, 2:6], np.ones(len(r)))
+    cam = scen.frames[0].camera
+    return {"root": root, "gsd": cam.altitude_m / cam.fx_px, "rows": r}
+
+
+def _run(flight, out, *extra):
+    from safeland.cli import main
+
+    return main(["dynamic", "--tracks", str(flight["root"] / "tracks.txt"), "--images", str(flight["root"] / "img1"),
+                 "--out", str(out), "--gsd-m", f"{flight['gsd']:.5f}", "--model", "none", "--no-progress", *extra])
+
+
+def test_cli_dynamic_writes_maps_with_forecast_corridors(flight, tmp_path):
+    assert _run(flight, tmp_path / "o", "--every", "5", "--sites", "--footprint-m", "1.5") == 0
+    names = sorted(p.name for p in (tmp_path / "o").iterdir())
+    frames = sorted({n[:6] for n in names})
+    assert frames == ["000001", "000006", "000011", "000016"]  # every 5th sample
+    assert len(names) == 4 * 5  # ranks, overlay, npz, sites json + png per written sample
+    last = np.load(tmp_path / "o" / "000016_dynamic.npz")
+    rows = flight["rows"][flight["rows"][:, 0] == 16]
+    assert sorted(last["track_ids"].tolist()) == sorted(rows[:, 1].astype(int).tolist())
+    paths = last["forecast_px"]
+    assert paths.shape == (len(rows), 12, 2) and last["forecast_sigma_px"].size > 0
+    h, w = last["ranks"].shape
+    for path in paths:  # every forecast position inside the frame is very unsafe on the dynamic map
+        for x, y in np.round(path).astype(int):
+            if 0 <= x < w and 0 <= y < h:
+                assert last["ranks"][y, x] == 0
+    doc = __import__("json").loads((tmp_path / "o" / "000016_sites.json").read_text())
+    x, y = (int(round(v)) for v in doc["sites"][0]["center_px"])
+    assert last["ranks"][y, x] >= 3  # the chosen site is off every corridor and band
+    # agents where they stand: only discs, so fewer very unsafe pixels than with the forecast corridors
+    assert _run(flight, tmp_path / "c", "--every", "5", "--forecaster", "current") == 0
+    now = np.load(tmp_path / "c" / "000016_dynamic.npz")
+    assert (now["ranks"] == 0).sum() < 0.5 * (last["ranks"] == 0).sum()
+
+
+def test_cli_dynamic_with_a_model_and_ego_motion(flight, tmp_path):
+    from tiny import write_tiny_checkpoint
+
+    ckpt = write_tiny_checkpoint(tmp_path / "tiny.pt", resize_short_px=64)
+    from safeland.cli import main
+
+    rc = main(["dynamic", "--tracks", str(flight["root"] / "tracks.txt"), "--images", str(flight["root"] / "img1"),
+               "--out", str(tmp_path / "m"), "--altitude-m", "25", "--fov-deg", "60", "--model", str(ckpt),
+               "--every", "15", "--no-progress"])
+    assert rc == 0
+    m = np.load(tmp_path / "m" / "000016_dynamic.npz")
+    assert m["ranks"].shape == (240, 320) and m["ranks"].max() <= 4 and (m["ranks"] == 0).any()
+
+
+def test_cli_dynamic_refuses_bad_input_and_keeps_outputs(flight, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert _run(flight, out, "--every", "20") == 0
+    before = (out / "000001_dynamic.npz").read_bytes()
+    assert _run(flight, out, "--every", "20") == 2  # an earlier run's outputs are kept
+    assert "--overwrite" in capsys.readouterr().err and (out / "000001_dynamic.npz").read_bytes() == before
+    dets = tmp_path / "dets.txt"
+    dets.write_text("1,-1,10,10,5,5,0.9,-1,-1,-1\n")
+    for extra, message in ((["--tracks", str(dets)], "detection file"), (["--frame-step", "0"], "--frame-step"),
+                           (["--pitch-deg", "20"], "nadir"), (["--sites", "--top-k", "0"], "--top-k")):
+        assert _run(flight, tmp_path / "bad", *extra) == 2, extra
+        assert message in capsys.readouterr().err, extra
+        assert not (tmp_path / "bad").exists(), extra
+    from safeland.cli import main
+
+    assert main(["dynamic", "--tracks", str(flight["root"] / "tracks.txt"), "--images", str(flight["root"] / "img1"),
+                 "--out", str(tmp_path / "bad"), "--model", "none"]) == 2
+    assert "ground scale" in capsys.readouterr().err and not (tmp_path / "bad").exists()

@@ -21,6 +21,7 @@ SUBCOMMAND_MODULES = [
     "safeland.cli.sim",
     "safeland.cli.forecast",
     "safeland.cli.track",
+    "safeland.cli.dynamic",
     "safeland.cli.egomotion",
     "safeland.cli.landing",
     "safeland.cli.model",

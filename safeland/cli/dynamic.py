@@ -1,0 +1,163 @@
+"""`safeland dynamic`: dynamic safety maps (and landing sites) over a video's frames, from its tracks.
+
+Reads a tracker's MOTChallenge result (`safeland track` writes one) and the frames, runs ego-motion between
+the sampled frames (unless `--static-camera`), forecasts every track (`safeland.dynamic.DynamicSafety`), and
+every `--every` samples writes the dynamic map of the model's static map of that frame; with `--sites` also
+the landing sites chosen on it (the `map --sites` options and outputs).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+SUFFIXES = ("_dynamic_ranks.png", "_dynamic_overlay.png", "_dynamic.npz")
+
+
+def register(subparsers) -> None:
+    from safeland.cli.sites import add_site_arguments
+
+    p = subparsers.add_parser(
+        "dynamic", help="dynamic safety maps (forecast corridors) and landing sites over a video's frames",
+        description="For every --every-th sampled frame write <frame>_dynamic_ranks.png, <frame>_dynamic_overlay.png "
+                    "(forecast paths drawn) and <frame>_dynamic.npz (ranks, score, confidence, track ids, forecasts); "
+                    "with --sites also <frame>_sites.json / _sites.png. Nadir views: the ground scale comes from "
+                    "--gsd-m, or --altitude-m with --fov-deg.")
+    p.add_argument("--tracks", required=True, help="tracker result, MOTChallenge format (safeland track --out)")
+    p.add_argument("--images", required=True, help="the video's frame folder (frame numbers in the names)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--frame-step", type=int, default=1,
+                   help="video frames per forecaster sample; the forecaster expects 2.5 samples/s (12 at 30 fps)")
+    p.add_argument("--every", type=int, default=1, help="write a map every N samples (default 1)")
+    p.add_argument("--model", default="default", help="static safety model: default, a checkpoint, or 'none' "
+                                                      "(all ground safe: only the agents decide)")
+    p.add_argument("--forecaster", default="seq2seq", choices=("seq2seq", "current"),
+                   help="seq2seq: the shipped forecaster with its scene memory; current: agents where they stand")
+    p.add_argument("--radius-m", type=float, default=0.5, help="agents' body radius, metres (default 0.5)")
+    p.add_argument("--z", type=float, default=2.0, help="corridor half-width in forecast sigmas (default 2)")
+    p.add_argument("--falloff-m", type=float, default=None, help="moderately-safe band outside the corridors, m")
+    p.add_argument("--static-camera", action="store_true", help="the camera does not move: no ego-motion")
+    p.add_argument("--threads", type=int, default=None, help="torch threads for the static model")
+    p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_site_arguments(p)
+    p.set_defaults(func=handler)
+
+
+def _ground_scale(args, width_px: int, height_px: int) -> float:
+    """Metres per pixel of the nadir frames, from --gsd-m or --altitude-m with --fov-deg."""
+    from safeland.cli.sites import camera_from_args
+    from safeland.errors import SafelandError
+
+    if float(args.pitch_deg or 0.0) != 0.0:
+        raise SafelandError("safeland dynamic works on nadir views; --pitch-deg must be 0")
+    if args.gsd_m is not None:
+        camera_from_args(args, width_px, height_px)  # the same checks as map --sites
+        if not args.gsd_m > 0:
+            raise SafelandError(f"--gsd-m must be a positive number of metres, got {args.gsd_m}")
+        return float(args.gsd_m)
+    camera = camera_from_args(args, width_px, height_px)
+    if camera is None or camera.altitude_m is None:
+        raise SafelandError("safeland dynamic needs the ground scale: pass --gsd-m, or --altitude-m with --fov-deg")
+    return float(camera.altitude_m / camera.fx_px)
+
+
+def _draw(rgb, dyn_map, centres, forecast):
+    import cv2
+    import numpy as np
+
+    from safeland import viz
+
+    out = np.ascontiguousarray(viz.overlay(rgb, viz.rank_palette(dyn_map.ranks), alpha=0.45))
+    for c, path in zip(centres, forecast.mean):
+        pts = np.round(np.vstack([c[None], path])).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(out, [pts], False, (255, 255, 255), 2, cv2.LINE_AA)
+        cv2.circle(out, tuple(int(v) for v in np.round(c)), 4, (255, 255, 255), -1, cv2.LINE_AA)
+    return out
+
+
+def handler(args: argparse.Namespace) -> int:
+    import numpy as np
+    from PIL import Image
+    from tqdm import tqdm
+
+    from safeland import viz
+    from safeland.cli.sites import check_site_arguments, handle_sites
+    from safeland.dynamic import DynamicSafety
+    from safeland.egomotion import EgoMotion, boxes_to_mask
+    from safeland.errors import SafelandError
+    from safeland.io import (check_out_dir, ensure_out_dir, numbered_images, read_image, refuse_existing, write_npz,
+                             write_png)
+    from safeland.track import read_mot
+    from safeland.types import SafetyMap
+
+    out = check_out_dir(args.out)
+    if args.frame_step < 1 or args.every < 1:
+        raise SafelandError(f"--frame-step and --every must be >= 1, got {args.frame_step} and {args.every}")
+    tracks = read_mot(args.tracks, kind="res")
+    if len(tracks) and (tracks.ids < 1).any():
+        raise SafelandError(f"--tracks {args.tracks}: has rows without a track id (-1); pass a tracker's result "
+                            "(safeland track --out), not detections")
+    images = numbered_images(args.images)
+    first = images[0][0]
+    sampled = [(f, p) for f, p in images if (f - first) % args.frame_step == 0]
+    decisions = {f for k, (f, _) in enumerate(sampled) if k % args.every == 0}
+    if not set(tracks.frame.tolist()) & {f for f, _ in sampled}:
+        raise SafelandError(f"--tracks {args.tracks}: no track belongs to a sampled frame of --images {args.images}; "
+                            "are they the same sequence (and is --frame-step right)?")
+    with Image.open(sampled[0][1]) as im:
+        width, height = im.size
+    m_per_px = _ground_scale(args, width, height)
+    names = [f"{f:06d}" for f in sorted(decisions)]
+    suffixes = SUFFIXES + (("_sites.json", "_sites.png") if args.sites else ())
+    if not args.overwrite:
+        refuse_existing([out / f"{n}{s}" for n in names for s in suffixes], out)
+    if args.sites:
+        check_site_arguments(args, width, height)
+    predictor = None
+    if args.model != "none":
+        from safeland.inference import Predictor
+
+        predictor = Predictor.load(args.model, threads=args.threads)
+        if predictor.input_mode != "rgb" or predictor.levels != 5:
+            raise SafelandError(f"--model {args.model}: safeland dynamic needs an RGB model with 5 ranks (OR-SLZNet "
+                                f"or SEG-SLZNet), got a {predictor.input_mode}-mode model with {predictor.levels} levels")
+    dyn = DynamicSafety(m_per_px=m_per_px, frame_step=args.frame_step, radius_m=args.radius_m, z=args.z,
+                        falloff_m=args.falloff_m, forecaster=None if args.forecaster == "seq2seq" else "current")
+    ego = None if args.static_camera else EgoMotion()
+    out = ensure_out_dir(out)
+    written = 0
+    for f, path in tqdm(sampled, desc="dynamic", unit="frame", disable=args.no_progress):
+        rgb = read_image(path)
+        if rgb.shape[:2] != (height, width):
+            raise SafelandError(f"--images: {path.name} is {rgb.shape[1]}x{rgb.shape[0]} but the first frame is "
+                                f"{width}x{height}; all frames must have one size")
+        rows = tracks.rows(f)
+        boxes = tracks.boxes_xyxy[rows]
+        ids, centres = tracks.ids[rows], 0.5 * (boxes[:, :2] + boxes[:, 2:])
+        H = ref = None
+        if ego is not None:
+            ego.update(rgb, mask=boxes_to_mask(boxes, rgb.shape[:2], pad_px=4) if len(boxes) else None)
+            H, ref = ego.H_ref_to_cur, ego.reference_index
+        if f not in decisions:
+            dyn.observe(f, ids, centres, H_ref_to_cur=H, reference_index=ref or 0)
+            continue
+        if predictor is None:
+            static = SafetyMap(score=np.ones((height, width), np.float32), ranks=np.full((height, width), 4, np.uint8),
+                               confidence=np.ones((height, width), np.float32))
+        else:
+            static = predictor.predict_cautious(rgb) if args.sites else predictor.predict(rgb)
+        update = dyn.update(f, static, ids, centres, H_ref_to_cur=H, reference_index=ref or 0)
+        name = f"{f:06d}"
+        write_png(out / f"{name}_dynamic_ranks.png", viz.rank_palette(update.map.ranks))
+        write_png(out / f"{name}_dynamic_overlay.png", _draw(rgb, update.map, centres, update.forecast))
+        sigma = update.forecast.sigma
+        write_npz(out / f"{name}_dynamic.npz", ranks=update.map.ranks, score=update.map.score,
+                  confidence=update.map.confidence, track_ids=ids, centres_px=centres,
+                  forecast_px=update.forecast.mean, forecast_sigma_px=np.zeros(0) if sigma is None else sigma)
+        if args.sites:
+            handle_sites(args, rgb, update.map, out, name)
+        written += 1
+    print(f"wrote {written} dynamic map(s) for {len(sampled)} sampled frame(s) to {out} "
+          f"({m_per_px:.4f} m/px, {'no ego-motion' if ego is None else f'{ego.resets} ego-motion reset(s)'})")
+    return 0
