@@ -3,8 +3,9 @@
 The demo needs no data and no network: it renders a seeded aerial scene, computes the geometric cues from
 its depth, maps safety with the shipped default model, chooses landing sites for a 1.5 m aircraft with a
 0.5 m margin, and runs the motion components (ego-motion, tracking with camera-motion compensation,
-trajectory forecasting) on a short simulated flight. Every figure in the report is computed here against
-the simulator's ground truth.
+trajectory forecasting) on a short simulated flight, ending with landing sites chosen on its dynamic map
+(the tracked agents' forecast corridors). Every figure in the report is computed here against the
+simulator's ground truth.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from safeland.io import atomic_path, ensure_out_dir, refuse_existing, write_png
 
 FOOTPRINT_M = 1.5  # a mid-size multirotor, rotor tip to rotor tip
 MARGIN_M = 0.5
+BODY_RADIUS_M = 0.5  # of the moving agents, for their forecast corridors
+N_OBSERVED, N_FUTURE = 20, 24  # frames of the simulated flight at 5 fps: seen, then used as the truth
 
 
 def _static_part(out: Path, seed: int, model: str, lines: list[str]) -> None:
@@ -91,12 +94,14 @@ def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
     from safeland.sim import simulate_sequence
     from safeland.track import MultiObjectTracker
 
-    scen = simulate_sequence(seed=seed, n_frames=20, fps=5.0, size_px=(512, 384), altitude_m=30.0)
+    # 20 observed frames; the simulator's next 24 (4.8 s) are the future the landing is judged against
+    scen = simulate_sequence(seed=seed, n_frames=N_OBSERVED + N_FUTURE, fps=5.0, size_px=(512, 384), altitude_m=30.0)
     shape = scen.frames[0].rgb.shape[:2]
     ego = EgoMotion()
     mot = MultiObjectTracker("bytetrack", frame_rate=5)
     errors, est_pairs, switches, last_id, ego_s = [], [], 0, {}, 0.0
-    for t, frame in enumerate(scen.frames):
+    observed = []  # per frame: tracker ids, box centres, ego-motion to the reference, reference index
+    for t, frame in enumerate(scen.frames[:N_OBSERVED]):
         boxes, agent_ids = [], []
         for a in scen.agents:
             b = a.boxes_xyxy[t]
@@ -111,6 +116,8 @@ def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
             errors.append(corner_error_px(H, scen.homographies_to_next[t - 1], shape))
             est_pairs.append(H)
         tracks = mot.update(boxes_arr, np.ones(len(boxes_arr)), homography=H if t > 0 else None)
+        b = tracks.boxes_xyxy
+        observed.append((tracks.ids.copy(), 0.5 * (b[:, :2] + b[:, 2:]), ego.H_ref_to_cur.copy(), ego.reference_index))
         for tid, det in zip(tracks.ids, tracks.det_index):
             agent = agent_ids[int(det)]
             if agent in last_id and last_id[agent] != int(tid):
@@ -134,11 +141,11 @@ def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
     cv = ConstantVelocity(pred_len=pred)
     ade_raw, fde_raw = ade_fde(cv.predict(raw).mean, future)
     ade_comp, fde_comp = ade_fde(cv.predict(comp).mean, future)
-    frames_png = [scen.frames[i].rgb for i in (0, len(scen.frames) // 2, len(scen.frames) - 1)]
+    frames_png = [scen.frames[i].rgb for i in (0, N_OBSERVED // 2, N_OBSERVED - 1)]
     write_png(out / "flight.png", viz.panel(frames_png, ["frame 0", "middle", "last"], height_px=200))
     lines += [
         "## Moving camera and moving agents",
-        f"A {len(scen.frames)}-frame flight at {scen.fps:g} fps (512x384, 30 m, drifting, yawing and descending) with "
+        f"A {N_OBSERVED}-frame flight at {scen.fps:g} fps (512x384, 30 m, drifting, yawing and descending) with "
         f"{len(scen.agents)} walking and driving agents; exact homographies and tracks from the simulator.", "",
         f"- Ego-motion (default method, movers masked): median corner error {np.median(errors):.2f} px, "
         f"max {np.max(errors):.2f} px, {1000 * ego_s / len(scen.frames):.0f} ms per frame.",
@@ -150,6 +157,62 @@ def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
         f"ADE {float(np.mean(ade_raw)):.1f} px / FDE {float(np.mean(fde_raw)):.1f} px.",
         "", "![flight](flight.png)", "",
     ]
+    _dynamic_landing(out, scen, observed, lines)
+
+
+def _dynamic_landing(out: Path, scen, observed: list, lines: list[str]) -> None:
+    """Sites at the flight's last observed frame on its exact static ranks, without and with the tracked agents'
+    forecast corridors, each judged on where the simulator's agents really go during the next 4.8 s."""
+    import cv2
+
+    from safeland.cli.sites import draw_sites
+    from safeland.dynamic import DynamicSafety
+    from safeland.egomotion import map_points
+    from safeland.landing import select_sites
+    from safeland.types import SafetyMap
+
+    now = N_OBSERVED - 1
+    frame = scen.frames[now]
+    # the forecaster works in the reference (first) frame's pixels, at 2.5 samples/s: every 2nd frame at 5 fps
+    dyn = DynamicSafety(m_per_px=scen.frames[0].camera.gsd_m(), frame_step=2, radius_m=BODY_RADIUS_M)
+    static = SafetyMap.from_ranks(frame.ranks, confidence=np.ones(frame.ranks.shape, np.float32))
+    for t in range(now % 2, now, 2):
+        ids, centres, H, ref = observed[t]
+        dyn.observe(t, ids, centres, H_ref_to_cur=H, reference_index=ref)
+    ids, centres, H, ref = observed[now]
+    update = dyn.update(now, static, ids, centres, H_ref_to_cur=H, reference_index=ref)
+    kw = dict(camera=frame.camera, footprint_m=FOOTPRINT_M, margin_m=MARGIN_M, mode="nominal")
+    choices = {"static map": select_sites(static, **kw), "dynamic map": select_sites(update.map, **kw)}
+    # the truth: every agent's ground point over the next N_FUTURE frames, in the pixels of frame `now`
+    to_first = scen.homographies_to_first
+    future = np.array([[map_points(np.linalg.inv(to_first[now]) @ to_first[t], a.foot_px[t][None])[0]
+                        for t in range(now + 1, now + 1 + N_FUTURE)] for a in scen.agents])
+    gsd = frame.camera.gsd_m()
+    reach_m = FOOTPRINT_M / 2 + BODY_RADIUS_M
+    pictures, verdicts = [], []
+    for name, sel in choices.items():
+        pictures.append(draw_sites(frame.rgb, update.map if name == "dynamic map" else static, sel))
+        if sel.best is None:
+            verdicts.append(f"- On the {name}: no site ({sel.refusal}).")
+            continue
+        nearest_m = float(np.linalg.norm(future - np.asarray(sel.best.center_px), axis=-1).min()) * gsd
+        verdicts.append(f"- On the {name}: best site at pixel ({sel.best.center_px[0]:.0f}, {sel.best.center_px[1]:.0f}); "
+                        f"the nearest agent comes within {nearest_m:.1f} m of it in the next {N_FUTURE / scen.fps:.1f} s, "
+                        f"so the landing {'IS INTRUDED' if nearest_m < reach_m else 'stays clear'} "
+                        f"(intruded below {reach_m:.2f} m).")
+    for c, path in zip(centres, update.forecast.mean):  # forecast paths on the dynamic picture
+        pts = np.round(np.vstack([c[None], path])).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(pictures[1], [pts], False, (255, 255, 255), 2, cv2.LINE_AA)
+    write_png(out / "dynamic.png", viz.panel(pictures, ["sites on the static map", "sites on the dynamic map"],
+                                             height_px=300))
+    lines += [
+        "## Landing among moving agents",
+        f"At the flight's last observed frame the {len(ids)} tracked agents' forecasts (shipped seq2seq forecaster "
+        "with its scene memory, fed the tracks through the estimated ego-motion) are drawn as corridors into the "
+        f"frame's exact static ranks (`safeland.dynamic`), and sites for the {FOOTPRINT_M} m aircraft are chosen "
+        "on both maps; each is judged against where the simulator's agents really go next.", "",
+        *verdicts, "", "![dynamic](dynamic.png)", "",
+    ]
 
 
 def _fmt(v) -> str:
@@ -157,7 +220,7 @@ def _fmt(v) -> str:
 
 
 DEMO_FILES = ("scene.png", "truth_ranks.png", "cues_dfi.png", "pred_ranks.png", "pred_heat.png", "pred_overlay.png",
-              "sites.png", "panel.png", "flight.png", "report.md")
+              "sites.png", "panel.png", "flight.png", "dynamic.png", "report.md")
 
 
 def run_demo(out_dir: str | Path, seed: int = 7, model: str = "default", overwrite: bool = False) -> Path:

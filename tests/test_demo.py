@@ -11,7 +11,7 @@ def test_demo_writes_every_file_and_refuses_to_overwrite(tmp_path, capsys):
         assert (out / name).stat().st_size > 0, name
     report = (out / "report.md").read_text()
     # The numbers come from this run: the model's map, the landing decision, ego-motion, tracking, forecasting.
-    for needle in ("mIoU", "Best site", "median corner error", "agents tracked", "ADE"):
+    for needle in ("mIoU", "Best site", "median corner error", "agents tracked", "ADE", "On the dynamic map"):
         assert needle in report, needle
     before = (out / "report.md").stat().st_mtime_ns
     capsys.readouterr()
