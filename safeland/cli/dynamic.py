@@ -9,7 +9,6 @@ the landing sites chosen on it (the `map --sites` options and outputs).
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 SUFFIXES = ("_dynamic_ranks.png", "_dynamic_overlay.png", "_dynamic.npz")
 
