@@ -16,7 +16,9 @@ A landing is *intruded* when any agent (from the recorded ground truth, seen by 
 within the footprint radius + the body radius of the site centre at the decision sample or during the next
 `--horizon` samples (12 = 4.8 s, the forecasters' horizon). The table prints, per method, the share of
 requests given a site, the share of those intruded, and the median clearance to the nearest agent over the
-horizon.
+horizon. It also prints the thesis' Ch. 5 map metrics, MSE and WMSE (safety overestimated weighs 3x), of each
+method's map in the request window against the map drawn from where the agents seen at the request really go
+during the horizon (sigma 0).
 
     python benchmarks/dynamic_landing.py [--root ../shared/data/trajectories/sdd] [--split test]
 """
@@ -33,7 +35,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from safeland.dynamic import DynamicSafety  # noqa: E402
+from safeland import metrics  # noqa: E402
+from safeland.dynamic import DynamicSafety, dynamic_score  # noqa: E402
 from safeland.forecast import data as fdata  # noqa: E402
 from safeland.forecast.live import LiveForecaster  # noqa: E402
 from safeland.forecast.predictors import ConstantVelocity  # noqa: E402
@@ -69,6 +72,19 @@ def make_forecaster(method: str, cell_m: float, frame_step: int, cv_m: ConstantV
     return LiveForecaster(m_per_unit=cell_m, frame_step=frame_step)
 
 
+def true_dynamic_score(shape, ids, positions_cells, next_frames, samples, args) -> np.ndarray:
+    """The dynamic score map drawn from where the agents seen now really go next (sigma 0): the reference the
+    Ch. 5 MSE / WMSE compare the maps with. An agent that leaves the recording keeps its last position."""
+    paths = np.repeat(positions_cells[:, None], max(len(next_frames), 1), axis=1)
+    for j, g in enumerate(next_frames):
+        g_ids, g_xy = samples[g]
+        where = {int(i): p for i, p in zip(g_ids, g_xy / args.cell_m)}
+        for a, i in enumerate(ids):
+            paths[a, j] = where.get(int(i), paths[a, j - 1] if j else positions_cells[a])
+    score, _ = dynamic_score(shape, positions_cells, paths, None, args.radius_m / args.cell_m)
+    return np.minimum(score, 0.75)  # under the uniform static score, as the methods' maps are
+
+
 def run_video(video: str, root: Path, args, cv_m: ConstantVelocity, rng: np.random.Generator) -> dict:
     scales = fdata.read_sdd_scales(root / "estimated_scales.yaml")
     m_per_px = scales[video]
@@ -80,7 +96,7 @@ def run_video(video: str, root: Path, args, cv_m: ConstantVelocity, rng: np.rand
     dyn = {m: DynamicSafety(m_per_px=args.cell_m, frame_step=ts.frame_step, radius_m=args.radius_m,
                             forecaster=make_forecaster(m, args.cell_m, ts.frame_step, cv_m)) for m in METHODS}
     reach = args.footprint_m / 2 + args.radius_m
-    results = {m: {"requests": 0, "sites": 0, "intruded": 0, "clearance": []} for m in METHODS}
+    results = {m: {"requests": 0, "sites": 0, "intruded": 0, "clearance": [], "mse": [], "wmse": []} for m in METHODS}
     for k, f in enumerate(frames):
         ids, xy_m = samples[f]
         decide = k >= 8 and (k - 8) % args.every == 0 and len(ids) > 0
@@ -92,6 +108,8 @@ def run_video(video: str, root: Path, args, cv_m: ConstantVelocity, rng: np.rand
             static = SafetyMap(score=np.full(ranks.shape, 0.75, np.float32), ranks=ranks,
                                confidence=np.ones(ranks.shape, np.float32))
             future = [samples[g][1] for g in frames[k:k + args.horizon + 1]]
+            truth = true_dynamic_score(static.shape, ids, xy_m / args.cell_m, frames[k + 1:k + args.horizon + 1],
+                                       samples, args)
         for m in METHODS:
             # every method's forecaster sees every sample (its history); only decisions draw a map
             if not decide:
@@ -101,6 +119,9 @@ def run_video(video: str, root: Path, args, cv_m: ConstantVelocity, rng: np.rand
             update_map = static if m == "none" else dyn[m].update(f, static, ids, xy_m / args.cell_m).map
             r = results[m]
             r["requests"] += 1
+            window = (slice(lo[1], hi[1]), slice(lo[0], hi[0]))
+            r["mse"].append(metrics.score_mse(update_map.score[window], truth[window]))
+            r["wmse"].append(metrics.wmse(update_map.score[window], truth[window]))
             # the drone looks straight down at the requested window: its map is the window's part of the scene
             crop = SafetyMap(score=update_map.score[lo[1]:hi[1], lo[0]:hi[0]],
                              ranks=update_map.ranks[lo[1]:hi[1], lo[0]:hi[0]],
@@ -137,25 +158,29 @@ def main(argv=None) -> int:
     root = Path(args.root)
     t0 = time.time()
     cv_m = calibrated_cv(root, 8, 12)
-    total = {m: {"requests": 0, "sites": 0, "intruded": 0, "clearance": []} for m in METHODS}
+    total = {m: {"requests": 0, "sites": 0, "intruded": 0, "clearance": [], "mse": [], "wmse": []} for m in METHODS}
     for i, video in enumerate(fdata.sdd_video_dirs(root, args.split)):
         res = run_video(video, root, args, cv_m, np.random.default_rng([args.seed, i]))
         for m in METHODS:
             for key in ("requests", "sites", "intruded"):
                 total[m][key] += res[m][key]
-            total[m]["clearance"] += res[m]["clearance"]
+            for key in ("clearance", "mse", "wmse"):
+                total[m][key] += res[m][key]
         print(f"{video}: " + ", ".join(f"{m} {res[m]['intruded']}/{res[m]['sites']}" for m in METHODS), flush=True)
     print(f"\nSDD {args.split}: window {args.window_m:g} m, footprint {args.footprint_m:g} m + margin "
           f"{args.margin_m:g} m, agent radius {args.radius_m:g} m, horizon {args.horizon} samples "
           f"({args.horizon / 2.5:.1f} s)  [{time.time() - t0:.0f} s]")
-    print("| agents drawn as | requests | site given | intruded (of sites) | median clearance m |")
-    print("|---|---|---|---|---|")
+    # WMSE = 3 x (overestimated part) + (the rest), so the overestimated part of the MSE is (WMSE - MSE) / 2
+    print("| agents drawn as | requests | site given | intruded (of sites) | median clearance m | map MSE | map WMSE "
+          "| MSE where safety is overestimated |")
+    print("|---|---|---|---|---|---|---|---|")
     for m in METHODS:
         r = total[m]
         given = r["sites"] / max(r["requests"], 1)
         intr = r["intruded"] / max(r["sites"], 1)
         med = float(np.median(r["clearance"])) if r["clearance"] else float("nan")
-        print(f"| {m} | {r['requests']} | {given:.1%} | {intr:.1%} ({r['intruded']}) | {med:.2f} |")
+        print(f"| {m} | {r['requests']} | {given:.1%} | {intr:.1%} ({r['intruded']}) | {med:.2f} | "
+              f"{np.mean(r['mse']):.4f} | {np.mean(r['wmse']):.4f} | {(np.mean(r['wmse']) - np.mean(r['mse'])) / 2:.4f} |")
     return 0
 
 
