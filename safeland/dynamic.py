@@ -181,6 +181,10 @@ class DynamicSafety:
             from safeland.forecast.live import LiveForecaster
 
             forecaster = LiveForecaster(m_per_unit=m_per_px, frame_step=frame_step)
+        unit = getattr(forecaster, "m_per_unit", None)
+        if unit is not None and not np.isclose(unit, m_per_px, rtol=1e-6):
+            raise SafelandError(f"dynamic map: the forecaster takes positions at {unit} m per unit but the map has "
+                                f"{m_per_px} m per pixel; build the LiveForecaster with m_per_unit={m_per_px}")
         self.forecaster = forecaster
         self.m_per_px = float(m_per_px)
         self.radius_px = radius_m / self.m_per_px

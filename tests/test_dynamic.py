@@ -83,6 +83,8 @@ def test_bad_agents_are_one_clear_error():
         apply_dynamic(SafetyMap(score=np.ones((4, 4)), ranks=np.zeros((4, 4), np.uint8), levels=3), [[1, 1]])
     with pytest.raises(SafelandError, match="m_per_px"):
         DynamicSafety(m_per_px=0, forecaster="current")
+    with pytest.raises(SafelandError, match="m_per_unit=0.25"):  # the forecaster must work in the map's pixels
+        DynamicSafety(m_per_px=0.25, forecaster=LiveForecaster(predictor=ConstantVelocity(12), memory=None))
 
 
 def _walk_towards_the_pad(dyn: DynamicSafety, static: SafetyMap, shift_px_per_step=(0.0, 0.0)):
