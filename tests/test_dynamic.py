@@ -237,3 +237,12 @@ def test_cli_dynamic_refuses_bad_input_and_keeps_outputs(flight, tmp_path, capsy
     assert main(["dynamic", "--tracks", str(flight["root"] / "tracks.txt"), "--images", str(flight["root"] / "img1"),
                  "--out", str(tmp_path / "bad"), "--model", "none"]) == 2
     assert "ground scale" in capsys.readouterr().err and not (tmp_path / "bad").exists()
+    # a corrupt last frame is found before the first map is written
+    import shutil
+
+    frames = tmp_path / "frames"
+    shutil.copytree(flight["root"] / "img1", frames)
+    (frames / "000016.png").write_bytes(b"not a png")
+    assert main(["dynamic", "--tracks", str(flight["root"] / "tracks.txt"), "--images", str(frames), "--out",
+                 str(tmp_path / "bad"), "--model", "none", "--gsd-m", "0.09"]) == 2
+    assert "000016.png" in capsys.readouterr().err and not (tmp_path / "bad").exists()

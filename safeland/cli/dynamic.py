@@ -85,8 +85,8 @@ def handler(args: argparse.Namespace) -> int:
     from safeland.dynamic import DynamicSafety
     from safeland.egomotion import EgoMotion, boxes_to_mask
     from safeland.errors import SafelandError
-    from safeland.io import (check_out_dir, ensure_out_dir, numbered_images, read_image, refuse_existing, write_npz,
-                             write_png)
+    from safeland.io import (check_images, check_out_dir, ensure_out_dir, numbered_images, read_image,
+                             refuse_existing, write_npz, write_png)
     from safeland.track import read_mot
     from safeland.types import SafetyMap
 
@@ -104,8 +104,14 @@ def handler(args: argparse.Namespace) -> int:
     if not set(tracks.frame.tolist()) & {f for f, _ in sampled}:
         raise SafelandError(f"--tracks {args.tracks}: no track belongs to a sampled frame of --images {args.images}; "
                             "are they the same sequence (and is --frame-step right)?")
+    check_images([p for _, p in sampled])  # every frame is readable and of one size before anything is written
     with Image.open(sampled[0][1]) as im:
         width, height = im.size
+    for _, p in sampled:
+        with Image.open(p) as im:
+            if im.size != (width, height):
+                raise SafelandError(f"--images: {p.name} is {im.size[0]}x{im.size[1]} but the first frame is "
+                                    f"{width}x{height}; all frames must have one size")
     m_per_px = _ground_scale(args, width, height)
     names = [f"{f:06d}" for f in sorted(decisions)]
     suffixes = SUFFIXES + (("_sites.json", "_sites.png") if args.sites else ())
@@ -128,9 +134,6 @@ def handler(args: argparse.Namespace) -> int:
     written = 0
     for f, path in tqdm(sampled, desc="dynamic", unit="frame", disable=args.no_progress):
         rgb = read_image(path)
-        if rgb.shape[:2] != (height, width):
-            raise SafelandError(f"--images: {path.name} is {rgb.shape[1]}x{rgb.shape[0]} but the first frame is "
-                                f"{width}x{height}; all frames must have one size")
         rows = tracks.rows(f)
         boxes = tracks.boxes_xyxy[rows]
         ids, centres = tracks.ids[rows], 0.5 * (boxes[:, :2] + boxes[:, 2:])
