@@ -148,7 +148,7 @@ def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
         f"A {N_OBSERVED}-frame flight at {scen.fps:g} fps (512x384, 30 m, drifting, yawing and descending) with "
         f"{len(scen.agents)} walking and driving agents; exact homographies and tracks from the simulator.", "",
         f"- Ego-motion (default method, movers masked): median corner error {np.median(errors):.2f} px, "
-        f"max {np.max(errors):.2f} px, {1000 * ego_s / len(scen.frames):.0f} ms per frame.",
+        f"max {np.max(errors):.2f} px, {1000 * ego_s / N_OBSERVED:.0f} ms per frame.",
         f"- Tracking (ByteTrack with camera-motion compensation, simulator boxes as detections): "
         f"{len(last_id)} agents tracked, {switches} identity switch(es).",
         f"- Forecasting in the current image (constant velocity, {obs} observed -> {pred} predicted steps): "
@@ -163,8 +163,6 @@ def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
 def _dynamic_landing(out: Path, scen, observed: list, lines: list[str]) -> None:
     """Sites at the flight's last observed frame on its exact static ranks, without and with the tracked agents'
     forecast corridors, each judged on where the simulator's agents really go during the next 4.8 s."""
-    import cv2
-
     from safeland.cli.sites import draw_sites
     from safeland.dynamic import DynamicSafety
     from safeland.egomotion import map_points
@@ -200,9 +198,7 @@ def _dynamic_landing(out: Path, scen, observed: list, lines: list[str]) -> None:
                         f"the nearest agent comes within {nearest_m:.1f} m of it in the next {N_FUTURE / scen.fps:.1f} s, "
                         f"so the landing {'IS INTRUDED' if nearest_m < reach_m else 'stays clear'} "
                         f"(intruded below {reach_m:.2f} m).")
-    for c, path in zip(centres, update.forecast.mean):  # forecast paths on the dynamic picture
-        pts = np.round(np.vstack([c[None], path])).astype(np.int32).reshape(-1, 1, 2)
-        cv2.polylines(pictures[1], [pts], False, (255, 255, 255), 2, cv2.LINE_AA)
+    pictures[1] = viz.draw_forecasts(pictures[1], centres, update.forecast.mean)
     write_png(out / "dynamic.png", viz.panel(pictures, ["sites on the static map", "sites on the dynamic map"],
                                              height_px=300))
     lines += [

@@ -60,6 +60,17 @@ def overlay(rgb: np.ndarray, colour: np.ndarray, alpha: float = 0.5) -> np.ndarr
     return cv2.addWeighted(colour, float(alpha), rgb, 1.0 - float(alpha), 0.0)
 
 
+def draw_forecasts(image_rgb: np.ndarray, centres_px: np.ndarray, paths_px: np.ndarray) -> np.ndarray:
+    """A copy of the picture with each agent's forecast drawn in white: a dot at its centre (N, 2) and its
+    path (N, T, 2) in the picture's pixels (a path with T = 0 draws the dot only)."""
+    out = np.ascontiguousarray(np.asarray(image_rgb, dtype=np.uint8).copy())
+    for c, path in zip(np.asarray(centres_px, np.float64), np.asarray(paths_px, np.float64)):
+        pts = np.round(np.vstack([c[None], path])).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(out, [pts], False, (255, 255, 255), 2, cv2.LINE_AA)
+        cv2.circle(out, (int(pts[0, 0, 0]), int(pts[0, 0, 1])), 4, (255, 255, 255), -1, cv2.LINE_AA)
+    return out
+
+
 def to_rgb(image: np.ndarray) -> np.ndarray:
     """Any (H, W) or (H, W, C) array as uint8 RGB for display: floats are taken as [0, 1], NaN as black."""
     a = np.asarray(image)

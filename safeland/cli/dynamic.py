@@ -61,20 +61,6 @@ def _ground_scale(args, width_px: int, height_px: int) -> float:
     return float(camera.altitude_m / camera.fx_px)
 
 
-def _draw(rgb, dyn_map, centres, forecast):
-    import cv2
-    import numpy as np
-
-    from safeland import viz
-
-    out = np.ascontiguousarray(viz.overlay(rgb, viz.rank_palette(dyn_map.ranks), alpha=0.45))
-    for c, path in zip(centres, forecast.mean):
-        pts = np.round(np.vstack([c[None], path])).astype(np.int32).reshape(-1, 1, 2)
-        cv2.polylines(out, [pts], False, (255, 255, 255), 2, cv2.LINE_AA)
-        cv2.circle(out, tuple(int(v) for v in np.round(c)), 4, (255, 255, 255), -1, cv2.LINE_AA)
-    return out
-
-
 def handler(args: argparse.Namespace) -> int:
     import numpy as np
     from PIL import Image
@@ -152,7 +138,8 @@ def handler(args: argparse.Namespace) -> int:
         update = dyn.update(f, static, ids, centres, H_ref_to_cur=H, reference_index=ref or 0)
         name = f"{f:06d}"
         write_png(out / f"{name}_dynamic_ranks.png", viz.rank_palette(update.map.ranks))
-        write_png(out / f"{name}_dynamic_overlay.png", _draw(rgb, update.map, centres, update.forecast))
+        picture = viz.overlay(rgb, viz.rank_palette(update.map.ranks), alpha=0.45)
+        write_png(out / f"{name}_dynamic_overlay.png", viz.draw_forecasts(picture, centres, update.forecast.mean))
         sigma = update.forecast.sigma
         write_npz(out / f"{name}_dynamic.npz", ranks=update.map.ranks, score=update.map.score,
                   confidence=update.map.confidence, track_ids=ids, centres_px=centres,

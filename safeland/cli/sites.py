@@ -172,6 +172,10 @@ def draw_sites(image_rgb: np.ndarray, safety_map, selection) -> np.ndarray:
     return out
 
 
+MAVLINK_NEEDS_CAMERA = ("--mavlink needs the camera intrinsics: pass --fov-deg (and --altitude-m), "
+                        "or --gsd-m with --altitude-m")
+
+
 def check_site_arguments(args, width_px: int, height_px: int) -> None:
     """Raise the SafelandError that `handle_sites` would raise for these options, before any map is made.
 
@@ -200,10 +204,6 @@ def check_site_arguments(args, width_px: int, height_px: int) -> None:
             from safeland.errors import missing_extra
 
             raise missing_extra("pymavlink", "mavlink")
-
-
-MAVLINK_NEEDS_CAMERA = ("--mavlink needs the camera intrinsics: pass --fov-deg (and --altitude-m), "
-                        "or --gsd-m with --altitude-m")
 
 
 def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str) -> None:
