@@ -299,6 +299,63 @@ def warp_tracklets(homography: np.ndarray, tracklets: list[Any]) -> int:
     return done
 
 
+def _box_iou_xyxy(box: np.ndarray, boxes: np.ndarray) -> float:
+    """Largest IoU of one xyxy box with any of `boxes` (N, 4); 0 when there are none."""
+    if not len(boxes):
+        return 0.0
+    x1, y1 = np.maximum(box[0], boxes[:, 0]), np.maximum(box[1], boxes[:, 1])
+    x2, y2 = np.minimum(box[2], boxes[:, 2]), np.minimum(box[3], boxes[:, 3])
+    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
+    area = lambda b: np.clip(b[..., 2] - b[..., 0], 0, None) * np.clip(b[..., 3] - b[..., 1], 0, None)  # noqa: E731
+    union = area(box) + area(boxes) - inter
+    return float(np.max(np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)))
+
+
+def _move_centre(kind: str, state: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """The state shifted by d = (dx, dy) with centre velocity d per frame (sizes and their rates kept)."""
+    s = np.asarray(state, dtype=np.float64).reshape(-1).copy()
+    if kind == "xyxy":
+        s[[0, 2]] += d[0]
+        s[[1, 3]] += d[1]
+        s[[4, 6]], s[[5, 7]] = d[0], d[1]
+    else:  # xcycwh and xcycsr both start (xc, yc, ., ., vxc, vyc, ...)
+        s[0:2] += d
+        s[4:6] = d
+    return s.reshape(np.shape(state))
+
+
+def follow_unproven_tracklets(tracklets: list[Any], before: dict[int, np.ndarray], detections_xyxy: np.ndarray) -> int:
+    """For tracklets never matched since they were started, keep the better of two motion hypotheses.
+
+    A tracklet seen once has no velocity yet, and CMC (`warp_tracklets`) then predicts it where the ground
+    under it goes. That is right for an agent standing or walking on the ground, and wrong for one the camera
+    follows, which stays nearly still in the image while the ground races past. For each such tracklet whose
+    warped box overlaps no current detection while its unwarped box (`before`, its box before the warp)
+    overlaps one, this moves the state to the unwarped box with the matching velocity (moving with the
+    camera), so that the next frames' warps predict it right too.
+
+    Returns:
+        The number of tracklets moved to the follow hypothesis.
+    """
+    moved = 0
+    for trk in tracklets:
+        if id(trk) not in before or trk.age != trk.time_since_update:  # matched at least once: has a velocity
+            continue
+        est = getattr(trk, "state_estimator", None)
+        kind = _estimator_kind(est) if est is not None else None
+        if kind is None:
+            continue
+        unwarped, warped = before[id(trk)], np.asarray(trk.get_state_bbox(), dtype=np.float64)
+        # only where the ground hypothesis cannot be matched at all: a shaking camera (whose motion does not
+        # persist) leaves the warped box overlapping, and keeps the usual CMC
+        if _box_iou_xyxy(warped, detections_xyxy) > 0 or _box_iou_xyxy(unwarped, detections_xyxy) == 0:
+            continue
+        d = 0.5 * (unwarped[:2] + unwarped[2:4]) - 0.5 * (warped[:2] + warped[2:4])
+        est.kf.state = _move_centre(kind, est.kf.state, d)
+        moved += 1
+    return moved
+
+
 # --------------------------------------------------------------------------------------------------
 # The per-frame tracker
 # --------------------------------------------------------------------------------------------------
@@ -351,13 +408,17 @@ class MultiObjectTracker:
         if not hasattr(self.tracker, "_predict_tracklets"):  # pragma: no cover - guards a trackers API change
             raise SafelandError("the installed 'trackers' package has no _predict_tracklets hook; install trackers>=2.6")
         self._pending_h: np.ndarray | None = None
+        self._pending_boxes = np.zeros((0, 4))
         self.frames_compensated = 0  # updates in which a homography was applied to live tracks
+        self.followed = 0  # unproven tracklets moved to the follow-the-camera hypothesis
         original = self.tracker._predict_tracklets
 
         def predict_then_compensate(tracklets: list[Any], timing: Any) -> None:
             original(tracklets, timing)
             if self._pending_h is not None and tracklets:
+                before = {id(t): np.asarray(t.get_state_bbox(), dtype=np.float64) for t in tracklets}
                 warp_tracklets(self._pending_h, tracklets)
+                self.followed += follow_unproven_tracklets(tracklets, before, self._pending_boxes)
                 self.frames_compensated += 1
 
         # Instance attribute shadows the class method: only this tracker object is affected.
@@ -367,6 +428,7 @@ class MultiObjectTracker:
         """Forget all tracks and restart ids (new video)."""
         self.tracker.reset()
         self.frames_compensated = 0
+        self.followed = 0
 
     def update(
         self,
@@ -403,6 +465,7 @@ class MultiObjectTracker:
         if cls.shape[0] != n:
             raise SafelandError(f"got {n} boxes but {cls.shape[0]} class ids; pass one class id per box")
         self._pending_h = None if homography is None else _check_homography(homography)
+        self._pending_boxes = boxes
         if n:
             dets = sv.Detections(xyxy=boxes.astype(np.float32), confidence=sc.astype(np.float32), class_id=cls)
             dets.data["det_index"] = np.arange(n)

@@ -121,6 +121,24 @@ def test_ids_survive_crossing_under_camera_motion_only_with_cmc(tracker):
     assert len(without[0]) + len(without[1]) > 4, without
 
 
+@pytest.mark.parametrize("tracker", sorted(TRACKERS))
+def test_cmc_keeps_an_agent_the_camera_follows(tracker):
+    """The ground races past at 40 px per frame. A car parked on it moves with the ground; a motorbike the drone
+    follows stays in the middle of the image. With CMC both keep one id (the follow hypothesis of an
+    unproven track: `follow_unproven_tracklets`); the bike used to get no confirmed track at all."""
+    mot = MultiObjectTracker(tracker, frame_rate=5, minimum_consecutive_frames=2)
+    shift = np.array([[1, 0, 0], [0, 1, 40.0], [0, 0, 1]])
+    ids = {"car": set(), "bike": set()}
+    for t in range(12):
+        car = np.array([100, 20 + 40 * t, 130, 50 + 40 * t], float)
+        bike = np.array([300, 200 + 1.5 * t, 330, 230 + 1.5 * t], float)  # nearly still in the image
+        tracks = mot.update(np.stack([car, bike]), np.ones(2), homography=shift if t else None)
+        for tid, det in zip(tracks.ids, tracks.det_index):
+            ids["car" if det == 0 else "bike"].add(int(tid))
+    assert len(ids["car"]) == 1 and len(ids["bike"]) == 1, ids
+    assert mot.followed >= 1
+
+
 def test_crossing_scores_with_and_without_cmc():
     boxes, homs, gt = _crossing_scene()
     dets = _mot([[f + 1, -1, *b[:2], *(b[2:] - b[:2])] for f, fb in enumerate(boxes) for b in fb])
