@@ -495,3 +495,35 @@ def test_cli_track_with_images_and_cmc(tmp_path, capsys):
     assert "ignored" in cap.err
     res = read_mot(out)
     assert set(res.frame) <= set(range(1, 7)) and len(set(res.ids)) == 1
+
+
+def test_cmc_tracks_the_motorbike_a_real_drone_follows(aeroscapes_root, tmp_path):
+    """AeroScapes 001101: the drone follows a motorbike (the road moves about 160 px per frame, the bike about
+    48). Boxes of its labelled person / bike / car regions as detections: with `--cmc` the tracks must keep
+    about as many boxes as without (measured 99 and 105 of 176; 12 before the follow hypothesis)."""
+    import cv2
+
+    from safeland.cli import main
+    from safeland.io import read_label_image
+    from safeland.labels import get_label_map
+
+    ids = {c.name: c.id for c in get_label_map("aeroscapes").classes}
+    frames = tmp_path / "img1"
+    frames.mkdir()
+    rows = []
+    for k in range(1, 38):
+        (frames / f"{k:06d}.jpg").symlink_to(aeroscapes_root / "images" / f"001101_{k:03d}.jpg")
+        mask = read_label_image(aeroscapes_root / "masks" / f"001101_{k:03d}.png")
+        for name in ("person", "bike", "car"):
+            n, _, stats, _ = cv2.connectedComponentsWithStats((mask == ids[name]).astype(np.uint8))
+            rows += [f"{k},-1,{x},{y},{w},{h},1.0,-1,-1,-1" for x, y, w, h, a in stats[1:n] if a >= 30]
+    (tmp_path / "det.txt").write_text("\n".join(rows) + "\n")
+    kept = {}
+    for cmc in (True, False):
+        out = tmp_path / f"res_{cmc}.txt"
+        args = ["track", "--dets", str(tmp_path / "det.txt"), "--images", str(frames), "--out", str(out),
+                "--frame-rate", "5", "--no-progress"] + (["--cmc"] if cmc else [])
+        assert main(args) == 0
+        kept[cmc] = len(read_mot(out, kind="res"))
+    assert len(rows) == 176 and kept[False] >= 90
+    assert kept[True] >= 0.85 * kept[False], kept
