@@ -500,7 +500,7 @@ def test_cli_track_with_images_and_cmc(tmp_path, capsys):
 def test_cmc_tracks_the_motorbike_a_real_drone_follows(aeroscapes_root, tmp_path):
     """AeroScapes 001101: the drone follows a motorbike (the road moves about 160 px per frame, the bike about
     48). Boxes of its labelled person / bike / car regions as detections: with `--cmc` the tracks must keep
-    about as many boxes as without (measured 99 and 105 of 176; 12 before the follow hypothesis)."""
+    about as many boxes as without (measured 99 and 104 of 176; 12 before the follow hypothesis)."""
     import cv2
 
     from safeland.cli import main
