@@ -217,6 +217,20 @@ def test_cli_dynamic_with_a_model_and_ego_motion(flight, tmp_path):
     assert rc == 0
     m = np.load(tmp_path / "m" / "000016_dynamic.npz")
     assert m["ranks"].shape == (240, 320) and m["ranks"].max() <= 4 and (m["ranks"] == 0).any()
+    # the same static model exported to ONNX gives the same dynamic map
+    pytest.importorskip("onnxruntime")
+    assert main(["export", "--model", str(ckpt), "--onnx", str(tmp_path / "tiny.onnx")]) == 0
+    rc = main(["dynamic", "--tracks", str(flight["root"] / "tracks.txt"), "--images", str(flight["root"] / "img1"),
+               "--out", str(tmp_path / "x"), "--altitude-m", "25", "--fov-deg", "60", "--model",
+               str(tmp_path / "tiny.onnx"), "--backend", "onnx", "--every", "15", "--no-progress"])
+    assert rc == 0
+    x = np.load(tmp_path / "x" / "000016_dynamic.npz")
+    assert (x["ranks"] != m["ranks"]).mean() < 1e-3
+    # a cautious rank threshold can only lower ranks
+    assert main(["dynamic", "--tracks", str(flight["root"] / "tracks.txt"), "--images", str(flight["root"] / "img1"),
+                 "--out", str(tmp_path / "c"), "--altitude-m", "25", "--fov-deg", "60", "--model", str(ckpt),
+                 "--rank-threshold", "0.75", "--every", "15", "--no-progress"]) == 0
+    assert (np.load(tmp_path / "c" / "000016_dynamic.npz")["ranks"] <= m["ranks"]).all()
 
 
 def test_cli_dynamic_refuses_bad_input_and_keeps_outputs(flight, tmp_path, capsys):

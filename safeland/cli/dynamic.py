@@ -14,6 +14,7 @@ SUFFIXES = ("_dynamic_ranks.png", "_dynamic_overlay.png", "_dynamic.npz")
 
 
 def register(subparsers) -> None:
+    from safeland.cli.model import add_rank_threshold_argument
     from safeland.cli.sites import add_site_arguments
 
     p = subparsers.add_parser(
@@ -28,8 +29,10 @@ def register(subparsers) -> None:
     p.add_argument("--frame-step", type=int, default=1,
                    help="video frames per forecaster sample; the forecaster expects 2.5 samples/s (12 at 30 fps)")
     p.add_argument("--every", type=int, default=1, help="write a map every N samples (default 1)")
-    p.add_argument("--model", default="default", help="static safety model: default, a checkpoint, or 'none' "
-                                                      "(all ground safe: only the agents decide)")
+    p.add_argument("--model", default="default", help="static safety model: default, a checkpoint, an exported "
+                                                      ".onnx, or 'none' (all ground safe: only the agents decide)")
+    p.add_argument("--backend", default="torch", choices=("torch", "onnx"), help="static model runtime")
+    add_rank_threshold_argument(p)
     p.add_argument("--forecaster", default="seq2seq", choices=("seq2seq", "current"),
                    help="seq2seq: the shipped forecaster with its scene memory; current: agents where they stand")
     p.add_argument("--radius-m", type=float, default=0.5, help="agents' body radius, metres (default 0.5)")
@@ -109,7 +112,8 @@ def handler(args: argparse.Namespace) -> int:
     if args.model != "none":
         from safeland.inference import Predictor
 
-        predictor = Predictor.load(args.model, threads=args.threads)
+        predictor = Predictor.load(args.model, backend=args.backend, threads=args.threads,
+                                   rank_threshold=args.rank_threshold)
         if predictor.input_mode != "rgb" or predictor.levels != 5:
             raise SafelandError(f"--model {args.model}: safeland dynamic needs an RGB model with 5 ranks (OR-SLZNet "
                                 f"or SEG-SLZNet), got a {predictor.input_mode}-mode model with {predictor.levels} levels")

@@ -13,6 +13,8 @@ DEFAULT_GSD_M = 0.02
 
 
 def register(subparsers) -> None:
+    from safeland.cli.model import add_rank_threshold_argument
+
     p = subparsers.add_parser(
         "evaluate-landing",
         help="landing-safety benchmark: pick a site on predicted maps, judge it on ground truth",
@@ -24,8 +26,7 @@ def register(subparsers) -> None:
     p.add_argument("--backend", choices=("torch", "onnx"), default="torch")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cuda")
     p.add_argument("--threads", type=int, default=None, help="intra-op threads for the model (default: library's)")
-    p.add_argument("--rank-threshold", type=float, default=None, metavar="P",
-                   help="ordinal models: rank >= k only where P(Y >= k) exceeds this (default: the model's own, 0.5); 0.75 = cost-sensitive for the asymmetric cost: fewer optimistic errors")
+    add_rank_threshold_argument(p)
     p.add_argument("--dataset", required=True, help="dataset reader name (e.g. semantic_drone, aeroscapes)")
     p.add_argument("--root", required=True, help="dataset folder")
     p.add_argument("--split", default="test", help="split to evaluate")

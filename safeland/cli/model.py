@@ -10,6 +10,13 @@ from safeland.errors import SafelandError
 DEPTH_EXTS = (".npy", ".npz", ".png", ".exr", ".tif", ".tiff")
 
 
+def add_rank_threshold_argument(p: argparse.ArgumentParser) -> None:
+    """`--rank-threshold P` for the commands that decode an ordinal model (map, evaluate, export, ...)."""
+    p.add_argument("--rank-threshold", type=float, default=None, metavar="P",
+                   help="ordinal models: rank >= k only where P(Y >= k) exceeds this (default: the model's own, "
+                        "0.5); 0.75 = cost-sensitive for the asymmetric cost: fewer optimistic errors")
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser("train", help="train a safety model from a YAML config",
                               description="Train a safety model (see docs/training.md). Run under torchrun for "
@@ -42,8 +49,7 @@ def register(subparsers) -> None:
     p.add_argument("--confusion", default=None, metavar="PNG",
                    help="confusion-matrix picture (default: beside --json as <name>_confusion.png)")
     p.add_argument("--threads", type=int, default=None, help="inference threads")
-    p.add_argument("--rank-threshold", type=float, default=None, metavar="P",
-                   help="ordinal models: rank >= k only where P(Y >= k) exceeds this (default: the model's own, 0.5); 0.75 = cost-sensitive for the asymmetric cost: fewer optimistic errors")
+    add_rank_threshold_argument(p)
     p.add_argument("--overwrite", action="store_true", help="replace existing --json / confusion files")
     p.add_argument("--per-class", action="store_true",
                    help="also AMSE and predicted ranks per source class of the label map (which surfaces err)")
@@ -61,8 +67,7 @@ def register(subparsers) -> None:
                    help="folder of depth maps <stem>.npy/.png/... (needed by dfi/fusion models)")
     p.add_argument("--tile-px", type=int, default=512, help="largest side run in one pass; larger is tiled")
     p.add_argument("--threads", type=int, default=None, help="inference threads")
-    p.add_argument("--rank-threshold", type=float, default=None, metavar="P",
-                   help="ordinal models: rank >= k only where P(Y >= k) exceeds this (default: the model's own, 0.5); 0.75 = cost-sensitive for the asymmetric cost: fewer optimistic errors")
+    add_rank_threshold_argument(p)
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     from safeland.cli.sites import add_site_arguments
 
@@ -73,8 +78,7 @@ def register(subparsers) -> None:
     p.add_argument("--model", default="default", help="'default' or a checkpoint .pt")
     p.add_argument("--onnx", required=True, metavar="OUT.onnx", help="destination file")
     p.add_argument("--overwrite", action="store_true", help="replace an existing file")
-    p.add_argument("--rank-threshold", type=float, default=None, metavar="P",
-                   help="ordinal models: rank >= k only where P(Y >= k) exceeds this (default: the model's own, 0.5); 0.75 = cost-sensitive for the asymmetric cost: fewer optimistic errors")
+    add_rank_threshold_argument(p)
     p.set_defaults(func=handle_export)
 
 
