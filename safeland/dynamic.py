@@ -207,7 +207,8 @@ class DynamicSafety:
     def update(self, frame: int, static: SafetyMap, ids, centres_px, H_ref_to_cur: np.ndarray | None = None,
                reference_index: int = 0) -> DynamicUpdate:
         """`observe`, then the dynamic map of `static` (a map of the current image, in the same pixels)."""
-        fc = self.observe(frame, ids, centres_px, H_ref_to_cur, reference_index)
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         centres = np.asarray(centres_px, dtype=np.float64).reshape(-1, 2)
+        fc = self.observe(frame, ids, centres, H_ref_to_cur, reference_index)
         dyn = apply_dynamic(static, centres, fc.mean, fc.sigma, self.radius_px, self.z, self.falloff_px)
-        return DynamicUpdate(map=dyn, forecast=fc, ids=np.asarray(ids, dtype=np.int64).reshape(-1))
+        return DynamicUpdate(map=dyn, forecast=fc, ids=ids)

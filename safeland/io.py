@@ -57,11 +57,15 @@ def numbered_images(folder: str | os.PathLike, option: str = "--images") -> list
     return [(i + 1, f) for i, f in enumerate(files)]
 
 
-def check_images(paths) -> None:
+def check_images(paths) -> list[tuple[int, int]]:
     """Raise one SafelandError naming the first of `paths` that is missing or not an image (header check only),
-    so that a command can refuse before it writes anything."""
+    so that a command can refuse before it writes anything; else return each image's (width, height)."""
+    sizes = []
     for path in paths:
-        _open(path, verify=True).close()
+        img = _open(path, verify=True)
+        sizes.append(img.size)
+        img.close()
+    return sizes
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:

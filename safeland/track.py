@@ -299,16 +299,9 @@ def warp_tracklets(homography: np.ndarray, tracklets: list[Any]) -> int:
     return done
 
 
-def _box_iou_xyxy(box: np.ndarray, boxes: np.ndarray) -> float:
-    """Largest IoU of one xyxy box with any of `boxes` (N, 4); 0 when there are none."""
-    if not len(boxes):
-        return 0.0
-    x1, y1 = np.maximum(box[0], boxes[:, 0]), np.maximum(box[1], boxes[:, 1])
-    x2, y2 = np.minimum(box[2], boxes[:, 2]), np.minimum(box[3], boxes[:, 3])
-    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
-    area = lambda b: np.clip(b[..., 2] - b[..., 0], 0, None) * np.clip(b[..., 3] - b[..., 1], 0, None)  # noqa: E731
-    union = area(box) + area(boxes) - inter
-    return float(np.max(np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)))
+def _unproven(trk: Any) -> bool:
+    """Never matched since it was started (every predict since then missed): it has no velocity yet."""
+    return trk.age == trk.time_since_update
 
 
 def _move_centre(kind: str, state: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -337,9 +330,11 @@ def follow_unproven_tracklets(tracklets: list[Any], before: dict[int, np.ndarray
     Returns:
         The number of tracklets moved to the follow hypothesis.
     """
+    if not len(detections_xyxy):
+        return 0
     moved = 0
     for trk in tracklets:
-        if id(trk) not in before or trk.age != trk.time_since_update:  # matched at least once: has a velocity
+        if id(trk) not in before or not _unproven(trk):
             continue
         est = getattr(trk, "state_estimator", None)
         kind = _estimator_kind(est) if est is not None else None
@@ -348,7 +343,8 @@ def follow_unproven_tracklets(tracklets: list[Any], before: dict[int, np.ndarray
         unwarped, warped = before[id(trk)], np.asarray(trk.get_state_bbox(), dtype=np.float64)
         # only where the ground hypothesis cannot be matched at all: a shaking camera (whose motion does not
         # persist) leaves the warped box overlapping, and keeps the usual CMC
-        if _box_iou_xyxy(warped, detections_xyxy) > 0 or _box_iou_xyxy(unwarped, detections_xyxy) == 0:
+        iou_warped, iou_unwarped = _box_iou(np.stack([warped, unwarped]), detections_xyxy).max(axis=1)
+        if iou_warped > 0 or iou_unwarped == 0:
             continue
         d = 0.5 * (unwarped[:2] + unwarped[2:4]) - 0.5 * (warped[:2] + warped[2:4])
         est.kf.state = _move_centre(kind, est.kf.state, d)
@@ -416,7 +412,7 @@ class MultiObjectTracker:
         def predict_then_compensate(tracklets: list[Any], timing: Any) -> None:
             original(tracklets, timing)
             if self._pending_h is not None and tracklets:
-                before = {id(t): np.asarray(t.get_state_bbox(), dtype=np.float64) for t in tracklets}
+                before = {id(t): np.asarray(t.get_state_bbox(), dtype=np.float64) for t in tracklets if _unproven(t)}
                 warp_tracklets(self._pending_h, tracklets)
                 self.followed += follow_unproven_tracklets(tracklets, before, self._pending_boxes)
                 self.frames_compensated += 1
@@ -718,12 +714,13 @@ _PEDESTRIAN = 1
 _DISTRACTORS = (2, 7, 8, 12)  # person_on_vehicle, static_person, distractor, reflection (MOT16/17/20)
 
 
-def _box_iou_xywh(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _box_iou(a: np.ndarray, b: np.ndarray, box_format: str = "xyxy") -> np.ndarray:
+    """Pairwise IoU (len(a), len(b)) of two box sets, by the `trackers` package."""
     from trackers.eval import box_iou
 
     if len(a) == 0 or len(b) == 0:
         return np.zeros((len(a), len(b)))
-    return np.asarray(box_iou(a, b, box_format="xywh"), dtype=np.float64)
+    return np.asarray(box_iou(a, b, box_format=box_format), dtype=np.float64)
 
 
 def _prepare(gt: MotData, res: MotData, num_frames: int | None) -> dict[str, Any]:
@@ -758,7 +755,7 @@ def _prepare(gt: MotData, res: MotData, num_frames: int | None) -> dict[str, Any
         if not mot15 and len(tr) and len(gr):
             dmask = np.isin(gt.classes[gr], _DISTRACTORS)
             if dmask.any():
-                iou = _box_iou_xywh(gt.boxes_xywh[gr], t_boxes)
+                iou = _box_iou(gt.boxes_xywh[gr], t_boxes, "xywh")
                 iou[iou < 0.5 - np.finfo(float).eps] = 0
                 mr, mc = linear_sum_assignment(-iou)
                 ok = iou[mr, mc] > np.finfo(float).eps
@@ -772,7 +769,7 @@ def _prepare(gt: MotData, res: MotData, num_frames: int | None) -> dict[str, Any
         t_rm = np.array([tmap[int(v)] for v in t_ids], dtype=np.intp)
         out_g.append(g_ids)
         out_t.append(t_rm)
-        out_s.append(_box_iou_xywh(gt.boxes_xywh[gv], t_boxes))
+        out_s.append(_box_iou(gt.boxes_xywh[gv], t_boxes, "xywh"))
         n_gt += len(g_ids)
         n_tr += len(t_rm)
     return {"gt_ids": out_g, "tracker_ids": out_t, "similarity_scores": out_s, "num_frames": n_frames,

@@ -368,14 +368,14 @@ def test_evaluator_reproduces_published_reference_scores(tud, seq):
 @pytest.mark.parametrize("seq", sorted(PUBLISHED_REFERENCE))
 def test_evaluator_matches_motmetrics(tud, seq):
     mm = pytest.importorskip("motmetrics")
-    from safeland.track import _box_iou_xywh
+    from safeland.track import _box_iou
 
     gt = read_mot(tud / seq / "gt" / "gt.txt", kind="gt")
     res = read_mot(tud / seq / "pymotmetrics_reference_tracker.txt")
     acc = mm.MOTAccumulator(auto_id=True)
     for f in range(1, int(max(gt.frame.max(), res.frame.max())) + 1):
         gi, ri = gt.rows(f), res.rows(f)
-        iou = _box_iou_xywh(gt.boxes_xywh[gi], res.boxes_xywh[ri])
+        iou = _box_iou(gt.boxes_xywh[gi], res.boxes_xywh[ri], "xywh")
         dist = 1 - iou
         dist[iou < 0.5] = np.nan  # motmetrics: NaN = may not match
         acc.update(gt.ids[gi].tolist(), res.ids[ri].tolist(), dist)

@@ -66,7 +66,6 @@ def _ground_scale(args, width_px: int, height_px: int) -> float:
 
 def handler(args: argparse.Namespace) -> int:
     import numpy as np
-    from PIL import Image
     from tqdm import tqdm
 
     from safeland import viz
@@ -93,14 +92,13 @@ def handler(args: argparse.Namespace) -> int:
     if not set(tracks.frame.tolist()) & {f for f, _ in sampled}:
         raise SafelandError(f"--tracks {args.tracks}: no track belongs to a sampled frame of --images {args.images}; "
                             "are they the same sequence (and is --frame-step right)?")
-    check_images([p for _, p in sampled])  # every frame is readable and of one size before anything is written
-    with Image.open(sampled[0][1]) as im:
-        width, height = im.size
-    for _, p in sampled:
-        with Image.open(p) as im:
-            if im.size != (width, height):
-                raise SafelandError(f"--images: {p.name} is {im.size[0]}x{im.size[1]} but the first frame is "
-                                    f"{width}x{height}; all frames must have one size")
+    # every frame is readable and of one size before anything is written
+    sizes = check_images([p for _, p in sampled])
+    width, height = sizes[0]
+    for (_, p), size in zip(sampled, sizes):
+        if size != (width, height):
+            raise SafelandError(f"--images: {p.name} is {size[0]}x{size[1]} but the first frame is "
+                                f"{width}x{height}; all frames must have one size")
     m_per_px = _ground_scale(args, width, height)
     names = [f"{f:06d}" for f in sorted(decisions)]
     suffixes = SUFFIXES + (("_sites.json", "_sites.png") if args.sites else ())

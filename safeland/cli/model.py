@@ -137,7 +137,7 @@ def handle_map(args: argparse.Namespace) -> int:
     from safeland.io import check_images, check_out_dir, ensure_out_dir, read_image, refuse_existing, write_npz, write_png
 
     out = check_out_dir(args.out)
-    check_images(args.images)  # every input is checked before anything is written
+    sizes = check_images(args.images)  # every input is checked before anything is written
     stems = [Path(p).stem for p in args.images]
     dup = {s for s in stems if stems.count(s) > 1}
     if dup:
@@ -153,13 +153,10 @@ def handle_map(args: argparse.Namespace) -> int:
         raise SafelandError(f"--depth {depth_dir}: no such folder")
     zooms = None
     if getattr(args, "sites", False):
-        from PIL import Image
-
         from safeland.cli.sites import check_site_arguments, parse_zooms
 
         zooms = parse_zooms(args.zooms)
-        with Image.open(args.images[0]) as first:
-            check_site_arguments(args, *first.size)
+        check_site_arguments(args, *sizes[0])
     predictor = Predictor.load(args.model, backend=args.backend, tile_px=args.tile_px, threads=args.threads,
                                rank_threshold=args.rank_threshold)
     if predictor.input_mode != "rgb" and depth_dir is None:
