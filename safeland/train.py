@@ -34,6 +34,7 @@ from safeland.errors import SafelandError
 from safeland.io import deep_merge, read_yaml_config
 
 DEFAULT_CONFIG: dict = {
+    "task": "safety",  # "safety" (safety maps) or "detect" (people and vehicles; see safeland.detect.training)
     "seed": 0,
     "out_dir": "runs/default",
     "model": {"name": "or-slznet", "kwargs": {}},
@@ -105,6 +106,8 @@ def load_config(path: str | os.PathLike | None, overrides: list[str] | None = No
     """Read a YAML config, merge it over `DEFAULT_CONFIG`, apply overrides, check the main keys."""
     user = {} if path is None else read_yaml_config(path, "configs/default.yaml", "model, data, train")
     cfg = apply_overrides(deep_merge(DEFAULT_CONFIG, user), overrides)
+    if cfg.get("task") not in ("safety", "detect"):
+        raise SafelandError(f"task must be 'safety' or 'detect', got {cfg.get('task')!r}")
     if not cfg["data"]["train"]:
         raise SafelandError("the config lists no training data: add entries under data.train")
     for k in ("epochs", "batch_size"):
@@ -368,8 +371,19 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         init_weights(model, tc["init_from"], cfg["model"]["name"])
     loss_fn = create_loss(model.output_kind, **(cfg["loss"].get("kwargs") or {}))
     with_dfi = model.input_mode != "rgb"
-    train_ds = build_dataset(cfg, cfg["data"]["train"], training=True, with_dfi=with_dfi)
-    val_ds = build_dataset(cfg, cfg["data"]["val"], training=False, with_dfi=with_dfi) if cfg["data"]["val"] else None
+    detect = cfg["task"] == "detect"
+    if detect != (model.output_kind == "detections"):
+        raise SafelandError(f"task {cfg['task']!r} does not fit model {cfg['model']['name']!r}: use task: detect "
+                            "with a detector (centernet) and task: safety with a safety model")
+    if detect:
+        from safeland.detect import training as detect_training
+
+        train_ds = detect_training.build_train_set(cfg, data_root(cfg), len(model.classes))
+        val_ds = detect_training.build_val_sets(cfg, data_root(cfg)) if cfg["data"]["val"] else None
+    else:
+        train_ds = build_dataset(cfg, cfg["data"]["train"], training=True, with_dfi=with_dfi)
+        val_ds = build_dataset(cfg, cfg["data"]["val"], training=False, with_dfi=with_dfi) if cfg["data"]["val"] \
+            else None
 
     frozen = tuple(tc.get("freeze") or ())
     if frozen:
@@ -495,9 +509,15 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
                   "lr": optimizer.param_groups[0]["lr"], "time_s": round(time.time() - t_start, 1)}
         if val_ds is not None and ((epoch + 1) % int(cfg["val"]["every_epochs"]) == 0 or stopped
                                    or epoch + 1 == int(tc["epochs"])):
-            vm = validate(net, val_ds, device=device, max_images=cfg["val"]["max_images"], rank=rank, world=world,
-                          levels=model.levels)
-            record["val"] = {k: vm[k] for k in ("n_images", "miou", "acc", "dice", "mse", "amse")}
+            if detect:  # every process scores the whole validation set (COCO AP does not split into sums)
+                vm = detect_training.validate(net, val_ds, full_frame_px=int(cfg["data"].get(
+                    "full_frame_px", detect_training.DETECT_DEFAULTS["full_frame_px"])),
+                    max_images=cfg["val"]["max_images"])
+                record["val"] = vm
+            else:
+                vm = validate(net, val_ds, device=device, max_images=cfg["val"]["max_images"], rank=rank,
+                              world=world, levels=model.levels)
+                record["val"] = {k: vm[k] for k in ("n_images", "miou", "acc", "dice", "mse", "amse")}
             value = _monitor_value(vm, monitor)
             scheduler.step(value)
             if _better(monitor, value, best):
@@ -512,9 +532,12 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
                 fh.write(json.dumps(record) + "\n")
             if not quiet:
                 v = record.get("val")
-                tqdm.write(f"epoch {epoch + 1}: train loss {record['train_loss']:.4f}"
-                           + (f", val mIoU {v['miou']:.3f} acc {v['acc']:.3f} VU-AMSE {v['amse']['very_unsafe']}"
-                              if v else ""))
+                if v and detect:
+                    summary = f", val mAP@50 {v['map50']:.3f} (" + ", ".join(
+                        f"{k} {s['map50']:.3f}" for k, s in v["sets"].items()) + ")"
+                elif v:
+                    summary = f", val mIoU {v['miou']:.3f} acc {v['acc']:.3f} VU-AMSE {v['amse']['very_unsafe']}"
+                tqdm.write(f"epoch {epoch + 1}: train loss {record['train_loss']:.4f}" + (summary if v else ""))
         if stopped:  # out of time mid-epoch: last.pt already points at the next batch of this epoch
             break
         save_last(epoch + 1, 0)

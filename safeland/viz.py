@@ -109,3 +109,33 @@ def legend(levels: int = 5) -> np.ndarray:
         strip[4:20, x + 4:x + 20] = RANK_COLORS[k]
         cv2.putText(strip, names[k], (x + 24, 17), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
     return strip
+
+
+# one colour per detector class (RGB): person magenta, two-wheeler yellow, vehicle cyan, large vehicle blue
+DETECTION_COLOURS = ((230, 40, 200), (250, 220, 30), (30, 220, 230), (40, 90, 250))
+
+
+def draw_detections(image_rgb: np.ndarray, detections, labels: bool = True) -> np.ndarray:
+    """Boxes of `supervision.Detections` drawn on a copy of an RGB image, coloured by class, with labels
+    "name score" (and "#id" when the detections carry tracker ids)."""
+    import supervision as sv
+
+    out = np.ascontiguousarray(image_rgb.copy())
+    if len(detections) == 0:
+        return out
+    palette = sv.ColorPalette([sv.Color(*c) for c in DETECTION_COLOURS])
+    thickness = max(1, round(max(out.shape[:2]) / 500))
+    out = sv.BoxAnnotator(color=palette, thickness=thickness, color_lookup=sv.ColorLookup.CLASS).annotate(out, detections)
+    if labels:
+        names = detections.data.get("class_name")
+        text = []
+        for k in range(len(detections)):
+            t = str(names[k]) if names is not None else str(detections.class_id[k])
+            if detections.tracker_id is not None:
+                t = f"#{int(detections.tracker_id[k])} {t}"
+            if detections.confidence is not None:
+                t += f" {float(detections.confidence[k]):.2f}"
+            text.append(t)
+        out = sv.LabelAnnotator(color=palette, text_scale=0.4 * thickness, text_thickness=thickness,
+                                text_padding=2, color_lookup=sv.ColorLookup.CLASS).annotate(out, detections, labels=text)
+    return out

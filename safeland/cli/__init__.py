@@ -20,6 +20,7 @@ SUBCOMMAND_MODULES = [
     "safeland.cli.cues",
     "safeland.cli.sim",
     "safeland.cli.forecast",
+    "safeland.cli.detect",
     "safeland.cli.track",
     "safeland.cli.dynamic",
     "safeland.cli.egomotion",

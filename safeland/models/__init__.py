@@ -19,6 +19,7 @@ from safeland.registry import create_from
 from safeland.models.checkpoint import load_model, read_checkpoint, save_checkpoint
 from safeland.models.decode import InferenceWrapper, decode
 from safeland.models.losses import WEIGHT_PRESETS, create_loss
+from safeland.models.centernet import CenterNetDetector
 from safeland.models.or_slznet import ORSLZNet
 from safeland.models.seg_slznet import SEGSLZNet
 from safeland.models.slz_regression import SLZRegression
@@ -27,6 +28,7 @@ MODELS: dict[str, type[nn.Module]] = {
     "slz-regression": SLZRegression,
     "or-slznet": ORSLZNet,
     "seg-slznet": SEGSLZNet,
+    "centernet": CenterNetDetector,  # people and vehicles (safeland.detect), not a safety model
 }
 
 

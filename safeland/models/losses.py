@@ -167,10 +167,12 @@ class ScoreLoss(nn.Module):
 
 
 def create_loss(output_kind: str, **kwargs) -> nn.Module:
-    """Build the loss for a model's `output_kind`: "ordinal", "classes" or "score".
+    """Build the loss for a model's `output_kind`: "ordinal", "classes", "score" or "detections".
 
     Keyword arguments go to `OrdinalLoss`, `ClassesLoss` or `ScoreLoss` (e.g. `preset="aeroscapes"`,
     `alpha=1, beta=3`; `kind="mse"`).
     """
-    table = {"ordinal": OrdinalLoss, "classes": ClassesLoss, "score": ScoreLoss}
+    from safeland.models.centernet import CenterNetLoss
+
+    table = {"ordinal": OrdinalLoss, "classes": ClassesLoss, "score": ScoreLoss, "detections": CenterNetLoss}
     return create_from(table, output_kind, "loss for output kind", **kwargs)
