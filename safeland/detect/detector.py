@@ -131,7 +131,12 @@ class Detector:
                                     overlap_filter="non_max_suppression", iou_threshold=NMS_IOU)
         sliced = slicer(rgb)
         merged = sv.Detections.merge([whole, sliced])
-        return self._sorted(merged.with_nms(threshold=NMS_IOU, class_agnostic=False))
+        if len(merged):
+            merged = merged.with_nms(threshold=NMS_IOU, class_agnostic=False)
+        # names again from the ids: supervision's merge drops the data of empty parts
+        return self._sorted(_detections(merged.xyxy, merged.confidence if merged.confidence is not None else
+                                        np.zeros(len(merged)), merged.class_id if merged.class_id is not None else
+                                        np.zeros(len(merged), int), self.classes))
 
     def detect_frame(self, rgb: np.ndarray, *, conf: float, input_px: int | None) -> "sv.Detections":
         """One pass: the frame resized so its long side is at most `input_px` (None = native), padded to /32."""
