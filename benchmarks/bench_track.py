@@ -131,10 +131,10 @@ def _synthetic() -> None:
 
 def _shaken(data_mot, cum: dict[int, np.ndarray]):
     """Boxes of a MotData as seen by a camera whose view at frame f is cum[f] @ (static view)."""
-    from safeland.track import MotData, _warp_xyxy_box
+    from safeland.track import MotData, warp_box_xyxy
 
     xyxy = data_mot.boxes_xyxy
-    out = np.array([_warp_xyxy_box(cum[int(f)], b) for f, b in zip(data_mot.frame, xyxy)])
+    out = np.array([warp_box_xyxy(cum[int(f)], b) for f, b in zip(data_mot.frame, xyxy)])
     xywh = np.concatenate([out[:, :2], out[:, 2:] - out[:, :2]], axis=1)
     return MotData(data_mot.frame, data_mot.ids, xywh, data_mot.conf, data_mot.classes, data_mot.visibility)
 

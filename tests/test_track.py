@@ -368,7 +368,7 @@ def test_evaluator_reproduces_published_reference_scores(tud, seq):
 @pytest.mark.parametrize("seq", sorted(PUBLISHED_REFERENCE))
 def test_evaluator_matches_motmetrics(tud, seq):
     mm = pytest.importorskip("motmetrics")
-    from safeland.track import _box_iou
+    from safeland.track.trackers_adapter import box_iou as _box_iou
 
     gt = read_mot(tud / seq / "gt" / "gt.txt", kind="gt")
     res = read_mot(tud / seq / "pymotmetrics_reference_tracker.txt")
@@ -388,7 +388,7 @@ def test_evaluator_matches_motmetrics(tud, seq):
 
 def test_hota_matches_trackeval(tud):
     trackeval = pytest.importorskip("trackeval")
-    from safeland.track import _prepare
+    from safeland.track.evaluate import prepare as _prepare
 
     for seq in sorted(PUBLISHED_REFERENCE):
         gt = read_mot(tud / seq / "gt" / "gt.txt", kind="gt")

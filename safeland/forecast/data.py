@@ -159,41 +159,22 @@ def read_sdd(path: str | os.PathLike, m_per_px: float | None = None, subsample: 
 def read_mot(path: str | os.PathLike, frame_step: int = 1, m_per_px: float | None = None) -> TrackSet:
     """Read a MOTChallenge track/ground-truth file (`frame,id,left,top,width,height,...`) as box centres.
 
-    Frames whose id minus 1 is a multiple of `frame_step` are kept (MOT frame ids start at 1). In ground
-    truth files (9 columns) rows with conf = 0 ("ignore") are dropped; detections (id = -1) are refused.
+    The file is read by `safeland.track.read_mot` (the one MOT reader: frame numbers whole in 1..MAX_FRAME,
+    no negative ids, each id once per frame; detections (id = -1) are refused). Frames whose id minus 1 is
+    a multiple of `frame_step` are kept (MOT frame ids start at 1). In ground truth files (9 columns) rows
+    with conf = 0 ("ignore") are dropped.
     """
+    from safeland.track.mot import read_mot as read_mot_rows
+
     p = _check_file(path)
     if frame_step < 1:
         raise SafelandError(f"--frame-step must be a positive number of frames, got {frame_step}")
-    rows = []
-    n_lines = 0
-    with open(p, encoding="utf-8") as fh:
-        for lineno, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            n_lines += 1
-            parts = line.replace(",", " ").split()
-            try:
-                if len(parts) < 6:
-                    raise ValueError
-                fr, tid = int(float(parts[0])), int(float(parts[1]))
-                left, top, w, h = (float(v) for v in parts[2:6])
-                conf = float(parts[6]) if len(parts) > 6 else 1.0
-            except ValueError:
-                raise SafelandError(f"{p}:{lineno}: expected 'frame,id,left,top,width,height,...', got "
-                                    f"{line.strip()[:60]!r}; is this a MOTChallenge file?") from None
-            if tid < 0:
-                raise SafelandError(f"{p}:{lineno}: track id is {tid}; this looks like a detection file, "
-                                    "pass tracks or ground truth")
-            if len(parts) == 9 and conf == 0:  # MOT ground truth: conf 0 marks ignored boxes
-                continue
-            if (fr - 1) % frame_step:
-                continue
-            rows.append((fr, tid, left + 0.5 * w, top + 0.5 * h))
-    if n_lines == 0:
-        raise _empty(p, "track lines")
-    a = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
-    return TrackSet(frame=a[:, 0].astype(np.int64), track=a[:, 1].astype(np.int64), xy=a[:, 2:4].copy(),
+    mot = read_mot_rows(p, kind="tracks")
+    keep = (mot.frame - 1) % frame_step == 0
+    if (mot.classes != -1).any():  # MOT16+ ground truth: conf 0 marks ignored boxes
+        keep &= mot.conf != 0
+    b = mot.boxes_xywh[keep]
+    return TrackSet(frame=mot.frame[keep], track=mot.ids[keep], xy=b[:, :2] + 0.5 * b[:, 2:4],
                     frame_step=frame_step, unit="px", m_per_unit=m_per_px, source=str(p))
 
 
