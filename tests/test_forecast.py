@@ -125,6 +125,42 @@ def test_mot_reader_centres_and_step(tmp_path):
         fdata.read_mot(det)
 
 
+@pytest.mark.parametrize("reader,good,bad,match", [
+    ("eth_ucy", "0 1 1.0 2.0\n10 1 1.5 2.0\n", "12.5 1 1.0 2.0", "frame number must be a whole number"),
+    ("eth_ucy", "0 1 1.0 2.0\n10 1 1.5 2.0\n", "-10 1 1.0 2.0", "frame number must be a whole number"),
+    ("eth_ucy", "0 1 1.0 2.0\n10 1 1.5 2.0\n", "1e12 1 1.0 2.0", "frame number must be a whole number"),
+    ("eth_ucy", "0 1 1.0 2.0\n10 1 1.5 2.0\n", "10 1 1.6 2.0", "agent 1 appears again in frame 10"),
+    ("eth_ucy", "0 1 1.0 2.0\n10 1 1.5 2.0\n", "20 1.5 1.6 2.0", "agent id must be a whole number"),
+    ("sdd", '1 0 0 10 10 0 0 0 0 "Biker"\n1 0 0 10 10 12 0 0 0 "Biker"\n', '1 0 0 10 10 -12 0 0 0 "Biker"',
+     "frame number must be a whole number"),
+    ("sdd", '1 0 0 10 10 0 0 0 0 "Biker"\n1 0 0 10 10 12 0 0 0 "Biker"\n', '1 2 0 10 10 12 0 0 0 "Biker"',
+     "agent 1 appears again in frame 12"),
+    ("mot", "1,1,10,10,5,5,1\n2,1,10,10,5,5,1\n", "2,1,11,10,5,5,1", "id 1 appears again in frame 2"),
+    ("mot", "1,1,10,10,5,5,1\n2,1,10,10,5,5,1\n", "2.5,1,11,10,5,5,1", "frame number must be a whole number"),
+    ("mot", "1,1,10,10,5,5,1\n2,1,10,10,5,5,1\n", "3,-2,11,10,5,5,1", "track id -2 is negative"),
+])
+def test_readers_refuse_bad_frame_numbers_and_duplicate_rows(tmp_path, reader, good, bad, match):
+    """Issue 19: negative, fractional or huge frame numbers and duplicate rows were taken silently."""
+    p = tmp_path / "tracks.txt"
+    p.write_text(good + bad + "\n")
+    read = {"eth_ucy": fdata.read_eth_ucy, "sdd": lambda q: fdata.read_sdd(q, subsample=12),
+            "mot": fdata.read_mot}[reader]
+    with pytest.raises(SafelandError, match=rf"tracks\.txt:3: .*{match}"):
+        read(p)
+
+
+def test_forecast_eval_on_a_mot_file_with_a_far_frame(tmp_path, capsys):
+    """One row at frame 100000000 costs one row: the windows come from the 30 real frames."""
+    p = tmp_path / "gt.txt"
+    p.write_text("".join(f"{f},3,{2 * f},20,10,40,1\n" for f in range(1, 31)) + "100000000,4,0,0,2,2,1\n")
+    ts = fdata.read_mot(p)
+    assert len(ts) == 31 and ts.frame.max() == 100_000_000
+    js = tmp_path / "m.json"
+    assert main(["forecast-eval", "--dataset", "mot", "--root", str(p), "--obs", "8", "--pred", "12",
+                 "--json", str(js)]) == 0, capsys.readouterr().err
+    assert json.loads(js.read_text())
+
+
 # ---------------------------------------------------------------- real shared data
 def test_eth_ucy_reader_and_cv_reproduce_published(shared_data):
     root = shared_data / "trajectories" / "eth_ucy"

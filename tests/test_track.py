@@ -527,3 +527,90 @@ def test_cmc_tracks_the_motorbike_a_real_drone_follows(aeroscapes_root, tmp_path
         kept[cmc] = len(read_mot(out, kind="res"))
     assert len(rows) == 176 and kept[False] >= 90
     assert kept[True] >= 0.85 * kept[False], kept
+
+
+# --------------------------------------------------------------------------------------------------
+# Hostile MOT inputs (issue 19): work scales with the rows; bad frame numbers and ids are refused
+# --------------------------------------------------------------------------------------------------
+
+_FAR_FRAME = 100_000_000
+
+
+def _run_cli(args: list[str], timeout_s: float = 30.0):
+    """`python -m safeland ARGS` in a subprocess, killed after timeout_s (the old code ran for minutes)."""
+    import subprocess
+    import sys
+
+    try:
+        return subprocess.run([sys.executable, "-m", "safeland", *args], capture_output=True, text=True,
+                              timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"safeland {' '.join(args[:1])} still ran after {timeout_s:.0f} s on a file with 2 rows")
+
+
+def test_cli_track_one_row_at_a_far_frame_is_quick(tmp_path):
+    det = tmp_path / "det.txt"
+    det.write_text(f"1,-1,10,10,20,40,0.9\n2,-1,11,10,20,40,0.9\n{_FAR_FRAME},-1,500,10,20,40,0.9\n")
+    out = tmp_path / "res.txt"
+    r = _run_cli(["track", "--dets", str(det), "--out", str(out), "--tracker", "bytetrack", "--no-progress",
+                  "--min-hits", "1"])
+    assert r.returncode == 0, r.stderr
+    res = read_mot(out)
+    assert len(res) and set(res.frame.tolist()) <= {1, 2, _FAR_FRAME}
+    assert f"over {_FAR_FRAME} frames" in r.stdout
+
+
+def test_cli_track_eval_far_frame_in_gt_is_quick(tmp_path):
+    gt = tmp_path / "gt.txt"
+    gt.write_text(f"1,1,10,10,20,40,1,-1,-1,-1\n{_FAR_FRAME},2,10,10,20,40,1,-1,-1,-1\n")
+    res = tmp_path / "res.txt"
+    res.write_text("1,7,10,10,20,40,1,-1,-1,-1\n")
+    r = _run_cli(["track-eval", "--gt", str(gt), "--res", str(res), "--json", str(tmp_path / "m.json")])
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "m.json").read_text())
+    assert (m["TP"], m["FN"], m["FP"], m["num_frames"]) == (1, 1, 0, _FAR_FRAME)
+
+
+def test_skipping_idle_frames_gives_the_same_tracks_as_running_them():
+    """A sparse detection file tracked frame by frame (old way) and with idle gaps skipped: same rows."""
+    rng = np.random.default_rng(1)
+    rows = []
+    for f in list(range(1, 30)) + list(range(200, 230)) + list(range(231, 240)):  # gaps: tracks die, and do not
+        for k in range(3):
+            x = 50 + 60 * k + 2 * (f % 100) + rng.normal(0, 0.5)
+            rows.append([f, -1, x, 100 + 40 * k, 30, 60, 0.9])
+    r = np.asarray(rows)
+    n = len(r)
+    dets = MotData(r[:, 0].astype(np.int64), np.full(n, -1), r[:, 2:6], r[:, 6], np.full(n, -1), np.full(n, -1.0))
+    for name in sorted(TRACKERS):
+        skipped = run_tracker_on_mot(dets, name, minimum_consecutive_frames=2)
+        every = run_tracker_on_mot(dets, name, frames=list(range(1, 240)), minimum_consecutive_frames=2)
+        assert len(skipped) > 100, name
+        for a, b in ((skipped.frame, every.frame), (skipped.ids, every.ids), (skipped.boxes_xywh, every.boxes_xywh)):
+            np.testing.assert_array_equal(a, b, err_msg=name)
+
+
+@pytest.mark.parametrize("line,match", [
+    ("-3,1,10,10,20,40,1", "frame number must be a whole number >= 1"),
+    ("2.5,1,10,10,20,40,1", "frame number must be a whole number >= 1"),
+    ("1e12,1,10,10,20,40,1", "is above"),
+    ("5,1.5,10,10,20,40,1", "id must be a whole number"),
+    ("5,-4,10,10,20,40,1", "track id -4 is negative"),
+    ("1,1,12,12,20,40,1", "id 1 appears again in frame 1"),
+])
+def test_read_mot_refuses_bad_frames_ids_and_duplicates(tmp_path, line, match):
+    p = tmp_path / "res.txt"
+    p.write_text(f"1,1,10,10,20,40,1\n2,1,10,10,20,40,1\n{line}\n")
+    with pytest.raises(SafelandError, match=rf"res\.txt:3: .*{match}"):
+        read_mot(p, kind="res")
+
+
+def test_cli_track_eval_refuses_negative_result_ids(tmp_path, capsys):
+    """The old evaluator dropped rows with a negative id without a word."""
+    gt = tmp_path / "gt.txt"
+    gt.write_text("1,1,10,10,20,40,1,-1,-1,-1\n2,1,10,10,20,40,1,-1,-1,-1\n")
+    res = tmp_path / "res.txt"
+    res.write_text("1,3,10,10,20,40,1,-1,-1,-1\n2,-3,10,10,20,40,1,-1,-1,-1\n")
+    assert main(["track-eval", "--gt", str(gt), "--res", str(res)]) == 2
+    err = capsys.readouterr().err
+    assert "res.txt:2: track id -3 is negative" in err and "Traceback" not in err

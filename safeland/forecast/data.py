@@ -76,6 +76,31 @@ def _empty(p: Path, what: str) -> SafelandError:
     return SafelandError(f"{p}: contains no {what}; pass a non-empty trajectory file")
 
 
+def _check_rows(p: Path, frame: np.ndarray, track: np.ndarray, lines: np.ndarray) -> None:
+    """Frame numbers whole and in 0..MAX_FRAME, agent ids whole, each agent once per frame, or a SafelandError
+    naming the first bad line (`lines`: the file line of each row)."""
+    from safeland.track.mot import MAX_FRAME
+
+    checks = (
+        ((frame != np.rint(frame)) | (frame < 0) | (frame > MAX_FRAME),
+         f"frame number must be a whole number in 0..{MAX_FRAME}"),
+        ((track != np.rint(track)) | (np.abs(track) > MAX_FRAME),
+         f"agent id must be a whole number of at most {MAX_FRAME}"),
+    )
+    for bad, what in checks:
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise SafelandError(f"{p}:{lines[i]}: {what}, got frame {frame[i]:g}, agent {track[i]:g} "
+                                f"({int(bad.sum())} such row(s)); fix or delete them")
+    key = frame.astype(np.int64) * (2 * MAX_FRAME + 1) + track.astype(np.int64)
+    order = np.argsort(key, kind="stable")
+    dup = np.flatnonzero(np.diff(key[order]) == 0)
+    if len(dup):
+        i = int(order[dup[np.argmin(lines[order[dup + 1]])] + 1])
+        raise SafelandError(f"{p}:{lines[i]}: agent {int(track[i])} appears again in frame {int(frame[i])} "
+                            f"({len(dup)} duplicate row(s)); each agent may occur once per frame, delete the repeats")
+
+
 def read_eth_ucy(path: str | os.PathLike) -> TrackSet:
     """Read an ETH/UCY file: `frame ped x y` per line (tab or space separated), metres, 2.5 fps.
 
@@ -83,12 +108,13 @@ def read_eth_ucy(path: str | os.PathLike) -> TrackSet:
         SafelandError: missing or empty file, or a line that is not 4 numbers (names file:line).
     """
     p = _check_file(path)
-    rows = []
+    rows, lines = [], []
     with open(p, encoding="utf-8") as fh:
         for lineno, line in enumerate(fh, 1):
             parts = line.split()
             if not parts:
                 continue
+            lines.append(lineno)
             try:
                 if len(parts) != 4:
                     raise ValueError
@@ -102,6 +128,7 @@ def read_eth_ucy(path: str | os.PathLike) -> TrackSet:
     a = np.asarray(rows, dtype=np.float64)
     if not np.isfinite(a).all():
         raise SafelandError(f"{p}: contains NaN or infinite values; clean the file")
+    _check_rows(p, a[:, 0], a[:, 1], np.asarray(lines))
     return TrackSet(frame=np.rint(a[:, 0]).astype(np.int64), track=np.rint(a[:, 1]).astype(np.int64),
                     xy=a[:, 2:4].copy(), frame_step=ETH_UCY_FRAME_STEP, unit="m", m_per_unit=1.0, source=str(p))
 
@@ -125,7 +152,7 @@ def read_sdd(path: str | os.PathLike, m_per_px: float | None = None, subsample: 
     p = _check_file(path)
     if subsample < 1:
         raise SafelandError(f"--frame-step must be a positive number of frames, got {subsample}")
-    rows, labs = [], []
+    rows, labs, lines = [], [], []
     n_lines = 0
     with open(p, encoding="utf-8") as fh:
         for lineno, line in enumerate(fh, 1):
@@ -148,9 +175,11 @@ def read_sdd(path: str | os.PathLike, m_per_px: float | None = None, subsample: 
                 continue
             rows.append((fr, tid, 0.5 * (x0 + x1), 0.5 * (y0 + y1)))
             labs.append(label)
+            lines.append(lineno)
     if n_lines == 0:
         raise _empty(p, "annotation lines")
     a = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
+    _check_rows(p, a[:, 0], a[:, 1], np.asarray(lines, dtype=np.int64))
     return TrackSet(frame=a[:, 0].astype(np.int64), track=a[:, 1].astype(np.int64), xy=a[:, 2:4].copy(),
                     frame_step=subsample, unit="px", m_per_unit=m_per_px, source=str(p),
                     label=np.asarray(labs, dtype=object))

@@ -116,7 +116,8 @@ def _parse_line(p: Path, lineno: int, s: str) -> list[float]:
 def _check_ids(p: Path, kind: str, a: np.ndarray, linenos: np.ndarray) -> None:
     """Track files: no negative id (unless every id is -1: a detection file) and each id once per frame."""
     if np.all(a[:, 1] == -1):  # MOTChallenge detections carry id -1
-        instead = {"gt": "the ground truth (gt/gt.txt)", "res": "the tracker output"}.get(kind, "tracks or ground truth")
+        instead = {"gt": "the ground truth (gt/gt.txt)", "res": "the tracker output"}.get(kind,
+                                                                                      "tracks or ground truth")
         raise SafelandError(f"{p}: every id is -1, so this is a detection file, not a {_WHAT[kind]} file with "
                             f"tracks; pass {instead} instead")
     neg = np.flatnonzero(a[:, 1] < 0)
