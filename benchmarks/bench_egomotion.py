@@ -137,7 +137,8 @@ def bench_photometric(root: Path, methods: list[str], timing_prior: dict):
             ego = em.EgoMotion(method=m)
             for i, (fr, mv) in enumerate(zip(frames, movers)):
                 c0, w0 = time.process_time(), time.perf_counter()
-                H, info = ego.update(fr, mv)
+                motion = ego.update(fr, mv)
+                H, info = motion.H_prev_to_cur, motion.info
                 cpu, wall = time.process_time() - c0, time.perf_counter() - w0
                 if i == 0:
                     continue

@@ -191,9 +191,9 @@ def _sim_flight() -> None:
     ego, est = EgoMotion(), {}
     t0 = time.perf_counter()
     for t, fr in enumerate(scen.frames):
-        h, info = ego.update(fr.rgb, mask=boxes_to_mask(per_frame[t], shape, pad_px=4))
-        if t and info.reliable:
-            est[t + 1] = h
+        motion = ego.update(fr.rgb, mask=boxes_to_mask(per_frame[t], shape, pad_px=4))
+        if motion.reliable:
+            est[t + 1] = motion.H_prev_to_cur
     ego_ms = 1000 * (time.perf_counter() - t0) / len(scen.frames)
     true = {t + 2: scen.homographies_to_next[t] for t in range(len(scen.frames) - 1)}
     print(f"\nRendered flight (safeland.sim seed 3: 30 frames at {fps:g} fps, 512x384, 3.6 m/s, yaw 8 deg/s, "
@@ -207,14 +207,15 @@ def _sim_flight() -> None:
 
 
 def _mot17(data: Path) -> None:
-    from safeland.cli.track import _homographies, _list_images
+    from safeland.egomotion import sequence_motion
+    from safeland.io import numbered_images, read_image
 
     root = data / "tracking" / "mot17_mini" / "train"
     print("\nMOT17 mini (frames with images only; gt covers just those frames)")
     print(HEADER)
     for seq in sorted(p.name for p in root.iterdir() if p.is_dir()):
         d = root / seq
-        images = _list_images(str(d / "img1"))
+        images = numbered_images(d / "img1")
         frames = [f for f, _ in images]
         dets = read_mot(d / "det" / "det.txt", kind="det")
         dets = dets.subset(np.isin(dets.frame, frames))
@@ -224,7 +225,9 @@ def _mot17(data: Path) -> None:
         print(_row(f"{seq} bytetrack", m))
         if seq.split("-")[1] in ("05", "10", "11", "13"):  # moving camera
             t0 = time.perf_counter()
-            homs = _homographies(images, dets, None, progress=False)
+            motions = sequence_motion((read_image(p) for _, p in images),
+                                      (dets.boxes_xyxy[dets.rows(f)] for f in frames))
+            homs = {f: m.H_prev_to_cur for f, m in zip(frames, motions) if m.reliable}
             dt = (time.perf_counter() - t0) / max(len(images) - 1, 1)
             m = evaluate_mot(gt, run_tracker_on_mot(dets, "bytetrack", frames=frames, homographies=homs, **kw),
                              num_frames=len(frames))

@@ -100,7 +100,7 @@ def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
     ego = EgoMotion()
     mot = MultiObjectTracker("bytetrack", frame_rate=5)
     errors, est_pairs, switches, last_id, ego_s = [], [], 0, {}, 0.0
-    observed = []  # per frame: tracker ids, box centres, ego-motion to the reference, reference index
+    observed = []  # per frame: tracker ids, box centres, camera motion
     for t, frame in enumerate(scen.frames[:N_OBSERVED]):
         boxes, agent_ids = [], []
         for a in scen.agents:
@@ -110,14 +110,15 @@ def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
                 agent_ids.append(a.agent_id)
         boxes_arr = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
         t0 = time.perf_counter()
-        H, info = ego.update(frame.rgb, mask=boxes_to_mask(boxes_arr, shape, pad_px=4))
+        motion = ego.update(frame.rgb, mask=boxes_to_mask(boxes_arr, shape, pad_px=4))
         ego_s += time.perf_counter() - t0
+        H = motion.H_prev_to_cur
         if t > 0:
             errors.append(corner_error_px(H, scen.homographies_to_next[t - 1], shape))
             est_pairs.append(H)
         tracks = mot.update(boxes_arr, np.ones(len(boxes_arr)), homography=H if t > 0 else None)
         b = tracks.boxes_xyxy
-        observed.append((tracks.ids.copy(), 0.5 * (b[:, :2] + b[:, 2:]), ego.H_ref_to_cur.copy(), ego.reference_index))
+        observed.append((tracks.ids.copy(), 0.5 * (b[:, :2] + b[:, 2:]), motion))
         for tid, det in zip(tracks.ids, tracks.det_index):
             agent = agent_ids[int(det)]
             if agent in last_id and last_id[agent] != int(tid):
@@ -175,10 +176,10 @@ def _dynamic_landing(out: Path, scen, observed: list, lines: list[str]) -> None:
     dyn = DynamicSafety(m_per_px=scen.frames[0].camera.gsd_m(), frame_step=2, radius_m=BODY_RADIUS_M)
     static = SafetyMap.from_ranks(frame.ranks, confidence=np.ones(frame.ranks.shape, np.float32))
     for t in range(now % 2, now, 2):
-        ids, centres, H, ref = observed[t]
-        dyn.observe(t, ids, centres, H_ref_to_cur=H, reference_index=ref)
-    ids, centres, H, ref = observed[now]
-    update = dyn.update(now, static, ids, centres, H_ref_to_cur=H, reference_index=ref)
+        ids, centres, motion = observed[t]
+        dyn.observe(t, ids, centres, motion=motion)
+    ids, centres, motion = observed[now]
+    update = dyn.update(now, static, ids, centres, motion=motion)
     kw = dict(camera=frame.camera, footprint_m=FOOTPRINT_M, margin_m=MARGIN_M, mode="nominal")
     choices = {"static map": select_sites(static, **kw), "dynamic map": select_sites(update.map, **kw)}
     # the truth: every agent's ground point over the next N_FUTURE frames, in the pixels of frame `now`

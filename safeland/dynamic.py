@@ -16,13 +16,15 @@ the band's clearance from every corridor.
         update = dyn.update(frame, static_map, ids, centres_px)      # .map: the dynamic SafetyMap
         choice = select_sites(update.map, gsd_m=0.05, footprint_m=1.5)
 
-Under a moving camera pass the ego-motion (`H_ref_to_cur`, `reference_index` of `safeland.egomotion.EgoMotion`)
-as for `safeland.forecast.live.LiveForecaster`; the corridors are then drawn in the current image.
+Under a moving camera pass each frame's `safeland.egomotion.CameraMotion` (what `EgoMotion.update` returns) as
+`motion=`: past positions are kept in the reference frame's pixels (`LiveForecaster`), and the corridors are
+drawn in the current image.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -30,6 +32,9 @@ import numpy as np
 from safeland.errors import SafelandError
 from safeland.forecast.predictors import Forecast
 from safeland.types import SafetyMap
+
+if TYPE_CHECKING:
+    from safeland.egomotion import CameraMotion
 
 CORRIDOR_RANK = 0  # very unsafe: an agent is expected there within the horizon
 FALLOFF_RANK = 2  # moderately safe at best: close to where an agent is expected
@@ -191,10 +196,10 @@ class DynamicSafety:
         self.z = float(z)
         self.falloff_px = None if falloff_m is None else falloff_m / self.m_per_px
 
-    def observe(self, frame: int, ids, centres_px, H_ref_to_cur: np.ndarray | None = None,
-                reference_index: int = 0) -> Forecast:
+    def observe(self, frame: int, ids, centres_px, motion: CameraMotion | None = None) -> Forecast:
         """Feed the agents seen at `frame` (ids (N,), centres (N, 2) in map pixels) to the forecaster and return
-        their forecasts, without drawing a map (call it on every sample; `update` where a map is wanted)."""
+        their forecasts, without drawing a map (call it on every sample; `update` where a map is wanted).
+        `motion`: the frame's camera motion (None: a static camera)."""
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         centres = np.asarray(centres_px, dtype=np.float64).reshape(-1, 2)
         if isinstance(self.forecaster, str):
@@ -202,13 +207,16 @@ class DynamicSafety:
                 raise SafelandError(f"dynamic map: forecaster {self.forecaster!r} is unknown; use a LiveForecaster "
                                     "or 'current'")
             return Forecast(mean=np.zeros((len(ids), 0, 2)), sigma=None)
-        return self.forecaster.update(frame, ids, centres, H_ref_to_cur=H_ref_to_cur, reference_index=reference_index)
+        if motion is None:
+            return self.forecaster.update(frame, ids, centres)
+        return self.forecaster.update(frame, ids, centres, H_ref_to_cur=motion.H_ref_to_cur,
+                                      reference_index=motion.reference_index)
 
-    def update(self, frame: int, static: SafetyMap, ids, centres_px, H_ref_to_cur: np.ndarray | None = None,
-               reference_index: int = 0) -> DynamicUpdate:
+    def update(self, frame: int, static: SafetyMap, ids, centres_px,
+               motion: CameraMotion | None = None) -> DynamicUpdate:
         """`observe`, then the dynamic map of `static` (a map of the current image, in the same pixels)."""
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         centres = np.asarray(centres_px, dtype=np.float64).reshape(-1, 2)
-        fc = self.observe(frame, ids, centres, H_ref_to_cur, reference_index)
+        fc = self.observe(frame, ids, centres, motion)
         dyn = apply_dynamic(static, centres, fc.mean, fc.sigma, self.radius_px, self.z, self.falloff_px)
         return DynamicUpdate(map=dyn, forecast=fc, ids=ids)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from safeland.dynamic import DynamicSafety, apply_dynamic, corridors, dynamic_score
+from safeland.egomotion import CameraMotion
 from safeland.errors import SafelandError
 from safeland.forecast.live import LiveForecaster
 from safeland.forecast.predictors import ConstantVelocity
@@ -94,7 +95,10 @@ def _walk_towards_the_pad(dyn: DynamicSafety, static: SafetyMap, shift_px_per_st
         shift = np.array(shift_px_per_step) * k
         H = np.array([[1, 0, shift[0]], [0, 1, shift[1]], [0, 0, 1]], float)  # reference -> current image
         centre = np.array([[10.0 + 4 * k, 40.0]]) + shift  # 4 px = 1 m per sample at 0.25 m/px
-        update = dyn.update(k, static, [7], centre, H_ref_to_cur=H, reference_index=0)
+        step = np.array([[1, 0, shift_px_per_step[0]], [0, 1, shift_px_per_step[1]], [0, 0, 1]], float)
+        motion = CameraMotion(frame_index=k, H_prev_to_cur=step if k else np.eye(3), H_ref_to_cur=H,
+                              reference_index=0, reliable=k > 0)
+        update = dyn.update(k, static, [7], centre, motion=motion)
     return update
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from safeland import egomotion as em
+from safeland.egomotion import geometry
 from safeland.cli import main
 from safeland.errors import SafelandError
 from safeland.io import read_image, read_label_image, write_png
@@ -178,17 +179,24 @@ def _sequence(n=5, shape=(360, 480), seed=0):
 def test_egomotion_accumulates_known_motion(method):
     frames, Gs = _sequence()
     ego = em.EgoMotion(method=method)
-    H0, info0 = ego.update(frames[0])
-    np.testing.assert_array_equal(H0, np.eye(3))
-    assert not info0.reliable and "first frame" in info0.reason
+    m0 = ego.update(frames[0])
+    assert isinstance(m0, em.CameraMotion) and m0.frame_index == 0 and m0.is_new_reference
+    np.testing.assert_array_equal(m0.H_prev_to_cur, np.eye(3))
+    assert not m0.reliable and "first frame" in m0.info.reason
     for k in range(1, len(frames)):
-        H, info = ego.update(frames[k])
-        assert info.reliable, (k, info)
-        assert info.used_prior == (k > 1)  # the previous H is the prior from the second pair on
+        m = ego.update(frames[k])
+        assert m.reliable and m.info.reliable, (k, m.info)
+        assert m.frame_index == k and m.reference_index == 0 and not m.is_new_reference
+        assert m.info.used_prior == (k > 1)  # the previous H is the prior from the second pair on
         H_true = Gs[k] @ np.linalg.inv(Gs[k - 1])
-        assert em.corner_error_px(H, H_true, frames[0].shape) < 0.5
-        assert em.corner_error_px(ego.H_ref_to_cur, Gs[k] @ np.linalg.inv(Gs[0]), frames[0].shape) < 1.0
+        assert em.corner_error_px(m.H_prev_to_cur, H_true, frames[0].shape) < 0.5
+        assert em.corner_error_px(m.H_ref_to_cur, Gs[k] @ np.linalg.inv(Gs[0]), frames[0].shape) < 1.0
+        np.testing.assert_array_equal(m.H_ref_to_cur, ego.H_ref_to_cur)
     assert ego.resets == 0 and ego.reference_index == 0 and ego.frame_index == len(frames) - 1
+    # a CameraMotion is a snapshot: later frames do not change it
+    before = m.H_ref_to_cur.copy()
+    ego.update(frames[0])
+    np.testing.assert_array_equal(m.H_ref_to_cur, before)
 
 
 def test_egomotion_resets_on_blank_frame_and_restarts():
@@ -197,22 +205,21 @@ def test_egomotion_resets_on_blank_frame_and_restarts():
     ego = em.EgoMotion(method="ncc")
     ego.update(frames[0])
     ego.update(frames[1])
-    H, info = ego.update(blank)  # frame 2: camera blinded
-    assert not info.reliable and ego.resets == 1 and ego.reference_index == 2
-    np.testing.assert_array_equal(H, np.eye(3))
-    np.testing.assert_array_equal(ego.H_ref_to_cur, np.eye(3))
-    _, info = ego.update(frames[3])  # blank -> textured: still unknown, new reference at frame 3
-    assert not info.reliable and ego.resets == 2 and ego.reference_index == 3
+    m = ego.update(blank)  # frame 2: camera blinded
+    assert not m.reliable and ego.resets == 1 and m.reference_index == 2 and m.is_new_reference
+    np.testing.assert_array_equal(m.H_prev_to_cur, np.eye(3))
+    np.testing.assert_array_equal(m.H_ref_to_cur, np.eye(3))
+    m = ego.update(frames[3])  # blank -> textured: still unknown, new reference at frame 3
+    assert not m.reliable and ego.resets == 2 and m.reference_index == 3
     for k in (4, 5):
-        H, info = ego.update(frames[k])
-        assert info.reliable and not info.used_prior if k == 4 else info.reliable
-    assert em.corner_error_px(ego.H_ref_to_cur, Gs[5] @ np.linalg.inv(Gs[3]), frames[0].shape) < 1.0
+        m = ego.update(frames[k])
+        assert m.reliable and not m.info.used_prior if k == 4 else m.reliable
+    assert em.corner_error_px(m.H_ref_to_cur, Gs[5] @ np.linalg.inv(Gs[3]), frames[0].shape) < 1.0
     with pytest.raises(SafelandError, match="reset"):
         ego.update(frames[0][:200])
     ego.reset()
     assert ego.frame_index == -1 and ego.resets == 0
-    _, info = ego.update(frames[0][:200])
-    assert "first frame" in info.reason
+    assert "first frame" in ego.update(frames[0][:200]).info.reason
 
 
 def test_egomotion_uses_masks_of_both_frames():
@@ -226,12 +233,18 @@ def test_egomotion_uses_masks_of_both_frames():
         f[k][y0:y1, x0:x1] = other[60:280, 60:280]
     ego, ego_unmasked = em.EgoMotion(method="ncc"), em.EgoMotion(method="ncc")
     for k in range(3):
-        H, info = ego.update(f[k], em.boxes_to_mask(boxes[k], f[k].shape[:2], pad_px=3))
-        ego_unmasked.update(f[k])
-    assert info.reliable
+        m = ego.update(f[k], em.boxes_to_mask(boxes[k], f[k].shape[:2], pad_px=3))
+        m_unmasked = ego_unmasked.update(f[k])
+    assert m.reliable
     H_true = Gs[2] @ np.linalg.inv(Gs[0])
-    assert em.corner_error_px(ego.H_ref_to_cur, H_true, f[0].shape) < 1.0
-    assert em.corner_error_px(ego_unmasked.H_ref_to_cur, H_true, f[0].shape) > 10.0  # measured ~106 px
+    assert em.corner_error_px(m.H_ref_to_cur, H_true, f[0].shape) < 1.0
+    assert em.corner_error_px(m_unmasked.H_ref_to_cur, H_true, f[0].shape) > 10.0  # measured ~106 px
+    # sequence_motion: the same loop, with the movers given as boxes (padded by pad_px)
+    seq = list(em.sequence_motion(f, boxes, method="ncc", pad_px=3))
+    assert [s.frame_index for s in seq] == [0, 1, 2] and seq[2].reliable
+    np.testing.assert_array_equal(seq[2].H_ref_to_cur, m.H_ref_to_cur)
+    with pytest.raises(SafelandError, match="fewer entries than frames"):
+        list(em.sequence_motion(f, boxes[:2], method="ncc"))
 
 
 def test_egomotion_bad_method():
@@ -307,8 +320,8 @@ def test_warp_map_nearest_bilinear_and_nodata():
 
 def test_scale_homography_round_trip():
     H = em.random_homography((720, 1280), np.random.default_rng(0))
-    Hs = em._to_scaled(H, 0.5, 0.5)
-    np.testing.assert_allclose(em._scale_homography(Hs, 0.5, 0.5), H, atol=1e-9)
+    Hs = geometry._to_scaled(H, 0.5, 0.5)
+    np.testing.assert_allclose(geometry._scale_homography(Hs, 0.5, 0.5), H, atol=1e-9)
     # a pixel centre maps consistently: x_s = s (x + 0.5) - 0.5
     p = np.array([[100.0, 200.0]])
     q_full = em.map_points(H, p)

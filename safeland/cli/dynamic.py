@@ -125,19 +125,18 @@ def handler(args: argparse.Namespace) -> int:
         rows = tracks.rows(f)
         boxes = tracks.boxes_xyxy[rows]
         ids, centres = tracks.ids[rows], 0.5 * (boxes[:, :2] + boxes[:, 2:])
-        H = ref = None
+        motion = None
         if ego is not None:
-            ego.update(rgb, mask=boxes_to_mask(boxes, rgb.shape[:2], pad_px=4) if len(boxes) else None)
-            H, ref = ego.H_ref_to_cur, ego.reference_index
+            motion = ego.update(rgb, mask=boxes_to_mask(boxes, rgb.shape[:2], pad_px=4) if len(boxes) else None)
         if f not in decisions:
-            dyn.observe(f, ids, centres, H_ref_to_cur=H, reference_index=ref or 0)
+            dyn.observe(f, ids, centres, motion=motion)
             continue
         if predictor is None:
             static = SafetyMap(score=np.ones((height, width), np.float32), ranks=np.full((height, width), 4, np.uint8),
                                confidence=np.ones((height, width), np.float32))
         else:
             static = predictor.predict_cautious(rgb) if args.sites else predictor.predict(rgb)
-        update = dyn.update(f, static, ids, centres, H_ref_to_cur=H, reference_index=ref or 0)
+        update = dyn.update(f, static, ids, centres, motion=motion)
         name = f"{f:06d}"
         write_png(out / f"{name}_dynamic_ranks.png", viz.rank_palette(update.map.ranks))
         picture = viz.overlay(rgb, viz.rank_palette(update.map.ranks), alpha=0.45)

@@ -56,45 +56,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.set_defaults(func=_track_eval)
 
 
-def _homographies(images: list[tuple[int, Path]], dets, method: str | None, progress: bool) -> dict:
-    """Frame -> homography from the previous image to this one, or nothing where unreliable."""
-    import numpy as np
+def _cmc_homographies(images: list[tuple[int, Path]], dets, method: str | None, progress: bool) -> dict:
+    """Frame -> homography from the previous image to this one, where the ego-motion is reliable; the
+    detections of each frame are masked out of the estimate."""
+    from tqdm import tqdm
 
-    from safeland.egomotion import boxes_to_mask, estimate_homography
+    from safeland.egomotion import DEFAULT_METHOD, sequence_motion
     from safeland.errors import SafelandError
-    from safeland.io import read_image
+    from safeland.io import check_images, read_image
 
-    def mask_for(frame: int, shape: tuple[int, int]):
-        r = dets.rows(frame)
-        return boxes_to_mask(dets.boxes_xyxy[r], shape, pad_px=4.0) if len(r) else None
-
-    out: dict[int, np.ndarray] = {}
-    prev = None
-    prior = None
-    it = images
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(images, desc="ego-motion", unit="frame")
-    unreliable = 0
-    for f, path in it:
-        img = read_image(path)
-        if prev is not None:
-            pf, pimg = prev
-            if pimg.shape != img.shape:
-                raise SafelandError(f"--images: {path.name} is {img.shape[1]}x{img.shape[0]} but the previous frame "
-                                    f"is {pimg.shape[1]}x{pimg.shape[0]}; all frames must have one size")
-            kw = {"mask": mask_for(pf, pimg.shape[:2]), "prior": prior}
-            if method:
-                kw["method"] = method
-            h, info = estimate_homography(pimg, img, mask_b=mask_for(f, img.shape[:2]), **kw)
-            if info.reliable:
-                out[f] = np.asarray(h, dtype=np.float64)
-                prior = out[f]
-            else:
-                unreliable += 1
-                prior = None
-        prev = (f, img)
+    sizes = check_images([p for _, p in images])  # one size for all, checked before the long loop
+    for (_, path), size in zip(images, sizes):
+        if size != sizes[0]:
+            raise SafelandError(f"--images: {path.name} is {size[0]}x{size[1]} but the first frame is "
+                                f"{sizes[0][0]}x{sizes[0][1]}; all frames must have one size")
+    motions = sequence_motion((read_image(p) for _, p in images),
+                              (dets.boxes_xyxy[dets.rows(f)] for f, _ in images), method=method or DEFAULT_METHOD)
+    motions = tqdm(motions, total=len(images), desc="ego-motion", unit="frame", disable=not progress)
+    out = {f: m.H_prev_to_cur for (f, _), m in zip(images, motions) if m.reliable}
+    unreliable = max(len(images) - 1, 0) - len(out)
     if unreliable:
         print(f"safeland track: {unreliable} frame pair(s) had no reliable ego-motion; tracked without CMC there",
               file=sys.stderr)
@@ -138,7 +118,7 @@ def _track(args: argparse.Namespace) -> int:
             print(f"safeland track: {beyond} detection rows are for frames without an image and were ignored",
                   file=sys.stderr)
         if args.cmc:
-            homs = _homographies(images, dets, args.cmc_method, not args.no_progress)
+            homs = _cmc_homographies(images, dets, args.cmc_method, not args.no_progress)
     import supervision  # noqa: F401  (imported before timing so ms/frame measures tracking only)
     import trackers  # noqa: F401
 

@@ -11,8 +11,8 @@ future has been seen, with what each of the memory's candidate settings forecast
 setting it uses). Everything it keeps is in one ground-fixed frame. Under a moving camera, pass the
 ego-motion of each frame (`safeland.egomotion.EgoMotion`):
 
-    H, info = ego.update(image, mask)
-    fc = live.update(frame, ids, centres_px, H_ref_to_cur=ego.H_ref_to_cur, reference_index=ego.reference_index)
+    motion = ego.update(image, mask)                            # a CameraMotion
+    fc = live.update(frame, ids, centres_px, H_ref_to_cur=motion.H_ref_to_cur, reference_index=motion.reference_index)
 
 Positions are then mapped into the reference frame, forecast there, and the forecasts mapped back into the
 current image; when the ego-motion starts a new reference (an unreliable estimate), what was kept in the old
