@@ -85,8 +85,9 @@ def empty_mot(path: str = "") -> MotData:
     return MotData(z, z.copy(), np.zeros((0, 4)), np.zeros(0), z.copy(), np.zeros(0), path)
 
 
-def _parse_line(p: Path, lineno: int, s: str) -> list[float]:
-    """One data line -> 10 floats (missing columns: conf 1, the rest -1), or a SafelandError naming file:line."""
+def _parse_line(p: Path, lineno: int, s: str) -> tuple[list[float], int]:
+    """One data line -> (10 floats (missing columns: conf 1, the rest -1), the number of values on the line),
+    or a SafelandError naming file:line."""
     parts = [t for t in (s.split(",") if "," in s else s.split()) if t.strip() != ""]
     if len(parts) < 6:
         raise SafelandError(f"{p}:{lineno}: expected at least 6 comma-separated values "
@@ -110,7 +111,7 @@ def _parse_line(p: Path, lineno: int, s: str) -> list[float]:
     vals += [-1.0] * (10 - len(vals))
     if n < 7:
         vals[6] = 1.0
-    return vals + [float(n)]
+    return vals, n
 
 
 def _check_ids(p: Path, kind: str, a: np.ndarray, linenos: np.ndarray) -> None:
@@ -166,18 +167,20 @@ def read_mot(path: str | os.PathLike, kind: str = "res", gt_format: str = "auto"
         raise SafelandError(f"gt_format must be 'auto', 'mot15' or 'mot16', got {gt_format!r}")
     rows: list[list[float]] = []
     linenos: list[int] = []
+    ncols: set[int] = set()
     with open(p, encoding="utf-8", errors="replace") as fh:
         for lineno, line in enumerate(fh, start=1):
             s = line.strip()
             if s and not s.startswith("#"):
-                rows.append(_parse_line(p, lineno, s))
+                vals, n = _parse_line(p, lineno, s)
+                rows.append(vals)
                 linenos.append(lineno)
+                ncols.add(n)
     if not rows:
         raise SafelandError(f"{p}: contains no data lines; is it the right {_WHAT[kind]} file?")
     a = np.asarray(rows, dtype=np.float64)
     if kind != "det":
         _check_ids(p, kind, a, np.asarray(linenos))
-    ncols = set(a[:, 10].astype(int).tolist())
     with_classes = kind in ("gt", "tracks") and (gt_format == "mot16" or (gt_format == "auto" and ncols == {9}))
     return MotData(
         frame=a[:, 0].astype(np.int64),
