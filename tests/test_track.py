@@ -495,6 +495,13 @@ def test_cli_track_with_images_and_cmc(tmp_path, capsys):
     assert "ignored" in cap.err
     res = read_mot(out)
     assert set(res.frame) <= set(range(1, 7)) and len(set(res.ids)) == 1
+    # a frame of another size is refused before any ego-motion work, naming the file; nothing is written
+    write_png(img_dir / "000004.png", np.zeros((200, 320, 3), np.uint8))
+    out2 = tmp_path / "res2.txt"
+    assert main(["track", "--dets", str(det), "--out", str(out2), "--images", str(img_dir), "--cmc",
+                 "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "000004.png is 320x200 but the first frame is 320x240" in err and not out2.exists()
 
 
 def test_cmc_tracks_the_motorbike_a_real_drone_follows(aeroscapes_root, tmp_path):
