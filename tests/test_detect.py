@@ -337,3 +337,12 @@ def test_cli_detect_eval_json(tmp_path, capsys):
     assert "vehicle" in capsys.readouterr().out
     assert cli(["detect-eval", "--model", str(ckpt), "--coco", str(tmp_path / "none.json")]) == 2
     assert "none.json" in capsys.readouterr().err
+
+
+def test_cli_export_writes_a_detector_graph(tmp_path, capsys):
+    pytest.importorskip("onnxruntime")
+    ckpt = tiny_detector_checkpoint(tmp_path / "d.pt")
+    assert cli(["export", "--model", str(ckpt), "--onnx", str(tmp_path / "d.onnx")]) == 0
+    assert "peak mismatches" in capsys.readouterr().out
+    det = Detector.load(tmp_path / "d.onnx")
+    assert det.input_px == 256 and det.classes == CLASSES

@@ -75,7 +75,7 @@ def register(subparsers) -> None:
     p.set_defaults(func=handle_map)
 
     p = subparsers.add_parser("export", help="export a model to ONNX (checked against PyTorch)")
-    p.add_argument("--model", default="default", help="'default' or a checkpoint .pt")
+    p.add_argument("--model", default="default", help="'default' or a checkpoint .pt (a safety model or a detector)")
     p.add_argument("--onnx", required=True, metavar="OUT.onnx", help="destination file")
     p.add_argument("--overwrite", action="store_true", help="replace an existing file")
     add_rank_threshold_argument(p)
@@ -204,6 +204,17 @@ def handle_export(args: argparse.Namespace) -> int:
         raise SafelandError(f"--onnx {dest}: the file name must end in .onnx")
     if not args.overwrite:
         refuse_existing_files(dest)
+    from safeland.models import load_model
+
+    model, ckpt = load_model(args.model, return_checkpoint=True)
+    if model.output_kind == "detections":  # a detector: its own graph (peaks, size, offset) and metadata
+        from safeland.detect.detector import trained_input_px
+        from safeland.detect.export import export_detector_onnx
+
+        report = export_detector_onnx(model, dest, input_px=trained_input_px(ckpt))
+        print(f"wrote {dest} ({report['size_mb']} MB); parity with PyTorch: max diff {report['max_abs_diff']:.2e}, "
+              f"peak mismatches {report['peak_mismatch']}")
+        return 0
     report = export_onnx(args.model, dest, rank_threshold=0.5 if args.rank_threshold is None else args.rank_threshold)
     print(f"wrote {dest} ({report['size_mb']} MB); parity with PyTorch: max score diff "
           f"{report['max_score_diff']:.2e}, rank mismatches {report['rank_mismatch']}")
