@@ -43,7 +43,7 @@ def main() -> None:
     from safeland.datasets import create_reader
     from safeland.io import read_label_image
     from safeland.labels import to_ranks
-    from safeland.landing import select_sites
+    from safeland.landing import LandingSpec, select_sites
     from safeland.types import Camera, SafetyMap
 
     data = Path(args.data)
@@ -68,15 +68,16 @@ def main() -> None:
     print("|---|---|---|---|")
     for name, ms in maps.items():
         h, w = ms[0].shape
-        cases = {"nadir 1.5 m @ 0.02 m/px": dict(footprint_m=1.5, gsd_m=0.02),
-                 "pitched 30 deg, 15 m, hfov 70": dict(footprint_m=1.5, camera=Camera.from_fov(
+        # a 1.5 m disc: the library's default 0.5 m aircraft + 0.5 m margin
+        cases = {"nadir 1.5 m @ 0.02 m/px": dict(gsd_m=0.02),
+                 "pitched 30 deg, 15 m, hfov 70": dict(camera=Camera.from_fov(
                      w, h, 70.0, altitude_m=15.0, pitch_deg=30.0))}
         for case, kw in cases.items():
             times = []
             for _ in range(args.repeat):
                 for m in ms:
                     t = time.perf_counter()
-                    select_sites(m, top_k=3, **kw)
+                    select_sites(m, LandingSpec(top_k=3, **kw))
                     times.append(time.perf_counter() - t)
             print(f"| {name} | {w}x{h} | {case} | {np.median(times):.3f} |")
 

@@ -40,7 +40,7 @@ from safeland.dynamic import DynamicSafety, dynamic_score  # noqa: E402
 from safeland.forecast import data as fdata  # noqa: E402
 from safeland.forecast.live import LiveForecaster  # noqa: E402
 from safeland.forecast.predictors import ConstantVelocity  # noqa: E402
-from safeland.landing import select_sites  # noqa: E402
+from safeland.landing import LandingSpec, select_sites  # noqa: E402
 from safeland.types import SafetyMap  # noqa: E402
 
 METHODS = ("none", "current", "cv", "seq2seq")
@@ -126,8 +126,8 @@ def run_video(video: str, root: Path, args, cv_m: ConstantVelocity, rng: np.rand
             crop = SafetyMap(score=update_map.score[lo[1]:hi[1], lo[0]:hi[0]],
                              ranks=update_map.ranks[lo[1]:hi[1], lo[0]:hi[0]],
                              confidence=update_map.confidence[lo[1]:hi[1], lo[0]:hi[0]])
-            sel = select_sites(crop, gsd_m=args.cell_m, footprint_m=args.footprint_m, margin_m=args.margin_m,
-                               mode="nominal", top_k=1)
+            sel = select_sites(crop, LandingSpec(gsd_m=args.cell_m, footprint_m=args.footprint_m,
+                                                 margin_m=args.margin_m, mode="nominal", top_k=1))
             if sel.best is None:
                 continue
             r["sites"] += 1

@@ -1,9 +1,9 @@
 """`safeland demo`: everything the package does, on a synthetic scene with exact ground truth.
 
 The demo needs no data and no network: it renders a seeded aerial scene, computes the geometric cues from
-its depth, maps safety with the shipped default model, chooses landing sites for a 1.5 m aircraft with a
-0.5 m margin, and runs the motion components (ego-motion, tracking with camera-motion compensation,
-trajectory forecasting) on a short simulated flight, ending with landing sites chosen on its dynamic map
+its depth, maps safety with the shipped default model, chooses landing sites with the library's default
+footprint (`safeland.landing.LandingSpec`: a 0.5 m aircraft with a 0.5 m margin), and runs the motion
+components (ego-motion, tracking with camera-motion compensation, trajectory forecasting) on a short simulated flight, ending with landing sites chosen on its dynamic map
 (the tracked agents' forecast corridors). Every figure in the report is computed here against the
 simulator's ground truth.
 """
@@ -17,18 +17,17 @@ import numpy as np
 
 from safeland import viz
 from safeland.io import atomic_path, ensure_out_dir, refuse_existing, write_png
+from safeland.landing.spec import DEFAULT_FOOTPRINT_M as FOOTPRINT_M
+from safeland.landing.spec import DEFAULT_MARGIN_M as MARGIN_M
 
-FOOTPRINT_M = 1.5  # a mid-size multirotor, rotor tip to rotor tip
-MARGIN_M = 0.5
 BODY_RADIUS_M = 0.5  # of the moving agents, for their forecast corridors
 N_OBSERVED, N_FUTURE = 20, 24  # frames of the simulated flight at 5 fps: seen, then used as the truth
 
 
 def _static_part(out: Path, seed: int, model: str, lines: list[str]) -> None:
     from safeland import cues, metrics
-    from safeland.cli.sites import draw_sites
     from safeland.inference import LANDING_ZOOMS, Predictor, merge_cautious
-    from safeland.landing import select_sites
+    from safeland.landing import LandingSpec, select_sites
     from safeland.landing.benchmark import judge_site
     from safeland.sim import render_scene
     from safeland.types import SafetyMap
@@ -53,9 +52,10 @@ def _static_part(out: Path, seed: int, model: str, lines: list[str]) -> None:
     amse = metrics.amse(pred.ranks, frame.ranks)
     # The landing decision uses the cautious multi-resolution map, as `safeland map --sites` does.
     decision_map = merge_cautious([pred] + predictor.predict_zooms(frame.rgb, zooms=LANDING_ZOOMS[1:]))
-    selection = select_sites(decision_map, camera=cam, footprint_m=FOOTPRINT_M, margin_m=MARGIN_M, mode="nominal")
-    oracle = select_sites(SafetyMap.from_ranks(frame.ranks), camera=cam, footprint_m=FOOTPRINT_M, margin_m=MARGIN_M)
-    sites_png = draw_sites(frame.rgb, decision_map, selection)
+    spec = LandingSpec(camera=cam)  # the default footprint and margin, nominal mode
+    selection = select_sites(decision_map, spec)
+    oracle = select_sites(SafetyMap.from_ranks(frame.ranks), spec)
+    sites_png = viz.draw_sites(frame.rgb, decision_map, selection)
     write_png(out / "sites.png", sites_png)
     write_png(out / "panel.png", viz.panel(
         [frame.rgb, viz.rank_palette(frame.ranks), dfi, viz.rank_palette(pred.ranks), sites_png],
@@ -163,10 +163,9 @@ def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
 def _dynamic_landing(out: Path, scen, observed: list, lines: list[str]) -> None:
     """Sites at the flight's last observed frame on its exact static ranks, without and with the tracked agents'
     forecast corridors, each judged on where the simulator's agents really go during the next 4.8 s."""
-    from safeland.cli.sites import draw_sites
     from safeland.dynamic import DynamicSafety
     from safeland.egomotion import map_points
-    from safeland.landing import select_sites
+    from safeland.landing import LandingSpec, select_sites
     from safeland.types import SafetyMap
 
     now = N_OBSERVED - 1
@@ -179,17 +178,17 @@ def _dynamic_landing(out: Path, scen, observed: list, lines: list[str]) -> None:
         dyn.observe(t, ids, centres, H_ref_to_cur=H, reference_index=ref)
     ids, centres, H, ref = observed[now]
     update = dyn.update(now, static, ids, centres, H_ref_to_cur=H, reference_index=ref)
-    kw = dict(camera=frame.camera, footprint_m=FOOTPRINT_M, margin_m=MARGIN_M, mode="nominal")
-    choices = {"static map": select_sites(static, **kw), "dynamic map": select_sites(update.map, **kw)}
+    spec = LandingSpec(camera=frame.camera)
+    choices = {"static map": select_sites(static, spec), "dynamic map": select_sites(update.map, spec)}
     # the truth: every agent's ground point over the next N_FUTURE frames, in the pixels of frame `now`
     to_first = scen.homographies_to_first
     future = np.array([[map_points(np.linalg.inv(to_first[now]) @ to_first[t], a.foot_px[t][None])[0]
                         for t in range(now + 1, now + 1 + N_FUTURE)] for a in scen.agents])
     gsd = frame.camera.gsd_m()
-    reach_m = FOOTPRINT_M / 2 + BODY_RADIUS_M
+    reach_m = spec.footprint_m / 2 + BODY_RADIUS_M  # the aircraft itself meets the agent's body
     pictures, verdicts = [], []
     for name, sel in choices.items():
-        pictures.append(draw_sites(frame.rgb, update.map if name == "dynamic map" else static, sel))
+        pictures.append(viz.draw_sites(frame.rgb, update.map if name == "dynamic map" else static, sel))
         if sel.best is None:
             verdicts.append(f"- On the {name}: no site ({sel.refusal}).")
             continue

@@ -14,7 +14,7 @@ the band's clearance from every corridor.
     dyn = DynamicSafety(m_per_px=0.05, frame_step=12)               # shipped forecaster + scene memory
     for frame, ids, centres_px in tracker_output:                    # 2.5 fps samples of a nadir video
         update = dyn.update(frame, static_map, ids, centres_px)      # .map: the dynamic SafetyMap
-        choice = select_sites(update.map, gsd_m=0.05, footprint_m=1.5)
+        choice = select_sites(update.map, LandingSpec(gsd_m=0.05))
 
 Under a moving camera pass the ego-motion (`H_ref_to_cur`, `reference_index` of `safeland.egomotion.EgoMotion`)
 as for `safeland.forecast.live.LiveForecaster`; the corridors are then drawn in the current image.

@@ -524,9 +524,3 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         dist.barrier()
     return {"best": best, "monitor": monitor, "steps": step, "epochs_done": len(history), "stopped": stopped,
             "last": str(last_path), "best_path": str(best_path), "world_size": world, "history": history}
-
-
-def main(argv: list[str] | None = None) -> int:  # pragma: no cover - thin wrapper, see safeland.cli.model
-    from safeland.cli import main as cli_main
-
-    return cli_main(["train", *(argv or [])])

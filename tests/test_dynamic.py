@@ -12,7 +12,7 @@ from safeland.dynamic import DynamicSafety, apply_dynamic, corridors, dynamic_sc
 from safeland.errors import SafelandError
 from safeland.forecast.live import LiveForecaster
 from safeland.forecast.predictors import ConstantVelocity
-from safeland.landing import select_sites
+from safeland.landing import LandingSpec, select_sites
 from safeland.types import SafetyMap
 
 
@@ -108,9 +108,9 @@ def test_a_walker_heading_for_the_only_pad_closes_it():
     forecast = _walk_towards_the_pad(DynamicSafety(m_per_px=0.25, radius_m=0.5, forecaster=LiveForecaster(
         predictor=cv, memory=None, m_per_unit=0.25)), static)
     kwargs = dict(gsd_m=0.25, footprint_m=1.5, margin_m=0.25, mode="nominal", top_k=1)
-    assert select_sites(snapshot.map, **kwargs).best is not None  # the agent is still 6 m from the pad
+    assert select_sites(snapshot.map, LandingSpec(**kwargs)).best is not None  # the agent is still 6 m from the pad
     assert forecast.forecast.mean[0, -1, 0] == pytest.approx(38 + 4 * 12)  # the line runs through the pad
-    refused = select_sites(forecast.map, **kwargs)
+    refused = select_sites(forecast.map, LandingSpec(**kwargs))
     assert refused.best is None and refused.refusal
 
 

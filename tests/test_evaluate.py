@@ -186,12 +186,12 @@ def test_map_cli_with_sites(tiny_ckpt, tmp_path):
     doc = json.loads((tmp_path / "o" / "b_sites.json").read_text())
     # Sites are chosen on the cautious merge of the 1x and 2x maps; the written map is the 1x pass.
     from safeland.inference import merge_cautious
-    from safeland.landing import select_sites
+    from safeland.landing import LandingSpec, select_sites
 
     pred = Predictor.load(tiny_ckpt)
     rgb = np.asarray(Image.open(a).convert("RGB"))
     cautious = merge_cautious(pred.predict_zooms(rgb, zooms=(1, 2)))
-    expected = select_sites(cautious, footprint_px=8, mode="threshold", min_rank=0, min_confidence=0)
+    expected = select_sites(cautious, LandingSpec(footprint_px=8, mode="threshold", min_rank=0, min_confidence=0))
     assert doc["zooms"] == [1.0, 2.0]
     assert doc["sites"][0]["center_px"] == list(expected.best.center_px)
     assert doc["sites"][0]["score"] == pytest.approx(expected.best.score, abs=1e-4)

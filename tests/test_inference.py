@@ -115,7 +115,7 @@ def test_predict_cautious_resolves_an_object_lost_at_the_working_resolution():
     """A 4x4 px dark object on a 256 px photo: one pass at 32 px (8x down) blurs it to a light pixel and calls
     it safe; the 64 px pass (zoom 2) keeps a dark pixel, so the cautious merge marks it unsafe, and a landing
     disc chosen on the merged map avoids it while one chosen on the single-pass map covers it."""
-    from safeland.landing import select_sites
+    from safeland.landing import LandingSpec, select_sites
 
     calls = []
     runner = _pointwise_runner(calls)
@@ -132,8 +132,8 @@ def test_predict_cautious_resolves_an_object_lost_at_the_working_resolution():
     assert one.ranks[128:132, 128:132].min() == 4            # lost at the working resolution
     assert both.ranks[128:132, 128:132].max() == 0           # seen at twice it
     assert (both.ranks <= one.ranks).all() and (both.confidence <= one.confidence).all()
-    plain = select_sites(one, footprint_px=40).best
-    cautious = select_sites(both, footprint_px=40).best
+    plain = select_sites(one, LandingSpec(footprint_px=40)).best
+    cautious = select_sites(both, LandingSpec(footprint_px=40)).best
     assert np.hypot(plain.center_px[0] - 129.5, plain.center_px[1] - 129.5) < 20  # the disc covers the object
     assert np.hypot(cautious.center_px[0] - 129.5, cautious.center_px[1] - 129.5) > 20
     # A finer pass never exceeds the photo's pixels: zoom 8 of a 128 px photo runs at 128 px, not 256.

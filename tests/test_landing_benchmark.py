@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from safeland.errors import SafelandError
-from safeland.landing import evaluate_landing, judge_site
+from safeland.landing import LandingSpec, evaluate_landing, judge_site
 from safeland.types import IGNORE, SafetyMap
 
 H, W = 100, 100
@@ -45,7 +45,8 @@ def _samples_and_predictor():
 
 def test_benchmark_counts_by_hand():
     samples, predict = _samples_and_predictor()
-    res = evaluate_landing(predict, samples, label_map=None, footprint_px=20, progress=False, per_image=True)
+    res = evaluate_landing(predict, samples, LandingSpec(footprint_px=20), label_map=None, progress=False,
+                           per_image=True)
     m, o, c = res["model"], res["oracle"], res["center"]
     assert m["n_images"] == o["n_images"] == c["n_images"] == 5
     # Model: lands on 1, 2, 3, 4; unsafe on 3, near miss on 4, refuses 5.
@@ -86,7 +87,7 @@ def test_judge_site_skips_ignored_pixels_and_oracle_avoids_them():
     # The oracle never lands on unlabelled ground: an all-ignored GT is a refusal.
     allign = np.full((50, 50), IGNORE, np.uint8)
     res = evaluate_landing(lambda rgb: SafetyMap.from_ranks(np.full((50, 50), 4, np.uint8)),
-                           [(np.zeros((50, 50, 3), np.uint8), allign)], footprint_px=10, progress=False)
+                           [(np.zeros((50, 50, 3), np.uint8), allign)], LandingSpec(footprint_px=10), progress=False)
     assert res["oracle"]["n_refusals"] == 1 and res["model"]["n_landings"] == 1
     assert res["model"]["mean_gt_rank_in_site"] is None and res["model"]["unsafe_landing_rate"] == 0.0
 
@@ -102,13 +103,13 @@ def test_benchmark_with_label_map_masks_and_bad_inputs(tmp_path):
     from safeland.labels import to_ranks
     gt = to_ranks(mask, "aeroscapes")
     res = evaluate_landing(lambda rgb: SafetyMap.from_ranks(gt), [(tmp_path / "i.png", tmp_path / "m.png")],
-                           label_map="aeroscapes", footprint_px=30, progress=False)
+                           LandingSpec(footprint_px=30), label_map="aeroscapes", progress=False)
     assert res["model"]["unsafe_landing_rate"] == 0.0 and res["oracle"]["n_landings"] == 1
     with pytest.raises(SafelandError, match="no samples"):
-        evaluate_landing(lambda rgb: None, [], footprint_px=10, progress=False)
+        evaluate_landing(lambda rgb: None, [], LandingSpec(footprint_px=10), progress=False)
     with pytest.raises(SafelandError, match="SafetyMap"):
         evaluate_landing(lambda rgb: SafetyMap.from_ranks(np.full((5, 5), 4, np.uint8)),
-                         [(np.zeros((60, 80, 3), np.uint8), gt)], footprint_px=10, progress=False)
+                         [(np.zeros((60, 80, 3), np.uint8), gt)], LandingSpec(footprint_px=10), progress=False)
 
 
 def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
@@ -181,7 +182,7 @@ def test_real_ground_truth_as_prediction(fixture, request):
     def perfect(rgb):
         return SafetyMap.from_ranks(gts[next(order)])
 
-    res = evaluate_landing(perfect, samples, reader.default_label_map, footprint_m=1.5, gsd_m=0.02,
+    res = evaluate_landing(perfect, samples, LandingSpec(gsd_m=0.02), label_map=reader.default_label_map,
                            progress=False, per_image=True)
     assert res["model"]["n_images"] == 2
     assert res["model"]["unsafe_landing_rate"] in (0.0, None) and res["model"]["near_miss_rate"] in (0.0, None)

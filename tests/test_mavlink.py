@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from safeland.errors import SafelandError
-from safeland.landing import select_sites
+from safeland.landing import LandingSpec, select_sites
 from safeland.mavlink import landing_target_fields, parse_endpoint, send_landing_target
 from safeland.types import Camera, LandingSite, SafetyMap
 
@@ -65,7 +65,7 @@ def test_landing_target_received_on_loopback():
     ranks = np.zeros((240, 320), np.uint8)
     yy, xx = np.mgrid[:240, :320]
     ranks[(xx - 240) ** 2 + (yy - 60) ** 2 <= 40 ** 2] = 4
-    sel = select_sites(SafetyMap.from_ranks(ranks), camera=cam, footprint_m=3.0, margin_m=0.5)
+    sel = select_sites(SafetyMap.from_ranks(ranks), LandingSpec(camera=cam, footprint_m=3.0, margin_m=0.5))
     site = sel.best
     assert site.center_px == (240.0, 60.0)
     rx, port = _receiver()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 from safeland import __version__
@@ -38,7 +39,26 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    for command in sub.choices.values():  # what `in_flags` needs to speak to the user in this command's options
+        options: dict[str, str] = {}
+        for action in command._actions:
+            long = [o for o in action.option_strings if o.startswith("--")]
+            if long and action.help != argparse.SUPPRESS:  # hidden aliases are not what we tell people
+                options.setdefault(action.dest, long[0])
+        command.set_defaults(_options=options)
     return parser
+
+
+def in_flags(message: str, options: dict[str, str]) -> str:
+    """A library message, which names Python parameters (`top_k`), in the command's options (`--top-k`).
+
+    Only parameter-like names (with an underscore) that the command has as an option are replaced, as whole
+    words outside paths: "top_k must be a positive integer" -> "--top-k must be a positive integer".
+    """
+    for dest in sorted(options, key=len, reverse=True):
+        if "_" in dest:
+            message = re.sub(rf"(?<![\w./-]){re.escape(dest)}(?![\w/-]|\.\w)", options[dest], message)
+    return message
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     except SafelandError as exc:
         if args.debug:
             raise
-        print(f"safeland {args.command}: error: {exc}", file=sys.stderr)
+        print(f"safeland {args.command}: error: {in_flags(str(exc), getattr(args, '_options', {}))}",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"safeland {args.command}: interrupted", file=sys.stderr)

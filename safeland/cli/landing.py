@@ -5,15 +5,16 @@ from __future__ import annotations
 import argparse
 import sys
 
-# Default footprint for the shared datasets: both are nadir-ish drone photos at about 0.02 m/px (median car
-# length in the masks ~ 210-230 px for a ~4.5 m car, Semantic Drone 1500x1000 and AeroScapes 1280x720).
-# A small quadrotor of 0.5 m plus 0.5 m clearance on every side is a 1.5 m disc = 75 px across.
-DEFAULT_FOOTPRINT_M = 1.5
+# Ground scale of the shared datasets: both are nadir-ish drone photos at about 0.02 m/px (median car length
+# in the masks ~ 210-230 px for a ~4.5 m car, Semantic Drone 1500x1000 and AeroScapes 1280x720;
+# benchmarks/bench_landing.py). The library's default footprint (0.5 m aircraft + 0.5 m margin on every side)
+# is then a 1.5 m disc = 75 px across.
 DEFAULT_GSD_M = 0.02
 
 
 def register(subparsers) -> None:
     from safeland.cli.model import add_rank_threshold_argument
+    from safeland.landing.spec import DEFAULT_FOOTPRINT_M, DEFAULT_MARGIN_M
 
     p = subparsers.add_parser(
         "evaluate-landing",
@@ -32,9 +33,13 @@ def register(subparsers) -> None:
     p.add_argument("--split", default="test", help="split to evaluate")
     p.add_argument("--label-map", default=None, help="label map name or file (default: the dataset's own)")
     p.add_argument("--footprint-px", type=float, default=None, metavar="D",
-                   help="landing disc diameter in pixels (instead of --footprint-m / --gsd-m)")
+                   help="aircraft diameter in pixels, margin included (instead of --footprint-m / --gsd-m)")
     p.add_argument("--footprint-m", type=float, default=None, metavar="D",
-                   help=f"landing disc diameter in metres, margin included (default {DEFAULT_FOOTPRINT_M})")
+                   help=f"aircraft diameter in metres, rotor tip to tip (default {DEFAULT_FOOTPRINT_M}); "
+                        "--margin-m is added on every side")
+    p.add_argument("--margin-m", type=float, default=None, metavar="M",
+                   help=f"clearance added on every side of the footprint, metres (default {DEFAULT_MARGIN_M}; "
+                        "0 with --footprint-px)")
     p.add_argument("--gsd-m", type=float, default=None, metavar="M",
                    help=f"metres per pixel of the images (default {DEFAULT_GSD_M})")
     p.add_argument("--mode", choices=("nominal", "emergency", "threshold"), default="nominal")
@@ -75,6 +80,12 @@ def handler(args) -> int:
         raise SafelandError(f"--limit must be a positive number of images, got {args.limit}")
     from safeland.datasets import create_reader
     from safeland.inference import Predictor
+    from safeland.landing import LandingSpec
+
+    gsd_m = None if args.footprint_px is not None else (DEFAULT_GSD_M if args.gsd_m is None else args.gsd_m)
+    spec = LandingSpec(footprint_px=args.footprint_px, footprint_m=args.footprint_m, margin_m=args.margin_m,
+                       gsd_m=gsd_m, mode=args.mode, min_rank=args.min_rank, min_confidence=args.min_confidence,
+                       top_k=1)
 
     reader = create_reader(args.dataset, args.root)
     samples = list(reader.samples(args.split))
@@ -85,18 +96,12 @@ def handler(args) -> int:
         raise SafelandError(f"--dataset {args.dataset}: the masks need a label map; pass --label-map NAME|FILE")
     predictor = Predictor.load(args.model, backend=args.backend, device=args.device, threads=args.threads,
                                rank_threshold=args.rank_threshold)
-    if args.footprint_px is not None:
-        fp = {"footprint_px": args.footprint_px}
-    else:
-        fp = {"footprint_m": args.footprint_m if args.footprint_m is not None else DEFAULT_FOOTPRINT_M,
-              "gsd_m": args.gsd_m if args.gsd_m is not None else DEFAULT_GSD_M}
     from safeland.cli.sites import parse_zooms
 
     zooms = parse_zooms(args.zooms)
     predict = predictor.predict if zooms == (1.0,) else (lambda rgb: predictor.predict_cautious(rgb, zooms=zooms))
-    result = evaluate_landing(predict, samples, label_map, mode=args.mode, min_rank=args.min_rank,
-                              min_confidence=args.min_confidence, progress=not args.no_progress,
-                              per_image=args.json is not None, **fp)
+    result = evaluate_landing(predict, samples, spec, label_map, progress=not args.no_progress,
+                              per_image=args.json is not None)
     # "model" already holds the model policy's figures, so the checkpoint goes under "model_path".
     result = {"dataset": args.dataset, "split": args.split, "model_path": str(args.model), "zooms": list(zooms),
               **result}

@@ -1,12 +1,17 @@
 """Landing decisions: where to land on a safety map, how sure, and why not elsewhere.
 
-Stable API: `select_sites` (SafetyMap + camera -> `SiteSelection` of ranked `safeland.types.LandingSite`s or a
-refusal) and `evaluate_landing` (the landing-safety benchmark). See docs/landing.md.
+Stable API: `LandingSpec` (footprint, margin, ground scale or camera, rule; checked once), `select_sites`
+(SafetyMap + LandingSpec -> `SiteSelection` of ranked `safeland.types.LandingSite`s or a refusal),
+`sites_document` (the sites JSON) and `evaluate_landing` (the landing-safety benchmark). See docs/landing.md.
 """
 
-from safeland.landing.selection import DEFAULT_WEIGHTS, MODES, SiteSelection, select_sites
+from safeland.landing.report import sites_document
+from safeland.landing.selection import SiteSelection, select_sites
+from safeland.landing.spec import (DEFAULT_FOOTPRINT_M, DEFAULT_MARGIN_M, DEFAULT_WEIGHTS, MODES,
+                                   LandingSpec)
 
-__all__ = ["DEFAULT_WEIGHTS", "MODES", "SiteSelection", "select_sites", "evaluate_landing", "judge_site"]
+__all__ = ["DEFAULT_FOOTPRINT_M", "DEFAULT_MARGIN_M", "DEFAULT_WEIGHTS", "MODES", "LandingSpec", "SiteSelection",
+           "select_sites", "sites_document", "evaluate_landing", "judge_site"]
 
 
 def __getattr__(name):  # the benchmark pulls in tqdm and dataset code: load it only when asked

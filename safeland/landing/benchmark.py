@@ -22,6 +22,7 @@ Keys per policy:
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -29,6 +30,7 @@ import numpy as np
 
 from safeland.errors import SafelandError
 from safeland.landing.selection import disc_mask, select_sites
+from safeland.landing.spec import LandingSpec
 from safeland.types import IGNORE, SafetyMap
 
 POLICIES = ("model", "oracle", "center")
@@ -122,11 +124,8 @@ def _load(sample, label_map) -> tuple[str, np.ndarray, np.ndarray]:
     return name, rgb, gt
 
 
-def evaluate_landing(predict_fn: Callable[[np.ndarray], SafetyMap], samples: Iterable, label_map=None,
-                     footprint_px: float | None = None, footprint_m: float | None = None,
-                     gsd_m: float | None = None, margin_m: float = 0.0, mode: str = "nominal",
-                     min_rank: int | None = None, min_confidence: float = 0.5, progress: bool = True,
-                     per_image: bool = False) -> dict:
+def evaluate_landing(predict_fn: Callable[[np.ndarray], SafetyMap], samples: Iterable, spec: LandingSpec,
+                     label_map=None, progress: bool = True, per_image: bool = False) -> dict:
     """Run the landing-safety benchmark (see the module docstring for the policies and keys).
 
     Args:
@@ -134,9 +133,9 @@ def evaluate_landing(predict_fn: Callable[[np.ndarray], SafetyMap], samples: Ite
         samples: dataset samples (objects with image / mask paths), or (image, mask[, name]) tuples where image
             is a path or uint8 (H, W, 3) array and mask a path, a class-id / colour array, or (with
             label_map=None) a uint8 (H, W) rank array.
+        spec: footprint, margin, scale and rule shared by all three policies (camera-free nadir selection:
+            `gsd_m` or `footprint_px`); only the top site counts, whatever `spec.top_k` says.
         label_map: LabelMap, built-in name or file turning masks into GT ranks.
-        footprint_px / footprint_m (+ gsd_m), margin_m, mode, min_rank, min_confidence: as `select_sites`
-            (camera-free nadir selection); the same footprint serves all three policies.
         progress: show a tqdm progress bar.
         per_image: add a "per_image" list with every decision.
 
@@ -147,7 +146,9 @@ def evaluate_landing(predict_fn: Callable[[np.ndarray], SafetyMap], samples: Ite
     """
     from tqdm import tqdm
 
-    kwargs = dict(footprint_px=footprint_px, footprint_m=footprint_m, gsd_m=gsd_m, margin_m=margin_m)
+    if not isinstance(spec, LandingSpec):
+        raise SafelandError(f"evaluate_landing needs a LandingSpec as spec, got {type(spec).__name__}")
+    spec = replace(spec, top_k=1)
     tallies = {p: _Tally() for p in POLICIES}
     records = []
     samples = list(samples)
@@ -161,9 +162,8 @@ def evaluate_landing(predict_fn: Callable[[np.ndarray], SafetyMap], samples: Ite
         if not isinstance(pred, SafetyMap) or pred.shape != gt.shape:
             got = pred.shape if isinstance(pred, SafetyMap) else type(pred).__name__
             raise SafelandError(f"{name}: the predictor returned {got}; expected a SafetyMap of {gt.shape}")
-        sel_model = select_sites(pred, mode=mode, min_rank=min_rank, min_confidence=min_confidence, top_k=1,
-                                 **kwargs)
-        sel_oracle = select_sites(SafetyMap.from_ranks(gt), mode=mode, min_rank=min_rank, top_k=1, **kwargs)
+        sel_model = select_sites(pred, spec)
+        sel_oracle = select_sites(SafetyMap.from_ranks(gt), spec)
         radius_px = sel_model.required_radius_px
         oracle_lands = sel_oracle.best is not None
         h, w = gt.shape
@@ -184,8 +184,9 @@ def evaluate_landing(predict_fn: Callable[[np.ndarray], SafetyMap], samples: Ite
     oa = out["oracle"]["availability"]
     result = {**{k: out["model"][k] for k in KEYS}, **out,
               "availability_vs_oracle": None if not oa else round(out["model"]["availability"] / oa, 6),
-              "mode": mode, "footprint": {"radius_px": radius_px, "footprint_px": footprint_px,
-                                          "footprint_m": footprint_m, "gsd_m": gsd_m, "margin_m": margin_m}}
+              "mode": spec.mode, "footprint": {"radius_px": radius_px, "footprint_px": spec.footprint_px,
+                                               "footprint_m": spec.footprint_m, "gsd_m": spec.gsd_m,
+                                               "margin_m": spec.margin_m}}
     if per_image:
         result["per_image"] = records
     return result

@@ -1,4 +1,8 @@
-"""Landing-site selection: a SafetyMap (+ camera) -> ranked, distinct LandingSites, or a refusal with numbers.
+"""Landing-site selection: a SafetyMap + LandingSpec -> ranked, distinct LandingSites, or a refusal with numbers.
+
+`select_sites` applies the spec's rule to the map, then runs one of two paths: `_select_in_image` (nadir
+camera, plain m/px scale or pixels only) or `_select_on_ground` (pitched camera, rectified ground raster).
+Both share `_pick` (scoring + NMS) and `_finish` (statistics in the image, reasons, refusal).
 
 How it works (see docs/landing.md):
 1. Landable mask: pixels whose rank is at least the mode's minimum (nominal: safe, emergency: moderately
@@ -25,17 +29,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import cv2
 import numpy as np
 
 from safeland.errors import SafelandError
 from safeland.landing import geometry as geo
+from safeland.landing.spec import DEFAULT_WEIGHTS, MODES, LandingSpec, is_pitched
 from safeland.types import IGNORE, RANK_NAMES, Camera, LandingSite, SafetyMap
 
-MODES = ("nominal", "emergency", "threshold")
-MODE_MIN_RANK = {"nominal": 3, "emergency": 2}
-DEFAULT_WEIGHTS = {"clearance": 0.4, "safety": 0.4, "nadir": 0.2}
+__all__ = ["DEFAULT_WEIGHTS", "MODES", "SiteSelection", "select_sites", "ranks_on_five_levels", "clearance_px",
+           "disc_offsets", "disc_mask"]
+
 SAFE_RANK = 3  # emergency mode ranks sites that hold anything below this after fully safe ones
 _MAX_RECHECK_FAILURES = 50
 
@@ -98,17 +104,6 @@ class SiteSelection:
 
 # ----------------------------------------------------------------------------------------------- helpers
 
-def _positive(name: str, value, allow_zero: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise SafelandError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        kind = "a non-negative" if allow_zero else "a positive"
-        raise SafelandError(f"{name} must be {kind} finite number, got {value!r}")
-    return v
-
-
 def ranks_on_five_levels(safety_map: SafetyMap) -> np.ndarray:
     """The map's ranks on the 0..4 scale, uint8 (H, W), 255 = unknown.
 
@@ -169,20 +164,6 @@ def _mean_in_disc(values: np.ndarray, radius_px: float) -> np.ndarray:
     return cv2.filter2D(values.astype(np.float32), -1, kernel, borderType=cv2.BORDER_CONSTANT)
 
 
-def _weights(weights: dict | None) -> dict[str, float]:
-    w = dict(DEFAULT_WEIGHTS)
-    if weights:
-        unknown = set(weights) - set(DEFAULT_WEIGHTS)
-        if unknown:
-            raise SafelandError(f"unknown site weight(s) {sorted(unknown)}; use {sorted(DEFAULT_WEIGHTS)}")
-        for k, v in weights.items():
-            w[k] = _positive(f"weight '{k}'", v, allow_zero=True)
-    total = sum(w.values())
-    if total <= 0:
-        raise SafelandError("the site weights sum to 0; give at least one positive weight")
-    return {k: v / total for k, v in w.items()}
-
-
 @dataclass
 class _Raster:
     """Arrays selection runs on (the map itself, or its rectification onto the ground)."""
@@ -191,11 +172,52 @@ class _Raster:
     core: np.ndarray | None   # bool (h, w): rank >= safe and confident (emergency tiering), None otherwise
     score: np.ndarray         # float32 (h, w) in [0, 1]
     nadir_xy: tuple[float, float]
-    res_m: float | None
+    gsd_m: float | None       # metres per raster pixel
+
+
+@dataclass
+class _Candidate:
+    """A centre chosen on the working raster, with the terms of its preference score."""
+
+    x: int
+    y: int
+    clearance: float   # raster pixels
+    total: float
+    tier: int          # 1 = holds moderately safe ground (emergency), ranked after tier 0
+    clear_term: float
+    safety_term: float
+    nadir_term: float
+    dist: float        # raster pixels from the nadir point
+
+
+@dataclass
+class _Placed:
+    """A candidate placed in the original image: the footprint region its statistics are computed on."""
+
+    center_px: tuple[float, float]
+    region: np.ndarray                   # bool (H, W)
+    radius_px: float                     # image pixels (equal-area radius for an ellipse)
+    ellipse_center_px: tuple[float, float]
+    ellipse_px: tuple[float, float, float]
+    center_m: tuple[float, float] | None
+    clearance_m: float | None
+    clearance_px: float
+
+
+@dataclass
+class _Landable:
+    """The spec's rule applied to the map, in the image."""
+
+    score: np.ndarray               # float32 (H, W)
+    conf: np.ndarray | None         # float32 (H, W)
+    ranks5: np.ndarray              # uint8 (H, W), 0..4, 255 unknown
+    landable: np.ndarray            # bool (H, W)
+    core: np.ndarray | None         # bool (H, W) in emergency mode
+    rule: str                       # e.g. "rank >= safe and confidence >= 0.5"
 
 
 def _pick(raster: _Raster, clear: np.ndarray, radius_px: float, weights: dict[str, float], top_k: int,
-          accept) -> list[dict]:
+          accept: Callable[[int, int], bool]) -> list[_Candidate]:
     """Feasible centres scored and thinned by NMS; `accept(x, y)` re-checks each one in the image.
 
     `clear` is `clearance_px(raster.landable)`, float32 (h, w).
@@ -219,7 +241,7 @@ def _pick(raster: _Raster, clear: np.ndarray, radius_px: float, weights: dict[st
         tier = (clearance_px(raster.core) < radius_px).astype(np.int8)
     key = np.where(feasible, total - 2.0 * tier, -np.inf)
 
-    picked: list[dict] = []
+    picked: list[_Candidate] = []
     failures = 0
     sup = 2.0 * radius_px  # centres closer than this give overlapping discs
     s_int = int(math.ceil(sup))
@@ -234,10 +256,10 @@ def _pick(raster: _Raster, clear: np.ndarray, radius_px: float, weights: dict[st
         d2 = (wx - x) ** 2 + (wy - y) ** 2
         if ok:
             key[y0:y1, x0:x1][d2 < sup * sup] = -np.inf
-            picked.append({"x": x, "y": y, "clearance": float(clear[y, x]), "total": float(total[y, x]),
-                           "tier": int(tier[y, x]), "terms": (float(clear_term[y, x]), float(safety_term[y, x]),
-                                                             float(nadir_term[y, x])),
-                           "dist": float(dist[y, x])})
+            picked.append(_Candidate(x=x, y=y, clearance=float(clear[y, x]), total=float(total[y, x]),
+                                     tier=int(tier[y, x]), clear_term=float(clear_term[y, x]),
+                                     safety_term=float(safety_term[y, x]), nadir_term=float(nadir_term[y, x]),
+                                     dist=float(dist[y, x])))
         else:
             failures += 1
             key[y0:y1, x0:x1][d2 <= radius_px * radius_px] = -np.inf
@@ -248,35 +270,33 @@ def _pick(raster: _Raster, clear: np.ndarray, radius_px: float, weights: dict[st
 
 # ----------------------------------------------------------------------------------------------- main API
 
-def select_sites(safety_map: SafetyMap, camera: Camera | None = None, footprint_m: float | None = None,
-                 footprint_px: float | None = None, margin_m: float = 0.0, mode: str = "nominal",
-                 min_rank: int | None = None, min_confidence: float = 0.5, top_k: int = 3,
-                 weights: dict[str, float] | None = None, gsd_m: float | None = None) -> SiteSelection:
-    """Choose up to `top_k` distinct landing sites on a safety map, or refuse with the reason in numbers.
+def select_sites(safety_map: SafetyMap, spec: LandingSpec) -> SiteSelection:
+    """Choose up to `spec.top_k` distinct landing sites on a safety map, or refuse with the reason in numbers.
 
     Args:
         safety_map: the map; `score` float32 (H, W) in [0, 1], `ranks` uint8 (H, W) (255 = unknown) or None,
             `confidence` float32 (H, W) in [0, 1] or None.
-        camera: pinhole camera of the image the map was made from (rescaled to the map size if it differs).
-            With `altitude_m` it gives the ground scale; with `pitch_deg` > 0 selection runs on the ground plane.
-        footprint_m: the aircraft's footprint diameter on the ground, metres (rotor tip to rotor tip).
-            Needs a ground scale (camera altitude or `gsd_m`).
-        footprint_px: alternatively, the footprint diameter in map pixels (nadir maps only).
-        margin_m: extra clearance added on every side of the footprint, metres (needs a ground scale).
-        mode: "nominal" (ranks safe / very safe), "emergency" (moderately safe allowed, ranked lower) or
-            "threshold" (ranks >= `min_rank`).
-        min_rank: lowest landable rank on the 0..4 scale, for mode="threshold" only.
-        min_confidence: pixels whose confidence is below this, in [0, 1], count as unsafe.
-        top_k: the most sites to return (>= 1).
-        weights: preference weights {"clearance", "safety", "nadir"} (normalised to sum 1); defaults 0.4/0.4/0.2.
-        gsd_m: metres per pixel of a nadir map, when no camera altitude is given.
+        spec: footprint, margin, ground scale or camera, rule and number of sites (see `LandingSpec`).
 
     Returns:
         A SiteSelection: sites best first, or no site and `refusal` saying why (never a site on unsafe ground).
 
     Raises:
-        SafelandError: invalid arguments or a map with NaN / infinite values.
+        SafelandError: a map with NaN / infinite values or of the wrong type (the spec checked itself).
     """
+    if not isinstance(spec, LandingSpec):
+        raise SafelandError(f"select_sites needs a LandingSpec as spec, got {type(spec).__name__}")
+    lm = _apply_rule(safety_map, spec)
+    cam = geo.camera_for_shape(spec.camera, lm.score.shape) if spec.camera is not None else None
+    if is_pitched(cam):
+        if cam.altitude_m is None:  # a rescaled camera can turn anisotropic
+            raise SafelandError("a pitched camera needs altitude_m to place the footprint on the ground")
+        return _select_on_ground(lm, spec, cam)
+    return _select_in_image(lm, spec, cam)
+
+
+def _apply_rule(safety_map: SafetyMap, spec: LandingSpec) -> _Landable:
+    """Check the map and mark its landable pixels under the spec's mode, rank floor and confidence."""
     if not isinstance(safety_map, SafetyMap):
         raise SafelandError(f"select_sites needs a SafetyMap, got {type(safety_map).__name__}")
     score = np.asarray(safety_map.score, dtype=np.float32)
@@ -291,196 +311,156 @@ def select_sites(safety_map: SafetyMap, camera: Camera | None = None, footprint_
             raise SafelandError(f"safety map confidence shape {conf.shape} differs from score shape {score.shape}")
         if not np.isfinite(conf).all():
             raise SafelandError("the safety map confidence contains NaN or infinite values; check the model output")
-    if mode not in MODES:
-        raise SafelandError(f"--mode must be one of {', '.join(MODES)}, got {mode!r}")
-    if mode == "threshold":
-        if min_rank is None:
-            raise SafelandError("mode 'threshold' needs --min-rank (0..4, e.g. 3 = safe)")
-        if not (isinstance(min_rank, (int, np.integer)) and 0 <= int(min_rank) <= 4):
-            raise SafelandError(f"--min-rank must be an integer rank 0..4, got {min_rank!r}")
-        rank_floor = int(min_rank)
-    else:
-        if min_rank is not None:
-            raise SafelandError(f"--min-rank is only used with --mode threshold (mode {mode!r} fixes it)")
-        rank_floor = MODE_MIN_RANK[mode]
-    min_confidence = _positive("--min-confidence", min_confidence, allow_zero=True)
-    if min_confidence > 1:
-        raise SafelandError(f"--min-confidence must be in [0, 1], got {min_confidence}")
-    if isinstance(top_k, bool) or not isinstance(top_k, (int, np.integer)) or top_k < 1:
-        raise SafelandError(f"--top-k must be a positive integer, got {top_k!r}")
-    w = _weights(weights)
-    margin_m = _positive("--margin-m", margin_m, allow_zero=True)
-    if (footprint_m is None) == (footprint_px is None):
-        raise SafelandError("give exactly one of --footprint-m (metres) or --footprint-px (pixels)")
-
-    h_px, w_px = score.shape
-    cam = geo.camera_for_shape(camera, score.shape) if camera is not None else None
-    if gsd_m is not None:
-        gsd_m = _positive("--gsd-m", gsd_m)
-        if cam is not None and cam.altitude_m is not None:
-            raise SafelandError("give either the camera altitude or --gsd-m, not both")
-        if cam is not None and cam.pitch_deg > 0:
-            raise SafelandError("--gsd-m describes a nadir camera; with --pitch-deg give --altitude-m instead")
-    pitched = cam is not None and (cam.pitch_deg > 0 or abs(cam.fx_px - cam.fy_px) > 1e-6 * cam.fx_px)
-    if pitched and cam.altitude_m is None:
-        raise SafelandError("a pitched camera needs --altitude-m to place the footprint on the ground")
-
-    # Ground scale of a nadir map (m/px), or None for pixel-only selection.
-    if pitched:
-        scale_m = None
-    elif cam is not None and cam.altitude_m is not None:
-        scale_m = cam.altitude_m / cam.fx_px
-    else:
-        scale_m = gsd_m
-    if footprint_m is not None:
-        footprint_m = _positive("--footprint-m", footprint_m)
-        if not pitched and scale_m is None:
-            raise SafelandError("--footprint-m needs a ground scale: pass --gsd-m, or --altitude-m with --fov-deg, "
-                                "or give --footprint-px instead")
-        radius_m = footprint_m / 2.0 + margin_m
-    else:
-        footprint_px = _positive("--footprint-px", footprint_px)
-        if pitched:
-            raise SafelandError("--footprint-px is ambiguous for a pitched camera (the scale varies across the "
-                                "image); give --footprint-m and --altitude-m")
-        if margin_m > 0 and scale_m is None:
-            raise SafelandError("--margin-m needs a ground scale (--gsd-m or --altitude-m with --fov-deg); "
-                                "include the margin in --footprint-px instead")
-        radius_m = (footprint_px / 2.0) * scale_m + margin_m if scale_m is not None else None
-
-    # Landable mask in the image.
+    floor = spec.rank_floor
     ranks5 = ranks_on_five_levels(safety_map)
-    confident = np.ones(score.shape, bool) if conf is None else conf >= min_confidence
+    confident = np.ones(score.shape, bool) if conf is None else conf >= spec.min_confidence
     known = ranks5 != IGNORE
-    landable = known & (ranks5 >= rank_floor) & confident
-    core = known & (ranks5 >= SAFE_RANK) & confident if (mode == "emergency") else None
-    landable_fraction = float(landable.mean())
+    landable = known & (ranks5 >= floor) & confident
+    core = known & (ranks5 >= SAFE_RANK) & confident if spec.mode == "emergency" else None
+    rule = f"rank >= {RANK_NAMES[floor]}" + (f" and confidence >= {spec.min_confidence:g}" if conf is not None else "")
+    return _Landable(score=score, conf=conf, ranks5=ranks5, landable=landable, core=core, rule=rule)
 
-    rule = (f"rank >= {RANK_NAMES[rank_floor]}" + (f" and confidence >= {min_confidence:g}" if conf is not None
-                                                   else ""))
 
-    def image_stats(region: np.ndarray) -> tuple[int, float, float | None, float]:
-        rr = ranks5[region]
-        return (int(rr.min()), float(rr.mean()), None if conf is None else float(conf[region].mean()),
-                float(score[region].mean()))
-
-    sites: list[LandingSite] = []
-    if pitched:
-        grid = geo.ground_grid_for(cam)
-        h_ig = geo.img_from_ground(cam)
-        h_img_from_grid = h_ig @ grid.ground_from_grid
-        raster = _Raster(
-            landable=geo.warp_to_grid(landable, h_img_from_grid, grid, nearest=True, fill=0).astype(bool),
-            core=None if core is None else geo.warp_to_grid(core, h_img_from_grid, grid, True, 0).astype(bool),
-            score=geo.warp_to_grid(score, h_img_from_grid, grid, nearest=False, fill=0.0),
-            nadir_xy=tuple(grid.to_grid(np.zeros((1, 2)))[0]),
-            res_m=grid.res_m)
-        radius_px = radius_m / grid.res_m
-        regions: dict[tuple[int, int], tuple] = {}
-
-        def accept(x: int, y: int) -> bool:
-            c_m = grid.to_ground(np.array([[x, y]], float))[0]
-            poly = geo.ground_to_image(cam, geo.circle_points(tuple(c_m), radius_m, 144))
-            if not np.isfinite(poly).all():
-                return False
-            region = np.zeros(score.shape, np.uint8)
-            cv2.fillPoly(region, [np.round(poly * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
-            region = region.astype(bool)
-            # The polygon must lie inside the image and hold landable pixels only.
-            if not region.any() or (poly < -0.5).any() or (poly[:, 0] > w_px - 0.5).any() \
-                    or (poly[:, 1] > h_px - 0.5).any() or not landable[region].all():
-                return False
-            regions[(x, y)] = (c_m, region)
-            return True
+def _select_in_image(lm: _Landable, spec: LandingSpec, cam: Camera | None) -> SiteSelection:
+    """Nadir camera, a plain m/px scale, or pixels only: selection runs on the map itself (constant GSD)."""
+    h_px, w_px = lm.score.shape
+    # Ground scale of the nadir map (m/px), or None for pixel-only selection.
+    gsd_m = cam.altitude_m / cam.fx_px if cam is not None and cam.altitude_m is not None else spec.gsd_m
+    radius_m = spec.radius_m(gsd_m)
+    radius_px = radius_m / gsd_m if gsd_m is not None else spec.footprint_px / 2.0
+    # A camera that maps pixels to ground metres (nadir: any altitude with f = altitude / gsd works).
+    if cam is None:
+        cam_ground = Camera.from_gsd(w_px, h_px, gsd_m) if gsd_m is not None else None
+        nadir_xy = (w_px / 2.0, h_px / 2.0)  # the principal point convention of Camera.from_gsd / from_fov
     else:
-        if scale_m is not None:
-            radius_px = radius_m / scale_m
-        else:
-            radius_px = footprint_px / 2.0
-        # A camera that maps pixels to ground metres (nadir: any altitude with f = altitude / gsd works).
-        if cam is None:
-            cam_ground = Camera.from_gsd(w_px, h_px, scale_m) if scale_m is not None else None
-            nadir_xy = (w_px / 2.0, h_px / 2.0)  # the principal point convention of Camera.from_gsd / from_fov
-        else:
-            cam_ground = cam
-            if cam.altitude_m is None:
-                cam_ground = replace(cam, altitude_m=scale_m * cam.fx_px) if scale_m is not None else None
-            nadir_xy = (cam.cx_px, cam.cy_px)
-        raster = _Raster(landable=landable, core=core, score=score, nadir_xy=nadir_xy, res_m=scale_m)
+        cam_ground = cam
+        if cam.altitude_m is None:
+            cam_ground = replace(cam, altitude_m=gsd_m * cam.fx_px) if gsd_m is not None else None
+        nadir_xy = (cam.cx_px, cam.cy_px)
+    raster = _Raster(landable=lm.landable, core=lm.core, score=lm.score, nadir_xy=nadir_xy, gsd_m=gsd_m)
 
-        def accept(x: int, y: int) -> bool:
-            return True  # the working raster is the image: the distance transform already guarantees it
+    def place(c: _Candidate) -> _Placed:
+        center_px = (float(c.x), float(c.y))
+        center_m = None
+        if cam_ground is not None:
+            g = geo.image_to_ground(cam_ground, np.array([center_px]))[0]
+            center_m = (float(g[0]), float(g[1]))
+        return _Placed(center_px=center_px, region=disc_mask(lm.score.shape, center_px, radius_px),
+                       radius_px=radius_px, ellipse_center_px=center_px, ellipse_px=(radius_px, radius_px, 0.0),
+                       center_m=center_m, clearance_m=c.clearance * gsd_m if gsd_m is not None else None,
+                       clearance_px=c.clearance)
 
+    # the working raster is the image: the distance transform already guarantees every centre
+    return _finish(lm, spec, raster, radius_px, radius_m, accept=lambda x, y: True, place=place, rectified=False)
+
+
+def _select_on_ground(lm: _Landable, spec: LandingSpec, cam: Camera) -> SiteSelection:
+    """Pitched camera: the map is rectified onto a north-up ground raster where the footprint is a disc."""
+    h_px, w_px = lm.score.shape
+    grid = geo.ground_grid_for(cam)
+    h_ig = geo.img_from_ground(cam)
+    h_img_from_grid = h_ig @ grid.ground_from_grid
+    raster = _Raster(
+        landable=geo.warp_to_grid(lm.landable, h_img_from_grid, grid, nearest=True, fill=0).astype(bool),
+        core=None if lm.core is None else geo.warp_to_grid(lm.core, h_img_from_grid, grid, True, 0).astype(bool),
+        score=geo.warp_to_grid(lm.score, h_img_from_grid, grid, nearest=False, fill=0.0),
+        nadir_xy=tuple(grid.to_grid(np.zeros((1, 2)))[0]),
+        gsd_m=grid.res_m)
+    radius_m = spec.radius_m(None)
+    radius_px = radius_m / grid.res_m
+    regions: dict[tuple[int, int], tuple] = {}
+
+    def accept(x: int, y: int) -> bool:
+        c_m = grid.to_ground(np.array([[x, y]], float))[0]
+        poly = geo.ground_to_image(cam, geo.circle_points(tuple(c_m), radius_m, 144))
+        if not np.isfinite(poly).all():
+            return False
+        region = np.zeros(lm.score.shape, np.uint8)
+        cv2.fillPoly(region, [np.round(poly * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
+        region = region.astype(bool)
+        # The polygon must lie inside the image and hold landable pixels only.
+        if not region.any() or (poly < -0.5).any() or (poly[:, 0] > w_px - 0.5).any() \
+                or (poly[:, 1] > h_px - 0.5).any() or not lm.landable[region].all():
+            return False
+        regions[(x, y)] = (c_m, region)
+        return True
+
+    def place(c: _Candidate) -> _Placed:
+        c_m, region = regions[(c.x, c.y)]
+        c_m = (float(c_m[0]), float(c_m[1]))
+        center_px = tuple(float(v) for v in geo.ground_to_image(cam, np.array([c_m]))[0])
+        e_center, ellipse = geo.projected_ellipse(h_ig, c_m, radius_m)
+        r_px_img = math.sqrt(ellipse[0] * ellipse[1])  # equal-area radius: the image scale varies
+        clear_m = c.clearance * grid.res_m
+        return _Placed(center_px=center_px, region=region, radius_px=r_px_img,
+                       ellipse_center_px=(float(e_center[0]), float(e_center[1])), ellipse_px=ellipse,
+                       center_m=c_m, clearance_m=clear_m, clearance_px=clear_m * r_px_img / radius_m)
+
+    return _finish(lm, spec, raster, radius_px, radius_m, accept=accept, place=place, rectified=True)
+
+
+def _finish(lm: _Landable, spec: LandingSpec, raster: _Raster, radius_px: float, radius_m: float | None,
+            accept: Callable[[int, int], bool], place: Callable[[_Candidate], _Placed],
+            rectified: bool) -> SiteSelection:
+    """Pick the sites on the working raster, place them in the image, and explain them (or the refusal)."""
     clear = clearance_px(raster.landable)
-    clear_max_px = float(clear.max())
-    largest_px = max(clear_max_px, 0.0)
-    res = raster.res_m
-    largest_m = largest_px * res if res is not None else None
+    largest_px = max(float(clear.max()), 0.0)
+    largest_m = largest_px * raster.gsd_m if raster.gsd_m is not None else None
+    sites: list[LandingSite] = []
 
     def make(refusal: str | None) -> SiteSelection:
-        return SiteSelection(sites=sites, refusal=refusal, mode=mode, min_rank=rank_floor,
-                             min_confidence=min_confidence, required_radius_px=float(radius_px),
+        return SiteSelection(sites=sites, refusal=refusal, mode=spec.mode, min_rank=spec.rank_floor,
+                             min_confidence=spec.min_confidence, required_radius_px=float(radius_px),
                              required_radius_m=radius_m, largest_safe_radius_px=largest_px,
-                             largest_safe_radius_m=largest_m, landable_fraction=landable_fraction,
-                             gsd_m=res, rectified=pitched, weights=w)
+                             largest_safe_radius_m=largest_m, landable_fraction=float(lm.landable.mean()),
+                             gsd_m=raster.gsd_m, rectified=rectified, weights=spec.preference_weights)
 
-    if not landable.any():
-        return make(f"no landable pixel: none of the {score.size} map pixels has {rule} (mode {mode})")
-
-    picked = _pick(raster, clear, radius_px, w, top_k, accept)
+    if not lm.landable.any():
+        return make(f"no landable pixel: none of the {lm.score.size} map pixels has {lm.rule} (mode {spec.mode})")
+    picked = _pick(raster, clear, radius_px, spec.preference_weights, spec.top_k, accept)
     if not picked:
-        if radius_m is not None and largest_m is not None:
-            need = (f"footprint {2 * radius_m:.2f} m" + (f" (aircraft {footprint_m:g} m + 2 x {margin_m:g} m margin)"
-                                                          if footprint_m is not None and margin_m > 0 else ""))
-            return make(f"largest safe disc {2 * largest_m:.2f} m < {need} ({rule}, mode {mode})")
-        return make(f"largest safe disc {2 * largest_px:.1f} px < footprint {2 * radius_px:.1f} px "
-                    f"({rule}, mode {mode})")
-
-    for i, p in enumerate(picked):
-        x, y = p["x"], p["y"]
-        ct, st, nt = p["terms"]
-        if pitched:
-            c_m, region = regions[(x, y)]
-            c_m = (float(c_m[0]), float(c_m[1]))
-            center_px = tuple(float(v) for v in geo.ground_to_image(cam, np.array([c_m]))[0])
-            e_center, ellipse = geo.projected_ellipse(h_ig, c_m, radius_m)
-            r_px_img = math.sqrt(ellipse[0] * ellipse[1])  # equal-area radius: the image scale varies
-            clear_m = p["clearance"] * res
-            clear_px_img = clear_m * r_px_img / radius_m
-        else:
-            center_px = (float(x), float(y))
-            region = disc_mask(score.shape, center_px, radius_px)
-            r_px_img = radius_px
-            e_center, ellipse = center_px, (radius_px, radius_px, 0.0)
-            c_m = None
-            if cam_ground is not None:
-                g = geo.image_to_ground(cam_ground, np.array([center_px]))[0]
-                c_m = (float(g[0]), float(g[1]))
-            clear_m = p["clearance"] * res if res is not None else None
-            clear_px_img = p["clearance"]
-        lo, mean_rank, mean_conf, mean_score = image_stats(region)
-        if lo < rank_floor:  # cannot happen by construction; guard the one promise we never break
-            raise AssertionError(f"site at {center_px} holds rank {lo} below the floor {rank_floor}")
-        reasons = []
-        unit = "m" if clear_m is not None else "px"
-        cval = clear_m if clear_m is not None else clear_px_img
-        rval = radius_m if clear_m is not None else radius_px
-        reasons.append(f"clearance {cval:.2f} {unit} to the nearest non-landable pixel "
-                       f"({cval - rval:.2f} {unit} beyond the {rval:.2f} {unit} footprint radius)")
-        reasons.append(f"mean safety score {mean_score:.3f} in the footprint, lowest rank {RANK_NAMES[lo]}, "
-                       f"mean rank {mean_rank:.2f}" + (f", mean confidence {mean_conf:.3f}" if mean_conf is not None
-                                                      else ""))
-        if c_m is not None:
-            reasons.append(f"{math.hypot(*c_m):.2f} m from the nadir point")
-        else:
-            reasons.append(f"{p['dist']:.1f} px from the image centre")
-        if p["tier"]:
-            reasons.append("footprint holds moderately safe ground (emergency): ranked after fully safe sites")
-        reasons.append(f"rank {i + 1} of {len(picked)}: score {p['total']:.3f} = {w['clearance']:.2f} x clearance "
-                       f"{ct:.2f} + {w['safety']:.2f} x safety {st:.2f} + {w['nadir']:.2f} x nadir {nt:.2f}")
-        sites.append(LandingSite(
-            center_px=center_px, radius_px=float(r_px_img), score=p["total"], min_rank=lo, mean_rank=mean_rank,
-            confidence=mean_conf, center_m=c_m, radius_m=radius_m, clearance_m=clear_m,
-            clearance_px=float(clear_px_img), ellipse_px=ellipse, reasons=reasons,
-            ellipse_center_px=(float(e_center[0]), float(e_center[1]))))
+        return make(_refusal(lm, spec, radius_px, radius_m, largest_px, largest_m))
+    for i, c in enumerate(picked):
+        sites.append(_site(lm, spec, c, place(c), radius_px, radius_m, f"rank {i + 1} of {len(picked)}"))
     return make(None)
+
+
+def _refusal(lm: _Landable, spec: LandingSpec, radius_px: float, radius_m: float | None, largest_px: float,
+             largest_m: float | None) -> str:
+    if radius_m is not None and largest_m is not None:
+        need = f"footprint {2 * radius_m:.2f} m" + (
+            f" (aircraft {spec.footprint_m:g} m + 2 x {spec.margin_m:g} m margin)"
+            if spec.footprint_m is not None and spec.margin_m > 0 else "")
+        return f"largest safe disc {2 * largest_m:.2f} m < {need} ({lm.rule}, mode {spec.mode})"
+    return (f"largest safe disc {2 * largest_px:.1f} px < footprint {2 * radius_px:.1f} px "
+            f"({lm.rule}, mode {spec.mode})")
+
+
+def _site(lm: _Landable, spec: LandingSpec, c: _Candidate, p: _Placed, radius_px: float, radius_m: float | None,
+          rank_text: str) -> LandingSite:
+    """The LandingSite for a placed candidate, with its statistics in the image and the reasons in words."""
+    rr = lm.ranks5[p.region]
+    lo, mean_rank = int(rr.min()), float(rr.mean())
+    mean_conf = None if lm.conf is None else float(lm.conf[p.region].mean())
+    mean_score = float(lm.score[p.region].mean())
+    if lo < spec.rank_floor:  # cannot happen by construction; guard the one promise we never break
+        raise AssertionError(f"site at {p.center_px} holds rank {lo} below the floor {spec.rank_floor}")
+    unit = "m" if p.clearance_m is not None else "px"
+    cval = p.clearance_m if p.clearance_m is not None else p.clearance_px
+    rval = radius_m if p.clearance_m is not None else radius_px
+    w = spec.preference_weights
+    reasons = [f"clearance {cval:.2f} {unit} to the nearest non-landable pixel "
+               f"({cval - rval:.2f} {unit} beyond the {rval:.2f} {unit} footprint radius)",
+               f"mean safety score {mean_score:.3f} in the footprint, lowest rank {RANK_NAMES[lo]}, "
+               f"mean rank {mean_rank:.2f}" + (f", mean confidence {mean_conf:.3f}" if mean_conf is not None else ""),
+               f"{math.hypot(*p.center_m):.2f} m from the nadir point" if p.center_m is not None
+               else f"{c.dist:.1f} px from the image centre"]
+    if c.tier:
+        reasons.append("footprint holds moderately safe ground (emergency): ranked after fully safe sites")
+    reasons.append(f"{rank_text}: score {c.total:.3f} = {w['clearance']:.2f} x clearance {c.clear_term:.2f} + "
+                   f"{w['safety']:.2f} x safety {c.safety_term:.2f} + {w['nadir']:.2f} x nadir {c.nadir_term:.2f}")
+    return LandingSite(
+        center_px=p.center_px, radius_px=float(p.radius_px), score=c.total, min_rank=lo, mean_rank=mean_rank,
+        confidence=mean_conf, center_m=p.center_m, radius_m=radius_m, clearance_m=p.clearance_m,
+        clearance_px=float(p.clearance_px), ellipse_px=p.ellipse_px, reasons=reasons,
+        ellipse_center_px=p.ellipse_center_px)
