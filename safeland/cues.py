@@ -77,7 +77,7 @@ def decode_midair_disparity(path_or_array: str | os.PathLike | np.ndarray) -> np
             with Image.open(p) as img:
                 if img.mode not in ("I;16", "I;16B", "I;16L", "I"):
                     raise SafelandError(
-                        f"{p}: is a {img.mode} image, not a 16-bit Mid-Air disparity PNG; pass --format to match")
+                        f"{p}: is a {img.mode} image, not a 16-bit Mid-Air disparity PNG; pass the fmt that matches it")
                 raw = np.array(img)
         except (UnidentifiedImageError, OSError) as exc:
             raise SafelandError(f"{p}: cannot be read as a PNG ({exc}); is the file corrupt?") from None
@@ -109,12 +109,12 @@ def read_depth(path: str | os.PathLike, fmt: str | None = None, scale: float = 1
     if fmt is None:
         fmt = {".npy": "npy", ".npz": "npy", ".exr": "exr", ".png": "png16"}.get(p.suffix.lower())
         if fmt is None:
-            raise SafelandError(f"{p}: cannot tell the depth format from the suffix; pass --format "
+            raise SafelandError(f"{p}: cannot tell the depth format from the suffix; pass fmt "
                                 f"({', '.join(DEPTH_FORMATS)})")
     if fmt not in DEPTH_FORMATS:
-        raise SafelandError(f"--format {fmt!r} is not a depth format; choose one of {', '.join(DEPTH_FORMATS)}")
+        raise SafelandError(f"fmt {fmt!r} is not a depth format; choose one of {', '.join(DEPTH_FORMATS)}")
     if not (math.isfinite(scale) and scale > 0):
-        raise SafelandError(f"--scale must be a positive number, got {scale}")
+        raise SafelandError(f"scale must be a positive number, got {scale}")
     if fmt == "midair":
         return decode_midair_disparity(p)
     if fmt == "npy":
@@ -157,7 +157,7 @@ def up_from_pitch(pitch_deg: float) -> np.ndarray:
     `Camera.up_in_camera()`, but also accepts 90 degrees.
     """
     if not (math.isfinite(pitch_deg) and 0.0 <= pitch_deg <= 180.0):
-        raise SafelandError(f"--pitch-deg must be between 0 (nadir) and 180 degrees, got {pitch_deg}")
+        raise SafelandError(f"pitch_deg must be between 0 (nadir) and 180 degrees, got {pitch_deg}")
     t = math.radians(pitch_deg)
     return np.array([0.0, -math.sin(t), -math.cos(t)])
 
@@ -175,7 +175,7 @@ def intrinsics(shape_hw: tuple[int, int], K: np.ndarray | None = None, hfov_deg:
         return K
     fov = DEFAULT_HFOV_DEG if hfov_deg is None else float(hfov_deg)
     if not (0.0 < fov < 180.0):
-        raise SafelandError(f"--fov-deg must be between 0 and 180 degrees, got {hfov_deg}")
+        raise SafelandError(f"hfov_deg must be between 0 and 180 degrees, got {hfov_deg}")
     f = (w / 2.0) / math.tan(math.radians(fov) / 2.0)
     return np.array([[f, 0.0, w / 2.0], [0.0, f, h / 2.0], [0.0, 0.0, 1.0]])
 
@@ -458,7 +458,7 @@ class TransformersDepth(DepthProvider):
             self.processor = AutoImageProcessor.from_pretrained(str(model), **kwargs)
             self.model = AutoModelForDepthEstimation.from_pretrained(str(model), **kwargs).to(device).eval()
         except (OSError, ValueError) as exc:
-            raise SafelandError(f"--depth-model {model}: cannot load a transformers depth model from it "
+            raise SafelandError(f"depth model {model}: cannot load a transformers depth model from it "
                                 f"({str(exc).splitlines()[0]}); pass a local folder saved with save_pretrained "
                                 "or a hub id you can reach") from None
         self.device, self.metric = device, bool(metric)

@@ -63,19 +63,19 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
     from safeland.metrics import RankAccumulator
 
     if not (0.0 <= float(haze) <= 1.0):
-        raise SafelandError(f"--haze must be a fraction in [0, 1], got {haze}")
+        raise SafelandError(f"haze must be a fraction in [0, 1], got {haze}")
     reader = create_reader(dataset, root)
     samples = reader.samples(split, scheme=scheme) if split != "all" else reader.all_samples()
     if not samples:
-        raise SafelandError(f"--split {split}: the {dataset} dataset at {root} has no images in this split")
+        raise SafelandError(f"split {split}: the {dataset} dataset at {root} has no images in this split")
     if max_images:
         samples = samples[: int(max_images)]
     if haze > 0:
         missing = [s for s in samples if not s.has_depth]
         if missing:
-            raise SafelandError(f"--haze needs depth for every image (Eq. 4.9), but {len(missing)} of the {dataset} "
+            raise SafelandError(f"haze needs depth for every image (Eq. 4.9), but {len(missing)} of the {dataset} "
                                 f"{split} images have none (first: {missing[0].image_path}); use a dataset "
-                                "with depth such as midair, or drop --haze")
+                                "with depth such as midair, or set `haze` to 0")
     lm = label_map or reader.default_label_map
     if predictor is None:
         predictor = Predictor.load(model, backend=backend, threads=threads, rank_threshold=rank_threshold)

@@ -110,7 +110,7 @@ class OnnxRunner:
         if not isinstance(source, (bytes, bytearray)):
             p = Path(source)
             if not p.is_file():
-                raise SafelandError(f"{p}: no such ONNX file; export one with safeland export --onnx {p}")
+                raise SafelandError(f"{p}: no such ONNX file; export one first (safeland export, or safeland.export.export_onnx)")
             source = p.read_bytes()
         try:
             self.session = ort.InferenceSession(bytes(source), sess_options=opts, providers=["CPUExecutionProvider"])
@@ -126,7 +126,7 @@ class OnnxRunner:
         feeds = {"image": np.ascontiguousarray(image, dtype=np.float32)}
         if "dfi" in self.input_names:
             if dfi is None:
-                raise SafelandError("this model needs a DFI input (depth, flatness, inclination): pass --depth")
+                raise SafelandError("this model needs a DFI input (depth, flatness, inclination): pass dfi")
             feeds["dfi"] = np.ascontiguousarray(dfi, dtype=np.float32)
         score, ranks, conf = self.session.run(["score", "ranks", "confidence"], feeds)
         return score[0], ranks[0], conf[0]

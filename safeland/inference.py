@@ -51,7 +51,7 @@ class _TorchRunner:
         import torch
 
         if self.needs_dfi and dfi is None:
-            raise SafelandError("this model needs a DFI input (depth, flatness, inclination): pass --depth")
+            raise SafelandError("this model needs a DFI input (depth, flatness, inclination): pass dfi")
         with torch.inference_mode():
             x = torch.from_numpy(image).to(self.device)
             d = torch.from_numpy(dfi).to(self.device) if self.needs_dfi else None
@@ -144,11 +144,12 @@ class Predictor:
         from safeland.export import OnnxRunner, checkpoint_metadata, onnx_bytes
 
         if backend not in ("torch", "onnx"):
-            raise SafelandError(f"--backend {backend!r} is unknown; use torch or onnx")
+            raise SafelandError(f"backend {backend!r} is unknown; use torch or onnx")
         is_onnx_file = str(model).lower().endswith(".onnx")
         if is_onnx_file:
             if backend != "onnx":
-                raise SafelandError(f"{model}: an ONNX file runs only with --backend onnx")
+                raise SafelandError(f"backend {backend!r}: {model} is an ONNX file, which runs only with "
+                                    "backend 'onnx'")
             runner = OnnxRunner(model, threads=threads)
             meta = runner.metadata
             if not meta:
@@ -161,7 +162,7 @@ class Predictor:
                 check_rank_threshold(rank_threshold, str(meta.get("output_kind", "ordinal")))
             if rank_threshold is not None and float(rank_threshold) != baked:
                 raise SafelandError(f"{model}: this ONNX file decodes with rank threshold {baked:g}; export it "
-                                    f"again with safeland export --rank-threshold {rank_threshold:g}")
+                                    f"again with rank_threshold {rank_threshold:g}")
         else:
             from safeland.models import load_model
 
@@ -190,7 +191,7 @@ class Predictor:
         if self.input_mode != "rgb":
             if dfi is None:
                 raise SafelandError(f"this {self.input_mode}-mode model needs a DFI input "
-                                    "(depth, flatness, inclination): pass --depth")
+                                    "(depth, flatness, inclination): pass dfi")
             dfi = np.asarray(dfi, dtype=np.float32)
             if dfi.shape != rgb.shape:
                 raise SafelandError(f"the DFI array has shape {dfi.shape}; expected {rgb.shape} like the image")
@@ -309,7 +310,7 @@ def check_zooms(zooms) -> tuple[float, ...]:
     """Validate working-resolution factors (`--zooms`): a non-empty sequence of numbers in (0, 8]."""
     zs = tuple(zooms)
     if not zs or any(not (isinstance(z, (int, float)) and 0 < z <= 8) for z in zs):
-        raise SafelandError(f"--zooms must be working-resolution factors in (0, 8], e.g. 1,2; got {zooms!r}")
+        raise SafelandError(f"zooms must be working-resolution factors in (0, 8], e.g. 1,2; got {zooms!r}")
     return tuple(float(z) for z in zs)
 
 

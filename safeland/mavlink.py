@@ -31,7 +31,7 @@ def parse_endpoint(endpoint: str) -> tuple[str, int]:
     """'udpout:HOST:PORT' -> (host, port); anything else is a SafelandError naming --mavlink."""
     m = _ENDPOINT.match(str(endpoint).strip())
     if not m or not (1 <= int(m.group("port")) <= 65535):
-        raise SafelandError(f"--mavlink {endpoint!r}: expected udpout:HOST:PORT, e.g. udpout:127.0.0.1:14550")
+        raise SafelandError(f"endpoint {endpoint!r}: expected udpout:HOST:PORT, e.g. udpout:127.0.0.1:14550")
     return m.group("host").strip("[]"), int(m.group("port"))
 
 
@@ -47,7 +47,7 @@ def landing_target_fields(site: LandingSite, camera: Camera, time_usec: int | No
         dict of the message fields, keyed as pymavlink's `landing_target_send` arguments.
     """
     if camera is None:
-        raise SafelandError("--mavlink needs the camera intrinsics: pass --fov-deg (and --altitude-m)")
+        raise SafelandError("a LANDING_TARGET needs the camera intrinsics: pass a camera (with its altitude_m for a position)")
     u, v = site.center_px
     angle_x = math.atan((u - camera.cx_px) / camera.fx_px)
     angle_y = math.atan((v - camera.cy_px) / camera.fy_px)
@@ -92,11 +92,11 @@ def send_landing_target(endpoint: str, site: LandingSite, camera: Camera, time_u
         conn = mavutil.mavlink_connection(f"udpout:{host}:{port}", source_system=source_system,
                                           source_component=source_component)
     except OSError as exc:
-        raise SafelandError(f"--mavlink {endpoint}: cannot open the UDP socket ({exc})") from None
+        raise SafelandError(f"endpoint {endpoint}: cannot open the UDP socket ({exc})") from None
     try:
         conn.mav.landing_target_send(**fields)
     except OSError as exc:
-        raise SafelandError(f"--mavlink {endpoint}: sending failed ({exc}); is the address reachable?") from None
+        raise SafelandError(f"endpoint {endpoint}: sending failed ({exc}); is the address reachable?") from None
     finally:
         conn.close()
     return fields

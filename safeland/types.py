@@ -47,16 +47,16 @@ class Camera:
         if self.fx_px <= 0 or self.fy_px <= 0:
             raise SafelandError(f"camera focal length must be positive, got fx={self.fx_px}, fy={self.fy_px}")
         if self.altitude_m is not None and not (self.altitude_m > 0 and math.isfinite(self.altitude_m)):
-            raise SafelandError(f"--altitude-m must be a positive number of metres, got {self.altitude_m}")
+            raise SafelandError(f"altitude_m must be a positive number of metres, got {self.altitude_m}")
         if not (0.0 <= self.pitch_deg < 90.0):
-            raise SafelandError(f"--pitch-deg must be in [0, 90) degrees from nadir, got {self.pitch_deg}")
+            raise SafelandError(f"pitch_deg must be in [0, 90) degrees from nadir, got {self.pitch_deg}")
 
     @classmethod
     def from_fov(cls, width_px: int, height_px: int, hfov_deg: float, altitude_m: float | None = None,
                  pitch_deg: float = 0.0) -> "Camera":
         """Camera with square pixels from its horizontal field of view."""
         if not (0.0 < hfov_deg < 180.0):
-            raise SafelandError(f"--fov-deg must be between 0 and 180 degrees, got {hfov_deg}")
+            raise SafelandError(f"hfov_deg must be between 0 and 180 degrees, got {hfov_deg}")
         f = (width_px / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
         return cls(width_px, height_px, f, f, width_px / 2.0, height_px / 2.0, altitude_m, pitch_deg)
 
@@ -64,7 +64,7 @@ class Camera:
     def from_gsd(cls, width_px: int, height_px: int, gsd_m: float, altitude_m: float = 100.0) -> "Camera":
         """Nadir camera whose ground sampling distance is `gsd_m` metres per pixel at the centre."""
         if not (gsd_m > 0 and math.isfinite(gsd_m)):
-            raise SafelandError(f"--gsd-m must be a positive number of metres per pixel, got {gsd_m}")
+            raise SafelandError(f"gsd_m must be a positive number of metres per pixel, got {gsd_m}")
         f = altitude_m / gsd_m
         return cls(width_px, height_px, f, f, width_px / 2.0, height_px / 2.0, altitude_m, 0.0)
 
@@ -88,7 +88,7 @@ class Camera:
     def gsd_m(self) -> float:
         """Metres per pixel at the image centre (nadir approximation; needs altitude)."""
         if self.altitude_m is None:
-            raise SafelandError("the camera altitude is unknown: pass --altitude-m or --gsd-m")
+            raise SafelandError("the camera altitude is unknown: give the camera its altitude_m (or gsd_m)")
         slant = self.altitude_m / math.cos(math.radians(self.pitch_deg))
         return slant / self.fx_px
 

@@ -190,11 +190,11 @@ def test_read_depth_formats(tmp_path):
     mm = cues.read_depth(tmp_path / "c.png", "png16", scale=0.001)
     assert mm[0, 0] == pytest.approx(1.5) and np.isnan(mm[1, 0])
     (tmp_path / "x.txt").write_text("1")
-    with pytest.raises(SafelandError, match="--format"):
+    with pytest.raises(SafelandError, match="pass fmt"):
         cues.read_depth(tmp_path / "x.txt")
-    with pytest.raises(SafelandError, match="--format"):
+    with pytest.raises(SafelandError, match="fmt 'tiff' is not a depth format"):
         cues.read_depth(tmp_path / "a.npy", "tiff")
-    with pytest.raises(SafelandError, match="--scale"):
+    with pytest.raises(SafelandError, match="^scale must be a positive number"):
         cues.read_depth(tmp_path / "a.npy", scale=0)
 
 

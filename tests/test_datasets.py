@@ -216,7 +216,7 @@ def test_unrecognised_root(tmp_path):
         create_reader("aeroscapes", tmp_path / "missing")
     with pytest.raises(SafelandError, match="unknown dataset 'x'.*aeroscapes"):
         create_reader("x", tmp_path)
-    with pytest.raises(SafelandError, match="--split must be one of"):
+    with pytest.raises(SafelandError, match="^split must be one of"):
         _folder(tmp_path).samples("training")
 
 

@@ -57,7 +57,7 @@ def test_export_errors(tmp_path, capsys):
     bad.write_bytes(b"garbage")
     with pytest.raises(SafelandError, match="corrupt"):
         OnnxRunner(bad)
-    with pytest.raises(SafelandError, match="--backend onnx"):
+    with pytest.raises(SafelandError, match="runs only with backend 'onnx'"):
         Predictor.load(bad)  # an .onnx file with the torch backend
     with pytest.raises(SafelandError):
         export_onnx(tmp_path / "nope.pt", tmp_path / "y.onnx")
@@ -94,7 +94,7 @@ def test_rank_threshold_in_decoder_torch_onnx_and_file(tmp_path, capsys):
     from_file = Predictor.load(out, backend="onnx")
     assert from_file.rank_threshold == 0.75
     np.testing.assert_array_equal(from_file.predict(rgb).ranks, r_torch)
-    with pytest.raises(SafelandError, match="export it again with safeland export --rank-threshold 0.5"):
+    with pytest.raises(SafelandError, match="export it again with rank_threshold 0.5"):
         Predictor.load(out, backend="onnx", rank_threshold=0.5)
     from PIL import Image
 

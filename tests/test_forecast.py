@@ -454,7 +454,7 @@ def test_forecast_config_base_out_and_dropped_section(tmp_path, capsys):
 
     no_out = tmp_path / "no_out.yaml"
     no_out.write_text("data:\n  eth_ucy: {root: E}\n")
-    with pytest.raises(SafelandError, match="missing 'out'.*--out"):
+    with pytest.raises(SafelandError, match="missing 'out'.*pass `out`"):
         load_config(no_out)
     assert load_config(no_out, out="runs/x")["out"] == "runs/x"
     # the CLI's --out reaches the check (it used to be applied after it): the next error is about the data

@@ -56,7 +56,7 @@ def test_fields_by_hand():
     site.center_m = None
     g = landing_target_fields(site, no_alt)
     assert g["position_valid"] == 0 and g["distance"] == 0.0 and g["angle_x"] == f["angle_x"]
-    with pytest.raises(SafelandError, match="fov-deg"):
+    with pytest.raises(SafelandError, match="needs the camera intrinsics"):
         landing_target_fields(site, None)
 
 

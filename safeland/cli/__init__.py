@@ -49,15 +49,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Library parameters whose command-line option has another name.
+PARAMETER_DESTS = {"fmt": "format", "hfov_deg": "fov_deg", "dfi": "depth", "size_px": "size", "n_frames": "frames",
+                   "pred_len": "pred", "endpoint": "mavlink"}
+
+
 def in_flags(message: str, options: dict[str, str]) -> str:
     """A library message, which names Python parameters (`top_k`), in the command's options (`--top-k`).
 
-    Only parameter-like names (with an underscore) that the command has as an option are replaced, as whole
-    words outside paths: "top_k must be a positive integer" -> "--top-k must be a positive integer".
+    `options` maps the command's argparse dests to their option strings. A parameter-like name (with an
+    underscore, or one of `PARAMETER_DESTS`) is replaced wherever it stands as a whole word outside a path; a
+    plain word (`root`, `split`) only where it opens the message, as in "root /data: no such folder", or where
+    it is written in backticks ("pass `out`"), so ordinary words stay words.
     """
-    for dest in sorted(options, key=len, reverse=True):
-        if "_" in dest:
-            message = re.sub(rf"(?<![\w./-]){re.escape(dest)}(?![\w/-]|\.\w)", options[dest], message)
+    names = {d: d for d in options}
+    names.update({p: d for p, d in PARAMETER_DESTS.items() if d in options})
+    for name in sorted(names, key=len, reverse=True):
+        flag = options[names[name]]
+        if "_" in name or name in PARAMETER_DESTS:
+            message = re.sub(rf"(?<![\w./-]){re.escape(name)}(?![\w/-]|\.\w)", flag, message)
+        elif re.match(rf"{re.escape(name)}\b(?![=(.])", message):
+            message = flag + message[len(name):]
+        message = message.replace(f"`{name}`", flag)
     return message
 
 

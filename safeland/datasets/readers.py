@@ -99,11 +99,11 @@ class Reader:
     def __init__(self, root: str | os.PathLike, label_map: str | None = None) -> None:
         self.root = Path(root)
         if not self.root.is_dir():
-            raise SafelandError(f"--root {self.root}: no such folder; give the {self.name} dataset folder")
+            raise SafelandError(f"root {self.root}: no such folder; give the {self.name} dataset folder")
         self.layout = self._detect()
         if self.layout is None:
             expected = "; ".join(f"{k}: {v}" for k, v in self.LAYOUTS.items())
-            raise SafelandError(f"--root {self.root}: not a recognised {self.name} layout; expected {expected}")
+            raise SafelandError(f"root {self.root}: not a recognised {self.name} layout; expected {expected}")
         if label_map is not None:
             self.default_label_map = label_map
         self._all: list[Sample] | None = None
@@ -118,7 +118,7 @@ class Reader:
         if self._all is None:
             samples = self._list()
             if not samples:
-                raise SafelandError(f"--root {self.root}: the {self.name} folders hold no image/mask pairs")
+                raise SafelandError(f"root {self.root}: the {self.name} folders hold no image/mask pairs")
             self._all = sorted(samples, key=lambda s: (s.sequence or "", s.frame, str(s.image_path)))
         return list(self._all)
 
@@ -511,7 +511,7 @@ def detect_reader(root: str | os.PathLike, **kwargs) -> Reader:
     """The first dataset reader (other than the generic folder reader) that recognises `root`."""
     root = Path(root)
     if not root.is_dir():
-        raise SafelandError(f"--root {root}: no such folder")
+        raise SafelandError(f"root {root}: no such folder")
     # Order matters: the specific layouts first; VALID's generic tree search last.
     for cls in (AeroScapesReader, SemanticDroneReader, MidAirReader, UAVidReader, VALIDReader):
         try:
@@ -520,4 +520,4 @@ def detect_reader(root: str | os.PathLike, **kwargs) -> Reader:
             continue
     expected = "; ".join(f"{cls.name} ({' | '.join(cls.LAYOUTS.values())})"
                          for cls in (AeroScapesReader, SemanticDroneReader, MidAirReader, UAVidReader, VALIDReader))
-    raise SafelandError(f"--root {root}: no known dataset layout found; expected one of: {expected}")
+    raise SafelandError(f"root {root}: no known dataset layout found; expected one of: {expected}")

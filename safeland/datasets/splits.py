@@ -96,7 +96,7 @@ def random_split(samples, seed: int = 0, fractions=(0.8, 0.1, 0.1)) -> dict[str,
 def split_samples(reader, split: str = "all", scheme: str = "sequence", seed: int = 0) -> list:
     """The samples of `reader` in `split` under `scheme` (see the module docstring)."""
     if split not in SPLITS + ("all",):
-        raise SafelandError(f"--split must be one of train, val, test, all; got '{split}'")
+        raise SafelandError(f"split must be one of train, val, test, all; got '{split}'")
     if scheme not in SCHEMES and not scheme.startswith("fold:"):
         raise SafelandError(f"split scheme must be one of {', '.join(SCHEMES)} or fold:F/N; got '{scheme}'")
     fold = parse_fold(scheme) if scheme.startswith("fold:") else None

@@ -21,7 +21,7 @@ def make_predictor(model: str, pred_len: int):
     if model == "seq2seq":
         return load_predictor(None)
     if not Path(model).is_file():
-        raise SafelandError(f"--model {model}: not cv, seq2seq or an existing checkpoint file")
+        raise SafelandError(f"model {model}: not cv, seq2seq or an existing checkpoint file")
     return load_predictor(model)
 
 
@@ -51,14 +51,14 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
     n = len(wins)
     if n == 0:
         raise SafelandError("no complete windows of the requested length in this selection; use a shorter "
-                            "--obs/--pred or another --scene")
+                            "`obs` / `pred` or another `scene`")
     pred_len = wins.shape[1] - obs
     scales = np.full(n, np.nan) if m_per_unit is None else np.asarray(m_per_unit, dtype=np.float64)
     known = bool(np.isfinite(scales).all())
     if getattr(predictor, "name", "") == "seq2seq":
         if not known:
             raise SafelandError("the seq2seq model works in metres and this data has no metres-per-pixel "
-                                "scale: pass --m-per-px (or use --model cv)")
+                                "scale: pass m_per_px (or use `model` cv)")
         fc = predictor.predict(wins[:, :obs], m_per_unit=scales, pred_len=pred_len, neighbours=neighbours)
     else:
         fc = predictor.predict(wins[:, :obs])
@@ -100,7 +100,7 @@ def with_scene_memory(pred: np.ndarray, wins: np.ndarray, obs: int, scales: np.n
                             "recording, last_frame and frame_steps)")
     if not np.isfinite(scales).all():
         raise SafelandError("the scene memory works in metres and this data has no metres-per-pixel scale: "
-                            "pass --m-per-px")
+                            "pass m_per_px")
     out, choice = pred.copy(), []
     out_sigma = None if sigma is None else np.array(sigma, np.float64)
     s = scales[:, None, None]

@@ -286,8 +286,8 @@ class Seq2SeqPredictor:
         obs = check_obs(obs)
         pred_len = self.pred_len if pred_len is None else int(pred_len)
         if not 1 <= pred_len <= self.pred_len:
-            raise SafelandError(f"--pred {pred_len}: this model was trained for {self.pred_len} steps; "
-                                f"ask for 1..{self.pred_len} or train a model with --pred {pred_len}")
+            raise SafelandError(f"pred_len {pred_len}: this model was trained for {self.pred_len} steps; "
+                                f"ask for 1..{self.pred_len} or train a model for {pred_len} steps")
         if obs.shape[1] > self.obs_len:
             obs = obs[:, -self.obs_len:]
         elif obs.shape[1] < self.obs_len:  # the network was trained on obs_len steps: pad the past

@@ -76,7 +76,7 @@ def merge_defaults(cfg: dict, source: str = "config") -> dict:
         else:
             out[k] = v
     if "out" not in out:
-        raise SafelandError(f"{source}: missing 'out' (the run folder); add one or pass --out")
+        raise SafelandError(f"{source}: missing 'out' (the run folder); add one or pass `out`")
     # `sdd: null` (or --set data.sdd=null) drops a data section that a base config brought in
     out["data"] = {k: v for k, v in (out.get("data") or {}).items() if v is not None}
     if not out.get("data"):

@@ -111,7 +111,7 @@ def margin_px_from_m(margin_m: float | None, gsd_m: float | None, margin_px: flo
     if not (isinstance(margin_m, (int, float)) and math.isfinite(margin_m) and margin_m >= 0):
         raise SafelandError(f"margin_m must be a non-negative number of metres, got {margin_m!r}")
     if gsd_m is None:
-        raise SafelandError("a margin in metres needs the ground sampling distance: pass gsd_m (--gsd-m)")
+        raise SafelandError("a margin in metres needs the ground sampling distance: pass gsd_m")
     if not (isinstance(gsd_m, (int, float)) and math.isfinite(gsd_m) and gsd_m > 0):
         raise SafelandError(f"gsd_m must be a positive number of metres per pixel, got {gsd_m!r}")
     return float(margin_m) / float(gsd_m)
@@ -181,7 +181,7 @@ def to_ranks(mask: np.ndarray, label_map, levels: int = 5, margin_px: float = 0,
     lm = get_label_map(label_map)
     width_px = margin_px_from_m(margin_m, gsd_m, margin_px)
     if width_px < 0:
-        raise SafelandError(f"--margin-px must be >= 0 pixels, got {margin_px}")
+        raise SafelandError(f"margin_px must be >= 0 pixels, got {margin_px}")
     if width_px <= 0:
         return _lookup(mask, lm, levels, source)
     if levels == 5:
@@ -276,7 +276,7 @@ def to_scores(mask: np.ndarray, label_map, margin_sigma_px: float = 0, margin_si
     scores = table[grades]
     sigma = margin_px_from_m(margin_sigma_m, gsd_m, margin_sigma_px)
     if sigma < 0:
-        raise SafelandError(f"--margin-sigma-px must be >= 0 pixels, got {margin_sigma_px}")
+        raise SafelandError(f"margin_sigma_px must be >= 0 pixels, got {margin_sigma_px}")
     if sigma > 0:
         scores = gaussian_margin(scores, valid, sigma)
         scores[~valid] = 0.0

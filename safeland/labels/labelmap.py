@@ -277,7 +277,7 @@ def load_label_map_file(path: str | os.PathLike) -> LabelMap:
     """Read and validate a user label map (JSON, YAML or TOML)."""
     p = Path(path)
     if not p.is_file():
-        raise SafelandError(f"--label-map {p}: no such file; give a built-in name ({', '.join(sorted(LABEL_MAPS))}) "
+        raise SafelandError(f"label_map {p}: no such file; give a built-in name ({', '.join(sorted(LABEL_MAPS))}) "
                             "or the path of a JSON/YAML/TOML map")
     data = _read_mapping(p)
     base = None

@@ -114,7 +114,7 @@ def _load(sample, label_map) -> tuple[str, np.ndarray, np.ndarray]:
         gt = mask  # already ranks
     else:
         if label_map is None:
-            raise SafelandError("the ground-truth masks need a label map (--label-map or the dataset's own)")
+            raise SafelandError("the ground-truth masks need a label map: pass label_map (or use the dataset's own)")
         from safeland.labels import to_ranks
         gt = to_ranks(mask, label_map, levels=5, source=str(sample[1]) if isinstance(sample, (tuple, list))
                       and isinstance(sample[1], (str, os.PathLike)) else None)
@@ -153,7 +153,7 @@ def evaluate_landing(predict_fn: Callable[[np.ndarray], SafetyMap], samples: Ite
     records = []
     samples = list(samples)
     if not samples:
-        raise SafelandError("the landing benchmark got no samples; check --dataset, --root and --split")
+        raise SafelandError("the landing benchmark got no samples; check the dataset, its root folder and the split")
     bar = tqdm(samples, desc="evaluate-landing", unit="img", disable=not progress)
     radius_px = None
     for sample in bar:

@@ -34,7 +34,7 @@ def camera_for_shape(camera: Camera, shape: tuple[int, int]) -> Camera:
 def img_from_ground(camera: Camera) -> np.ndarray:
     """3x3 float64 homography mapping ground (east_m, north_m, 1) to image (x_px, y_px, 1)."""
     if camera.altitude_m is None:
-        raise SafelandError("the camera altitude is unknown: pass --altitude-m (or --gsd-m for a nadir camera)")
+        raise SafelandError("the camera altitude is unknown: give the camera its altitude_m (or gsd_m for a nadir camera)")
     m = np.diag([1.0, 1.0, -float(camera.altitude_m)])
     return camera.K @ camera.rotation_world_from_camera().T @ m
 
@@ -105,7 +105,7 @@ def projected_ellipse(h_img_from_ground: np.ndarray, center_m: tuple[float, floa
     evals, evecs = np.linalg.eigh(a2 / -f0)
     if not (evals > 0).all():
         raise SafelandError("the landing disc does not project to an ellipse (it crosses the horizon); "
-                            "lower --pitch-deg or the search range")
+                            "lower pitch_deg or the search range")
     semi = 1.0 / np.sqrt(evals)
     angles = np.degrees(np.arctan2(evecs[1], evecs[0]))  # angle of each eigenvector (columns)
     angles = (angles + 90.0) % 180.0 - 90.0  # fold to [-90, 90)
@@ -163,7 +163,7 @@ def ground_grid_for(camera: Camera, max_range_m: float | None = None, max_cells:
     g = image_to_ground(camera, np.c_[gx.ravel(), gy.ravel()])
     g = g[np.isfinite(g).all(axis=1)]
     if len(g) == 0:
-        raise SafelandError("the camera sees no ground (the whole image is above the horizon); lower --pitch-deg")
+        raise SafelandError("the camera sees no ground (the whole image is above the horizon); lower pitch_deg")
     g = np.clip(g, -max_range_m, max_range_m)
     e_min, n_min = g.min(axis=0)
     e_max, n_max = g.max(axis=0)

@@ -85,8 +85,8 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     if not p.is_file():
         if str(path) == "default":
             raise SafelandError(f"the shipped default model {p} is missing from this install; reinstall "
-                                "safeland or pass --model PATH to a checkpoint")
-        raise SafelandError(f"{p}: no such checkpoint file; check the --model path")
+                                "safeland or give the path of a checkpoint")
+        raise SafelandError(f"{p}: no such checkpoint file; check the path")
     try:
         ckpt = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any failure means an unusable file

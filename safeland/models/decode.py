@@ -28,9 +28,9 @@ def check_rank_threshold(rank_threshold: float, output_kind: str = "ordinal") ->
     """Validate a rank threshold (0.5 = the standard decoding) for a model's output kind."""
     t = float(rank_threshold)
     if not 0.0 < t < 1.0:
-        raise SafelandError(f"--rank-threshold must be a probability in (0, 1), e.g. 0.75, got {rank_threshold}")
+        raise SafelandError(f"rank_threshold must be a probability in (0, 1), e.g. 0.75, got {rank_threshold}")
     if t != 0.5 and output_kind != "ordinal":
-        raise SafelandError(f"--rank-threshold applies to ordinal models (OR-SLZNet); this model's outputs are "
+        raise SafelandError(f"rank_threshold applies to ordinal models (OR-SLZNet); this model's outputs are "
                             f"{output_kind!r}")
     return t
 

@@ -204,7 +204,7 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
     """
     if position_m is None:
         if camera.altitude_m is None:
-            raise SafelandError("the simulator needs the camera altitude: pass --altitude-m")
+            raise SafelandError("the simulator needs the camera altitude: give the camera its altitude_m")
         position_m = (0.0, 0.0, float(camera.altitude_m))
     c = np.asarray(position_m, np.float64)
     if c.shape != (3,) or not np.isfinite(c).all() or c[2] <= 0:
@@ -234,7 +234,7 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
     for solid in (solids[i] for i in near):
         if _contains(solid, c):
             raise SafelandError(f"the camera at {np.round(c, 2).tolist()} m is inside a {solid.kind}; "
-                                "fly higher (--altitude-m) or elsewhere")
+                                "fly higher (altitude_m) or elsewhere")
     for solid, win in zip(solids, _object_windows(solids, c, R, K, w, h)):
         if win is None:
             continue
@@ -338,9 +338,9 @@ def _size(size_px) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in size_px)
     except (TypeError, ValueError):
-        raise SafelandError(f"--size must be N or (width, height) pixels, got {size_px!r}") from None
+        raise SafelandError(f"size_px must be N or (width, height) pixels, got {size_px!r}") from None
     if not (8 <= w <= 8192 and 8 <= h <= 8192):
-        raise SafelandError(f"--size must be between 8 and 8192 pixels per side, got {w}x{h}")
+        raise SafelandError(f"size_px must be between 8 and 8192 pixels per side, got {w}x{h}")
     return w, h
 
 

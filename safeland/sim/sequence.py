@@ -138,16 +138,16 @@ def simulate_sequence(seed: int = 0, n_frames: int = 16, fps: float = 10.0, size
         Scenario.
     """
     if int(n_frames) < 1:
-        raise SafelandError(f"--frames must be at least 1, got {n_frames}")
+        raise SafelandError(f"n_frames must be at least 1, got {n_frames}")
     if not (math.isfinite(fps) and fps > 0):
-        raise SafelandError(f"--fps must be a positive number, got {fps}")
+        raise SafelandError(f"fps must be a positive number, got {fps}")
     if n_people < 0 or n_cars < 0:
         raise SafelandError(f"agent counts must be >= 0, got {n_people} people and {n_cars} cars")
     n_frames = int(n_frames)
     cam = make_camera(size_px, camera, altitude_m, pitch_deg, hfov_deg)
     duration = (n_frames - 1) / fps
     if cam.altitude_m + climb_mps * duration < 2.0:
-        raise SafelandError(f"--climb-mps {climb_mps} brings the camera below 2 m within {duration:.1f} s; "
+        raise SafelandError(f"climb_mps {climb_mps} brings the camera below 2 m within {duration:.1f} s; "
                             "climb less or render fewer frames")
     scene = generate_scene(seed)
     rng = np.random.default_rng([seed, 7919])  # motion stream, independent of the world's
