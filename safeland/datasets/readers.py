@@ -498,16 +498,22 @@ READERS: dict[str, Callable[..., Reader]] = {
 }
 
 
-def create_reader(name: str, root: str | os.PathLike, **kwargs) -> Reader:
-    """Reader `name` (see READERS, or "auto" to detect the dataset from the folder layout) on `root`."""
+def create_reader(name: str, root: str | os.PathLike, **options) -> Reader:
+    """Reader `name` (see READERS, or "auto" to detect the dataset from the folder layout) on `root`.
+
+    `options` are the reader's own keywords (`label_map`; the folder reader's `images`, `masks`, ...), checked
+    against its signature.
+    """
     if name == "auto":
-        return detect_reader(root, **kwargs)
+        return detect_reader(root, **options)
     if name not in READERS:
         raise SafelandError(f"unknown dataset '{name}'; use one of {', '.join(sorted(READERS))} or 'auto'")
-    return READERS[name](root, **kwargs)
+    from safeland.registry import create_from
+
+    return create_from(READERS, name, "dataset reader", root=root, **options)
 
 
-def detect_reader(root: str | os.PathLike, **kwargs) -> Reader:
+def detect_reader(root: str | os.PathLike, label_map: str | None = None) -> Reader:
     """The first dataset reader (other than the generic folder reader) that recognises `root`."""
     root = Path(root)
     if not root.is_dir():
@@ -515,7 +521,7 @@ def detect_reader(root: str | os.PathLike, **kwargs) -> Reader:
     # Order matters: the specific layouts first; VALID's generic tree search last.
     for cls in (AeroScapesReader, SemanticDroneReader, MidAirReader, UAVidReader, VALIDReader):
         try:
-            return cls(root, **kwargs)
+            return cls(root, label_map=label_map)
         except SafelandError:
             continue
     expected = "; ".join(f"{cls.name} ({' | '.join(cls.LAYOUTS.values())})"

@@ -13,9 +13,9 @@ __all__ = ["TrackSet", "load_windows", "read_eth_ucy", "read_mot", "read_sdd", "
            "load_predictor"]
 
 
-def load_predictor(path=None, **kwargs):
-    """Seq2seq predictor from a checkpoint (default: the shipped weights); imports torch lazily. Keywords:
-    `safeland.forecast.seq2seq.load_predictor`'s (standing_m_s)."""
+def load_predictor(path=None, standing_m_s: float | None = None):
+    """Seq2seq predictor from a checkpoint (default: the shipped weights); imports torch lazily.
+    `standing_m_s`: see `safeland.forecast.seq2seq.Seq2SeqPredictor` (None = its default)."""
     from safeland.forecast.seq2seq import load_predictor as _load
 
-    return _load(path, **kwargs)
+    return _load(path) if standing_m_s is None else _load(path, standing_m_s=standing_m_s)
