@@ -89,7 +89,7 @@ def main() -> int:
     obs = d["windows"][:32, :8]
     nbr = d.get("neighbours")
     for n in (1, 32):
-        kw = {"m_per_unit": d["m_per_unit"][:n], "neighbours": None if nbr is None else nbr[:n]}
+        kw = {"gsd_m": d["m_per_unit"][:n], "neighbours": None if nbr is None else nbr[:n]}
         s2s.predict(obs[:n], **kw)
         t0 = time.perf_counter()
         reps = 20
@@ -103,7 +103,7 @@ def main() -> int:
         rng = np.random.default_rng(0)
         full = rng.normal(0, 10, (mem.max_items, 8, 2))
         mem.update(full, full[:, -1:] + rng.normal(0, 1, (mem.max_items, 12, 2)), full[:, -1:].repeat(12, 1))
-        fc = s2s.predict(obs, m_per_unit=d["m_per_unit"][:32], neighbours=None if nbr is None else nbr[:32]).mean
+        fc = s2s.predict(obs, gsd_m=d["m_per_unit"][:32], neighbours=None if nbr is None else nbr[:32]).mean
         t0 = time.perf_counter()
         for _ in range(reps):
             mem.correct(obs, fc)

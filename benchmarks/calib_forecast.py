@@ -64,7 +64,7 @@ def main() -> int:
         where = "SDD test"
     w, s = d["windows"], d["m_per_unit"]
     w_m = w * s[:, None, None]
-    mean = p.predict(w[:, :p.obs_len], m_per_unit=s, neighbours=d.get("neighbours")).mean
+    mean = p.predict(w[:, :p.obs_len], gsd_m=s, neighbours=d.get("neighbours")).mean
     bins = speed_bins(w_m[:, :p.obs_len], p.sigma_speed_edges_m)
     models = {"one sigma": np.broadcast_to(p.sigma_m, mean.shape[:2]), "by speed": p.sigma_m_by_speed[bins]}
     if args.scene_memory:

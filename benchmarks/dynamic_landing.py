@@ -68,8 +68,8 @@ def make_forecaster(method: str, cell_m: float, frame_step: int, cv_m: ConstantV
         return "current"
     if method == "cv":  # sigma in map cells, the units the forecaster is fed
         cv = ConstantVelocity(cv_m.pred_len, sigma=cv_m.sigma / cell_m)
-        return LiveForecaster(predictor=cv, memory=None, m_per_unit=cell_m, frame_step=frame_step)
-    return LiveForecaster(m_per_unit=cell_m, frame_step=frame_step)
+        return LiveForecaster(predictor=cv, memory=None, gsd_m=cell_m, frame_step=frame_step)
+    return LiveForecaster(gsd_m=cell_m, frame_step=frame_step)
 
 
 def true_dynamic_score(shape, ids, positions_cells, next_frames, samples, args) -> np.ndarray:
@@ -93,7 +93,7 @@ def run_video(video: str, root: Path, args, cv_m: ConstantVelocity, rng: np.rand
     frames = sorted(samples)
     extent = ts.xy.max(0) * m_per_px + args.window_m / 2
     w_cells, h_cells = (int(np.ceil(v / args.cell_m)) for v in extent)
-    dyn = {m: DynamicSafety(m_per_px=args.cell_m, frame_step=ts.frame_step, radius_m=args.radius_m,
+    dyn = {m: DynamicSafety(gsd_m=args.cell_m, frame_step=ts.frame_step, radius_m=args.radius_m,
                             forecaster=make_forecaster(m, args.cell_m, ts.frame_step, cv_m)) for m in METHODS}
     reach = args.footprint_m / 2 + args.radius_m
     results = {m: {"requests": 0, "sites": 0, "intruded": 0, "clearance": [], "mse": [], "wmse": []} for m in METHODS}

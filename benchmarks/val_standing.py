@@ -46,7 +46,7 @@ def main() -> int:
             eth_mem.append(ratios(recs, memory_forecasts(recs, {}))[0])
         shipped = load_predictor(standing_m_s=t)
         s = sdd["m_per_unit"][:, None, None]
-        pred = shipped.predict(sdd["windows"][:, :OBS], m_per_unit=sdd["m_per_unit"], neighbours=sdd["neighbours"]).mean
+        pred = shipped.predict(sdd["windows"][:, :OBS], gsd_m=sdd["m_per_unit"], neighbours=sdd["neighbours"]).mean
         sdd_ratio = ratios([{"windows": sdd["windows"] * s}], [pred * s])[0]
         print(json.dumps({"standing_m_s": t, "eth_ucy_loo_val_ade_ratio": round(float(np.mean(eth)), 4),
                           "with_scene_memory": round(float(np.mean(eth_mem)), 4),

@@ -171,7 +171,7 @@ def _dynamic_landing(out: Path, scen, observed: list, lines: list[str]) -> None:
     now = N_OBSERVED - 1
     frame = scen.frames[now]
     # the forecaster works in the reference (first) frame's pixels, at 2.5 samples/s: every 2nd frame at 5 fps
-    dyn = DynamicSafety(m_per_px=scen.frames[0].camera.gsd_m(), frame_step=2, radius_m=BODY_RADIUS_M)
+    dyn = DynamicSafety(gsd_m=scen.frames[0].camera.gsd_m(), frame_step=2, radius_m=BODY_RADIUS_M)
     static = SafetyMap.from_ranks(frame.ranks, confidence=np.ones(frame.ranks.shape, np.float32))
     for t in range(now % 2, now, 2):
         ids, centres, H, ref = observed[t]

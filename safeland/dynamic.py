@@ -11,7 +11,7 @@ falloff band at most moderately safe (2), so a nominal landing (safe / very safe
 the band's clearance from every corridor.
 
     from safeland.dynamic import DynamicSafety
-    dyn = DynamicSafety(m_per_px=0.05, frame_step=12)               # shipped forecaster + scene memory
+    dyn = DynamicSafety(gsd_m=0.05, frame_step=12)               # shipped forecaster + scene memory
     for frame, ids, centres_px in tracker_output:                    # 2.5 fps samples of a nadir video
         update = dyn.update(frame, static_map, ids, centres_px)      # .map: the dynamic SafetyMap
         choice = select_sites(update.map, LandingSpec(gsd_m=0.05))
@@ -161,7 +161,7 @@ class DynamicSafety:
     """Frame-by-frame dynamic maps from a tracker's output: forecasts (`LiveForecaster`) drawn as corridors.
 
     Args:
-        m_per_px: ground metres per map pixel (nadir map; the forecaster works in metres through it).
+        gsd_m: ground metres per map pixel (nadir map; the forecaster works in metres through it).
         frame_step: frame-id difference between successive updates (the forecaster's 2.5 fps sample).
         forecaster: a `LiveForecaster` (default: the shipped seq2seq ensemble with its scene memory), or
             "current" for no forecast: each agent is a disc at its current position (the static-snapshot
@@ -171,25 +171,25 @@ class DynamicSafety:
         falloff_m: width of the moderately-safe band outside the corridors, metres (default 2 radii).
     """
 
-    def __init__(self, m_per_px: float, frame_step: int = 1, forecaster=None, radius_m: float = 0.5,
+    def __init__(self, gsd_m: float, frame_step: int = 1, forecaster=None, radius_m: float = 0.5,
                  z: float = 2.0, falloff_m: float | None = None):
-        if not (np.isfinite(m_per_px) and m_per_px > 0):
-            raise SafelandError(f"dynamic map: m_per_px must be a positive number, got {m_per_px}")
+        if not (np.isfinite(gsd_m) and gsd_m > 0):
+            raise SafelandError(f"dynamic map: gsd_m must be a positive number, got {gsd_m}")
         if not (np.isfinite(radius_m) and radius_m > 0):
             raise SafelandError(f"dynamic map: radius_m must be a positive number of metres, got {radius_m}")
         if forecaster is None:
             from safeland.forecast.live import LiveForecaster
 
-            forecaster = LiveForecaster(m_per_unit=m_per_px, frame_step=frame_step)
-        unit = getattr(forecaster, "m_per_unit", None)
-        if unit is not None and not np.isclose(unit, m_per_px, rtol=1e-6):
+            forecaster = LiveForecaster(gsd_m=gsd_m, frame_step=frame_step)
+        unit = getattr(forecaster, "gsd_m", None)
+        if unit is not None and not np.isclose(unit, gsd_m, rtol=1e-6):
             raise SafelandError(f"dynamic map: the forecaster takes positions at {unit} m per unit but the map has "
-                                f"{m_per_px} m per pixel; build the LiveForecaster with m_per_unit={m_per_px}")
+                                f"{gsd_m} m per pixel; build the LiveForecaster with gsd_m={gsd_m}")
         self.forecaster = forecaster
-        self.m_per_px = float(m_per_px)
-        self.radius_px = radius_m / self.m_per_px
+        self.gsd_m = float(gsd_m)
+        self.radius_px = radius_m / self.gsd_m
         self.z = float(z)
-        self.falloff_px = None if falloff_m is None else falloff_m / self.m_per_px
+        self.falloff_px = None if falloff_m is None else falloff_m / self.gsd_m
 
     def observe(self, frame: int, ids, centres_px, H_ref_to_cur: np.ndarray | None = None,
                 reference_index: int = 0) -> Forecast:

@@ -81,10 +81,10 @@ def test_bad_agents_are_one_clear_error():
         apply_dynamic(static, [[1, 1]], np.zeros((1, 2, 2)), sigma_px=[-1.0, 1.0])
     with pytest.raises(SafelandError, match="5-rank"):
         apply_dynamic(SafetyMap(score=np.ones((4, 4)), ranks=np.zeros((4, 4), np.uint8), levels=3), [[1, 1]])
-    with pytest.raises(SafelandError, match="m_per_px"):
-        DynamicSafety(m_per_px=0, forecaster="current")
-    with pytest.raises(SafelandError, match="m_per_unit=0.25"):  # the forecaster must work in the map's pixels
-        DynamicSafety(m_per_px=0.25, forecaster=LiveForecaster(predictor=ConstantVelocity(12), memory=None))
+    with pytest.raises(SafelandError, match="gsd_m must be a positive"):
+        DynamicSafety(gsd_m=0, forecaster="current")
+    with pytest.raises(SafelandError, match="gsd_m=0.25"):  # the forecaster must work in the map's pixels
+        DynamicSafety(gsd_m=0.25, forecaster=LiveForecaster(predictor=ConstantVelocity(12), memory=None))
 
 
 def _walk_towards_the_pad(dyn: DynamicSafety, static: SafetyMap, shift_px_per_step=(0.0, 0.0)):
@@ -104,9 +104,9 @@ def test_a_walker_heading_for_the_only_pad_closes_it():
     static.ranks[30:50, 60:80] = 4  # a 5 x 5 m very safe pad at x 60..80, the walker's line y = 40
     static.score[30:50, 60:80] = 1.0
     cv = ConstantVelocity(12, sigma=np.full(12, 0.5))  # px, as fed to the live forecaster
-    snapshot = _walk_towards_the_pad(DynamicSafety(m_per_px=0.25, forecaster="current", radius_m=0.5), static)
-    forecast = _walk_towards_the_pad(DynamicSafety(m_per_px=0.25, radius_m=0.5, forecaster=LiveForecaster(
-        predictor=cv, memory=None, m_per_unit=0.25)), static)
+    snapshot = _walk_towards_the_pad(DynamicSafety(gsd_m=0.25, forecaster="current", radius_m=0.5), static)
+    forecast = _walk_towards_the_pad(DynamicSafety(gsd_m=0.25, radius_m=0.5, forecaster=LiveForecaster(
+        predictor=cv, memory=None, gsd_m=0.25)), static)
     kwargs = dict(gsd_m=0.25, footprint_m=1.5, margin_m=0.25, mode="nominal", top_k=1)
     assert select_sites(snapshot.map, LandingSpec(**kwargs)).best is not None  # the agent is still 6 m from the pad
     assert forecast.forecast.mean[0, -1, 0] == pytest.approx(38 + 4 * 12)  # the line runs through the pad
@@ -118,8 +118,8 @@ def test_camera_motion_is_compensated():
     """The same walk under a camera drifting 3 px per sample: the corridor is the drift-free one, shifted."""
     static = _uniform(80, 160)
     cv = ConstantVelocity(12, sigma=np.full(12, 0.5))
-    make = lambda: DynamicSafety(m_per_px=0.25, radius_m=0.5, forecaster=LiveForecaster(  # noqa: E731
-        predictor=cv, memory=None, m_per_unit=0.25))
+    make = lambda: DynamicSafety(gsd_m=0.25, radius_m=0.5, forecaster=LiveForecaster(  # noqa: E731
+        predictor=cv, memory=None, gsd_m=0.25))
     still = _walk_towards_the_pad(make(), static)
     moving = _walk_towards_the_pad(make(), static, shift_px_per_step=(3.0, 0.0))
     np.testing.assert_allclose(moving.forecast.mean, still.forecast.mean + [21.0, 0.0], atol=1e-6)

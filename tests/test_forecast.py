@@ -235,7 +235,7 @@ def test_seq2seq_learns_curves_and_beats_cv(one_thread):
     assert ade_s.mean() < 0.6 * ade_cv.mean()  # constant velocity cannot turn
     assert fc.sigma.shape == (pred,)
     # unit handling: the same tracks in centimetres (0.01 m per unit) give the same forecast in cm
-    fc_cm = p.predict(te[:, :obs] * 100, m_per_unit=0.01)
+    fc_cm = p.predict(te[:, :obs] * 100, gsd_m=0.01)
     np.testing.assert_allclose(fc_cm.mean / 100, fc.mean, atol=1e-4)
     np.testing.assert_allclose(fc_cm.sigma, fc.sigma * 100)
     # short histories are padded backwards
@@ -381,7 +381,7 @@ def test_mot_seq2seq_needs_scale(tmp_path):
     p.write_text("".join(f"{f},1,{f * 3},10,4,8,1,1,1\n" for f in range(1, 30)))
     assert main(["forecast-eval", "--dataset", "mot", "--root", str(p), "--obs", "8", "--pred", "12"]) == 0
     from safeland.forecast.evaluate import evaluate
-    res = evaluate("mot", p, model="cv", obs=8, pred=12, m_per_px=0.5)
+    res = evaluate("mot", p, model="cv", obs=8, pred=12, gsd_m=0.5)
     assert res["n"] == 29 - 20 + 1 and res["ade"] == pytest.approx(0.0, abs=1e-9) and "ade_m" in res
 
 
@@ -400,7 +400,7 @@ def test_shipped_weights_load_and_behave(one_thread):
     still = load_predictor(standing_m_s=0).predict(np.zeros((1, 8, 2)) + 3.0)
     assert np.abs(still.mean - 3.0).max() < 0.1  # a standing person stays put (the network alone)
     # pixels at 0.04 m/px: the same walk in pixels gives the same forecast in pixels
-    fc_px = p.predict(walk / 0.04, m_per_unit=0.04)
+    fc_px = p.predict(walk / 0.04, gsd_m=0.04)
     np.testing.assert_allclose(fc_px.mean * 0.04, fc.mean, atol=1e-4)
 
 
@@ -416,7 +416,7 @@ def test_standing_tracks_get_the_constant_velocity_forecast(one_thread):
     np.testing.assert_allclose(gated.predict(shuffle).mean, ConstantVelocity(12).predict(shuffle).mean)
     assert not np.allclose(network.predict(shuffle).mean, gated.predict(shuffle).mean)
     np.testing.assert_array_equal(gated.predict(walk).mean, network.predict(walk).mean)  # walkers: the network
-    px = gated.predict(shuffle / 0.04, m_per_unit=0.04).mean * 0.04  # the threshold is in metres, not units
+    px = gated.predict(shuffle / 0.04, gsd_m=0.04).mean * 0.04  # the threshold is in metres, not units
     np.testing.assert_allclose(px, gated.predict(shuffle).mean, atol=1e-9)
     with pytest.raises(SafelandError, match="standing_m_s"):
         load_predictor(standing_m_s=-1)

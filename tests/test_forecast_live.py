@@ -69,7 +69,7 @@ def test_live_forecasts_equal_the_replay_of_the_recording():
 
 
 def test_live_forecaster_short_tracks_units_and_errors():
-    live = LiveForecaster(ConstantVelocity(PRED), m_per_unit=0.05, frame_step=1)
+    live = LiveForecaster(ConstantVelocity(PRED), gsd_m=0.05, frame_step=1)
     assert live.update(0, [], np.zeros((0, 2))).mean.shape == (0, PRED, 2)
     fc = live.update(1, [7], [[100.0, 100.0]])  # one point: a standing agent
     np.testing.assert_allclose(fc.mean[0], 100.0)
@@ -79,8 +79,8 @@ def test_live_forecaster_short_tracks_units_and_errors():
         live.update(2, [7], [[0.0, 0.0]])
     with pytest.raises(SafelandError, match="unique ids"):
         live.update(3, [7, 7], [[0.0, 0.0], [1.0, 1.0]])
-    with pytest.raises(SafelandError, match="m_per_unit"):
-        LiveForecaster(ConstantVelocity(PRED), m_per_unit=0)
+    with pytest.raises(SafelandError, match="gsd_m must be > 0"):
+        LiveForecaster(ConstantVelocity(PRED), gsd_m=0)
 
 
 def test_live_forecaster_forgets_old_positions():

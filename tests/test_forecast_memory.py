@@ -204,7 +204,7 @@ def test_forecast_eval_scene_memory_cli(tmp_path, capsys):
     capsys.readouterr()
     assert main(["forecast-eval", "--dataset", "mot", "--root", str(_mot(tmp_path)), "--model", "cv",
                  "--obs", "4", "--pred", "4", "--scene-memory"]) == 2
-    assert "--m-per-px" in capsys.readouterr().err
+    assert "--gsd-m" in capsys.readouterr().err
 
 
 def _mot(tmp_path):

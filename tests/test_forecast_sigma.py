@@ -46,7 +46,7 @@ def test_predict_returns_each_tracks_speed_row_in_data_units():
     obs = _tracks([0.0, 0.2, 1.0])[:, :8]  # metres: bins 0, 1, 2
     np.testing.assert_allclose(p.predict(obs).sigma[:, 0], [0.1, 0.5, 2.0])
     # pixels at 0.05 m/px: speeds 0, 0.2, 1.0 px/step = 0, 0.01, 0.05 m/step -> all bin 0, sigma in pixels
-    np.testing.assert_allclose(p.predict(obs, m_per_unit=0.05).sigma[:, 3], [0.1 / 0.05] * 3)
+    np.testing.assert_allclose(p.predict(obs, gsd_m=0.05).sigma[:, 3], [0.1 / 0.05] * 3)
     assert p.predict(obs, pred_len=5).sigma.shape == (3, 5)
     old = Seq2SeqPredictor(Seq2SeqAttention(), 8, 12, sigma_m=np.full(12, 0.7))  # checkpoints before the bins
     assert old.predict(obs).sigma.shape == (12,)

@@ -152,14 +152,14 @@ def test_predictor_converts_absolute_neighbours(one_thread):
                       ([90.0, 0.0], [30.0, 0.0], [0.0, 60.0])]).reshape(2, 3, 4)
     rel = neighbour_input(nb_px, last, np.full(2, 0.05), 2)
     np.testing.assert_allclose(rel[0], [[1.5, 0.0, 0.25, 0.0], [0.0, 3.0, 0.25, 0.0]])
-    fc = p.predict(obs, m_per_unit=0.05, neighbours=nb_px)
+    fc = p.predict(obs, gsd_m=0.05, neighbours=nb_px)
     with torch.no_grad():
         want = model(torch.from_numpy(((obs - last[:, None]) * 0.05).astype(np.float32)), 12,
                      nbr_rel=torch.from_numpy(rel.astype(np.float32))).numpy() / 0.05 + last[:, None]
     np.testing.assert_allclose(fc.mean, want, atol=1e-3)
-    assert not np.allclose(fc.mean, p.predict(obs, m_per_unit=0.05).mean)
+    assert not np.allclose(fc.mean, p.predict(obs, gsd_m=0.05).mean)
     with pytest.raises(SafelandError, match=r"neighbours must be \(N=2, K, 4\)"):
-        p.predict(obs, m_per_unit=0.05, neighbours=np.zeros((2, 3)))
+        p.predict(obs, gsd_m=0.05, neighbours=np.zeros((2, 3)))
 
 
 def test_predictor_with_neighbour_history(one_thread):

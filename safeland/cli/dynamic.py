@@ -99,7 +99,7 @@ def handler(args: argparse.Namespace) -> int:
         if size != (width, height):
             raise SafelandError(f"--images: {p.name} is {size[0]}x{size[1]} but the first frame is "
                                 f"{width}x{height}; all frames must have one size")
-    m_per_px = _ground_scale(args, width, height)
+    gsd_m = _ground_scale(args, width, height)
     names = [f"{f:06d}" for f in sorted(decisions)]
     suffixes = SUFFIXES + (("_sites.json", "_sites.png") if args.sites else ())
     if not args.overwrite:
@@ -115,7 +115,7 @@ def handler(args: argparse.Namespace) -> int:
         if predictor.input_mode != "rgb" or predictor.levels != 5:
             raise SafelandError(f"--model {args.model}: safeland dynamic needs an RGB model with 5 ranks (OR-SLZNet "
                                 f"or SEG-SLZNet), got a {predictor.input_mode}-mode model with {predictor.levels} levels")
-    dyn = DynamicSafety(m_per_px=m_per_px, frame_step=args.frame_step, radius_m=args.radius_m, z=args.z,
+    dyn = DynamicSafety(gsd_m=gsd_m, frame_step=args.frame_step, radius_m=args.radius_m, z=args.z,
                         falloff_m=args.falloff_m, forecaster=None if args.forecaster == "seq2seq" else "current")
     ego = None if args.static_camera else EgoMotion()
     out = ensure_out_dir(out)
@@ -150,5 +150,5 @@ def handler(args: argparse.Namespace) -> int:
             handle_sites(args, rgb, update.map, out, name)
         written += 1
     print(f"wrote {written} dynamic map(s) for {len(sampled)} sampled frame(s) to {out} "
-          f"({m_per_px:.4f} m/px, {'no ego-motion' if ego is None else f'{ego.resets} ego-motion reset(s)'})")
+          f"({gsd_m:.4f} m/px, {'no ego-motion' if ego is None else f'{ego.resets} ego-motion reset(s)'})")
     return 0

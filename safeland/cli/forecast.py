@@ -46,7 +46,8 @@ def register(subparsers) -> None:
     e.add_argument("--obs", type=int, default=8, help="observed steps")
     e.add_argument("--pred", type=int, default=12, help="predicted steps")
     e.add_argument("--model", default="cv", help="cv, seq2seq (shipped weights) or a checkpoint path")
-    e.add_argument("--m-per-px", type=float, help="metres per pixel for MOT data")
+    e.add_argument("--gsd-m", type=float, help="metres per pixel for MOT data")
+    e.add_argument("--m-per-px", dest="gsd_m", type=float, help=argparse.SUPPRESS)  # the old spelling
     e.add_argument("--labels", help="SDD classes to keep, comma separated (e.g. Pedestrian)")
     e.add_argument("--scene-memory", action="store_true",
                    help="correct each forecast with the errors made on earlier agents of the same recording that "
@@ -95,11 +96,11 @@ def _eval(args: argparse.Namespace) -> int:
 
     if not args.overwrite:
         refuse_existing_files(args.json)
-    if args.m_per_px is not None and not args.m_per_px > 0:
-        raise SafelandError(f"--m-per-px must be positive, got {args.m_per_px}")
+    if args.gsd_m is not None and not args.gsd_m > 0:
+        raise SafelandError(f"--gsd-m must be positive, got {args.gsd_m}")
     labels = tuple(x.strip() for x in args.labels.split(",")) if args.labels else None
     res = evaluate(args.dataset, args.root, model=args.model, obs=args.obs, pred=args.pred, scene=args.scene,
-                   split=args.split, frame_step=args.frame_step, m_per_px=args.m_per_px, labels=labels,
+                   split=args.split, frame_step=args.frame_step, gsd_m=args.gsd_m, labels=labels,
                    scene_memory={} if args.scene_memory else None)
     print(json.dumps(res, indent=2))
     if args.json:

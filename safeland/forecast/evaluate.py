@@ -25,13 +25,13 @@ def make_predictor(model: str, pred_len: int):
     return load_predictor(model)
 
 
-def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarray | None = None,
+def evaluate_windows(predictor, wins: np.ndarray, obs: int, gsd_m: np.ndarray | None = None,
                      neighbours: np.ndarray | None = None, scene_memory: dict | None = None,
                      timeline: dict | None = None) -> dict:
     """ADE/FDE of `predictor` on windows float (N, obs + pred, 2) in data units.
 
     Args:
-        m_per_unit: float (N,) metres per unit of each window (NaN = unknown). Needed by the seq2seq model
+        gsd_m: float (N,) metres per unit of each window (NaN = unknown). Needed by the seq2seq model
             (it works in metres); ade_m/fde_m are reported when every window has a scale.
         neighbours: float (N, K, W) other agents at each window's last observed step (`load_windows`), for a
             social seq2seq model.
@@ -53,13 +53,13 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, m_per_unit: np.ndarr
         raise SafelandError("no complete windows of the requested length in this selection; use a shorter "
                             "`obs` / `pred` or another `scene`")
     pred_len = wins.shape[1] - obs
-    scales = np.full(n, np.nan) if m_per_unit is None else np.asarray(m_per_unit, dtype=np.float64)
+    scales = np.full(n, np.nan) if gsd_m is None else np.asarray(gsd_m, dtype=np.float64)
     known = bool(np.isfinite(scales).all())
     if getattr(predictor, "name", "") == "seq2seq":
         if not known:
             raise SafelandError("the seq2seq model works in metres and this data has no metres-per-pixel "
-                                "scale: pass m_per_px (or use `model` cv)")
-        fc = predictor.predict(wins[:, :obs], m_per_unit=scales, pred_len=pred_len, neighbours=neighbours)
+                                "scale: pass gsd_m (or use `model` cv)")
+        fc = predictor.predict(wins[:, :obs], gsd_m=scales, pred_len=pred_len, neighbours=neighbours)
     else:
         fc = predictor.predict(wins[:, :obs])
     mean, choice = fc.mean[:, :pred_len], None
@@ -100,7 +100,7 @@ def with_scene_memory(pred: np.ndarray, wins: np.ndarray, obs: int, scales: np.n
                             "recording, last_frame and frame_steps)")
     if not np.isfinite(scales).all():
         raise SafelandError("the scene memory works in metres and this data has no metres-per-pixel scale: "
-                            "pass m_per_px")
+                            "pass gsd_m")
     out, choice = pred.copy(), []
     out_sigma = None if sigma is None else np.array(sigma, np.float64)
     s = scales[:, None, None]
@@ -121,31 +121,34 @@ def with_scene_memory(pred: np.ndarray, wins: np.ndarray, obs: int, scales: np.n
 
 
 def evaluate_predictor(predictor, dataset: str, root: str | os.PathLike, obs: int = 8, pred: int = 12,
-                       scene_memory: dict | None = None, **selection) -> tuple[dict, dict]:
-    """Windows of a selection (`load_windows` keywords: scene, split, frame_step, m_per_px, labels), with the
-    neighbour states a social model needs, and the predictor's ADE/FDE on them (with `scene_memory`
-    settings: corrected by a scene memory, see `evaluate_windows`).
+                       scene_memory: dict | None = None, scene: str | None = None, split: str = "test",
+                       frame_step: int | None = None, gsd_m: float | None = None,
+                       labels: tuple[str, ...] | None = None) -> tuple[dict, dict]:
+    """Windows of a selection (scene, split, frame_step, gsd_m = metres per pixel of MOT data, labels: as
+    `load_windows`), with the neighbour states a social model needs, and the predictor's ADE/FDE on them (with
+    `scene_memory` settings: corrected by a scene memory, see `evaluate_windows`).
 
     Returns:
         (figures of `evaluate_windows`, the `load_windows` dict)
     """
     k = int(getattr(predictor, "neighbours", 0))
     d = load_windows(dataset, root, obs, pred, neighbours=k,
-                     neighbour_history=int(getattr(predictor, "neighbour_history", 1)), **selection)
+                     neighbour_history=int(getattr(predictor, "neighbour_history", 1)), scene=scene, split=split,
+                     frame_step=frame_step, m_per_px=gsd_m, labels=labels)
     return evaluate_windows(predictor, d["windows"], obs, d["m_per_unit"], d.get("neighbours"),
                             scene_memory=scene_memory, timeline=d), d
 
 
 def evaluate(dataset: str, root: str | os.PathLike, model: str = "cv", obs: int = 8, pred: int = 12,
              scene: str | None = None, split: str = "test", frame_step: int | None = None,
-             m_per_px: float | None = None, labels: tuple[str, ...] | None = None,
+             gsd_m: float | None = None, labels: tuple[str, ...] | None = None,
              scene_memory: dict | None = None) -> dict:
     """Load windows, run the predictor, return a JSON-ready dict (see `evaluate_windows`)."""
     from safeland.forecast.memory import SceneMemory
 
     predictor = make_predictor(model, pred)
     figures, d = evaluate_predictor(predictor, dataset, root, obs, pred, scene=scene, split=split,
-                                    frame_step=frame_step, m_per_px=m_per_px, labels=labels,
+                                    frame_step=frame_step, gsd_m=gsd_m, labels=labels,
                                     scene_memory=scene_memory)
     res = {"dataset": dataset, "root": str(root), "scene": scene, "split": split if dataset == "eth_ucy" else None,
            "model": model, "obs": obs, "pred": pred, "frame_step": frame_step, "unit": d["unit"],

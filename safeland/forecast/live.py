@@ -1,7 +1,7 @@
 """Live forecasting from a tracker's output, one call per sampled frame, with the scene memory learning as it goes.
 
     from safeland.forecast.live import LiveForecaster
-    live = LiveForecaster(m_per_unit=0.05, frame_step=12)      # shipped seq2seq, scene memory on
+    live = LiveForecaster(gsd_m=0.05, frame_step=12)      # shipped seq2seq, scene memory on
     for frame, ids, xy in tracker_output:                       # every 12th video frame (2.5 fps at 30 fps)
         fc = live.update(frame, ids, xy)                        # Forecast: mean (N, 12, 2), sigma, in xy's units
 
@@ -35,24 +35,24 @@ class LiveForecaster:
 
     Args:
         predictor: a forecaster with `predict` (default: the shipped seq2seq ensemble); the seq2seq model gets
-            `m_per_unit` and the neighbours, others (constant velocity) only the tracks.
+            `gsd_m` and the neighbours, others (constant velocity) only the tracks.
         memory: True = a `SceneMemory` with its defaults, a `SceneMemory` to use, or None = no memory.
-        m_per_unit: metres per unit of the positions given (1.0 = metres).
+        gsd_m: metres per unit of the positions given (1.0 = metres).
         frame_step: frame-id difference between successive calls (one sample; 0.4 s at the models' 2.5 fps).
     """
 
-    def __init__(self, predictor=None, memory: SceneMemory | bool | None = True, m_per_unit: float = 1.0,
+    def __init__(self, predictor=None, memory: SceneMemory | bool | None = True, gsd_m: float = 1.0,
                  frame_step: int = 1):
         if predictor is None:
             from safeland.forecast.seq2seq import load_predictor
 
             predictor = load_predictor()
-        if not (np.isfinite(m_per_unit) and m_per_unit > 0) or int(frame_step) < 1:
-            raise SafelandError(f"live forecaster: m_per_unit must be > 0 and frame_step >= 1, got {m_per_unit}, "
+        if not (np.isfinite(gsd_m) and gsd_m > 0) or int(frame_step) < 1:
+            raise SafelandError(f"live forecaster: gsd_m must be > 0 and frame_step >= 1, got {gsd_m}, "
                                 f"{frame_step}")
         self.predictor = predictor
         self.memory = SceneMemory() if memory is True else (memory or None)
-        self.m_per_unit, self.frame_step = float(m_per_unit), int(frame_step)
+        self.gsd_m, self.frame_step = float(gsd_m), int(frame_step)
         self.obs_len = int(getattr(predictor, "obs_len", 8))
         self.pred_len = int(predictor.pred_len)
         self.frame: int | None = None
@@ -98,12 +98,12 @@ class LiveForecaster:
         obs = np.stack([extrapolate_history(h, self.obs_len) for h in hist])
         if getattr(self.predictor, "name", "") == "seq2seq":
             nb = self._neighbours(frame, ids) if self.predictor.neighbours > 0 else None
-            fc = self.predictor.predict(obs, m_per_unit=self.m_per_unit, neighbours=nb)
+            fc = self.predictor.predict(obs, gsd_m=self.gsd_m, neighbours=nb)
         else:
             fc = self.predictor.predict(obs)
         if self.memory is None:
             return fc
-        s = self.m_per_unit
+        s = self.gsd_m
         corrected, every = self.memory.correct(obs * s, fc.mean * s, candidates=True)
         for k, (i, h, o, p) in enumerate(zip(ids, hist, obs, fc.mean)):
             if len(h) == self.obs_len:  # remembered only when made from a full history, as in `replay`
@@ -135,7 +135,7 @@ class LiveForecaster:
         rows = [(f, t, p) for t, seen in self._seen.items() for f, p in seen.items() if f in frames]
         ts = TrackSet(frame=np.array([r[0] for r in rows], np.int64), track=np.array([r[1] for r in rows], np.int64),
                       xy=np.array([r[2] for r in rows], np.float64).reshape(-1, 2), frame_step=self.frame_step,
-                      unit="live", m_per_unit=self.m_per_unit, source="live")
+                      unit="live", m_per_unit=self.gsd_m, source="live")
         return neighbour_states(ts, np.full(len(ids), frame), ids, self.predictor.neighbours, history=hist)
 
     def _learn(self, frame: int) -> None:
@@ -151,7 +151,7 @@ class LiveForecaster:
             if all(f is not None for f in fut):
                 obs.append(o)
                 pred.append(p)
-                truth.append(np.array(fut) * self.m_per_unit)
+                truth.append(np.array(fut) * self.gsd_m)
                 every.append(c)
         if obs:
             self.memory.update(np.stack(obs), np.stack(pred), np.stack(truth), candidates=np.stack(every, axis=1))

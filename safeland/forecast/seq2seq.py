@@ -216,7 +216,7 @@ class Seq2SeqEnsemble(nn.Module):
 class Seq2SeqPredictor:
     """`Predictor` wrapper: numpy in data units -> `Forecast`, with calibrated per-step sigma.
 
-    The network (one `Seq2SeqAttention` or a `Seq2SeqEnsemble`) works in metres. `m_per_unit` converts other
+    The network (one `Seq2SeqAttention` or a `Seq2SeqEnsemble`) works in metres. `gsd_m` converts other
     units (SDD pixels: the video's scale) on the way in and out; the default 1.0 treats inputs as metres. `predict` keeps the last `obs_len` steps of longer
     histories and pads shorter ones with `extrapolate_history`; `predict_histories` takes tracks of different
     lengths.
@@ -261,14 +261,14 @@ class Seq2SeqPredictor:
         return int(getattr(self.model, "neighbour_history", 1))
 
     @torch.no_grad()
-    def predict(self, obs: np.ndarray, m_per_unit: float | np.ndarray = 1.0, pred_len: int | None = None,
+    def predict(self, obs: np.ndarray, gsd_m: float | np.ndarray = 1.0, pred_len: int | None = None,
                 batch_size: int = 4096, neighbours: np.ndarray | None = None) -> Forecast:
         """Forecast from observations.
 
         Args:
             obs: float (N, T_obs, 2) in data units, T_obs >= 2 (longer histories keep the last obs_len,
                 shorter ones are extrapolated backwards at their mean velocity).
-            m_per_unit: metres per data unit, scalar or (N,).
+            gsd_m: metres per data unit, scalar or (N,).
             pred_len: steps to predict (default: the trained horizon; at most that, because sigma is
                 calibrated per step).
             neighbours: float (N, K, 4) the other agents at the last observed step, [x, y, vx, vy] in data
@@ -292,7 +292,7 @@ class Seq2SeqPredictor:
             obs = obs[:, -self.obs_len:]
         elif obs.shape[1] < self.obs_len:  # the network was trained on obs_len steps: pad the past
             obs = np.stack([extrapolate_history(o, self.obs_len) for o in obs])
-        s = np.broadcast_to(np.asarray(m_per_unit, dtype=np.float64), (obs.shape[0],))
+        s = np.broadcast_to(np.asarray(gsd_m, dtype=np.float64), (obs.shape[0],))
         if not (np.isfinite(s).all() and (s > 0).all()):
             raise SafelandError("the metres-per-unit scale must be positive and known for every track")
         last = obs[:, -1:, :]
@@ -321,17 +321,17 @@ class Seq2SeqPredictor:
             sigma = sig / s[0] if len(s) and np.all(s == s[0]) else sig[None, :] / s[:, None]
         return Forecast(mean=mean, sigma=sigma)
 
-    def predict_histories(self, histories: list[np.ndarray], m_per_unit: float = 1.0,
+    def predict_histories(self, histories: list[np.ndarray], gsd_m: float = 1.0,
                           neighbours: np.ndarray | None = None) -> Forecast:
         """Forecast tracks of any length >= 1 (each (T_i, 2)); short ones are extrapolated backwards.
         `neighbours` as in `predict`."""
         if not histories:
             raise SafelandError("no track histories given")
         obs = np.stack([extrapolate_history(h, self.obs_len) for h in histories])
-        return self.predict(obs, m_per_unit, neighbours=neighbours)
+        return self.predict(obs, gsd_m, neighbours=neighbours)
 
 
-def neighbour_input(neighbours: np.ndarray, last: np.ndarray, m_per_unit: np.ndarray, k: int,
+def neighbour_input(neighbours: np.ndarray, last: np.ndarray, gsd_m: np.ndarray, k: int,
                     width: int = neighbour_width(1)) -> np.ndarray:
     """Absolute neighbour states (N, K', >= width) in data units -> the network's (N, k, width) input in metres.
 
@@ -344,7 +344,7 @@ def neighbour_input(neighbours: np.ndarray, last: np.ndarray, m_per_unit: np.nda
         raise SafelandError(f"neighbours must be (N={len(last)}, K, {width}) {what} per track (neighbour_states"
                             f"(..., history={width // 2 - 1})), got shape {nb.shape}")
     nb = nb[..., :width]
-    s = np.asarray(m_per_unit, dtype=np.float64)[:, None, None]
+    s = np.asarray(gsd_m, dtype=np.float64)[:, None, None]
     rel = np.concatenate([nb[..., :2] - last[:, None, :], nb[..., 2:]], axis=-1) * s
     dist = np.linalg.norm(rel[..., :2], axis=-1)
     dist[~np.isfinite(dist)] = np.inf

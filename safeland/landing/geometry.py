@@ -125,19 +125,19 @@ class GroundGrid:
 
     Attributes:
         e0_m, n0_m: ground coordinates of the centre of cell (0, 0) (north-west corner cell).
-        res_m: metres per cell along both axes.
+        gsd_m: metres per cell along both axes.
         width, height: grid size in cells.
     """
 
     e0_m: float
     n0_m: float
-    res_m: float
+    gsd_m: float
     width: int
     height: int
 
     @property
     def ground_from_grid(self) -> np.ndarray:
-        return np.array([[self.res_m, 0.0, self.e0_m], [0.0, -self.res_m, self.n0_m], [0.0, 0.0, 1.0]])
+        return np.array([[self.gsd_m, 0.0, self.e0_m], [0.0, -self.gsd_m, self.n0_m], [0.0, 0.0, 1.0]])
 
     def to_ground(self, pts: np.ndarray) -> np.ndarray:
         return apply_h(self.ground_from_grid, pts)

@@ -365,9 +365,9 @@ def _select_on_ground(lm: _Landable, spec: LandingSpec, cam: Camera) -> SiteSele
         core=None if lm.core is None else geo.warp_to_grid(lm.core, h_img_from_grid, grid, True, 0).astype(bool),
         score=geo.warp_to_grid(lm.score, h_img_from_grid, grid, nearest=False, fill=0.0),
         nadir_xy=tuple(grid.to_grid(np.zeros((1, 2)))[0]),
-        gsd_m=grid.res_m)
+        gsd_m=grid.gsd_m)
     radius_m = spec.radius_m(None)
-    radius_px = radius_m / grid.res_m
+    radius_px = radius_m / grid.gsd_m
     regions: dict[tuple[int, int], tuple] = {}
 
     def accept(x: int, y: int) -> bool:
@@ -391,7 +391,7 @@ def _select_on_ground(lm: _Landable, spec: LandingSpec, cam: Camera) -> SiteSele
         center_px = tuple(float(v) for v in geo.ground_to_image(cam, np.array([c_m]))[0])
         e_center, ellipse = geo.projected_ellipse(h_ig, c_m, radius_m)
         r_px_img = math.sqrt(ellipse[0] * ellipse[1])  # equal-area radius: the image scale varies
-        clear_m = c.clearance * grid.res_m
+        clear_m = c.clearance * grid.gsd_m
         return _Placed(center_px=center_px, region=region, radius_px=r_px_img,
                        ellipse_center_px=(float(e_center[0]), float(e_center[1])), ellipse_px=ellipse,
                        center_m=c_m, clearance_m=clear_m, clearance_px=clear_m * r_px_img / radius_m)

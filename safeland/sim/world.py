@@ -4,7 +4,7 @@ World frame: ENU metres, X east, Y north, Z up, ground at Z = 0 (see `safeland.t
 `[-half_extent_m, half_extent_m]^2`; beyond it the ground rasters are mirrored so far-looking cameras
 still see ground.
 
-The ground is a set of rasters at `res_m` metres per cell: class ids (road, path, grass, pavement,
+The ground is a set of rasters at `gsd_m` metres per cell: class ids (road, path, grass, pavement,
 water), albedo (uint8 RGB with procedural noise, road markings and paving joints) and a detail-noise
 field that also textures the solids. Solids are convex polyhedra (buildings with gable, hip or flat
 roofs; cars as body + cabin boxes) and ellipsoids (tree crowns, people). Together they form a height
@@ -202,7 +202,7 @@ class Scene:
     Attributes:
         seed: generator seed.
         half_extent_m: the world covers [-half_extent_m, half_extent_m]^2 metres.
-        res_m: metres per raster cell.
+        gsd_m: metres per raster cell.
         ground_class: uint8 (N, N) class ids; row i covers y = -half + (i + 0.5) res (north up the rows).
         ground_albedo: uint8 (N, N, 3) RGB.
         detail: float32 (N, N) noise in about [-1, 1], texture for solids.
@@ -214,7 +214,7 @@ class Scene:
 
     seed: int
     half_extent_m: float
-    res_m: float
+    gsd_m: float
     ground_class: np.ndarray
     ground_albedo: np.ndarray
     detail: np.ndarray
@@ -225,8 +225,8 @@ class Scene:
 
     def cell_of(self, x_m, y_m) -> tuple[np.ndarray, np.ndarray]:
         """Continuous raster (col, row) of world points (cell centres at integers)."""
-        return ((np.asarray(x_m) + self.half_extent_m) / self.res_m - 0.5,
-                (np.asarray(y_m) + self.half_extent_m) / self.res_m - 0.5)
+        return ((np.asarray(x_m) + self.half_extent_m) / self.gsd_m - 0.5,
+                (np.asarray(y_m) + self.half_extent_m) / self.gsd_m - 0.5)
 
     def height_at(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         """Top-surface height (m) of the static world at world points: the world's height field.
@@ -288,10 +288,10 @@ def _to_px(scene_half: float, res: float, pts_m: np.ndarray) -> np.ndarray:
     return np.round(p * 16).astype(np.int32)
 
 
-def generate_scene(seed: int = 0, half_extent_m: float = 80.0, res_m: float = 0.1) -> Scene:
+def generate_scene(seed: int = 0, half_extent_m: float = 80.0, gsd_m: float = 0.1) -> Scene:
     """Build a seeded world: roads with sidewalks, footpaths, a plaza, ponds, buildings, trees, parked
     cars and standing people. The same seed always gives the same world (bit for bit)."""
-    return _generate_scene_cached(int(seed), float(half_extent_m), float(res_m))
+    return _generate_scene_cached(int(seed), float(half_extent_m), float(gsd_m))
 
 
 @functools.lru_cache(maxsize=4)
@@ -299,10 +299,10 @@ def _generate_scene_cached(seed: int, half: float, res: float) -> Scene:
     if not (10.0 <= half <= 1000.0):
         raise SafelandError(f"half_extent_m must be between 10 and 1000 metres, got {half}")
     if not (0.02 <= res <= 1.0):
-        raise SafelandError(f"res_m must be between 0.02 and 1 metres per cell, got {res}")
+        raise SafelandError(f"gsd_m must be between 0.02 and 1 metres per cell, got {res}")
     n = int(round(2 * half / res))
     if n > 8000:
-        raise SafelandError(f"a {2 * half} m world at {res} m per cell needs {n}x{n} cells; raise res_m")
+        raise SafelandError(f"a {2 * half} m world at {res} m per cell needs {n}x{n} cells; raise gsd_m")
     rng = np.random.default_rng(seed)
     cls = np.full((n, n), GRASS, np.uint8)
     lanes: list[Lane] = []
