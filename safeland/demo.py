@@ -3,8 +3,8 @@
 The demo needs no data and no network: it renders a seeded aerial scene, computes the geometric cues from
 its depth, maps safety with the shipped default model, chooses landing sites with the library's default
 footprint (`safeland.landing.LandingSpec`: a 0.5 m aircraft with a 0.5 m margin), and runs the motion
-components (ego-motion, tracking with camera-motion compensation, trajectory forecasting) on a short simulated flight, ending with landing sites chosen on its dynamic map
-(the tracked agents' forecast corridors). Every figure in the report is computed here against the
+components (ego-motion, tracking with camera-motion compensation, trajectory forecasting) on a short
+simulated flight, ending with landing sites chosen on its dynamic map (the tracked agents' forecast corridors). Every figure in the report is computed here against the
 simulator's ground truth.
 """
 

@@ -110,7 +110,8 @@ class OnnxRunner:
         if not isinstance(source, (bytes, bytearray)):
             p = Path(source)
             if not p.is_file():
-                raise SafelandError(f"{p}: no such ONNX file; export one first (safeland export, or safeland.export.export_onnx)")
+                raise SafelandError(f"{p}: no such ONNX file; export one first (safeland export, or "
+                                    "safeland.export.export_onnx)")
             source = p.read_bytes()
         try:
             self.session = ort.InferenceSession(bytes(source), sess_options=opts, providers=["CPUExecutionProvider"])

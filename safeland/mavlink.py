@@ -47,7 +47,8 @@ def landing_target_fields(site: LandingSite, camera: Camera, time_usec: int | No
         dict of the message fields, keyed as pymavlink's `landing_target_send` arguments.
     """
     if camera is None:
-        raise SafelandError("a LANDING_TARGET needs the camera intrinsics: pass a camera (with its altitude_m for a position)")
+        raise SafelandError("a LANDING_TARGET needs the camera intrinsics: pass a camera (with its altitude_m for "
+                            "a position)")
     u, v = site.center_px
     angle_x = math.atan((u - camera.cx_px) / camera.fx_px)
     angle_y = math.atan((v - camera.cy_px) / camera.fy_px)

@@ -69,3 +69,39 @@ def test_cli_reports_parameters_as_its_options():
     assert in_flags("the model output is NaN; give top_k", options) == "the model output is NaN; give --top-k"
     assert in_flags("min_rank is unknown here", options) == "min_rank is unknown here"  # not this command's
     assert in_flags("cfg.yaml: missing out; pass `model`", options) == "cfg.yaml: missing out; pass --model"
+
+
+def _commands():
+    from safeland.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    return sub.choices
+
+
+LONG_COMMANDS = {"map", "cues", "labels", "sim", "track", "dynamic", "evaluate-landing", "evaluate", "train",
+                 "forecast-train"}  # the ones that loop over many inputs or epochs and show a progress bar
+
+
+def test_long_commands_take_no_progress_and_every_bar_obeys_it():
+    commands = _commands()
+    missing = sorted(n for n in LONG_COMMANDS if "--no-progress" not in commands[n]._option_string_actions)
+    assert not missing, f"long commands without --no-progress: {missing}"
+    # every progress bar the CLI draws itself can be switched off
+    for p in (PACKAGE / "cli").glob("*.py"):
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "tqdm":
+                assert any(k.arg == "disable" for k in node.keywords), f"{p.name}:{node.lineno}: tqdm without disable"
+
+
+def test_output_options_are_called_out_and_old_spellings_still_parse():
+    commands = _commands()
+    visible = {n: [o for a in c._actions if a.help != "==SUPPRESS==" for o in a.option_strings]
+               for n, c in commands.items()}
+    assert not [n for n, opts in visible.items() if "--out-dir" in opts]
+    train = commands["train"]
+    assert train.parse_args(["c.yaml", "--out", "runs/a"]).out_dir == "runs/a"
+    assert train.parse_args(["c.yaml", "--out-dir", "runs/b"]).out_dir == "runs/b"  # hidden alias
+    fe = commands["forecast-eval"]
+    base = ["--dataset", "mot", "--root", "r"]
+    assert fe.parse_args(base + ["--gsd-m", "0.5"]).gsd_m == fe.parse_args(base + ["--m-per-px", "0.5"]).gsd_m == 0.5

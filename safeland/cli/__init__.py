@@ -49,6 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def add_no_progress_argument(parser: argparse.ArgumentParser) -> None:
+    """`--no-progress`, the same on every command that shows a progress bar (bars go to stderr)."""
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 # Library parameters whose command-line option has another name.
 PARAMETER_DESTS = {"fmt": "format", "hfov_deg": "fov_deg", "dfi": "depth", "size_px": "size", "n_frames": "frames",
                    "pred_len": "pred", "endpoint": "mavlink"}

@@ -27,6 +27,9 @@ def register(subparsers) -> None:
                    help="transformers depth model folder or hub id (extra 'depth'); inputs are then RGB images")
     p.add_argument("--metric", action="store_true", help="the --depth-model predicts metres (else relative)")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    from safeland.cli import add_no_progress_argument
+
+    add_no_progress_argument(p)
     p.set_defaults(func=handler)
 
 
@@ -61,7 +64,7 @@ def handler(args: argparse.Namespace) -> int:
     if not args.overwrite:
         io.refuse_existing([out / f"{stem}{suf}" for stem in stems for suf in suffixes], out)
     out = io.ensure_out_dir(out)
-    for path in tqdm(args.inputs, desc="cues", unit="map", disable=len(args.inputs) < 3):
+    for path in tqdm(args.inputs, desc="cues", unit="map", disable=args.no_progress or len(args.inputs) < 3):
         if provider is not None:
             depth = provider.estimate(io.read_image(path), source=path)
             _require_valid_depth(depth, path)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 
+from safeland.cli import add_no_progress_argument
+
 SUFFIXES = ("_dynamic_ranks.png", "_dynamic_overlay.png", "_dynamic.npz")
 
 
@@ -41,7 +43,7 @@ def register(subparsers) -> None:
     p.add_argument("--static-camera", action="store_true", help="the camera does not move: no ego-motion")
     p.add_argument("--threads", type=int, default=None, help="torch threads for the static model")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_no_progress_argument(p)
     add_site_arguments(p)
     p.set_defaults(func=handler)
 

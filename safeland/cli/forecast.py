@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from safeland.cli import add_no_progress_argument
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("forecast-train", help="train the seq2seq trajectory forecaster from a YAML config",
@@ -21,7 +23,7 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, help="override train.seed (e.g. to train ensemble members)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. --set model.heading_frame=true (repeatable)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_no_progress_argument(p)
     p.set_defaults(func=_train)
 
     n = subparsers.add_parser("forecast-ensemble", help="combine trained seq2seq checkpoints into one ensemble",

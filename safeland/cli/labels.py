@@ -35,6 +35,9 @@ def register(subparsers) -> None:
                    help="split scheme: sequence, random, official or fold:F/N (see docs/datasets.md)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random split scheme")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    from safeland.cli import add_no_progress_argument
+
+    add_no_progress_argument(p)
     p.set_defaults(func=handler)
 
 
@@ -77,7 +80,7 @@ def handler(args) -> int:
         refuse_existing([p for _, t in jobs for p in t.values()], out)
 
     hist = np.zeros(256, dtype=np.int64)
-    for sample, targets in tqdm(jobs, desc=f"labels {reader.name}", unit="mask"):
+    for sample, targets in tqdm(jobs, desc=f"labels {reader.name}", unit="mask", disable=args.no_progress):
         mask = _read_mask(Path(sample.mask_path))
         if "ranks" in targets:
             ranks = to_ranks(mask, label_map, levels=args.levels, margin_px=margin_px, source=sample.mask_path)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from safeland.cli import add_no_progress_argument
+
 # Ground scale of the shared datasets: both are nadir-ish drone photos at about 0.02 m/px (median car length
 # in the masks ~ 210-230 px for a ~4.5 m car, Semantic Drone 1500x1000 and AeroScapes 1280x720;
 # benchmarks/bench_landing.py). The library's default footprint (0.5 m aircraft + 0.5 m margin on every side)
@@ -51,7 +53,7 @@ def register(subparsers) -> None:
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N images")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results (with per-image decisions) here")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_no_progress_argument(p)
     p.set_defaults(func=handler)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from safeland.errors import SafelandError
@@ -18,17 +19,20 @@ def add_rank_threshold_argument(p: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers) -> None:
+    from safeland.cli import add_no_progress_argument
+
     p = subparsers.add_parser("train", help="train a safety model from a YAML config",
                               description="Train a safety model (see docs/training.md). Run under torchrun for "
                                           "multi-process data-parallel training.")
     p.add_argument("config", help="YAML config, e.g. configs/default.yaml")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. --set train.epochs=3 (repeatable)")
-    p.add_argument("--out-dir", default=None, help="run folder (overrides out_dir)")
+    p.add_argument("--out", dest="out_dir", default=None, help="run folder (overrides the config's out_dir)")
+    p.add_argument("--out-dir", dest="out_dir", default=None, help=argparse.SUPPRESS)  # the old spelling
     p.add_argument("--resume", action="store_true", help="continue from <out_dir>/last.pt")
     p.add_argument("--overwrite", action="store_true",
                    help="start afresh in an out_dir that holds an earlier run (replaces its checkpoints)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_no_progress_argument(p)
     p.set_defaults(func=handle_train)
 
     p = subparsers.add_parser("evaluate", help="evaluate a model on a labelled dataset split",
@@ -53,7 +57,7 @@ def register(subparsers) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace existing --json / confusion files")
     p.add_argument("--per-class", action="store_true",
                    help="also AMSE and predicted ranks per source class of the label map (which surfaces err)")
-    p.add_argument("--no-progress", action="store_true")
+    add_no_progress_argument(p)
     p.set_defaults(func=handle_evaluate)
 
     p = subparsers.add_parser("map", help="safety maps for photos (ranks, score, heat map, overlay, npz)",
@@ -71,6 +75,7 @@ def register(subparsers) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     from safeland.cli.sites import add_site_arguments
 
+    add_no_progress_argument(p)
     add_site_arguments(p)
     p.set_defaults(func=handle_map)
 
@@ -161,8 +166,11 @@ def handle_map(args: argparse.Namespace) -> int:
                                rank_threshold=args.rank_threshold)
     if predictor.input_mode != "rgb" and depth_dir is None:
         raise SafelandError(f"the model is a {predictor.input_mode}-mode model and needs depth: pass --depth DIR")
+    from tqdm import tqdm
+
     out = ensure_out_dir(out)
-    for path, stem in zip(args.images, stems):
+    bar = tqdm(list(zip(args.images, stems)), desc="map", unit="image", disable=args.no_progress or len(stems) < 2)
+    for path, stem in bar:
         rgb = read_image(path)
         dfi = None
         if predictor.input_mode != "rgb":
@@ -186,8 +194,8 @@ def handle_map(args: argparse.Namespace) -> int:
         write_png(out / f"{stem}_overlay.png", viz.overlay(rgb, colour, alpha=0.5))
         write_npz(out / f"{stem}.npz", ranks=smap.ranks, score=smap.score, confidence=smap.confidence)
         counts = np.bincount(smap.ranks.ravel(), minlength=5)[:5] / smap.ranks.size
-        print(f"{path}: {rgb.shape[1]}x{rgb.shape[0]} px, ranks VU..VS " +
-              " ".join(f"{c:.0%}" for c in counts) + f" -> {out}/{stem}_*")
+        tqdm.write(f"{path}: {rgb.shape[1]}x{rgb.shape[0]} px, ranks VU..VS " +
+                   " ".join(f"{c:.0%}" for c in counts) + f" -> {out}/{stem}_*", file=sys.stdout)
         if getattr(args, "sites", False):
             from safeland.cli.sites import handle_sites
 

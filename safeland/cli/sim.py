@@ -29,6 +29,9 @@ def register(subparsers) -> None:
                    help="depth/normals as frame_*_geometry.npz (float32, default) or as PNGs: depth in "
                         "centimetres (uint16, 0 = sky) and normals as RGB ((n + 1) / 2 * 255)")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier simulation in --out")
+    from safeland.cli import add_no_progress_argument
+
+    add_no_progress_argument(p)
     p.set_defaults(func=handler)
 
 
@@ -89,9 +92,9 @@ def handler(args: argparse.Namespace) -> int:
                                  altitude_m=args.altitude_m, pitch_deg=args.pitch_deg, hfov_deg=args.fov_deg,
                                  velocity_mps=args.velocity_mps, yaw_rate_dps=args.yaw_rate_dps,
                                  climb_mps=args.climb_mps, n_people=args.people, n_cars=args.cars,
-                                 progress=True)
+                                 progress=not args.no_progress)
     out = io.ensure_out_dir(out)
-    for i, frame in enumerate(tqdm(scenario.frames, desc="writing", unit="frame")):
+    for i, frame in enumerate(tqdm(scenario.frames, desc="writing", unit="frame", disable=args.no_progress)):
         _write_frame(out, i, frame, args.format)
     meta.update(scenario.to_dict())
     io.write_json(out / "sequence.json", meta)

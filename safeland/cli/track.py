@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from safeland.cli import add_no_progress_argument
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
@@ -36,7 +38,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="association IoU threshold (minimum_iou_threshold; BoT-SORT: first association)")
     p.add_argument("--box-source", choices=("detection", "state"), default="detection",
                    help="write the matched detection's box (default) or the Kalman state after the update")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_no_progress_argument(p)
     p.set_defaults(func=_track)
 
     e = subparsers.add_parser(
@@ -71,13 +73,10 @@ def _homographies(images: list[tuple[int, Path]], dets, method: str | None, prog
     out: dict[int, np.ndarray] = {}
     prev = None
     prior = None
-    it = images
-    if progress:
-        from tqdm import tqdm
+    from tqdm import tqdm
 
-        it = tqdm(images, desc="ego-motion", unit="frame")
     unreliable = 0
-    for f, path in it:
+    for f, path in tqdm(images, desc="ego-motion", unit="frame", disable=not progress):
         img = read_image(path)
         if prev is not None:
             pf, pimg = prev

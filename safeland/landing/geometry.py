@@ -34,7 +34,8 @@ def camera_for_shape(camera: Camera, shape: tuple[int, int]) -> Camera:
 def img_from_ground(camera: Camera) -> np.ndarray:
     """3x3 float64 homography mapping ground (east_m, north_m, 1) to image (x_px, y_px, 1)."""
     if camera.altitude_m is None:
-        raise SafelandError("the camera altitude is unknown: give the camera its altitude_m (or gsd_m for a nadir camera)")
+        raise SafelandError("the camera altitude is unknown: give the camera its altitude_m (or gsd_m for a nadir "
+                            "camera)")
     m = np.diag([1.0, 1.0, -float(camera.altitude_m)])
     return camera.K @ camera.rotation_world_from_camera().T @ m
 
