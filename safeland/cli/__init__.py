@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 from safeland import __version__
@@ -39,7 +40,45 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    for command in sub.choices.values():  # what `in_flags` needs to speak to the user in this command's options
+        options: dict[str, str] = {}
+        for action in command._actions:
+            long = [o for o in action.option_strings if o.startswith("--")]
+            if long and action.help != argparse.SUPPRESS:  # hidden aliases are not what we tell people
+                options.setdefault(action.dest, long[0])
+        command.set_defaults(_options=options)
     return parser
+
+
+def add_no_progress_argument(parser: argparse.ArgumentParser) -> None:
+    """`--no-progress`, the same on every command that shows a progress bar (bars go to stderr)."""
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+# Library parameters whose command-line option has another name.
+PARAMETER_DESTS = {"fmt": "format", "hfov_deg": "fov_deg", "dfi": "depth", "size_px": "size", "n_frames": "frames",
+                   "pred_len": "pred", "endpoint": "mavlink",
+                   "slice_px": "slice", "iou_threshold": "iou"}
+
+
+def in_flags(message: str, options: dict[str, str]) -> str:
+    """A library message, which names Python parameters (`top_k`), in the command's options (`--top-k`).
+
+    `options` maps the command's argparse dests to their option strings. A parameter-like name (with an
+    underscore, or one of `PARAMETER_DESTS`) is replaced wherever it stands as a whole word outside a path; a
+    plain word (`root`, `split`) only where it opens the message, as in "root /data: no such folder", or where
+    it is written in backticks ("pass `out`"), so ordinary words stay words.
+    """
+    names = {d: d for d in options}
+    names.update({p: d for p, d in PARAMETER_DESTS.items() if d in options})
+    for name in sorted(names, key=len, reverse=True):
+        flag = options[names[name]]
+        if "_" in name or name in PARAMETER_DESTS:
+            message = re.sub(rf"(?<![\w./-]){re.escape(name)}(?![\w/-]|\.\w)", flag, message)
+        elif re.match(rf"{re.escape(name)}\b(?![=(.])", message):
+            message = flag + message[len(name):]
+        message = message.replace(f"`{name}`", flag)
+    return message
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -53,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     except SafelandError as exc:
         if args.debug:
             raise
-        print(f"safeland {args.command}: error: {exc}", file=sys.stderr)
+        print(f"safeland {args.command}: error: {in_flags(str(exc), getattr(args, '_options', {}))}",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"safeland {args.command}: interrupted", file=sys.stderr)

@@ -54,10 +54,7 @@ def _check_common(args) -> None:
     from safeland.detect.detector import check_slicing
 
     if args.slice is not None:
-        try:
-            check_slicing(args.slice, args.overlap)
-        except SafelandError as exc:
-            raise SafelandError(str(exc).replace("slice_px", "--slice").replace("overlap must", "--overlap must")) from None
+        check_slicing(args.slice, args.overlap)
     if args.input_px is not None and not (32 <= args.input_px <= 8192):
         raise SafelandError(f"--input-px must be in [32, 8192] pixels, got {args.input_px}")
     if args.threads is not None and args.threads < 1:
@@ -90,10 +87,7 @@ def _detect(args: argparse.Namespace) -> int:
         write_json, write_png
     from safeland.track import write_mot
 
-    try:
-        check_conf(args.conf)
-    except SafelandError:
-        raise SafelandError(f"--conf must be a number in (0, 1], got {args.conf}") from None
+    check_conf(args.conf)
     _check_common(args)
     out = check_out_dir(args.out)
     frames, is_video = _inputs(args.images)

@@ -69,7 +69,7 @@ class OnnxDetectorRunner:
             label = str(source)
             p = Path(source)
             if not p.is_file():
-                raise SafelandError(f"{p}: no such ONNX file; export one with safeland export --model DETECTOR --onnx {p}")
+                raise SafelandError(f"{p}: no such ONNX file; export one from a detector checkpoint with `safeland export`")
             source = p.read_bytes()
         try:
             self.session = ort.InferenceSession(bytes(source), sess_options=opts, providers=["CPUExecutionProvider"])

@@ -28,7 +28,7 @@ class YoloDetector(Detector):
             raise missing_extra("ultralytics", "yolo") from None
         path = Path(weights)
         if not (path.is_file() or path.suffix == ".yaml"):
-            raise SafelandError(f"{path}: no such YOLO weights file; pass --detector yolo:PATH.pt")
+            raise SafelandError(f"{path}: no such YOLO weights file; give yolo:PATH to your .pt or .onnx weights")
         try:
             self.model = YOLO(str(path))
         except Exception as exc:  # noqa: BLE001 - ultralytics raises many kinds of errors for bad files

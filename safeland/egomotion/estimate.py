@@ -386,7 +386,7 @@ def _estimate(frame_a: np.ndarray, frame_b: np.ndarray, mask: np.ndarray | None 
     t0 = time.perf_counter()
     cfg = config or EstimatorConfig()
     if method not in METHODS:
-        raise SafelandError(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
+        raise SafelandError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     ga = _to_gray(frame_a, "frame_a")
     gb = _to_gray(frame_b, "frame_b")
     if ga.shape != gb.shape:

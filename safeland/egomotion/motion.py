@@ -79,7 +79,7 @@ class EgoMotion:
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
-            raise SafelandError(f"--method must be one of {', '.join(METHODS)}, got {self.method!r}")
+            raise SafelandError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         self._prev: np.ndarray | None = None
         self._prev_mask: np.ndarray | None = None
         self._prior: np.ndarray | None = None

@@ -99,7 +99,7 @@ def evaluate_mot(gt: MotData, res: MotData, iou_threshold: float = 0.5, num_fram
     from trackers.eval import compute_clear_metrics, compute_hota_metrics, compute_identity_metrics
 
     if not (0.0 < iou_threshold <= 1.0):
-        raise SafelandError(f"--iou must be in (0, 1], got {iou_threshold}")
+        raise SafelandError(f"iou_threshold must be in (0, 1], got {iou_threshold}")
     d = prepare(gt, res, num_frames)
     args = (d["gt_ids"], d["tracker_ids"], d["similarity_scores"])
     clear = compute_clear_metrics(*args, threshold=iou_threshold)
