@@ -136,7 +136,7 @@ def draw_detections(image_rgb: np.ndarray, detections, labels: bool = True) -> n
             if detections.confidence is not None:
                 t += f" {float(detections.confidence[k]):.2f}"
             text.append(t)
-        out = sv.LabelAnnotator(color=palette, text_scale=0.4 * thickness, text_thickness=thickness,
+        out = sv.LabelAnnotator(color=palette, text_scale=0.25 * thickness, text_thickness=max(1, thickness - 1),
                                 text_padding=2, color_lookup=sv.ColorLookup.CLASS).annotate(out, detections, labels=text)
     return out
 
