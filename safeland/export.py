@@ -197,11 +197,11 @@ def export_onnx(model, path: str | os.PathLike, *, config: dict | None = None, c
 def checkpoint_metadata(model, src, config: dict | None = None) -> dict:
     """`model_metadata` of a model loaded from checkpoint `src` ("default" = the shipped file), from the
     training config and `extra` stored in that file (`config`, if given, replaces the stored one)."""
-    import torch
+    from safeland.io import read_torch_file
 
-    try:
-        state = torch.load(resolve_checkpoint_path(src), map_location="cpu", weights_only=False)
-    except Exception:  # load_model has already reported unreadable files; here they only lack metadata
+    try:  # load_model has already read this file safely; here only its metadata is wanted
+        state = read_torch_file(resolve_checkpoint_path(src), "re-save it with safeland.models.save_checkpoint")
+    except SafelandError:
         state = None
     state = state if isinstance(state, dict) else {}
     return model_metadata(model, config or state.get("config"), state.get("extra"))

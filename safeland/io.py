@@ -90,6 +90,30 @@ def read_label_image(path: str | os.PathLike) -> np.ndarray:
     return np.asarray(img.convert("RGB"), dtype=np.uint8)
 
 
+def read_torch_file(path: str | os.PathLike, fix: str) -> object:
+    """`torch.load` a checkpoint safely: tensors, dicts, lists, strings and numbers only (`weights_only=True`).
+
+    A pickle can run any code while it is read, so a checkpoint from someone else must never be unpickled
+    in full; every checkpoint safeland reads goes through here. `fix` ends the error sentence (what to do).
+    """
+    import pickle
+
+    import torch
+
+    p = Path(path)
+    try:
+        return torch.load(p, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        if "weights only" in str(exc).lower():  # torch's refusal of a non-allowlisted object
+            raise SafelandError(f"{p}: holds objects other than tensors, numbers and strings, which safeland "
+                                f"refuses to unpickle (they could run code); {fix}") from None
+        raise SafelandError(f"{p}: cannot be read as a torch checkpoint ({type(exc).__name__}); is it corrupt "
+                            f"or truncated? {fix}") from None
+    except Exception as exc:  # noqa: BLE001 - torch raises many types for corrupt files
+        raise SafelandError(f"{p}: cannot be read as a torch checkpoint ({type(exc).__name__}); is it corrupt "
+                            f"or truncated? {fix}") from None
+
+
 @contextlib.contextmanager
 def atomic_path(dest: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside `dest`; rename it onto `dest` only if the block succeeds."""

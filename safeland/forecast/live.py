@@ -21,6 +21,8 @@ one can no longer be placed, so the tracks' past, the pending forecasts and the 
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from safeland.egomotion import map_points
@@ -34,7 +36,8 @@ class LiveForecaster:
     """Forecasts for the tracks of each new frame.
 
     Args:
-        predictor: a forecaster with `predict` (default: the shipped seq2seq ensemble); the seq2seq model gets
+        predictor: a forecaster with `predict`, or the path of a seq2seq checkpoint (default: the shipped seq2seq
+            ensemble); the seq2seq model gets
             `m_per_unit` and the neighbours, others (constant velocity) only the tracks.
         memory: True = a `SceneMemory` with its defaults, a `SceneMemory` to use, or None = no memory.
         m_per_unit: metres per unit of the positions given (1.0 = metres).
@@ -43,10 +46,10 @@ class LiveForecaster:
 
     def __init__(self, predictor=None, memory: SceneMemory | bool | None = True, m_per_unit: float = 1.0,
                  frame_step: int = 1):
-        if predictor is None:
+        if predictor is None or isinstance(predictor, (str, os.PathLike)):
             from safeland.forecast.seq2seq import load_predictor
 
-            predictor = load_predictor()
+            predictor = load_predictor(predictor)
         if not (np.isfinite(m_per_unit) and m_per_unit > 0) or int(frame_step) < 1:
             raise SafelandError(f"live forecaster: m_per_unit must be > 0 and frame_step >= 1, got {m_per_unit}, "
                                 f"{frame_step}")

@@ -385,15 +385,13 @@ def save_checkpoint(path: str | os.PathLike, ckpt: dict) -> Path:
 
 
 def read_checkpoint(path: str | os.PathLike) -> dict:
-    """Read and validate a forecast checkpoint dict."""
+    """Read and validate a forecast checkpoint dict (safely: `safeland.io.read_torch_file`)."""
+    from safeland.io import read_torch_file
+
     p = Path(path)
     if not p.is_file():
         raise SafelandError(f"{p}: no such checkpoint; pass a .pt written by safeland forecast-train")
-    try:
-        ckpt = torch.load(p, map_location="cpu", weights_only=False)
-    except Exception as exc:  # torch raises many types for corrupt files
-        raise SafelandError(f"{p}: cannot be read as a torch checkpoint ({type(exc).__name__}); is it corrupt?") \
-            from None
+    ckpt = read_torch_file(p, "pass a .pt written by safeland forecast-train")
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise SafelandError(f"{p}: not a safeland forecast checkpoint (format {CHECKPOINT_FORMAT} expected)")
     return ckpt

@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from safeland.errors import SafelandError
-from safeland.io import atomic_path
+from safeland.io import atomic_path, read_torch_file
 
 FORMAT = "safeland-checkpoint"
 VERSION = 1
@@ -87,11 +87,7 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
             raise SafelandError(f"the shipped default model {p} is missing from this install; reinstall "
                                 "safeland or pass --model PATH to a checkpoint")
         raise SafelandError(f"{p}: no such checkpoint file; check the --model path")
-    try:
-        ckpt = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any failure means an unusable file
-        raise SafelandError(f"{p}: cannot be read as a checkpoint ({type(exc).__name__}); is it corrupt or "
-                            "truncated? re-save or re-download it") from None
+    ckpt = read_torch_file(p, "re-save it with safeland.models.save_checkpoint or re-download it")
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise SafelandError(f"{p}: not a safeland checkpoint (no format '{FORMAT}'); save models with "
                             "safeland.models.save_checkpoint")
