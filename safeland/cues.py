@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import os
+import zipfile
 from pathlib import Path
 from typing import Sequence
 
@@ -68,19 +69,16 @@ def decode_midair_disparity(path_or_array: str | os.PathLike | np.ndarray) -> np
     if isinstance(path_or_array, np.ndarray):
         raw = path_or_array
     else:
-        from PIL import Image, UnidentifiedImageError
+        from safeland.io import open_image
 
         p = Path(path_or_array)
         if not p.is_file():
             raise SafelandError(f"{p}: no such disparity file; check the path")
-        try:
-            with Image.open(p) as img:
-                if img.mode not in ("I;16", "I;16B", "I;16L", "I"):
-                    raise SafelandError(
-                        f"{p}: is a {img.mode} image, not a 16-bit Mid-Air disparity PNG; pass --format to match")
-                raw = np.array(img)
-        except (UnidentifiedImageError, OSError) as exc:
-            raise SafelandError(f"{p}: cannot be read as a PNG ({exc}); is the file corrupt?") from None
+        with open_image(p) as img:
+            if img.mode not in ("I;16", "I;16B", "I;16L", "I"):
+                raise SafelandError(
+                    f"{p}: is a {img.mode} image, not a 16-bit Mid-Air disparity PNG; pass --format to match")
+            raw = np.array(img)
     if raw.ndim != 2:
         raise SafelandError(f"a Mid-Air disparity map must be 2-D (H, W), got shape {raw.shape}")
     disp = np.ascontiguousarray(raw.astype(np.uint16)).view(np.float16).astype(np.float32)
@@ -125,13 +123,14 @@ def read_depth(path: str | os.PathLike, fmt: str | None = None, scale: float = 1
                 if not keys:
                     raise SafelandError(f"{p}: the .npz holds no arrays")
                 arr = arr["depth_m"] if "depth_m" in keys else arr[keys[0]]
-        except (OSError, ValueError) as exc:
-            raise SafelandError(f"{p}: cannot be read as a NumPy array ({exc})") from None
-        depth = np.asarray(arr, dtype=np.float64) * scale
+            depth = np.asarray(arr, dtype=np.float64) * scale
+        except (OSError, ValueError, EOFError, TypeError, zipfile.BadZipFile) as exc:
+            raise SafelandError(f"{p}: cannot be read as a NumPy array of numbers ({exc}); is the file corrupt "
+                                "or truncated?") from None
     elif fmt == "png16":
-        from PIL import Image
+        from safeland.io import open_image
 
-        with Image.open(p) as img:
+        with open_image(p) as img:
             raw = np.array(img)
         if raw.ndim != 2:
             raise SafelandError(f"{p}: a png16 depth map must be single-channel, got shape {raw.shape}")

@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 
 from safeland.errors import SafelandError
+from safeland.io import MIN_IMAGE_PX
 from safeland.types import IGNORE, SafetyMap
 
 MULTIPLE = 32
@@ -185,8 +186,9 @@ class Predictor:
             got = f"{rgb.dtype} {rgb.shape}" if isinstance(rgb, np.ndarray) else type(rgb).__name__
             raise SafelandError(f"predict expects an RGB uint8 (H, W, 3) image, got {got}; "
                                 "read photos with safeland.io.read_image")
-        if rgb.shape[0] < 8 or rgb.shape[1] < 8:
-            raise SafelandError(f"the image is too small ({rgb.shape[1]}x{rgb.shape[0]} px); need at least 8x8")
+        if min(rgb.shape[:2]) < MIN_IMAGE_PX:
+            raise SafelandError(f"the image is too small ({rgb.shape[1]}x{rgb.shape[0]} px); need at least "
+                                f"{MIN_IMAGE_PX}x{MIN_IMAGE_PX}")
         if self.input_mode != "rgb":
             if dfi is None:
                 raise SafelandError(f"this {self.input_mode}-mode model needs a DFI input "

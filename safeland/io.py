@@ -19,19 +19,45 @@ from PIL import Image, UnidentifiedImageError
 from safeland.errors import SafelandError
 
 
-def _open(path: str | os.PathLike, verify: bool = False) -> Image.Image:
-    """Open and decode an image (`verify`: only check that it is one; the result is then unusable)."""
+# The largest image read whole: 64 megapixels (8000 x 8000), above the 48 MP of the largest drone cameras and
+# about 1.5 GB of working arrays in `safeland map`. A larger orthophoto is legitimate but must be cut into tiles
+# first; Pillow's own decompression-bomb limit (179 MP, an exception) never gets the chance to fire.
+MAX_IMAGE_PIXELS = 64_000_000
+
+
+def open_image(path: str | os.PathLike, verify: bool = False) -> Image.Image:
+    """Open and decode an image (`verify`: only check that it is one; the result is then unusable).
+
+    Raises:
+        SafelandError: missing, a folder, not an image, corrupt or truncated, or larger than MAX_IMAGE_PIXELS.
+    """
+    import warnings
+
     p = Path(path)
     if p.is_dir():
         raise SafelandError(f"{p}: is a folder, not an image; pass the image files (e.g. {p}/*.jpg)")
     if not p.is_file():
         raise SafelandError(f"{p}: no such file; check the path")
     try:
-        img = Image.open(p)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # refused below, with the reason
+            img = Image.open(p)
+        pixels = img.width * img.height
+        if pixels > MAX_IMAGE_PIXELS:
+            img.close()
+            raise _too_large(p, f"{img.width}x{img.height} px")
         img.verify() if verify else img.load()
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+    except Image.DecompressionBombError:
+        raise _too_large(p, "over 179 megapixels") from None
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError, EOFError) as exc:
         raise SafelandError(f"{p}: cannot be read as an image ({exc}); is the file corrupt or truncated?") from None
     return img
+
+
+def _too_large(p: Path, size: str) -> SafelandError:
+    return SafelandError(f"{p}: the image ({size}) is larger than the {MAX_IMAGE_PIXELS // 1_000_000} megapixels "
+                         "safeland reads at once; cut it into tiles (e.g. gdal_retile.py or vips dzsave) and pass "
+                         "the tiles")
 
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
@@ -57,20 +83,31 @@ def numbered_images(folder: str | os.PathLike, option: str = "--images") -> list
     return [(i + 1, f) for i, f in enumerate(files)]
 
 
-def check_images(paths) -> list[tuple[int, int]]:
-    """Raise one SafelandError naming the first of `paths` that is missing or not an image (header check only),
-    so that a command can refuse before it writes anything; else return each image's (width, height)."""
+MIN_IMAGE_PX = 8  # the smallest side a safety model runs on (one 8-px output cell)
+
+
+def check_images(paths, decode: bool = False, min_px: int = 1) -> list[tuple[int, int]]:
+    """Raise one SafelandError naming the first of `paths` that is missing or not an image, so that a command
+    can refuse before it writes anything; else return each image's (width, height).
+
+    Args:
+        decode: decode each image in full (finds a truncated JPEG body); else read the headers only.
+        min_px: the smallest width and height accepted.
+    """
     sizes = []
     for path in paths:
-        img = _open(path, verify=True)
+        img = open_image(path, verify=not decode)
         sizes.append(img.size)
         img.close()
+        if min(img.size) < min_px:
+            raise SafelandError(f"{path}: the image is too small ({img.width}x{img.height} px); need at least "
+                                f"{min_px}x{min_px}")
     return sizes
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """Read a photo as RGB uint8 (H, W, 3), whatever its mode (gray, RGBA, palette, 16-bit)."""
-    img = _open(path)
+    img = open_image(path)
     if img.mode in ("I;16", "I;16B", "I;16L", "I"):
         arr = np.asarray(img, dtype=np.float64)
         top = arr.max() if arr.max() > 0 else 1.0
@@ -84,7 +121,7 @@ def read_label_image(path: str | os.PathLike) -> np.ndarray:
 
     Palette ('P') PNGs are returned as their indices, which is how AeroScapes-style masks store class ids.
     """
-    img = _open(path)
+    img = open_image(path)
     if img.mode in ("L", "P", "I", "I;16", "I;16B", "I;16L"):
         return np.asarray(img).astype(np.int64 if img.mode.startswith("I") else np.uint8)
     return np.asarray(img.convert("RGB"), dtype=np.uint8)
@@ -116,15 +153,26 @@ def read_torch_file(path: str | os.PathLike, fix: str) -> object:
 
 @contextlib.contextmanager
 def atomic_path(dest: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside `dest`; rename it onto `dest` only if the block succeeds."""
+    """Yield a temporary path beside `dest`; rename it onto `dest` only if the block succeeds.
+
+    A failure to write (no space, no permission, a file where a folder should be) is one SafelandError naming
+    `dest`, and the temporary file is removed.
+    """
     dest = Path(dest)
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=dest.suffix or ".tmp", dir=dest.parent)
+    check_out_file(dest)
+    try:
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=dest.suffix or ".tmp", dir=dest.parent)
+    except OSError as exc:
+        raise SafelandError(f"{dest}: cannot be written ({exc.strerror or exc}); choose another path") from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
         os.replace(tmp_path, dest)
+    except OSError as exc:
+        raise SafelandError(f"{dest}: writing it failed ({exc.strerror or exc}); check the free space and "
+                            "permissions") from None
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
@@ -155,28 +203,58 @@ def write_npz(path: str | os.PathLike, **arrays: np.ndarray) -> Path:
     return Path(path)
 
 
+def _check_creatable(p: Path, what: str) -> None:
+    """Refuse a path that cannot be created: one of its parents is a file, or the nearest existing one is not
+    writable."""
+    parent = p.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise SafelandError(f"{what} {p}: {parent} is a file, not a folder; choose another output path")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise SafelandError(f"{what} {p}: no permission to write in {parent}; choose another output path")
+
+
+def check_out_file(path: str | os.PathLike) -> Path:
+    """Refuse an output file path that is a folder or cannot be created (creates nothing)."""
+    p = Path(path)
+    if p.is_dir():
+        raise SafelandError(f"{p}: is a folder; give a file name to write")
+    _check_creatable(p, "output")
+    return p
+
+
 def check_out_dir(path: str | os.PathLike) -> Path:
-    """Refuse an output path that exists as a file (creates nothing: call it before the work starts)."""
+    """Refuse an output folder that exists as a file or cannot be created (creates nothing: call it before
+    the work starts)."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise SafelandError(f"--out {p}: exists and is not a folder; choose another output path")
+    _check_creatable(p, "--out")
     return p
 
 
 def ensure_out_dir(path: str | os.PathLike) -> Path:
-    """Create an output folder; refuse a path that exists as a file."""
+    """Create an output folder; refuse a path that exists as a file or cannot be created."""
     p = check_out_dir(path)
-    p.mkdir(parents=True, exist_ok=True)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SafelandError(f"--out {p}: cannot create this folder ({exc.strerror or exc}); choose another "
+                            "output path") from None
     return p
 
 
-def refuse_existing_files(*paths) -> None:
-    """Raise one SafelandError naming the first of `paths` (None entries skipped) that exists.
+def refuse_existing_files(*paths, overwrite: bool = False) -> None:
+    """Raise one SafelandError naming the first of `paths` (None entries skipped) that exists (unless
+    `overwrite`) or cannot be created (`check_out_file`).
 
     For commands that write named files (--json, --out FILE): called before any work starts.
     """
     for p in paths:
-        if p is not None and Path(p).exists():
+        if p is not None:
+            check_out_file(p)
+        if p is not None and not overwrite and Path(p).exists():
             raise SafelandError(f"{p} exists; pass --overwrite to replace it or choose another file name")
 
 

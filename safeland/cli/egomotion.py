@@ -42,8 +42,7 @@ def handler(args: argparse.Namespace) -> int:
     from safeland import egomotion as em
     from safeland.io import read_image, refuse_existing_files, write_json, write_png
 
-    if not args.overwrite:
-        refuse_existing_files(args.json_out, args.warp)
+    refuse_existing_files(args.json_out, args.warp, overwrite=args.overwrite)
     a = read_image(args.frame_a)
     b = read_image(args.frame_b)
     method = args.method or em.DEFAULT_METHOD

@@ -81,8 +81,7 @@ def _ensemble(args: argparse.Namespace) -> int:
     from safeland.forecast.train import build_ensemble
     from safeland.io import refuse_existing_files
 
-    if not args.overwrite:
-        refuse_existing_files(args.out)
+    refuse_existing_files(args.out, overwrite=args.overwrite)
     s = build_ensemble(args.members, args.out)
     print(json.dumps(s, indent=2))
     return 0
@@ -93,8 +92,7 @@ def _eval(args: argparse.Namespace) -> int:
     from safeland.forecast.evaluate import evaluate
     from safeland.io import refuse_existing_files, write_json
 
-    if not args.overwrite:
-        refuse_existing_files(args.json)
+    refuse_existing_files(args.json, overwrite=args.overwrite)
     if args.m_per_px is not None and not args.m_per_px > 0:
         raise SafelandError(f"--m-per-px must be positive, got {args.m_per_px}")
     labels = tuple(x.strip() for x in args.labels.split(",")) if args.labels else None

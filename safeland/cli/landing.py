@@ -67,8 +67,7 @@ def handler(args) -> int:
     from safeland.io import refuse_existing_files
     from safeland.landing import evaluate_landing
 
-    if not args.overwrite:
-        refuse_existing_files(args.json)
+    refuse_existing_files(args.json, overwrite=args.overwrite)
     if args.footprint_px is not None and (args.footprint_m is not None or args.gsd_m is not None):
         raise SafelandError("give either --footprint-px or --footprint-m with --gsd-m, not both")
     if args.limit is not None and args.limit < 1:

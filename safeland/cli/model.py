@@ -103,8 +103,7 @@ def handle_evaluate(args: argparse.Namespace) -> int:
     png = args.confusion
     if png is None and args.json:
         png = str(Path(args.json).with_suffix("")) + "_confusion.png"
-    if not args.overwrite:
-        refuse_existing_files(args.json, png)
+    refuse_existing_files(args.json, png, overwrite=args.overwrite)
     result = evaluate(args.model, args.dataset, args.root, split=args.split, label_map=args.label_map,
                       haze=args.haze, backend=args.backend, scheme=args.scheme, max_images=args.max_images,
                       margin_px=args.margin_px, progress=not args.no_progress, threads=args.threads,
@@ -134,10 +133,13 @@ def handle_map(args: argparse.Namespace) -> int:
 
     from safeland import viz
     from safeland.inference import Predictor
-    from safeland.io import check_images, check_out_dir, ensure_out_dir, read_image, refuse_existing, write_npz, write_png
+    from safeland.io import (MIN_IMAGE_PX, check_images, check_out_dir, ensure_out_dir, read_image, refuse_existing,
+                             write_npz, write_png)
 
     out = check_out_dir(args.out)
-    sizes = check_images(args.images)  # every input is checked before anything is written
+    # every input is decoded (a truncated body shows only then) and sized before the model loads or anything
+    # is written
+    sizes = check_images(args.images, decode=True, min_px=MIN_IMAGE_PX)
     stems = [Path(p).stem for p in args.images]
     dup = {s for s in stems if stems.count(s) > 1}
     if dup:
@@ -202,8 +204,7 @@ def handle_export(args: argparse.Namespace) -> int:
     dest = Path(args.onnx)
     if dest.suffix.lower() != ".onnx":
         raise SafelandError(f"--onnx {dest}: the file name must end in .onnx")
-    if not args.overwrite:
-        refuse_existing_files(dest)
+    refuse_existing_files(dest, overwrite=args.overwrite)
     report = export_onnx(args.model, dest, rank_threshold=0.5 if args.rank_threshold is None else args.rank_threshold)
     print(f"wrote {dest} ({report['size_mb']} MB); parity with PyTorch: max score diff "
           f"{report['max_score_diff']:.2e}, rank mismatches {report['rank_mismatch']}")

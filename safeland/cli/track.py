@@ -108,8 +108,7 @@ def _track(args: argparse.Namespace) -> int:
     from safeland.io import numbered_images, refuse_existing_files
     from safeland.track import TRACKERS, read_mot, run_tracker_on_mot, write_mot
 
-    if not args.overwrite:
-        refuse_existing_files(args.out)
+    refuse_existing_files(args.out, overwrite=args.overwrite)
     if args.tracker.lower() not in TRACKERS:
         raise SafelandError(f"--tracker {args.tracker!r} is unknown; choose one of {', '.join(sorted(TRACKERS))}")
     if args.cmc and not args.images:
@@ -157,8 +156,7 @@ def _track_eval(args: argparse.Namespace) -> int:
     from safeland.io import refuse_existing_files, write_json
     from safeland.track import evaluate_mot_files
 
-    if not args.overwrite:
-        refuse_existing_files(args.json)
+    refuse_existing_files(args.json, overwrite=args.overwrite)
     m = evaluate_mot_files(args.gt, args.res, iou_threshold=args.iou, gt_format=args.gt_format)
     if m["num_tracker_dets"] == 0:
         print(f"safeland track-eval: {args.res} has no tracks; scored as an empty result", file=sys.stderr)
