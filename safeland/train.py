@@ -80,6 +80,54 @@ DEFAULT_CONFIG: dict = {
 
 # ----------------------------------------------------------------------------------------------- config
 
+# Every numeric setting: (lowest, highest, integer?, None allowed?); a lowest in a 1-tuple is exclusive.
+SETTING_RANGES = {
+    "seed": (0, 2 ** 32 - 1, True, False),
+    "data.levels": (3, 5, True, False),
+    "data.resize_short_px": (32, None, True, True),
+    "data.crop_px": (32, None, True, True),
+    "data.margin_px": (0, None, False, False),
+    "data.margin_sigma_px": (0, None, False, False),
+    "data.haze_fraction": (0, 1, False, False),
+    "train.epochs": (1, None, True, False),
+    "train.batch_size": (1, None, True, False),
+    "train.lr": (0, None, False, False),  # 0: the weights stay as loaded (e.g. to check a fine-tuning start)
+    "train.weight_decay": (0, None, False, False),
+    "train.plateau.factor": ((0,), 1, False, False),
+    "train.plateau.patience": (0, None, True, False),
+    "train.plateau.min_lr": (0, None, False, False),
+    "train.num_workers": (0, None, True, False),
+    "train.steps_per_epoch": (1, None, True, True),
+    "train.ckpt_every_steps": (1, None, True, True),
+    "train.threads": (1, None, True, True),
+    "train.max_time_min": ((0,), None, False, True),
+    "train.grad_clip": ((0,), None, False, True),
+    "val.every_epochs": (1, None, True, False),
+    "val.max_images": (1, None, True, True),
+}
+
+
+def check_settings(cfg: dict, ranges: dict, source: str = "") -> None:
+    """Raise one SafelandError naming the first setting of `ranges` (dotted keys) that is not a finite number
+    in its range (a bool is not a number; a missing key is not checked)."""
+    import math
+
+    for key, (lo, hi, integer, optional) in ranges.items():
+        node = cfg
+        for part in key.split("."):
+            node = node.get(part, KeyError) if isinstance(node, dict) else KeyError
+        if node is KeyError or (node is None and optional):
+            continue
+        lo_open = isinstance(lo, tuple)
+        lo = lo[0] if lo_open else lo
+        kind = "an integer" if integer else "a number"
+        want = f"{kind} {'>' if lo_open else '>='} {lo:g}" + ("" if hi is None else f" and <= {hi:g}")
+        ok = (isinstance(node, int) if integer else isinstance(node, (int, float))) and not isinstance(node, bool)
+        ok = ok and math.isfinite(node) and (node > lo if lo_open else node >= lo) and (hi is None or node <= hi)
+        if not ok:
+            raise SafelandError(f"{source}{key} must be {want}{' (or null)' if optional else ''}, got {node!r}; "
+                                "fix the config or its --set")
+
 def apply_overrides(config: dict, overrides: list[str] | None) -> dict:
     """Apply `key.sub=value` overrides (values parsed as YAML: numbers, booleans, lists, null)."""
     config = copy.deepcopy(config)
@@ -107,9 +155,7 @@ def load_config(path: str | os.PathLike | None, overrides: list[str] | None = No
     cfg = apply_overrides(deep_merge(DEFAULT_CONFIG, user), overrides)
     if not cfg["data"]["train"]:
         raise SafelandError("the config lists no training data: add entries under data.train")
-    for k in ("epochs", "batch_size"):
-        if not isinstance(cfg["train"][k], int) or cfg["train"][k] < 1:
-            raise SafelandError(f"train.{k} must be a positive integer, got {cfg['train'][k]!r}")
+    check_settings(cfg, SETTING_RANGES)
     sigmas = [cfg["data"]["margin_sigma_px"]] + [e.get("margin_sigma_px", 0) for e in cfg["data"]["train"]]
     if any(sg for sg in sigmas) and cfg["data"]["target"] != "scores":
         raise SafelandError("data.margin_sigma_px (the Ch. 3 Gaussian margin) applies to score targets only: "

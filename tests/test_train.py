@@ -109,7 +109,7 @@ def test_config_overrides_and_errors(data_root, tmp_path):
     child.write_text(f"base: {base.name}\ntrain: {{epochs: 5}}\n")
     merged = load_config(child)
     assert merged["train"]["epochs"] == 5 and merged["train"]["batch_size"] == 2
-    with pytest.raises(SafelandError, match="positive integer"):
+    with pytest.raises(SafelandError, match=r"train.epochs must be an integer >= 1"):
         load_config(base, ["train.epochs=0"])
     with pytest.raises(SafelandError, match="resume"):
         train(load_config(base, [f"out_dir={tmp_path / 'empty'}"]), resume=True, quiet=True)

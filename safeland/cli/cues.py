@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from safeland.cli.numbers import COUNT, FOV_DEG, POSITIVE, number
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -15,13 +17,13 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--format", choices=["midair", "npy", "png16", "exr"], default=None,
                    help="depth file format (default: from the suffix; .png is png16)")
-    p.add_argument("--scale", type=float, default=1.0, help="multiplier from stored values to metres (default 1)")
-    p.add_argument("--fov-deg", type=float, default=None,
+    p.add_argument("--scale", type=POSITIVE, default=1.0, help="multiplier from stored values to metres (default 1)")
+    p.add_argument("--fov-deg", type=FOV_DEG, default=None,
                    help="horizontal field of view (default 90 for midair, else 60)")
-    p.add_argument("--pitch-deg", type=float, default=None,
+    p.add_argument("--pitch-deg", type=number(0, 180), default=None,
                    help="camera pitch from nadir, sets the zenith for inclination (default 90 = level for "
                         "midair, else 0 = nadir)")
-    p.add_argument("--ksize", type=int, default=13, help="flatness Gaussian / normal averaging size in px (odd)")
+    p.add_argument("--ksize", type=COUNT, default=13, help="flatness Gaussian / normal averaging size in px (odd)")
     p.add_argument("--npz", action="store_true", help="also write <stem>_dfi.npz with float32 dfi and depth")
     p.add_argument("--depth-model", default=None,
                    help="transformers depth model folder or hub id (extra 'depth'); inputs are then RGB images")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from safeland.cli.numbers import SEED
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -10,7 +12,7 @@ def register(subparsers) -> None:
                     "landing-site selection, ego-motion, tracking and forecasting, and write PNGs and report.md.")
     p.add_argument("--out", required=True, help="output folder (created if missing)")
     p.add_argument("--overwrite", action="store_true", help="replace the files of an earlier demo in --out")
-    p.add_argument("--seed", type=int, default=7, help="scene seed (default 7)")
+    p.add_argument("--seed", type=SEED, default=7, help="scene seed (default 7)")
     p.add_argument("--model", default="default", help="'default' (shipped) or a checkpoint path")
     p.set_defaults(func=_run)
 

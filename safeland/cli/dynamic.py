@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 
+from safeland.cli.numbers import COUNT, NON_NEGATIVE, POSITIVE
+
 SUFFIXES = ("_dynamic_ranks.png", "_dynamic_overlay.png", "_dynamic.npz")
 
 
@@ -26,20 +28,20 @@ def register(subparsers) -> None:
     p.add_argument("--tracks", required=True, help="tracker result, MOTChallenge format (safeland track --out)")
     p.add_argument("--images", required=True, help="the video's frame folder (frame numbers in the names)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--frame-step", type=int, default=1,
+    p.add_argument("--frame-step", type=COUNT, default=1,
                    help="video frames per forecaster sample; the forecaster expects 2.5 samples/s (12 at 30 fps)")
-    p.add_argument("--every", type=int, default=1, help="write a map every N samples (default 1)")
+    p.add_argument("--every", type=COUNT, default=1, help="write a map every N samples (default 1)")
     p.add_argument("--model", default="default", help="static safety model: default, a checkpoint, an exported "
                                                       ".onnx, or 'none' (all ground safe: only the agents decide)")
     p.add_argument("--backend", default="torch", choices=("torch", "onnx"), help="static model runtime")
     add_rank_threshold_argument(p)
     p.add_argument("--forecaster", default="seq2seq", choices=("seq2seq", "current"),
                    help="seq2seq: the shipped forecaster with its scene memory; current: agents where they stand")
-    p.add_argument("--radius-m", type=float, default=0.5, help="agents' body radius, metres (default 0.5)")
-    p.add_argument("--z", type=float, default=2.0, help="corridor half-width in forecast sigmas (default 2)")
-    p.add_argument("--falloff-m", type=float, default=None, help="moderately-safe band outside the corridors, m")
+    p.add_argument("--radius-m", type=NON_NEGATIVE, default=0.5, help="agents' body radius, metres (default 0.5)")
+    p.add_argument("--z", type=POSITIVE, default=2.0, help="corridor half-width in forecast sigmas (default 2)")
+    p.add_argument("--falloff-m", type=NON_NEGATIVE, default=None, help="moderately-safe band outside the corridors, m")
     p.add_argument("--static-camera", action="store_true", help="the camera does not move: no ego-motion")
-    p.add_argument("--threads", type=int, default=None, help="torch threads for the static model")
+    p.add_argument("--threads", type=COUNT, default=None, help="torch threads for the static model")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_site_arguments(p)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from safeland.cli.numbers import COUNT, POSITIVE, SEED, number
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("forecast-train", help="train the seq2seq trajectory forecaster from a YAML config",
@@ -15,10 +17,10 @@ def register(subparsers) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="start afresh in an out folder that holds an earlier run (replaces its checkpoints)")
     p.add_argument("--out", help="override the config's out folder")
-    p.add_argument("--epochs", type=int, help="override train.epochs")
-    p.add_argument("--max-minutes", type=float, help="override train.max_minutes (stop at an epoch boundary)")
+    p.add_argument("--epochs", type=COUNT, help="override train.epochs")
+    p.add_argument("--max-minutes", type=POSITIVE, help="override train.max_minutes (stop at an epoch boundary)")
     p.add_argument("--loss", choices=["mse", "l2"], help="override train.loss (mse = thesis; l2 = mean distance)")
-    p.add_argument("--seed", type=int, help="override train.seed (e.g. to train ensemble members)")
+    p.add_argument("--seed", type=SEED, help="override train.seed (e.g. to train ensemble members)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. --set model.heading_frame=true (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -42,11 +44,11 @@ def register(subparsers) -> None:
     e.add_argument("--scene", help="ETH/UCY scene; SDD split (train/val/test/all), scene or scene/videoN "
                                    "(default test)")
     e.add_argument("--split", default="test", choices=["train", "val", "test"], help="ETH/UCY split")
-    e.add_argument("--frame-step", type=int, help="SDD/MOT subsampling in frames (SDD default 12 = 2.5 fps)")
-    e.add_argument("--obs", type=int, default=8, help="observed steps")
-    e.add_argument("--pred", type=int, default=12, help="predicted steps")
+    e.add_argument("--frame-step", type=COUNT, help="SDD/MOT subsampling in frames (SDD default 12 = 2.5 fps)")
+    e.add_argument("--obs", type=number(2, integer=True), default=8, help="observed steps")
+    e.add_argument("--pred", type=COUNT, default=12, help="predicted steps")
     e.add_argument("--model", default="cv", help="cv, seq2seq (shipped weights) or a checkpoint path")
-    e.add_argument("--m-per-px", type=float, help="metres per pixel for MOT data")
+    e.add_argument("--m-per-px", type=POSITIVE, help="metres per pixel for MOT data")
     e.add_argument("--labels", help="SDD classes to keep, comma separated (e.g. Pedestrian)")
     e.add_argument("--scene-memory", action="store_true",
                    help="correct each forecast with the errors made on earlier agents of the same recording that "
@@ -81,7 +83,8 @@ def _ensemble(args: argparse.Namespace) -> int:
     from safeland.forecast.train import build_ensemble
     from safeland.io import refuse_existing_files
 
-    refuse_existing_files(args.out, overwrite=args.overwrite)
+    if not args.overwrite:
+        refuse_existing_files(args.out)
     s = build_ensemble(args.members, args.out)
     print(json.dumps(s, indent=2))
     return 0
@@ -92,7 +95,8 @@ def _eval(args: argparse.Namespace) -> int:
     from safeland.forecast.evaluate import evaluate
     from safeland.io import refuse_existing_files, write_json
 
-    refuse_existing_files(args.json, overwrite=args.overwrite)
+    if not args.overwrite:
+        refuse_existing_files(args.json)
     if args.m_per_px is not None and not args.m_per_px > 0:
         raise SafelandError(f"--m-per-px must be positive, got {args.m_per_px}")
     labels = tuple(x.strip() for x in args.labels.split(",")) if args.labels else None

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from safeland.cli.numbers import NON_NEGATIVE, POSITIVE, SEED
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -22,18 +24,18 @@ def register(subparsers) -> None:
     p.add_argument("--label-map", default=None,
                    help="built-in map name or JSON/YAML/TOML map file (default: the dataset's own map)")
     p.add_argument("--levels", type=int, choices=(5, 3), default=5, help="5 ordinal ranks or 3 continuous grades")
-    p.add_argument("--margin-px", type=float, default=0.0,
+    p.add_argument("--margin-px", type=NON_NEGATIVE, default=0.0,
                    help="Ch. 4 margin: band of this many pixels around very unsafe regions set to unsafe")
-    p.add_argument("--margin-m", type=float, default=None, help="the same band in metres (needs --gsd-m)")
-    p.add_argument("--gsd-m", type=float, default=None, help="ground sampling distance, metres per pixel")
+    p.add_argument("--margin-m", type=NON_NEGATIVE, default=None, help="the same band in metres (needs --gsd-m)")
+    p.add_argument("--gsd-m", type=POSITIVE, default=None, help="ground sampling distance, metres per pixel")
     p.add_argument("--scores", action="store_true", help="also write continuous score PNGs (0..255)")
-    p.add_argument("--margin-sigma-px", type=float, default=0.0,
+    p.add_argument("--margin-sigma-px", type=NON_NEGATIVE, default=0.0,
                    help="Ch. 3 Gaussian margin for the score PNGs (standard deviation, pixels)")
     p.add_argument("--no-ranks", action="store_true", help="do not write rank PNGs (with --scores)")
     p.add_argument("--split", default="all", choices=("train", "val", "test", "all"), help="which split to convert")
     p.add_argument("--scheme", default="sequence",
                    help="split scheme: sequence, random, official or fold:F/N (see docs/datasets.md)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random split scheme")
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the random split scheme")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.set_defaults(func=handler)
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from safeland.cli.numbers import COUNT, FRACTION, POSITIVE, RANK
+
 # Default footprint for the shared datasets: both are nadir-ish drone photos at about 0.02 m/px (median car
 # length in the masks ~ 210-230 px for a ~4.5 m car, Semantic Drone 1500x1000 and AeroScapes 1280x720).
 # A small quadrotor of 0.5 m plus 0.5 m clearance on every side is a 1.5 m disc = 75 px across.
@@ -25,25 +27,25 @@ def register(subparsers) -> None:
     p.add_argument("--model", default="default", help="'default', a checkpoint path, or an .onnx file")
     p.add_argument("--backend", choices=("torch", "onnx"), default="torch")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cuda")
-    p.add_argument("--threads", type=int, default=None, help="intra-op threads for the model (default: library's)")
+    p.add_argument("--threads", type=COUNT, default=None, help="intra-op threads for the model (default: library's)")
     add_rank_threshold_argument(p)
     p.add_argument("--dataset", required=True, help="dataset reader name (e.g. semantic_drone, aeroscapes)")
     p.add_argument("--root", required=True, help="dataset folder")
     p.add_argument("--split", default="test", help="split to evaluate")
     p.add_argument("--label-map", default=None, help="label map name or file (default: the dataset's own)")
-    p.add_argument("--footprint-px", type=float, default=None, metavar="D",
+    p.add_argument("--footprint-px", type=POSITIVE, default=None, metavar="D",
                    help="landing disc diameter in pixels (instead of --footprint-m / --gsd-m)")
-    p.add_argument("--footprint-m", type=float, default=None, metavar="D",
+    p.add_argument("--footprint-m", type=POSITIVE, default=None, metavar="D",
                    help=f"landing disc diameter in metres, margin included (default {DEFAULT_FOOTPRINT_M})")
-    p.add_argument("--gsd-m", type=float, default=None, metavar="M",
+    p.add_argument("--gsd-m", type=POSITIVE, default=None, metavar="M",
                    help=f"metres per pixel of the images (default {DEFAULT_GSD_M})")
     p.add_argument("--mode", choices=("nominal", "emergency", "threshold"), default="nominal")
-    p.add_argument("--min-rank", type=int, default=None, help="lowest landable rank 0..4 (threshold mode)")
-    p.add_argument("--min-confidence", type=float, default=0.5)
+    p.add_argument("--min-rank", type=RANK, default=None, help="lowest landable rank 0..4 (threshold mode)")
+    p.add_argument("--min-confidence", type=FRACTION, default=0.5)
     p.add_argument("--zooms", default="1,2", metavar="Z[,Z...]",
                    help="working-resolution factors of the model's map; several = the most cautious merge "
                         "(Predictor.predict_cautious: landable only where every resolution agrees); 1 = one pass")
-    p.add_argument("--limit", type=int, default=None, help="evaluate only the first N images")
+    p.add_argument("--limit", type=COUNT, default=None, help="evaluate only the first N images")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results (with per-image decisions) here")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

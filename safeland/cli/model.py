@@ -6,13 +6,14 @@ import argparse
 from pathlib import Path
 
 from safeland.errors import SafelandError
+from safeland.cli.numbers import COUNT, FRACTION, NON_NEGATIVE_INT, PROBABILITY, number
 
 DEPTH_EXTS = (".npy", ".npz", ".png", ".exr", ".tif", ".tiff")
 
 
 def add_rank_threshold_argument(p: argparse.ArgumentParser) -> None:
     """`--rank-threshold P` for the commands that decode an ordinal model (map, evaluate, export, ...)."""
-    p.add_argument("--rank-threshold", type=float, default=None, metavar="P",
+    p.add_argument("--rank-threshold", type=PROBABILITY, default=None, metavar="P",
                    help="ordinal models: rank >= k only where P(Y >= k) exceeds this (default: the model's own, "
                         "0.5); 0.75 = cost-sensitive for the asymmetric cost: fewer optimistic errors")
 
@@ -41,14 +42,14 @@ def register(subparsers) -> None:
                    help="split scheme: sequence (default: whole sequences/flights per split), random, official, "
                         "or fold:F/N (cross-validation fold F of N over whole sequences/flights)")
     p.add_argument("--label-map", default=None, help="label map name or file (default: the dataset's Table 4.1 map)")
-    p.add_argument("--haze", type=float, default=0.0, help="fraction of images to haze (needs depth), e.g. 0.25")
-    p.add_argument("--margin-px", type=int, default=0, help="unsafe band around very unsafe GT pixels")
+    p.add_argument("--haze", type=FRACTION, default=0.0, help="fraction of images to haze (needs depth), e.g. 0.25")
+    p.add_argument("--margin-px", type=NON_NEGATIVE_INT, default=0, help="unsafe band around very unsafe GT pixels")
     p.add_argument("--backend", default="torch", choices=("torch", "onnx"))
-    p.add_argument("--max-images", type=int, default=None, help="evaluate only the first N images")
+    p.add_argument("--max-images", type=COUNT, default=None, help="evaluate only the first N images")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON")
     p.add_argument("--confusion", default=None, metavar="PNG",
                    help="confusion-matrix picture (default: beside --json as <name>_confusion.png)")
-    p.add_argument("--threads", type=int, default=None, help="inference threads")
+    p.add_argument("--threads", type=COUNT, default=None, help="inference threads")
     add_rank_threshold_argument(p)
     p.add_argument("--overwrite", action="store_true", help="replace existing --json / confusion files")
     p.add_argument("--per-class", action="store_true",
@@ -65,8 +66,10 @@ def register(subparsers) -> None:
     p.add_argument("--backend", default="torch", choices=("torch", "onnx"))
     p.add_argument("--depth", default=None, metavar="DIR",
                    help="folder of depth maps <stem>.npy/.png/... (needed by dfi/fusion models)")
-    p.add_argument("--tile-px", type=int, default=512, help="largest side run in one pass; larger is tiled")
-    p.add_argument("--threads", type=int, default=None, help="inference threads")
+    p.add_argument("--tile-px", type=number(128, integer=True, multiple_of=32), default=512,
+                   help="largest side run in one pass, a multiple of 32, at least 128 (tiles overlap by 64 px); "
+                        "larger is tiled")
+    p.add_argument("--threads", type=COUNT, default=None, help="inference threads")
     add_rank_threshold_argument(p)
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     from safeland.cli.sites import add_site_arguments

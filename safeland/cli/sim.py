@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from safeland.cli.numbers import COUNT, FINITE, FOV_DEG, NON_NEGATIVE_INT, PITCH_DEG, POSITIVE, SEED, number
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -11,20 +13,20 @@ def register(subparsers) -> None:
         description="Render a seeded procedural world. One frame: frame_0000_*. Several frames: a moving camera "
                     "with walking people and driving cars, plus sequence.json (trajectories, boxes, homographies).")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
-    p.add_argument("--frames", type=int, default=1, help="number of frames (default 1 = one static frame)")
-    p.add_argument("--size", type=int, nargs="+", default=[512], metavar="PX",
+    p.add_argument("--seed", type=SEED, default=0, help="world seed (default 0)")
+    p.add_argument("--frames", type=COUNT, default=1, help="number of frames (default 1 = one static frame)")
+    p.add_argument("--size", type=number(8, integer=True), nargs="+", default=[512], metavar="PX",
                    help="image size: N (square) or W H (default 512)")
-    p.add_argument("--altitude-m", type=float, default=30.0, help="camera height above ground (default 30)")
-    p.add_argument("--pitch-deg", type=float, default=0.0, help="optical axis from nadir, [0, 90) (default 0)")
-    p.add_argument("--fov-deg", type=float, default=60.0, help="horizontal field of view (default 60)")
-    p.add_argument("--fps", type=float, default=10.0, help="sequence frame rate (default 10)")
-    p.add_argument("--velocity-mps", type=float, nargs=2, default=[1.0, 2.0], metavar=("VE", "VN"),
+    p.add_argument("--altitude-m", type=POSITIVE, default=30.0, help="camera height above ground (default 30)")
+    p.add_argument("--pitch-deg", type=PITCH_DEG, default=0.0, help="optical axis from nadir, [0, 90) (default 0)")
+    p.add_argument("--fov-deg", type=FOV_DEG, default=60.0, help="horizontal field of view (default 60)")
+    p.add_argument("--fps", type=POSITIVE, default=10.0, help="sequence frame rate (default 10)")
+    p.add_argument("--velocity-mps", type=FINITE, nargs=2, default=[1.0, 2.0], metavar=("VE", "VN"),
                    help="camera ground velocity east, north (default 1 2)")
-    p.add_argument("--yaw-rate-dps", type=float, default=3.0, help="camera yaw rate, deg/s (default 3)")
-    p.add_argument("--climb-mps", type=float, default=-0.5, help="vertical speed, negative = down (default -0.5)")
-    p.add_argument("--people", type=int, default=8, help="moving people in a sequence (default 8)")
-    p.add_argument("--cars", type=int, default=4, help="moving cars in a sequence (default 4)")
+    p.add_argument("--yaw-rate-dps", type=FINITE, default=3.0, help="camera yaw rate, deg/s (default 3)")
+    p.add_argument("--climb-mps", type=FINITE, default=-0.5, help="vertical speed, negative = down (default -0.5)")
+    p.add_argument("--people", type=NON_NEGATIVE_INT, default=8, help="moving people in a sequence (default 8)")
+    p.add_argument("--cars", type=NON_NEGATIVE_INT, default=4, help="moving cars in a sequence (default 4)")
     p.add_argument("--format", choices=["npz", "png"], default="npz",
                    help="depth/normals as frame_*_geometry.npz (float32, default) or as PNGs: depth in "
                         "centimetres (uint16, 0 = sky) and normals as RGB ((n + 1) / 2 * 255)")

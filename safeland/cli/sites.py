@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from safeland.cli.numbers import COUNT, FOV_DEG, FRACTION, NON_NEGATIVE, PITCH_DEG, POSITIVE, RANK
 from safeland.errors import SafelandError
 
 SCHEMA_NAME = "safeland.sites"
@@ -23,27 +24,27 @@ def add_site_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("landing sites (with --sites)")
     g.add_argument("--sites", action="store_true",
                    help="choose landing sites: writes <stem>_sites.json and <stem>_sites.png")
-    g.add_argument("--footprint-m", type=float, default=None, metavar="D",
+    g.add_argument("--footprint-m", type=POSITIVE, default=None, metavar="D",
                    help="aircraft footprint diameter on the ground in metres, rotor tip to tip (default 1.0 when "
                         "a ground scale is known)")
-    g.add_argument("--footprint-px", type=float, default=None, metavar="D",
+    g.add_argument("--footprint-px", type=POSITIVE, default=None, metavar="D",
                    help="footprint diameter in image pixels, instead of --footprint-m (nadir images)")
-    g.add_argument("--margin-m", type=float, default=0.5, metavar="M",
+    g.add_argument("--margin-m", type=NON_NEGATIVE, default=0.5, metavar="M",
                    help="extra clearance on every side of the footprint, metres (default 0.5; needs a scale)")
-    g.add_argument("--altitude-m", type=float, default=None, metavar="H", help="camera height above the ground, m")
-    g.add_argument("--fov-deg", type=float, default=None, metavar="DEG", help="camera horizontal field of view")
-    g.add_argument("--gsd-m", type=float, default=None, metavar="M",
+    g.add_argument("--altitude-m", type=POSITIVE, default=None, metavar="H", help="camera height above the ground, m")
+    g.add_argument("--fov-deg", type=FOV_DEG, default=None, metavar="DEG", help="camera horizontal field of view")
+    g.add_argument("--gsd-m", type=POSITIVE, default=None, metavar="M",
                    help="ground sampling distance of a nadir image, metres per pixel")
-    g.add_argument("--pitch-deg", type=float, default=0.0, metavar="DEG",
+    g.add_argument("--pitch-deg", type=PITCH_DEG, default=0.0, metavar="DEG",
                    help="camera pitch from nadir towards forward (0 = straight down; needs --altitude-m and "
                         "--fov-deg)")
     g.add_argument("--mode", choices=("nominal", "emergency", "threshold"), default="nominal",
                    help="nominal: safe / very safe only; emergency: moderately safe allowed, ranked lower; "
                         "threshold: ranks >= --min-rank")
-    g.add_argument("--min-rank", type=int, default=None, metavar="R", help="lowest landable rank 0..4 (threshold)")
-    g.add_argument("--min-confidence", type=float, default=0.5, metavar="C",
+    g.add_argument("--min-rank", type=RANK, default=None, metavar="R", help="lowest landable rank 0..4 (threshold)")
+    g.add_argument("--min-confidence", type=FRACTION, default=0.5, metavar="C",
                    help="pixels with model confidence below C count as unsafe (default 0.5)")
-    g.add_argument("--top-k", type=int, default=3, metavar="K", help="number of distinct sites (default 3)")
+    g.add_argument("--top-k", type=COUNT, default=3, metavar="K", help="number of distinct sites (default 3)")
     g.add_argument("--zooms", default="1,2", metavar="Z[,Z...]",
                    help="sites are chosen on the most cautious merge of the model's maps at these working-"
                         "resolution factors (default 1,2; 1 = the written map only); see docs/landing.md")

@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from safeland.cli.numbers import COUNT, FINITE, NON_NEGATIVE_INT, POSITIVE, number
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
@@ -23,16 +25,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--tracker", default="bytetrack", help="sort, bytetrack, ocsort or botsort (default bytetrack)")
     p.add_argument("--images", default=None,
                    help="folder of the sequence's frames (e.g. img1/): gives the frame list; needed for --cmc")
-    p.add_argument("--min-score", type=float, default=0.0, help="drop detections with a lower score (default 0)")
+    p.add_argument("--min-score", type=FINITE, default=0.0, help="drop detections with a lower score (default 0)")
     p.add_argument("--cmc", action="store_true",
                    help="camera-motion compensation from safeland.egomotion homographies (needs --images)")
     p.add_argument("--cmc-method", default=None, help="safeland.egomotion method (default: its own default)")
-    p.add_argument("--frame-rate", type=float, default=30.0,
+    p.add_argument("--frame-rate", type=POSITIVE, default=30.0,
                    help="video frame rate; the trackers' lost-track buffers are in 30 fps frames (default 30)")
-    p.add_argument("--lost-track-buffer", type=int, default=None, help="frames (at 30 fps) a lost track is kept")
-    p.add_argument("--min-hits", type=int, default=None,
+    p.add_argument("--lost-track-buffer", type=NON_NEGATIVE_INT, default=None, help="frames (at 30 fps) a lost track is kept")
+    p.add_argument("--min-hits", type=COUNT, default=None,
                    help="consecutive matched frames before a track gets an id (trackers' minimum_consecutive_frames)")
-    p.add_argument("--iou", type=float, default=None,
+    p.add_argument("--iou", type=number(0, 1, lo_open=True), default=None,
                    help="association IoU threshold (minimum_iou_threshold; BoT-SORT: first association)")
     p.add_argument("--box-source", choices=("detection", "state"), default="detection",
                    help="write the matched detection's box (default) or the Kalman state after the update")
@@ -50,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--res", required=True, help="tracker result file")
     e.add_argument("--json", default=None, help="also write the metrics to this JSON file")
     e.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
-    e.add_argument("--iou", type=float, default=0.5, help="IoU for a match in MOTA/IDF1 (default 0.5)")
+    e.add_argument("--iou", type=number(0, 1, lo_open=True), default=0.5, help="IoU for a match in MOTA/IDF1 (default 0.5)")
     e.add_argument("--gt-format", choices=("auto", "mot15", "mot16"), default="auto",
                    help="gt column layout (auto: 9 values per line = MOT16+, else MOT15)")
     e.set_defaults(func=_track_eval)

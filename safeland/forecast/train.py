@@ -89,7 +89,25 @@ def merge_defaults(cfg: dict, source: str = "config") -> dict:
     unknown = set(out["data"]) - {"eth_ucy", "sdd"}
     if unknown:
         raise SafelandError(f"{source}: unknown data section(s) {sorted(unknown)}; use eth_ucy and/or sdd")
+    from safeland.train import check_settings
+
+    check_settings(out, SETTING_RANGES, source=f"{source}: ")
     return out
+
+
+# Every numeric setting: (lowest, highest, integer?, None allowed?), as in safeland.train.SETTING_RANGES.
+SETTING_RANGES = {
+    "obs": (2, None, True, False), "pred": (1, None, True, False),
+    "model.hidden": (1, None, True, False), "model.embed": (1, None, True, False),
+    "model.layers": (1, None, True, False), "model.dropout": (0, 0.99, False, False),
+    "model.neighbours": (0, None, True, False), "model.neighbour_radius_m": ((0,), None, False, True),
+    "model.neighbour_history": (1, None, True, False),
+    "train.epochs": (1, None, True, False), "train.batch_size": (1, None, True, False),
+    "train.lr": (0, None, False, False), "train.teacher_forcing": (0, 1, False, False),
+    "train.seed": (0, 2 ** 32 - 1, True, False), "train.threads": (1, None, True, False),
+    "train.max_minutes": ((0,), None, False, False), "train.grad_clip": ((0,), None, False, False),
+    "train.weight_decay": (0, None, False, False), "train.obs_noise_m": (0, None, False, False),
+}
 
 
 def _eth_ucy_split_files(root: Path, scene: str, split: str, exclude_scene: str | None = None) -> list[Path]:

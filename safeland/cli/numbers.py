@@ -1,0 +1,57 @@
+"""Argument types that range-check numeric options as they are parsed.
+
+Every numeric option of the CLI uses one of these instead of plain `int`/`float`, so that `--iou 5`,
+`--max-images -1` or `--margin-px nan` are refused with one line naming the option, never run with a
+silently wrong meaning. `float("nan")` passes every comparison-free check, hence the explicit finite test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+
+def number(lo: float | None = None, hi: float | None = None, *, integer: bool = False, lo_open: bool = False,
+           hi_open: bool = False, multiple_of: int | None = None):
+    """An argparse `type` accepting a finite number (an integer if `integer`) within [lo, hi] (open ends
+    where `lo_open` / `hi_open`), a multiple of `multiple_of` if given."""
+    kind = "an integer" if integer else "a number"
+    if lo is not None and hi is not None:
+        want = f"{kind} in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+    elif lo is not None:
+        want = f"{kind} {'>' if lo_open else '>='} {lo:g}"
+    elif hi is not None:
+        want = f"{kind} {'<' if hi_open else '<='} {hi:g}"
+    else:
+        want = f"a finite {'integer' if integer else 'number'}"
+    if multiple_of:
+        want += f", a multiple of {multiple_of}"
+
+    def parse(text: str):
+        try:
+            value = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}") from None
+        ok = math.isfinite(value)
+        ok = ok and (lo is None or (value > lo if lo_open else value >= lo))
+        ok = ok and (hi is None or (value < hi if hi_open else value <= hi))
+        ok = ok and (not multiple_of or value % multiple_of == 0)
+        if not ok:
+            raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}")
+        return value
+
+    parse.__name__ = want  # argparse names the type in some messages
+    return parse
+
+
+FINITE = number()
+POSITIVE = number(0, lo_open=True)
+NON_NEGATIVE = number(0)
+FRACTION = number(0, 1)
+PROBABILITY = number(0, 1, lo_open=True, hi_open=True)
+FOV_DEG = number(0, 180, lo_open=True, hi_open=True)
+PITCH_DEG = number(0, 90, hi_open=True)  # a camera's optical axis from nadir (safeland.types.Camera)
+COUNT = number(1, integer=True)  # how many of something, at least one
+NON_NEGATIVE_INT = number(0, integer=True)
+SEED = number(0, 2 ** 32 - 1, integer=True)
+RANK = number(0, 4, integer=True)
