@@ -144,6 +144,8 @@ def read_depth(path: str | os.PathLike, fmt: str | None = None, scale: float = 1
         depth = (raw[..., 0] if raw.ndim == 3 else raw).astype(np.float64) * scale
     if depth.ndim != 2:
         raise SafelandError(f"{p}: a depth map must be 2-D (H, W), got shape {depth.shape}")
+    if min(depth.shape) < 2:  # normals need a neighbour in each direction
+        raise SafelandError(f"{p}: the depth map is {depth.shape[1]}x{depth.shape[0]} px; need at least 2x2")
     depth = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
     return depth.astype(np.float32)
 

@@ -16,3 +16,9 @@ def missing_extra(package: str, extra: str) -> SafelandError:
         f"this feature needs the optional package '{package}': install it with "
         f"pip install \"safeland[{extra}]\""
     )
+
+
+def one_line(message: object, limit: int = 160) -> str:
+    """A library's error message squeezed onto one line (YAML and others span several), cut at `limit`."""
+    text = " ".join(str(message).split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."

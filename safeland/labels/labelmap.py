@@ -24,7 +24,7 @@ from typing import Callable
 
 import numpy as np
 
-from safeland.errors import SafelandError
+from safeland.errors import SafelandError, one_line
 from safeland.labels.scales import RANK_TO_GRADE
 
 MAPS_DIR = Path(__file__).resolve().parent / "maps"
@@ -269,20 +269,34 @@ def _read_mapping(path: Path) -> dict:
     except SafelandError:
         raise
     except Exception as exc:  # noqa: BLE001 - every parser has its own error type
-        raise SafelandError(f"{path}: not valid {suffix[1:].upper()} ({exc}); fix the syntax") from None
+        mark = getattr(exc, "problem_mark", None)  # YAML: say where, not the whole multi-line report
+        why = f"line {mark.line + 1}: {exc.problem}" if mark is not None and getattr(exc, "problem", None) else exc
+        raise SafelandError(f"{path}: not valid {suffix[1:].upper()} ({one_line(why)}); fix the syntax") from None
     raise SafelandError(f"{path}: label maps must be .json, .yaml/.yml or .toml files")
 
 
-def load_label_map_file(path: str | os.PathLike) -> LabelMap:
-    """Read and validate a user label map (JSON, YAML or TOML)."""
+def load_label_map_file(path: str | os.PathLike, _extended_by: tuple[Path, ...] = ()) -> LabelMap:
+    """Read and validate a user label map (JSON, YAML or TOML); its `extends` may name a built-in map or
+    another map file (relative to the current folder)."""
     p = Path(path)
     if not p.is_file():
         raise SafelandError(f"--label-map {p}: no such file; give a built-in name ({', '.join(sorted(LABEL_MAPS))}) "
                             "or the path of a JSON/YAML/TOML map")
+    if p.resolve() in _extended_by:
+        raise SafelandError(f"{_extended_by[0]}: its 'extends' chain comes back to {p}; remove the loop")
     data = _read_mapping(p)
     base = None
     if isinstance(data, dict) and data.get("extends"):
-        base = get_label_map(str(data["extends"]))
+        name = str(data["extends"])
+        try:
+            if name in LABEL_MAPS:
+                base = get_label_map(name)
+            else:
+                base = load_label_map_file(name, _extended_by + (p.resolve(),))
+        except SafelandError as exc:
+            if _extended_by:
+                raise
+            raise SafelandError(f"{p}: 'extends: {name}' cannot be used ({exc})") from None
     return parse_label_map(data, str(p), base=base)
 
 
