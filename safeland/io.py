@@ -151,6 +151,12 @@ def read_torch_file(path: str | os.PathLike, fix: str) -> object:
                             f"or truncated? {fix}") from None
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_path(dest: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside `dest`; rename it onto `dest` only if the block succeeds.
@@ -167,6 +173,7 @@ def atomic_path(dest: str | os.PathLike) -> Iterator[Path]:
         raise SafelandError(f"{dest}: cannot be written ({exc.strerror or exc}); choose another path") from None
     os.close(fd)
     tmp_path = Path(tmp)
+    os.chmod(tmp_path, 0o666 & ~_umask())  # the permissions any new file gets; mkstemp alone leaves 0600
     try:
         yield tmp_path
         os.replace(tmp_path, dest)
