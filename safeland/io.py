@@ -151,6 +151,11 @@ def read_torch_file(path: str | os.PathLike, fix: str) -> object:
                             f"or truncated? {fix}") from None
 
 
+# Temporary files are named `.safeland-tmp-<pid>-<name>...` beside their destination: recognisable, and
+# removable by the next run once the process that made them is gone (`clean_stale_temp_files`).
+TEMP_PREFIX = ".safeland-tmp-"
+
+
 def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
@@ -158,40 +163,101 @@ def _umask() -> int:
 
 
 @contextlib.contextmanager
-def atomic_path(dest: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside `dest`; rename it onto `dest` only if the block succeeds.
+def atomic_paths(dests) -> Iterator[list[Path]]:
+    """Yield one temporary path beside each of `dests`; only if the block succeeds are they renamed onto
+    `dests`, all together at the end (so a set of outputs appears whole: a kill can split it only during the
+    renames themselves). The files get the permissions any new file gets (0666 less the umask; `mkstemp`
+    alone would leave them 0600).
 
     A failure to write (no space, no permission, a file where a folder should be) is one SafelandError naming
-    `dest`, and the temporary file is removed.
+    the destination, and the temporary files are removed.
     """
-    dest = Path(dest)
-    check_out_file(dest)
+    dests = [Path(d) for d in dests]
+    tmps: list[Path] = []
+    mode = 0o666 & ~_umask()
     try:
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=dest.suffix or ".tmp", dir=dest.parent)
-    except OSError as exc:
-        raise SafelandError(f"{dest}: cannot be written ({exc.strerror or exc}); choose another path") from None
-    os.close(fd)
-    tmp_path = Path(tmp)
-    os.chmod(tmp_path, 0o666 & ~_umask())  # the permissions any new file gets; mkstemp alone leaves 0600
-    try:
-        yield tmp_path
-        os.replace(tmp_path, dest)
-    except OSError as exc:
-        raise SafelandError(f"{dest}: writing it failed ({exc.strerror or exc}); check the free space and "
-                            "permissions") from None
+        for dest in dests:
+            check_out_file(dest)
+            try:
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                fd, tmp = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-{dest.name}.",
+                                           suffix=dest.suffix or ".tmp", dir=dest.parent)
+            except OSError as exc:
+                raise SafelandError(f"{dest}: cannot be written ({exc.strerror or exc}); choose another path") \
+                    from None
+            os.close(fd)
+            tmps.append(Path(tmp))
+            os.chmod(tmp, mode)
+        current = dests[0] if dests else None
+        try:
+            yield tmps
+            for tmp, dest in zip(tmps, dests):
+                current = dest
+                os.replace(tmp, dest)
+        except OSError as exc:
+            raise SafelandError(f"{current}: writing it failed ({exc.strerror or exc}); check the free space and "
+                                "permissions") from None
     finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
+        for tmp in tmps:
+            if tmp.exists():
+                tmp.unlink()
 
 
-def write_png(path: str | os.PathLike, array: np.ndarray) -> Path:
-    """Write a uint8 (H, W) or (H, W, 3|4) array, or a uint16 (H, W) array, as PNG atomically."""
+@contextlib.contextmanager
+def atomic_path(dest: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path beside `dest`; rename it onto `dest` only if the block succeeds
+    (`atomic_paths` for one file)."""
+    with atomic_paths([dest]) as (tmp,):
+        yield tmp
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def clean_stale_temp_files(folder: str | os.PathLike) -> int:
+    """Remove the temporary files that killed runs left in `folder` (those of live processes are kept);
+    returns how many were removed."""
+    import re
+
+    removed = 0
+    d = Path(folder)
+    if not d.is_dir():
+        return 0
+    for f in d.glob(f"{TEMP_PREFIX}*"):
+        m = re.match(re.escape(TEMP_PREFIX) + r"(\d+)-", f.name)
+        if f.is_file() and m and not _alive(int(m.group(1))):
+            with contextlib.suppress(OSError):
+                f.unlink()
+                removed += 1
+    return removed
+
+
+def save_png(path: str | os.PathLike, array: np.ndarray) -> None:
+    """Write a uint8 (H, W) or (H, W, 3|4) array, or a uint16 (H, W) array, as PNG (in place: for a path from
+    `atomic_paths`; else use `write_png`)."""
     array = np.asarray(array)
     if array.dtype not in (np.uint8, np.uint16):
         raise ValueError(f"write_png expects uint8 or uint16, got {array.dtype}")
+    Image.fromarray(array).save(path, format="PNG")
+
+
+def save_npz(path: str | os.PathLike, **arrays: np.ndarray) -> None:
+    """Write a compressed .npz in place (for a path from `atomic_paths`; else use `write_npz`)."""
+    with open(path, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+
+
+def write_png(path: str | os.PathLike, array: np.ndarray) -> Path:
+    """`save_png` atomically."""
     with atomic_path(path) as tmp:
-        Image.fromarray(array).save(tmp, format="PNG")
+        save_png(tmp, array)
     return Path(path)
 
 
@@ -203,10 +269,9 @@ def write_json(path: str | os.PathLike, data: object) -> Path:
 
 
 def write_npz(path: str | os.PathLike, **arrays: np.ndarray) -> Path:
-    """Write a compressed .npz atomically."""
+    """`save_npz` atomically."""
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+        save_npz(tmp, **arrays)
     return Path(path)
 
 
@@ -249,6 +314,7 @@ def ensure_out_dir(path: str | os.PathLike) -> Path:
     except OSError as exc:
         raise SafelandError(f"--out {p}: cannot create this folder ({exc.strerror or exc}); choose another "
                             "output path") from None
+    clean_stale_temp_files(p)
     return p
 
 
@@ -256,9 +322,12 @@ def refuse_existing_files(*paths, overwrite: bool = False) -> None:
     """Raise one SafelandError naming the first of `paths` (None entries skipped) that exists (unless
     `overwrite`) or cannot be created (`check_out_file`).
 
-    For commands that write named files (--json, --out FILE): called before any work starts.
+    For commands that write named files (--json, --out FILE): called before any work starts. Removes the
+    temporary files a killed run left beside them (`clean_stale_temp_files`).
     """
     for p in paths:
+        if p is not None:
+            clean_stale_temp_files(Path(p).parent)
         if p is not None:
             check_out_file(p)
         if p is not None and not overwrite and Path(p).exists():

@@ -463,8 +463,11 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         _set_rng_state(ts["rng"][rank] if isinstance(ts["rng"], list) and rank < len(ts["rng"]) else ts["rng"])
 
     if is_main:  # only now: a config that fails above (data, model, freeze, resume) leaves no run folder
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
+        from safeland.io import atomic_path, ensure_out_dir
+
+        ensure_out_dir(out_dir)  # also removes the temporary checkpoints of a killed run
+        with atomic_path(out_dir / "config.yaml") as tmp:
+            tmp.write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None)

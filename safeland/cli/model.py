@@ -136,8 +136,8 @@ def handle_map(args: argparse.Namespace) -> int:
 
     from safeland import viz
     from safeland.inference import Predictor
-    from safeland.io import (MIN_IMAGE_PX, check_images, check_out_dir, ensure_out_dir, read_image, refuse_existing,
-                             write_npz, write_png)
+    from safeland.io import (MIN_IMAGE_PX, atomic_paths, check_images, check_out_dir, ensure_out_dir, read_image,
+                             refuse_existing, save_npz, save_png)
 
     out = check_out_dir(args.out)
     # every input is decoded (a truncated body shows only then) and sized before the model loads or anything
@@ -148,9 +148,8 @@ def handle_map(args: argparse.Namespace) -> int:
     if dup:
         raise SafelandError(f"several images share the name {sorted(dup)[0]!r}; their outputs would collide "
                             "(rename them or run them separately)")
-    suffixes = ("_ranks.png", "_score.png", "_heat.png", "_overlay.png", ".npz")
-    if getattr(args, "sites", False):
-        suffixes += ("_sites.json", "_sites.png")
+    map_suffixes = ("_ranks.png", "_score.png", "_heat.png", "_overlay.png", ".npz")
+    suffixes = map_suffixes + (("_sites.json", "_sites.png") if getattr(args, "sites", False) else ())
     if not args.overwrite:
         refuse_existing([out / f"{s}{suf}" for s in stems for suf in suffixes], out)
     depth_dir = Path(args.depth) if args.depth else None
@@ -185,11 +184,14 @@ def handle_map(args: argparse.Namespace) -> int:
         else:
             smap = predictor.predict(rgb, dfi)
         colour = viz.rank_palette(smap.ranks)
-        write_png(out / f"{stem}_ranks.png", colour)
-        write_png(out / f"{stem}_score.png", viz.score_gray(smap.score))
-        write_png(out / f"{stem}_heat.png", viz.score_heat(smap.score))
-        write_png(out / f"{stem}_overlay.png", viz.overlay(rgb, colour, alpha=0.5))
-        write_npz(out / f"{stem}.npz", ranks=smap.ranks, score=smap.score, confidence=smap.confidence)
+        # the image's five files appear together (renamed into place at the end), so a killed run leaves
+        # each image's maps complete or absent
+        with atomic_paths([out / f"{stem}{suf}" for suf in map_suffixes]) as (ranks, score, heat, overlay, npz):
+            save_png(ranks, colour)
+            save_png(score, viz.score_gray(smap.score))
+            save_png(heat, viz.score_heat(smap.score))
+            save_png(overlay, viz.overlay(rgb, colour, alpha=0.5))
+            save_npz(npz, ranks=smap.ranks, score=smap.score, confidence=smap.confidence)
         counts = np.bincount(smap.ranks.ravel(), minlength=5)[:5] / smap.ranks.size
         print(f"{path}: {rgb.shape[1]}x{rgb.shape[0]} px, ranks VU..VS " +
               " ".join(f"{c:.0%}" for c in counts) + f" -> {out}/{stem}_*")
