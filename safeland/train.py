@@ -31,7 +31,7 @@ import numpy as np
 import yaml
 
 from safeland.errors import SafelandError
-from safeland.io import deep_merge, read_yaml_config
+from safeland.io import atomic_path, deep_merge, ensure_out_dir, read_yaml_config
 
 DEFAULT_CONFIG: dict = {
     "seed": 0,
@@ -446,6 +446,7 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         n_batches = int(tc["steps_per_epoch"])
     start_epoch, start_batch, step = 0, 0, 0
     best, history = None, []
+    resumed_loss = (0.0, 0)
     if resume:
         if not last_path.is_file():
             raise SafelandError(f"--resume: {last_path} does not exist; run without --resume to start training")
@@ -460,11 +461,11 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         scheduler.load_state_dict(ts["scheduler"])
         start_epoch, start_batch, step = ts["epoch"], ts["batch"], ts["step"]
         best, history = ts["best"], ts["history"]
+        # the loss summed over the interrupted epoch's steps so far, so that its log line covers all of them
+        resumed_loss = tuple(ts.get("epoch_loss") or (0.0, 0))
         _set_rng_state(ts["rng"][rank] if isinstance(ts["rng"], list) and rank < len(ts["rng"]) else ts["rng"])
 
     if is_main:  # only now: a config that fails above (data, model, freeze, resume) leaves no run folder
-        from safeland.io import atomic_path, ensure_out_dir
-
         ensure_out_dir(out_dir)  # also removes the temporary checkpoints of a killed run
         with atomic_path(out_dir / "config.yaml") as tmp:
             tmp.write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
@@ -483,7 +484,8 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         if not is_main:
             return
         ts = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "epoch": epoch,
-              "batch": batch, "step": step, "best": best, "history": history, "rng": rng, "world_size": world}
+              "batch": batch, "step": step, "best": best, "history": history, "rng": rng, "world_size": world,
+              "epoch_loss": [run_loss, n_loss]}
         save_checkpoint(last_path, model, config=cfg, metrics=history[-1] if history else None,
                         extra={"train_state": ts})
 
@@ -506,7 +508,7 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         net.train()
         bar = tqdm(loader, total=n_batches, initial=first, desc=f"epoch {epoch + 1}/{tc['epochs']}",
                    disable=quiet or not is_main, dynamic_ncols=True, unit="step")
-        run_loss, n_loss = 0.0, 0
+        run_loss, n_loss = resumed_loss if first > 0 else (0.0, 0)
         for bi, batch in enumerate(bar, start=first):
             batch = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
             outputs = net(batch["image"], batch.get("dfi") if with_dfi else None)
@@ -557,8 +559,9 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
                         save_checkpoint(out_dir / "best_fp16.pt", model, config=cfg, metrics=record, half=True)
         history.append(record)
         if is_main:
-            with open(log_path, "a", encoding="utf-8") as fh:
-                fh.write(json.dumps(record) + "\n")
+            # rewritten whole from the history: a resumed run neither repeats nor half-writes a line
+            with atomic_path(log_path) as tmp:
+                tmp.write_text("".join(json.dumps(r) + "\n" for r in history), encoding="utf-8")
             if not quiet:
                 v = record.get("val")
                 tqdm.write(f"epoch {epoch + 1}: train loss {record['train_loss']:.4f}"

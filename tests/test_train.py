@@ -1,5 +1,6 @@
 """Training loop on a tiny synthetic dataset: loss goes down, checkpoints, exact resume, DDP with 2 processes."""
 
+import json
 import os
 import subprocess
 import sys
@@ -95,6 +96,20 @@ def test_resume_after_interruption_matches_uninterrupted_run(data_root, tmp_path
         assert torch.equal(v, sb["state_dict"][k]), k
     oa, ob = sa["extra"]["train_state"]["optimizer"]["state"], sb["extra"]["train_state"]["optimizer"]["state"]
     assert all(torch.equal(oa[i]["exp_avg"], ob[i]["exp_avg"]) for i in oa)
+
+
+def test_resumed_epoch_logs_the_loss_of_all_its_steps(data_root, tmp_path):
+    logs = {}
+    for name, stop in (("a", None), ("b", 6)):  # b "killed" two steps into epoch 2 of 4 steps, then resumed
+        cfg = load_config(_write(tiny_config(data_root, tmp_path / name), tmp_path / f"{name}.yaml"))
+        if stop:
+            train(cfg, stop_after_steps=stop, quiet=True)
+            cfg = load_config(tmp_path / f"{name}.yaml")
+        train(cfg, resume=stop is not None, quiet=True)
+        logs[name] = [json.loads(line) for line in (tmp_path / name / "log.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in logs["b"]] == [1, 2]
+    for ra, rb in zip(logs["a"], logs["b"]):
+        assert rb["train_loss"] == pytest.approx(ra["train_loss"], rel=1e-6)
 
 
 def test_config_overrides_and_errors(data_root, tmp_path):
