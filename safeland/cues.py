@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import math
 import os
-import zipfile
 from pathlib import Path
 from typing import Sequence
 
@@ -124,9 +123,11 @@ def read_depth(path: str | os.PathLike, fmt: str | None = None, scale: float = 1
                     raise SafelandError(f"{p}: the .npz holds no arrays")
                 arr = arr["depth_m"] if "depth_m" in keys else arr[keys[0]]
             depth = np.asarray(arr, dtype=np.float64) * scale
-        except (OSError, ValueError, EOFError, TypeError, zipfile.BadZipFile) as exc:
-            raise SafelandError(f"{p}: cannot be read as a NumPy array of numbers ({exc}); is the file corrupt "
-                                "or truncated?") from None
+        except SafelandError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a corrupt header or zip raises from many places in NumPy
+            raise SafelandError(f"{p}: cannot be read as a NumPy array of numbers ({type(exc).__name__}); is the "
+                                "file corrupt or truncated?") from None
     elif fmt == "png16":
         from safeland.io import open_image
 

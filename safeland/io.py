@@ -360,8 +360,12 @@ def read_yaml_mapping(path: str | os.PathLike, example: str, sections: str) -> d
         raise SafelandError(f"{p}: no such config file; pass a YAML file such as {example}")
     try:
         data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    except UnicodeDecodeError:
+        raise SafelandError(f"{p}: a config must be UTF-8 text; is this the right file?") from None
     except yaml.YAMLError as exc:
-        raise SafelandError(f"{p}: not valid YAML ({exc.__class__.__name__}); fix the file") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}: {getattr(exc, 'problem', '')}" if mark is not None else exc.__class__.__name__
+        raise SafelandError(f"{p}: not valid YAML ({where}); fix the file") from None
     if not isinstance(data, dict):
         raise SafelandError(f"{p}: a config must be a YAML mapping of sections ({sections})")
     return data

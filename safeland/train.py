@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from safeland.errors import SafelandError
+from safeland.errors import SafelandError, one_line
 from safeland.io import atomic_path, deep_merge, ensure_out_dir, read_yaml_config
 
 DEFAULT_CONFIG: dict = {
@@ -152,10 +152,19 @@ def apply_overrides(config: dict, overrides: list[str] | None) -> dict:
 def load_config(path: str | os.PathLike | None, overrides: list[str] | None = None) -> dict:
     """Read a YAML config, merge it over `DEFAULT_CONFIG`, apply overrides, check the main keys."""
     user = {} if path is None else read_yaml_config(path, "configs/default.yaml", "model, data, train")
+    source = "the config" if path is None else str(path)
+    for section, value in user.items():
+        if isinstance(DEFAULT_CONFIG.get(section), dict) and not isinstance(value, dict):
+            raise SafelandError(f"{source}: '{section}' must be a mapping of settings, got {one_line(value, 40)!r}")
     cfg = apply_overrides(deep_merge(DEFAULT_CONFIG, user), overrides)
-    if not cfg["data"]["train"]:
-        raise SafelandError("the config lists no training data: add entries under data.train")
-    check_settings(cfg, SETTING_RANGES)
+    entries = cfg["data"].get("train")
+    if not entries:
+        raise SafelandError(f"{source} lists no training data: add entries under data.train")
+    for key in ("train", "val"):
+        entries = cfg["data"].get(key) or []
+        if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+            raise SafelandError(f"{source}: data.{key} must be a list of {{dataset, root, ...}} entries")
+    check_settings(cfg, SETTING_RANGES, source=f"{source}: ")
     sigmas = [cfg["data"]["margin_sigma_px"]] + [e.get("margin_sigma_px", 0) for e in cfg["data"]["train"]]
     if any(sg for sg in sigmas) and cfg["data"]["target"] != "scores":
         raise SafelandError("data.margin_sigma_px (the Ch. 3 Gaussian margin) applies to score targets only: "

@@ -84,7 +84,7 @@ def read_eth_ucy(path: str | os.PathLike) -> TrackSet:
     """
     p = _check_file(path)
     rows = []
-    with open(p, encoding="utf-8") as fh:
+    with open(p, encoding="utf-8", errors="replace") as fh:  # a bad byte fails its line's parse
         for lineno, line in enumerate(fh, 1):
             parts = line.split()
             if not parts:
@@ -127,7 +127,7 @@ def read_sdd(path: str | os.PathLike, m_per_px: float | None = None, subsample: 
         raise SafelandError(f"--frame-step must be a positive number of frames, got {subsample}")
     rows, labs = [], []
     n_lines = 0
-    with open(p, encoding="utf-8") as fh:
+    with open(p, encoding="utf-8", errors="replace") as fh:  # a bad byte fails its line's parse
         for lineno, line in enumerate(fh, 1):
             if not line.strip():
                 continue

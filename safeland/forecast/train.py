@@ -69,6 +69,9 @@ def load_config(path: str | os.PathLike, overrides: list[str] | None = None, *,
 
 
 def merge_defaults(cfg: dict, source: str = "config") -> dict:
+    for section in ("model", "train", "data"):
+        if cfg.get(section) is not None and not isinstance(cfg[section], dict):
+            raise SafelandError(f"{source}: '{section}' must be a mapping of settings, got {str(cfg[section])[:40]!r}")
     out = copy.deepcopy(DEFAULTS)
     for k, v in cfg.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict):

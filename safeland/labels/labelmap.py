@@ -250,6 +250,8 @@ def _read_mapping(path: Path) -> dict:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise SafelandError(f"{path}: cannot read the label map ({exc.strerror}); check the path") from None
+    except UnicodeDecodeError:
+        raise SafelandError(f"{path}: a label map must be UTF-8 text; is this the right file?") from None
     try:
         if suffix == ".json":
             return json.loads(text)
