@@ -147,3 +147,21 @@ def test_label_map_messages_are_one_line(tmp_path, capsys):
                      "--label-map", str(m)]) == 2
         one_error_line(capsys, str(m), needle)
     assert not (tmp_path / "o").exists()
+
+
+def test_trajectory_readers_refuse_bad_frame_ids_and_duplicates(tmp_path):
+    from safeland.errors import SafelandError
+    from safeland.forecast.data import read_eth_ucy, read_sdd
+
+    good = "".join(f"{10 * f}\t1\t{0.4 * f:.2f}\t1.0\n" for f in range(4))
+    for bad, needle in (("-10\t1\t0.0\t0.0\n", "whole numbers"), ("10.5\t1\t0.0\t0.0\n", "whole numbers"),
+                        ("10\t1\t9.0\t9.0\n", "appears twice")):
+        f = tmp_path / "eth.txt"
+        f.write_text(good + bad)
+        with pytest.raises(SafelandError, match=needle) as exc:
+            read_eth_ucy(f)
+        assert f"{f}:5" in str(exc.value)
+    sdd = tmp_path / "annotations.txt"
+    sdd.write_text('0 1 1 5 5 0 0 0 0 "Pedestrian"\n0 1 1 5 5 -12 0 0 0 "Pedestrian"\n')
+    with pytest.raises(SafelandError, match=f"{sdd}:2: frame and track ids must be >= 0"):
+        read_sdd(sdd)

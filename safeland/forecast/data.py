@@ -84,6 +84,7 @@ def read_eth_ucy(path: str | os.PathLike) -> TrackSet:
     """
     p = _check_file(path)
     rows = []
+    seen: dict[tuple[float, float], int] = {}  # (frame, ped) -> line
     with open(p, encoding="utf-8", errors="replace") as fh:  # a bad byte fails its line's parse
         for lineno, line in enumerate(fh, 1):
             parts = line.split()
@@ -96,6 +97,14 @@ def read_eth_ucy(path: str | os.PathLike) -> TrackSet:
             except ValueError:
                 raise SafelandError(f"{p}:{lineno}: expected 4 numbers 'frame ped x y', got {line.strip()[:60]!r}; "
                                     "is this an ETH/UCY file?") from None
+            # ids are whole numbers >= 0; a wrong one would silently be rounded or cut windows that never were
+            if not (f >= 0 and t >= 0 and f == int(f) and t == int(t)):
+                raise SafelandError(f"{p}:{lineno}: frame and pedestrian ids must be whole numbers >= 0, got "
+                                    f"{line.strip()[:60]!r}")
+            if (f, t) in seen:
+                raise SafelandError(f"{p}:{lineno}: pedestrian {t:g} appears twice in frame {f:g} (first on line "
+                                    f"{seen[(f, t)]}); remove the duplicate row")
+            seen[(f, t)] = lineno
             rows.append((f, t, x, y))
     if not rows:
         raise _empty(p, "trajectory rows")
@@ -141,6 +150,8 @@ def read_sdd(path: str | os.PathLike, m_per_px: float | None = None, subsample: 
                 raise SafelandError(f"{p}:{lineno}: expected 'track_id xmin ymin xmax ymax frame lost occluded "
                                     f"generated \"label\"', got {line.strip()[:60]!r}; is this an SDD "
                                     "annotations file?") from None
+            if fr < 0 or tid < 0:
+                raise SafelandError(f"{p}:{lineno}: frame and track ids must be >= 0, got {line.strip()[:60]!r}")
             if lost == 1 or fr % subsample != phase:
                 continue
             label = parts[9].strip('"')
