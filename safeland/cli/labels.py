@@ -49,7 +49,7 @@ def handler(args) -> int:
     from safeland.datasets import create_reader
     from safeland.datasets.torch_dataset import _read_mask
     from safeland.errors import SafelandError
-    from safeland.io import ensure_out_dir, refuse_existing, write_json, write_png
+    from safeland.io import check_out_dir, ensure_out_dir, refuse_existing, write_json, write_png
     from safeland.labels import get_label_map, margin_px_from_m, scores_to_8bit, to_ranks, to_scores
 
     if args.no_ranks and not args.scores:
@@ -66,7 +66,7 @@ def handler(args) -> int:
     if not samples:
         raise SafelandError(f"--split {args.split}: no samples in that split of {args.root}")
 
-    out = ensure_out_dir(args.out)
+    out = check_out_dir(args.out)  # created once the refusals below are past: a refused run leaves no folder
     jobs = []
     for s in samples:
         targets = {}
@@ -77,6 +77,7 @@ def handler(args) -> int:
         jobs.append((s, targets))
     if not args.overwrite:  # check everything first: never leave a half-converted folder behind a refusal
         refuse_existing([p for _, t in jobs for p in t.values()], out)
+    out = ensure_out_dir(out)
 
     hist = np.zeros(256, dtype=np.int64)
     for sample, targets in tqdm(jobs, desc=f"labels {reader.name}", unit="mask"):
