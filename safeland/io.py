@@ -157,6 +157,7 @@ TEMP_PREFIX = ".safeland-tmp-"
 
 
 def _umask() -> int:
+    """The process umask (os.umask is the portable way to read it: set, then restore at once)."""
     mask = os.umask(0o022)
     os.umask(mask)
     return mask

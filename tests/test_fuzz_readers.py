@@ -70,8 +70,10 @@ VALID = {
     "eth.txt": b"".join(f"{10 * f}\t{i}\t{0.5 * f:.2f}\t{i:.2f}\n".encode() for f in range(8) for i in (1, 2)),
     "sdd.txt": b"".join(f'{i} {f} 10 {f + 20} 30 {12 * f} 0 0 0 "Pedestrian"\n'.encode()
                         for f in range(8) for i in (0, 1)),
-    "train.yaml": b"model: {name: or-slznet}\ndata:\n  train: [{dataset: folder, root: x}]\ntrain: {epochs: 2, lr: 0.001}\n",
-    "forecast.yaml": b"out: run\nobs: 8\npred: 12\nmodel: {hidden: 16}\ntrain: {epochs: 1}\ndata:\n  eth_ucy: {root: x, scene: eth}\n",
+    "train.yaml": b"model: {name: or-slznet}\ndata:\n  train: [{dataset: folder, root: x}]\n"
+                  b"train: {epochs: 2, lr: 0.001}\n",
+    "forecast.yaml": b"out: run\nobs: 8\npred: 12\nmodel: {hidden: 16}\ntrain: {epochs: 1}\n"
+                     b"data:\n  eth_ucy: {root: x, scene: eth}\n",
 }
 
 

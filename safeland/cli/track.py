@@ -31,7 +31,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--cmc-method", default=None, help="safeland.egomotion method (default: its own default)")
     p.add_argument("--frame-rate", type=POSITIVE, default=30.0,
                    help="video frame rate; the trackers' lost-track buffers are in 30 fps frames (default 30)")
-    p.add_argument("--lost-track-buffer", type=NON_NEGATIVE_INT, default=None, help="frames (at 30 fps) a lost track is kept")
+    p.add_argument("--lost-track-buffer", type=NON_NEGATIVE_INT, default=None,
+                   help="frames (at 30 fps) a lost track is kept")
     p.add_argument("--min-hits", type=COUNT, default=None,
                    help="consecutive matched frames before a track gets an id (trackers' minimum_consecutive_frames)")
     p.add_argument("--iou", type=number(0, 1, lo_open=True), default=None,
@@ -52,7 +53,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--res", required=True, help="tracker result file")
     e.add_argument("--json", default=None, help="also write the metrics to this JSON file")
     e.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
-    e.add_argument("--iou", type=number(0, 1, lo_open=True), default=0.5, help="IoU for a match in MOTA/IDF1 (default 0.5)")
+    e.add_argument("--iou", type=number(0, 1, lo_open=True), default=0.5,
+                   help="IoU for a match in MOTA/IDF1 (default 0.5)")
     e.add_argument("--gt-format", choices=("auto", "mot15", "mot16"), default="auto",
                    help="gt column layout (auto: 9 values per line = MOT16+, else MOT15)")
     e.set_defaults(func=_track_eval)
