@@ -102,4 +102,4 @@ def test_rank_threshold_in_decoder_torch_onnx_and_file(tmp_path, capsys):
     capsys.readouterr()
     assert main(["map", "--model", str(ckpt), str(tmp_path / "x.png"), "--out", str(tmp_path / "o"),
                  "--rank-threshold", "2"]) == 2
-    assert "--rank-threshold must be a probability" in capsys.readouterr().err and not (tmp_path / "o").exists()
+    assert "--rank-threshold: must be a probability" in capsys.readouterr().err and not (tmp_path / "o").exists()

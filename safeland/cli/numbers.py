@@ -12,10 +12,11 @@ import math
 
 
 def number(lo: float | None = None, hi: float | None = None, *, integer: bool = False, lo_open: bool = False,
-           hi_open: bool = False, multiple_of: int | None = None):
+           hi_open: bool = False, multiple_of: int | None = None, kind: str | None = None):
     """An argparse `type` accepting a finite number (an integer if `integer`) within [lo, hi] (open ends
-    where `lo_open` / `hi_open`), a multiple of `multiple_of` if given."""
-    kind = "an integer" if integer else "a number"
+    where `lo_open` / `hi_open`), a multiple of `multiple_of` if given; `kind` names it in the message
+    (default "a number" / "an integer")."""
+    kind = kind or ("an integer" if integer else "a number")
     if lo is not None and hi is not None:
         want = f"{kind} in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
     elif lo is not None:
@@ -23,7 +24,7 @@ def number(lo: float | None = None, hi: float | None = None, *, integer: bool = 
     elif hi is not None:
         want = f"{kind} {'<' if hi_open else '<='} {hi:g}"
     else:
-        want = f"a finite {'integer' if integer else 'number'}"
+        want = f"{kind}, finite"
     if multiple_of:
         want += f", a multiple of {multiple_of}"
 
@@ -48,7 +49,7 @@ FINITE = number()
 POSITIVE = number(0, lo_open=True)
 NON_NEGATIVE = number(0)
 FRACTION = number(0, 1)
-PROBABILITY = number(0, 1, lo_open=True, hi_open=True)
+PROBABILITY = number(0, 1, lo_open=True, hi_open=True, kind="a probability")
 FOV_DEG = number(0, 180, lo_open=True, hi_open=True)
 PITCH_DEG = number(0, 90, hi_open=True)  # a camera's optical axis from nadir (safeland.types.Camera)
 COUNT = number(1, integer=True)  # how many of something, at least one
