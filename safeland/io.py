@@ -19,19 +19,45 @@ from PIL import Image, UnidentifiedImageError
 from safeland.errors import SafelandError
 
 
-def _open(path: str | os.PathLike, verify: bool = False) -> Image.Image:
-    """Open and decode an image (`verify`: only check that it is one; the result is then unusable)."""
+# The largest image read whole: 64 megapixels (8000 x 8000), above the 48 MP of the largest drone cameras and
+# about 1.5 GB of working arrays in `safeland map`. A larger orthophoto is legitimate but must be cut into tiles
+# first; Pillow's own decompression-bomb limit (179 MP, an exception) never gets the chance to fire.
+MAX_IMAGE_PIXELS = 64_000_000
+
+
+def open_image(path: str | os.PathLike, verify: bool = False) -> Image.Image:
+    """Open and decode an image (`verify`: only check that it is one; the result is then unusable).
+
+    Raises:
+        SafelandError: missing, a folder, not an image, corrupt or truncated, or larger than MAX_IMAGE_PIXELS.
+    """
+    import warnings
+
     p = Path(path)
     if p.is_dir():
         raise SafelandError(f"{p}: is a folder, not an image; pass the image files (e.g. {p}/*.jpg)")
     if not p.is_file():
         raise SafelandError(f"{p}: no such file; check the path")
     try:
-        img = Image.open(p)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # refused below, with the reason
+            img = Image.open(p)
+        pixels = img.width * img.height
+        if pixels > MAX_IMAGE_PIXELS:
+            img.close()
+            raise _too_large(p, f"{img.width}x{img.height} px")
         img.verify() if verify else img.load()
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+    except Image.DecompressionBombError:
+        raise _too_large(p, "over 179 megapixels") from None
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError, EOFError) as exc:
         raise SafelandError(f"{p}: cannot be read as an image ({exc}); is the file corrupt or truncated?") from None
     return img
+
+
+def _too_large(p: Path, size: str) -> SafelandError:
+    return SafelandError(f"{p}: the image ({size}) is larger than the {MAX_IMAGE_PIXELS // 1_000_000} megapixels "
+                         "safeland reads at once; cut it into tiles (e.g. gdal_retile.py or vips dzsave) and pass "
+                         "the tiles")
 
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
@@ -57,20 +83,31 @@ def numbered_images(folder: str | os.PathLike, option: str = "--images") -> list
     return [(i + 1, f) for i, f in enumerate(files)]
 
 
-def check_images(paths) -> list[tuple[int, int]]:
-    """Raise one SafelandError naming the first of `paths` that is missing or not an image (header check only),
-    so that a command can refuse before it writes anything; else return each image's (width, height)."""
+MIN_IMAGE_PX = 8  # the smallest side a safety model runs on (one 8-px output cell)
+
+
+def check_images(paths, decode: bool = False, min_px: int = 1) -> list[tuple[int, int]]:
+    """Raise one SafelandError naming the first of `paths` that is missing or not an image, so that a command
+    can refuse before it writes anything; else return each image's (width, height).
+
+    Args:
+        decode: decode each image in full (finds a truncated JPEG body); else read the headers only.
+        min_px: the smallest width and height accepted.
+    """
     sizes = []
     for path in paths:
-        img = _open(path, verify=True)
+        img = open_image(path, verify=not decode)
         sizes.append(img.size)
         img.close()
+        if min(img.size) < min_px:
+            raise SafelandError(f"{path}: the image is too small ({img.width}x{img.height} px); need at least "
+                                f"{min_px}x{min_px}")
     return sizes
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """Read a photo as RGB uint8 (H, W, 3), whatever its mode (gray, RGBA, palette, 16-bit)."""
-    img = _open(path)
+    img = open_image(path)
     if img.mode in ("I;16", "I;16B", "I;16L", "I"):
         arr = np.asarray(img, dtype=np.float64)
         top = arr.max() if arr.max() > 0 else 1.0
@@ -84,35 +121,144 @@ def read_label_image(path: str | os.PathLike) -> np.ndarray:
 
     Palette ('P') PNGs are returned as their indices, which is how AeroScapes-style masks store class ids.
     """
-    img = _open(path)
+    img = open_image(path)
     if img.mode in ("L", "P", "I", "I;16", "I;16B", "I;16L"):
         return np.asarray(img).astype(np.int64 if img.mode.startswith("I") else np.uint8)
     return np.asarray(img.convert("RGB"), dtype=np.uint8)
 
 
+def read_torch_file(path: str | os.PathLike, fix: str) -> object:
+    """`torch.load` a checkpoint safely: tensors, dicts, lists, strings and numbers only (`weights_only=True`).
+
+    A pickle can run any code while it is read, so a checkpoint from someone else must never be unpickled
+    in full; every checkpoint safeland reads goes through here. `fix` ends the error sentence (what to do).
+    """
+    import pickle
+
+    import torch
+
+    p = Path(path)
+    try:
+        return torch.load(p, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        if "weights only" in str(exc).lower():  # torch's refusal of a non-allowlisted object
+            raise SafelandError(f"{p}: holds objects other than tensors, numbers and strings, which safeland "
+                                f"refuses to unpickle (they could run code); {fix}") from None
+        raise SafelandError(f"{p}: cannot be read as a torch checkpoint ({type(exc).__name__}); is it corrupt "
+                            f"or truncated? {fix}") from None
+    except Exception as exc:  # noqa: BLE001 - torch raises many types for corrupt files
+        raise SafelandError(f"{p}: cannot be read as a torch checkpoint ({type(exc).__name__}); is it corrupt "
+                            f"or truncated? {fix}") from None
+
+
+# Temporary files are named `.safeland-tmp-<pid>-<name>...` beside their destination: recognisable, and
+# removable by the next run once the process that made them is gone (`clean_stale_temp_files`).
+TEMP_PREFIX = ".safeland-tmp-"
+
+
+def _umask() -> int:
+    """The process umask (os.umask is the portable way to read it: set, then restore at once)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_paths(dests) -> Iterator[list[Path]]:
+    """Yield one temporary path beside each of `dests`; only if the block succeeds are they renamed onto
+    `dests`, all together at the end (so a set of outputs appears whole: a kill can split it only during the
+    renames themselves). The files get the permissions any new file gets (0666 less the umask; `mkstemp`
+    alone would leave them 0600).
+
+    A failure to write (no space, no permission, a file where a folder should be) is one SafelandError naming
+    the destination, and the temporary files are removed.
+    """
+    dests = [Path(d) for d in dests]
+    tmps: list[Path] = []
+    mode = 0o666 & ~_umask()
+    try:
+        for dest in dests:
+            check_out_file(dest)
+            try:
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                fd, tmp = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-{dest.name}.",
+                                           suffix=dest.suffix or ".tmp", dir=dest.parent)
+            except OSError as exc:
+                raise SafelandError(f"{dest}: cannot be written ({exc.strerror or exc}); choose another path") \
+                    from None
+            os.close(fd)
+            tmps.append(Path(tmp))
+            os.chmod(tmp, mode)
+        current = dests[0] if dests else None
+        try:
+            yield tmps
+            for tmp, dest in zip(tmps, dests):
+                current = dest
+                os.replace(tmp, dest)
+        except OSError as exc:
+            raise SafelandError(f"{current}: writing it failed ({exc.strerror or exc}); check the free space and "
+                                "permissions") from None
+    finally:
+        for tmp in tmps:
+            if tmp.exists():
+                tmp.unlink()
+
+
 @contextlib.contextmanager
 def atomic_path(dest: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside `dest`; rename it onto `dest` only if the block succeeds."""
-    dest = Path(dest)
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=dest.suffix or ".tmp", dir=dest.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
+    """Yield a temporary path beside `dest`; rename it onto `dest` only if the block succeeds
+    (`atomic_paths` for one file)."""
+    with atomic_paths([dest]) as (tmp,):
+        yield tmp
+
+
+def _alive(pid: int) -> bool:
     try:
-        yield tmp_path
-        os.replace(tmp_path, dest)
-    finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
 
 
-def write_png(path: str | os.PathLike, array: np.ndarray) -> Path:
-    """Write a uint8 (H, W) or (H, W, 3|4) array, or a uint16 (H, W) array, as PNG atomically."""
+def clean_stale_temp_files(folder: str | os.PathLike) -> int:
+    """Remove the temporary files that killed runs left in `folder` (those of live processes are kept);
+    returns how many were removed."""
+    import re
+
+    removed = 0
+    d = Path(folder)
+    if not d.is_dir():
+        return 0
+    for f in d.glob(f"{TEMP_PREFIX}*"):
+        m = re.match(re.escape(TEMP_PREFIX) + r"(\d+)-", f.name)
+        if f.is_file() and m and not _alive(int(m.group(1))):
+            with contextlib.suppress(OSError):
+                f.unlink()
+                removed += 1
+    return removed
+
+
+def save_png(path: str | os.PathLike, array: np.ndarray) -> None:
+    """Write a uint8 (H, W) or (H, W, 3|4) array, or a uint16 (H, W) array, as PNG (in place: for a path from
+    `atomic_paths`; else use `write_png`)."""
     array = np.asarray(array)
     if array.dtype not in (np.uint8, np.uint16):
         raise ValueError(f"write_png expects uint8 or uint16, got {array.dtype}")
+    Image.fromarray(array).save(path, format="PNG")
+
+
+def save_npz(path: str | os.PathLike, **arrays: np.ndarray) -> None:
+    """Write a compressed .npz in place (for a path from `atomic_paths`; else use `write_npz`)."""
+    with open(path, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+
+
+def write_png(path: str | os.PathLike, array: np.ndarray) -> Path:
+    """`save_png` atomically."""
     with atomic_path(path) as tmp:
-        Image.fromarray(array).save(tmp, format="PNG")
+        save_png(tmp, array)
     return Path(path)
 
 
@@ -124,35 +270,68 @@ def write_json(path: str | os.PathLike, data: object) -> Path:
 
 
 def write_npz(path: str | os.PathLike, **arrays: np.ndarray) -> Path:
-    """Write a compressed .npz atomically."""
+    """`save_npz` atomically."""
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+        save_npz(tmp, **arrays)
     return Path(path)
 
 
+def _check_creatable(p: Path, what: str) -> None:
+    """Refuse a path that cannot be created: one of its parents is a file, or the nearest existing one is not
+    writable."""
+    parent = p.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise SafelandError(f"{what} {p}: {parent} is a file, not a folder; choose another output path")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise SafelandError(f"{what} {p}: no permission to write in {parent}; choose another output path")
+
+
+def check_out_file(path: str | os.PathLike) -> Path:
+    """Refuse an output file path that is a folder or cannot be created (creates nothing)."""
+    p = Path(path)
+    if p.is_dir():
+        raise SafelandError(f"{p}: is a folder; give a file name to write")
+    _check_creatable(p, "output")
+    return p
+
+
 def check_out_dir(path: str | os.PathLike) -> Path:
-    """Refuse an output path that exists as a file (creates nothing: call it before the work starts)."""
+    """Refuse an output folder that exists as a file or cannot be created (creates nothing: call it before
+    the work starts)."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise SafelandError(f"--out {p}: exists and is not a folder; choose another output path")
+    _check_creatable(p, "--out")
     return p
 
 
 def ensure_out_dir(path: str | os.PathLike) -> Path:
-    """Create an output folder; refuse a path that exists as a file."""
+    """Create an output folder; refuse a path that exists as a file or cannot be created."""
     p = check_out_dir(path)
-    p.mkdir(parents=True, exist_ok=True)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SafelandError(f"--out {p}: cannot create this folder ({exc.strerror or exc}); choose another "
+                            "output path") from None
+    clean_stale_temp_files(p)
     return p
 
 
-def refuse_existing_files(*paths) -> None:
-    """Raise one SafelandError naming the first of `paths` (None entries skipped) that exists.
+def refuse_existing_files(*paths, overwrite: bool = False) -> None:
+    """Raise one SafelandError naming the first of `paths` (None entries skipped) that exists (unless
+    `overwrite`) or cannot be created (`check_out_file`).
 
-    For commands that write named files (--json, --out FILE): called before any work starts.
+    For commands that write named files (--json, --out FILE): called before any work starts. Removes the
+    temporary files a killed run left beside them (`clean_stale_temp_files`).
     """
     for p in paths:
-        if p is not None and Path(p).exists():
+        if p is not None:
+            clean_stale_temp_files(Path(p).parent)
+        if p is not None:
+            check_out_file(p)
+        if p is not None and not overwrite and Path(p).exists():
             raise SafelandError(f"{p} exists; pass --overwrite to replace it or choose another file name")
 
 
@@ -182,8 +361,12 @@ def read_yaml_mapping(path: str | os.PathLike, example: str, sections: str) -> d
         raise SafelandError(f"{p}: no such config file; pass a YAML file such as {example}")
     try:
         data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    except UnicodeDecodeError:
+        raise SafelandError(f"{p}: a config must be UTF-8 text; is this the right file?") from None
     except yaml.YAMLError as exc:
-        raise SafelandError(f"{p}: not valid YAML ({exc.__class__.__name__}); fix the file") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}: {getattr(exc, 'problem', '')}" if mark is not None else exc.__class__.__name__
+        raise SafelandError(f"{p}: not valid YAML ({where}); fix the file") from None
     if not isinstance(data, dict):
         raise SafelandError(f"{p}: a config must be a YAML mapping of sections ({sections})")
     return data

@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from safeland.errors import SafelandError
-from safeland.io import deep_merge, read_yaml_config
+from safeland.errors import SafelandError, one_line
+from safeland.io import atomic_path, deep_merge, ensure_out_dir, read_yaml_config
 
 DEFAULT_CONFIG: dict = {
     "task": "safety",  # "safety" (safety maps) or "detect" (people and vehicles; see safeland.detect.training)
@@ -81,6 +81,55 @@ DEFAULT_CONFIG: dict = {
 
 # ----------------------------------------------------------------------------------------------- config
 
+# Every numeric setting: (lowest, highest, integer?, None allowed?); a lowest in a 1-tuple is exclusive.
+SETTING_RANGES = {
+    "seed": (0, 2 ** 32 - 1, True, False),
+    "data.levels": (3, 5, True, False),
+    "data.resize_short_px": (32, None, True, True),
+    "data.crop_px": (32, None, True, True),
+    "data.full_frame_px": (32, None, True, True),  # task: detect
+    "data.margin_px": (0, None, False, False),
+    "data.margin_sigma_px": (0, None, False, False),
+    "data.haze_fraction": (0, 1, False, False),
+    "train.epochs": (1, None, True, False),
+    "train.batch_size": (1, None, True, False),
+    "train.lr": (0, None, False, False),  # 0: the weights stay as loaded (e.g. to check a fine-tuning start)
+    "train.weight_decay": (0, None, False, False),
+    "train.plateau.factor": ((0,), 1, False, False),
+    "train.plateau.patience": (0, None, True, False),
+    "train.plateau.min_lr": (0, None, False, False),
+    "train.num_workers": (0, None, True, False),
+    "train.steps_per_epoch": (1, None, True, True),
+    "train.ckpt_every_steps": (1, None, True, True),
+    "train.threads": (1, None, True, True),
+    "train.max_time_min": ((0,), None, False, True),
+    "train.grad_clip": ((0,), None, False, True),
+    "val.every_epochs": (1, None, True, False),
+    "val.max_images": (1, None, True, True),
+}
+
+
+def check_settings(cfg: dict, ranges: dict, source: str = "") -> None:
+    """Raise one SafelandError naming the first setting of `ranges` (dotted keys) that is not a finite number
+    in its range (a bool is not a number; a missing key is not checked)."""
+    import math
+
+    for key, (lo, hi, integer, optional) in ranges.items():
+        node = cfg
+        for part in key.split("."):
+            node = node.get(part, KeyError) if isinstance(node, dict) else KeyError
+        if node is KeyError or (node is None and optional):
+            continue
+        lo_open = isinstance(lo, tuple)
+        lo = lo[0] if lo_open else lo
+        kind = "an integer" if integer else "a number"
+        want = f"{kind} {'>' if lo_open else '>='} {lo:g}" + ("" if hi is None else f" and <= {hi:g}")
+        ok = (isinstance(node, int) if integer else isinstance(node, (int, float))) and not isinstance(node, bool)
+        ok = ok and math.isfinite(node) and (node > lo if lo_open else node >= lo) and (hi is None or node <= hi)
+        if not ok:
+            raise SafelandError(f"{source}{key} must be {want}{' (or null)' if optional else ''}, got {node!r}; "
+                                "fix the config or its --set")
+
 def apply_overrides(config: dict, overrides: list[str] | None) -> dict:
     """Apply `key.sub=value` overrides (values parsed as YAML: numbers, booleans, lists, null)."""
     config = copy.deepcopy(config)
@@ -105,14 +154,21 @@ def apply_overrides(config: dict, overrides: list[str] | None) -> dict:
 def load_config(path: str | os.PathLike | None, overrides: list[str] | None = None) -> dict:
     """Read a YAML config, merge it over `DEFAULT_CONFIG`, apply overrides, check the main keys."""
     user = {} if path is None else read_yaml_config(path, "configs/default.yaml", "model, data, train")
+    source = "the config" if path is None else str(path)
+    for section, value in user.items():
+        if isinstance(DEFAULT_CONFIG.get(section), dict) and not isinstance(value, dict):
+            raise SafelandError(f"{source}: '{section}' must be a mapping of settings, got {one_line(value, 40)!r}")
     cfg = apply_overrides(deep_merge(DEFAULT_CONFIG, user), overrides)
     if cfg.get("task") not in ("safety", "detect"):
-        raise SafelandError(f"task must be 'safety' or 'detect', got {cfg.get('task')!r}")
-    if not cfg["data"]["train"]:
-        raise SafelandError("the config lists no training data: add entries under data.train")
-    for k in ("epochs", "batch_size"):
-        if not isinstance(cfg["train"][k], int) or cfg["train"][k] < 1:
-            raise SafelandError(f"train.{k} must be a positive integer, got {cfg['train'][k]!r}")
+        raise SafelandError(f"{source}: task must be 'safety' or 'detect', got {cfg.get('task')!r}")
+    entries = cfg["data"].get("train")
+    if not entries:
+        raise SafelandError(f"{source} lists no training data: add entries under data.train")
+    for key in ("train", "val"):
+        entries = cfg["data"].get(key) or []
+        if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+            raise SafelandError(f"{source}: data.{key} must be a list of {{dataset, root, ...}} entries")
+    check_settings(cfg, SETTING_RANGES, source=f"{source}: ")
     sigmas = [cfg["data"]["margin_sigma_px"]] + [e.get("margin_sigma_px", 0) for e in cfg["data"]["train"]]
     if any(sg for sg in sigmas) and cfg["data"]["target"] != "scores":
         raise SafelandError("data.margin_sigma_px (the Ch. 3 Gaussian margin) applies to score targets only: "
@@ -414,6 +470,7 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         n_batches = int(tc["steps_per_epoch"])
     start_epoch, start_batch, step = 0, 0, 0
     best, history = None, []
+    resumed_loss = (0.0, 0)
     if resume:
         if not last_path.is_file():
             raise SafelandError(f"--resume: {last_path} does not exist; run without --resume to start training")
@@ -428,11 +485,14 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         scheduler.load_state_dict(ts["scheduler"])
         start_epoch, start_batch, step = ts["epoch"], ts["batch"], ts["step"]
         best, history = ts["best"], ts["history"]
+        # the loss summed over the interrupted epoch's steps so far, so that its log line covers all of them
+        resumed_loss = tuple(ts.get("epoch_loss") or (0.0, 0))
         _set_rng_state(ts["rng"][rank] if isinstance(ts["rng"], list) and rank < len(ts["rng"]) else ts["rng"])
 
     if is_main:  # only now: a config that fails above (data, model, freeze, resume) leaves no run folder
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
+        ensure_out_dir(out_dir)  # also removes the temporary checkpoints of a killed run
+        with atomic_path(out_dir / "config.yaml") as tmp:
+            tmp.write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None)
@@ -448,7 +508,8 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         if not is_main:
             return
         ts = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "epoch": epoch,
-              "batch": batch, "step": step, "best": best, "history": history, "rng": rng, "world_size": world}
+              "batch": batch, "step": step, "best": best, "history": history, "rng": rng, "world_size": world,
+              "epoch_loss": [run_loss, n_loss]}
         save_checkpoint(last_path, model, config=cfg, metrics=history[-1] if history else None,
                         extra={"train_state": ts})
 
@@ -471,7 +532,7 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
         net.train()
         bar = tqdm(loader, total=n_batches, initial=first, desc=f"epoch {epoch + 1}/{tc['epochs']}",
                    disable=quiet or not is_main, dynamic_ncols=True, unit="step")
-        run_loss, n_loss = 0.0, 0
+        run_loss, n_loss = resumed_loss if first > 0 else (0.0, 0)
         for bi, batch in enumerate(bar, start=first):
             batch = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
             outputs = net(batch["image"], batch.get("dfi") if with_dfi else None)
@@ -528,8 +589,9 @@ def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = Non
                         save_checkpoint(out_dir / "best_fp16.pt", model, config=cfg, metrics=record, half=True)
         history.append(record)
         if is_main:
-            with open(log_path, "a", encoding="utf-8") as fh:
-                fh.write(json.dumps(record) + "\n")
+            # rewritten whole from the history: a resumed run neither repeats nor half-writes a line
+            with atomic_path(log_path) as tmp:
+                tmp.write_text("".join(json.dumps(r) + "\n" for r in history), encoding="utf-8")
             if not quiet:
                 v = record.get("val")
                 if v and detect:

@@ -6,6 +6,7 @@ import argparse
 import json
 
 from safeland.cli import add_no_progress_argument
+from safeland.cli.numbers import COUNT, POSITIVE, SEED, number
 
 
 def register(subparsers) -> None:
@@ -17,10 +18,10 @@ def register(subparsers) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="start afresh in an out folder that holds an earlier run (replaces its checkpoints)")
     p.add_argument("--out", help="override the config's out folder")
-    p.add_argument("--epochs", type=int, help="override train.epochs")
-    p.add_argument("--max-minutes", type=float, help="override train.max_minutes (stop at an epoch boundary)")
+    p.add_argument("--epochs", type=COUNT, help="override train.epochs")
+    p.add_argument("--max-minutes", type=POSITIVE, help="override train.max_minutes (stop at an epoch boundary)")
     p.add_argument("--loss", choices=["mse", "l2"], help="override train.loss (mse = thesis; l2 = mean distance)")
-    p.add_argument("--seed", type=int, help="override train.seed (e.g. to train ensemble members)")
+    p.add_argument("--seed", type=SEED, help="override train.seed (e.g. to train ensemble members)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. --set model.heading_frame=true (repeatable)")
     add_no_progress_argument(p)
@@ -44,12 +45,12 @@ def register(subparsers) -> None:
     e.add_argument("--scene", help="ETH/UCY scene; SDD split (train/val/test/all), scene or scene/videoN "
                                    "(default test)")
     e.add_argument("--split", default="test", choices=["train", "val", "test"], help="ETH/UCY split")
-    e.add_argument("--frame-step", type=int, help="SDD/MOT subsampling in frames (SDD default 12 = 2.5 fps)")
-    e.add_argument("--obs", type=int, default=8, help="observed steps")
-    e.add_argument("--pred", type=int, default=12, help="predicted steps")
+    e.add_argument("--frame-step", type=COUNT, help="SDD/MOT subsampling in frames (SDD default 12 = 2.5 fps)")
+    e.add_argument("--obs", type=number(2, integer=True), default=8, help="observed steps")
+    e.add_argument("--pred", type=COUNT, default=12, help="predicted steps")
     e.add_argument("--model", default="cv", help="cv, seq2seq (shipped weights) or a checkpoint path")
-    e.add_argument("--gsd-m", type=float, help="metres per pixel for MOT data")
-    e.add_argument("--m-per-px", dest="gsd_m", type=float, help=argparse.SUPPRESS)  # the old spelling
+    e.add_argument("--gsd-m", type=POSITIVE, help="metres per pixel for MOT data")
+    e.add_argument("--m-per-px", dest="gsd_m", type=POSITIVE, help=argparse.SUPPRESS)  # the old spelling
     e.add_argument("--labels", help="SDD classes to keep, comma separated (e.g. Pedestrian)")
     e.add_argument("--scene-memory", action="store_true",
                    help="correct each forecast with the errors made on earlier agents of the same recording that "

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from safeland.cli import add_no_progress_argument
+from safeland.cli.numbers import COUNT, FRACTION, NON_NEGATIVE, POSITIVE, RANK
 
 # Ground scale of the shared datasets: both are nadir-ish drone photos at about 0.02 m/px (median car length
 # in the masks ~ 210-230 px for a ~4.5 m car, Semantic Drone 1500x1000 and AeroScapes 1280x720;
@@ -28,29 +29,29 @@ def register(subparsers) -> None:
     p.add_argument("--model", default="default", help="'default', a checkpoint path, or an .onnx file")
     p.add_argument("--backend", choices=("torch", "onnx"), default="torch")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cuda")
-    p.add_argument("--threads", type=int, default=None, help="intra-op threads for the model (default: library's)")
+    p.add_argument("--threads", type=COUNT, default=None, help="intra-op threads for the model (default: library's)")
     add_rank_threshold_argument(p)
     p.add_argument("--dataset", required=True, help="dataset reader name (e.g. semantic_drone, aeroscapes)")
     p.add_argument("--root", required=True, help="dataset folder")
     p.add_argument("--split", default="test", help="split to evaluate")
     p.add_argument("--label-map", default=None, help="label map name or file (default: the dataset's own)")
-    p.add_argument("--footprint-px", type=float, default=None, metavar="D",
+    p.add_argument("--footprint-px", type=POSITIVE, default=None, metavar="D",
                    help="aircraft diameter in pixels, margin included (instead of --footprint-m / --gsd-m)")
-    p.add_argument("--footprint-m", type=float, default=None, metavar="D",
+    p.add_argument("--footprint-m", type=POSITIVE, default=None, metavar="D",
                    help=f"aircraft diameter in metres, rotor tip to tip (default {DEFAULT_FOOTPRINT_M}); "
                         "--margin-m is added on every side")
-    p.add_argument("--margin-m", type=float, default=None, metavar="M",
+    p.add_argument("--margin-m", type=NON_NEGATIVE, default=None, metavar="M",
                    help=f"clearance added on every side of the footprint, metres (default {DEFAULT_MARGIN_M}; "
                         "0 with --footprint-px)")
-    p.add_argument("--gsd-m", type=float, default=None, metavar="M",
+    p.add_argument("--gsd-m", type=POSITIVE, default=None, metavar="M",
                    help=f"metres per pixel of the images (default {DEFAULT_GSD_M})")
     p.add_argument("--mode", choices=("nominal", "emergency", "threshold"), default="nominal")
-    p.add_argument("--min-rank", type=int, default=None, help="lowest landable rank 0..4 (threshold mode)")
-    p.add_argument("--min-confidence", type=float, default=0.5)
+    p.add_argument("--min-rank", type=RANK, default=None, help="lowest landable rank 0..4 (threshold mode)")
+    p.add_argument("--min-confidence", type=FRACTION, default=0.5)
     p.add_argument("--zooms", default="1,2", metavar="Z[,Z...]",
                    help="working-resolution factors of the model's map; several = the most cautious merge "
                         "(Predictor.predict_cautious: landable only where every resolution agrees); 1 = one pass")
-    p.add_argument("--limit", type=int, default=None, help="evaluate only the first N images")
+    p.add_argument("--limit", type=COUNT, default=None, help="evaluate only the first N images")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results (with per-image decisions) here")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     add_no_progress_argument(p)
@@ -74,8 +75,7 @@ def handler(args) -> int:
     from safeland.io import refuse_existing_files
     from safeland.landing import evaluate_landing
 
-    if not args.overwrite:
-        refuse_existing_files(args.json)
+    refuse_existing_files(args.json, overwrite=args.overwrite)
     if args.footprint_px is not None and (args.footprint_m is not None or args.gsd_m is not None):
         raise SafelandError("give either --footprint-px or --footprint-m with --gsd-m, not both")
     if args.limit is not None and args.limit < 1:

@@ -7,13 +7,14 @@ import sys
 from pathlib import Path
 
 from safeland.errors import SafelandError
+from safeland.cli.numbers import COUNT, FRACTION, NON_NEGATIVE_INT, PROBABILITY, number
 
 DEPTH_EXTS = (".npy", ".npz", ".png", ".exr", ".tif", ".tiff")
 
 
 def add_rank_threshold_argument(p: argparse.ArgumentParser) -> None:
     """`--rank-threshold P` for the commands that decode an ordinal model (map, evaluate, export, ...)."""
-    p.add_argument("--rank-threshold", type=float, default=None, metavar="P",
+    p.add_argument("--rank-threshold", type=PROBABILITY, default=None, metavar="P",
                    help="ordinal models: rank >= k only where P(Y >= k) exceeds this (default: the model's own, "
                         "0.5); 0.75 = cost-sensitive for the asymmetric cost: fewer optimistic errors")
 
@@ -45,14 +46,14 @@ def register(subparsers) -> None:
                    help="split scheme: sequence (default: whole sequences/flights per split), random, official, "
                         "or fold:F/N (cross-validation fold F of N over whole sequences/flights)")
     p.add_argument("--label-map", default=None, help="label map name or file (default: the dataset's Table 4.1 map)")
-    p.add_argument("--haze", type=float, default=0.0, help="fraction of images to haze (needs depth), e.g. 0.25")
-    p.add_argument("--margin-px", type=int, default=0, help="unsafe band around very unsafe GT pixels")
+    p.add_argument("--haze", type=FRACTION, default=0.0, help="fraction of images to haze (needs depth), e.g. 0.25")
+    p.add_argument("--margin-px", type=NON_NEGATIVE_INT, default=0, help="unsafe band around very unsafe GT pixels")
     p.add_argument("--backend", default="torch", choices=("torch", "onnx"))
-    p.add_argument("--max-images", type=int, default=None, help="evaluate only the first N images")
+    p.add_argument("--max-images", type=COUNT, default=None, help="evaluate only the first N images")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON")
     p.add_argument("--confusion", default=None, metavar="PNG",
                    help="confusion-matrix picture (default: beside --json as <name>_confusion.png)")
-    p.add_argument("--threads", type=int, default=None, help="inference threads")
+    p.add_argument("--threads", type=COUNT, default=None, help="inference threads")
     add_rank_threshold_argument(p)
     p.add_argument("--overwrite", action="store_true", help="replace existing --json / confusion files")
     p.add_argument("--per-class", action="store_true",
@@ -69,8 +70,10 @@ def register(subparsers) -> None:
     p.add_argument("--backend", default="torch", choices=("torch", "onnx"))
     p.add_argument("--depth", default=None, metavar="DIR",
                    help="folder of depth maps <stem>.npy/.png/... (needed by dfi/fusion models)")
-    p.add_argument("--tile-px", type=int, default=512, help="largest side run in one pass; larger is tiled")
-    p.add_argument("--threads", type=int, default=None, help="inference threads")
+    p.add_argument("--tile-px", type=number(128, integer=True, multiple_of=32), default=512,
+                   help="largest side run in one pass, a multiple of 32, at least 128 (tiles overlap by 64 px); "
+                        "larger is tiled")
+    p.add_argument("--threads", type=COUNT, default=None, help="inference threads")
     add_rank_threshold_argument(p)
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     from safeland.cli.sites import add_site_arguments
@@ -108,8 +111,7 @@ def handle_evaluate(args: argparse.Namespace) -> int:
     png = args.confusion
     if png is None and args.json:
         png = str(Path(args.json).with_suffix("")) + "_confusion.png"
-    if not args.overwrite:
-        refuse_existing_files(args.json, png)
+    refuse_existing_files(args.json, png, overwrite=args.overwrite)
     result = evaluate(args.model, args.dataset, args.root, split=args.split, label_map=args.label_map,
                       haze=args.haze, backend=args.backend, scheme=args.scheme, max_images=args.max_images,
                       margin_px=args.margin_px, progress=not args.no_progress, threads=args.threads,
@@ -139,18 +141,20 @@ def handle_map(args: argparse.Namespace) -> int:
 
     from safeland import viz
     from safeland.inference import Predictor
-    from safeland.io import check_images, check_out_dir, ensure_out_dir, read_image, refuse_existing, write_npz, write_png
+    from safeland.io import (MIN_IMAGE_PX, atomic_paths, check_images, check_out_dir, ensure_out_dir, read_image,
+                             refuse_existing, save_npz, save_png)
 
     out = check_out_dir(args.out)
-    sizes = check_images(args.images)  # every input is checked before anything is written
+    # every input is decoded (a truncated body shows only then) and sized before the model loads or anything
+    # is written
+    sizes = check_images(args.images, decode=True, min_px=MIN_IMAGE_PX)
     stems = [Path(p).stem for p in args.images]
     dup = {s for s in stems if stems.count(s) > 1}
     if dup:
         raise SafelandError(f"several images share the name {sorted(dup)[0]!r}; their outputs would collide "
                             "(rename them or run them separately)")
-    suffixes = ("_ranks.png", "_score.png", "_heat.png", "_overlay.png", ".npz")
-    if getattr(args, "sites", False):
-        suffixes += ("_sites.json", "_sites.png")
+    map_suffixes = ("_ranks.png", "_score.png", "_heat.png", "_overlay.png", ".npz")
+    suffixes = map_suffixes + (("_sites.json", "_sites.png") if getattr(args, "sites", False) else ())
     if not args.overwrite:
         refuse_existing([out / f"{s}{suf}" for s in stems for suf in suffixes], out)
     depth_dir = Path(args.depth) if args.depth else None
@@ -188,11 +192,14 @@ def handle_map(args: argparse.Namespace) -> int:
         else:
             smap = predictor.predict(rgb, dfi)
         colour = viz.rank_palette(smap.ranks)
-        write_png(out / f"{stem}_ranks.png", colour)
-        write_png(out / f"{stem}_score.png", viz.score_gray(smap.score))
-        write_png(out / f"{stem}_heat.png", viz.score_heat(smap.score))
-        write_png(out / f"{stem}_overlay.png", viz.overlay(rgb, colour, alpha=0.5))
-        write_npz(out / f"{stem}.npz", ranks=smap.ranks, score=smap.score, confidence=smap.confidence)
+        # the image's five files appear together (renamed into place at the end), so a killed run leaves
+        # each image's maps complete or absent
+        with atomic_paths([out / f"{stem}{suf}" for suf in map_suffixes]) as (ranks, score, heat, overlay, npz):
+            save_png(ranks, colour)
+            save_png(score, viz.score_gray(smap.score))
+            save_png(heat, viz.score_heat(smap.score))
+            save_png(overlay, viz.overlay(rgb, colour, alpha=0.5))
+            save_npz(npz, ranks=smap.ranks, score=smap.score, confidence=smap.confidence)
         counts = np.bincount(smap.ranks.ravel(), minlength=5)[:5] / smap.ranks.size
         tqdm.write(f"{path}: {rgb.shape[1]}x{rgb.shape[0]} px, ranks VU..VS " +
                    " ".join(f"{c:.0%}" for c in counts) + f" -> {out}/{stem}_*", file=sys.stdout)
@@ -210,8 +217,7 @@ def handle_export(args: argparse.Namespace) -> int:
     dest = Path(args.onnx)
     if dest.suffix.lower() != ".onnx":
         raise SafelandError(f"--onnx {dest}: the file name must end in .onnx")
-    if not args.overwrite:
-        refuse_existing_files(dest)
+    refuse_existing_files(dest, overwrite=args.overwrite)
     from safeland.models import load_model
 
     model, ckpt = load_model(args.model, return_checkpoint=True)

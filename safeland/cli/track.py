@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from safeland.cli import add_no_progress_argument
+from safeland.cli.numbers import COUNT, FINITE, NON_NEGATIVE_INT, POSITIVE, number
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -25,16 +26,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--tracker", default="bytetrack", help="sort, bytetrack, ocsort or botsort (default bytetrack)")
     p.add_argument("--images", default=None,
                    help="folder of the sequence's frames (e.g. img1/): gives the frame list; needed for --cmc")
-    p.add_argument("--min-score", type=float, default=0.0, help="drop detections with a lower score (default 0)")
+    p.add_argument("--min-score", type=FINITE, default=0.0, help="drop detections with a lower score (default 0)")
     p.add_argument("--cmc", action="store_true",
                    help="camera-motion compensation from safeland.egomotion homographies (needs --images)")
     p.add_argument("--cmc-method", default=None, help="safeland.egomotion method (default: its own default)")
-    p.add_argument("--frame-rate", type=float, default=30.0,
+    p.add_argument("--frame-rate", type=POSITIVE, default=30.0,
                    help="video frame rate; the trackers' lost-track buffers are in 30 fps frames (default 30)")
-    p.add_argument("--lost-track-buffer", type=int, default=None, help="frames (at 30 fps) a lost track is kept")
-    p.add_argument("--min-hits", type=int, default=None,
+    p.add_argument("--lost-track-buffer", type=NON_NEGATIVE_INT, default=None,
+                   help="frames (at 30 fps) a lost track is kept")
+    p.add_argument("--min-hits", type=COUNT, default=None,
                    help="consecutive matched frames before a track gets an id (trackers' minimum_consecutive_frames)")
-    p.add_argument("--iou", type=float, default=None,
+    p.add_argument("--iou", type=number(0, 1, lo_open=True), default=None,
                    help="association IoU threshold (minimum_iou_threshold; BoT-SORT: first association)")
     p.add_argument("--box-source", choices=("detection", "state"), default="detection",
                    help="write the matched detection's box (default) or the Kalman state after the update")
@@ -52,7 +54,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--res", required=True, help="tracker result file")
     e.add_argument("--json", default=None, help="also write the metrics to this JSON file")
     e.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
-    e.add_argument("--iou", type=float, default=0.5, help="IoU for a match in MOTA/IDF1 (default 0.5)")
+    e.add_argument("--iou", type=number(0, 1, lo_open=True), default=0.5,
+                   help="IoU for a match in MOTA/IDF1 (default 0.5)")
     e.add_argument("--gt-format", choices=("auto", "mot15", "mot16"), default="auto",
                    help="gt column layout (auto: 9 values per line = MOT16+, else MOT15)")
     e.set_defaults(func=_track_eval)
@@ -90,8 +93,7 @@ def _track(args: argparse.Namespace) -> int:
     from safeland.io import numbered_images, refuse_existing_files
     from safeland.track import TRACKERS, read_mot, run_tracker_on_mot, write_mot
 
-    if not args.overwrite:
-        refuse_existing_files(args.out)
+    refuse_existing_files(args.out, overwrite=args.overwrite)
     if args.tracker.lower() not in TRACKERS:
         raise SafelandError(f"--tracker {args.tracker!r} is unknown; choose one of {', '.join(sorted(TRACKERS))}")
     if args.cmc and not args.images:
@@ -139,8 +141,7 @@ def _track_eval(args: argparse.Namespace) -> int:
     from safeland.io import refuse_existing_files, write_json
     from safeland.track import evaluate_mot_files
 
-    if not args.overwrite:
-        refuse_existing_files(args.json)
+    refuse_existing_files(args.json, overwrite=args.overwrite)
     m = evaluate_mot_files(args.gt, args.res, iou_threshold=args.iou, gt_format=args.gt_format)
     if m["num_tracker_dets"] == 0:
         print(f"safeland track-eval: {args.res} has no tracks; scored as an empty result", file=sys.stderr)

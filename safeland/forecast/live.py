@@ -21,6 +21,8 @@ one can no longer be placed, so the tracks' past, the pending forecasts and the 
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from safeland.egomotion import map_points
@@ -34,8 +36,8 @@ class LiveForecaster:
     """Forecasts for the tracks of each new frame.
 
     Args:
-        predictor: a forecaster with `predict` (default: the shipped seq2seq ensemble); the seq2seq model gets
-            `gsd_m` and the neighbours, others (constant velocity) only the tracks.
+        predictor: a forecaster with `predict`, or the path of a seq2seq checkpoint (default: the shipped seq2seq
+            ensemble); the seq2seq model gets `gsd_m` and the neighbours, others (constant velocity) only the tracks.
         memory: True = a `SceneMemory` with its defaults, a `SceneMemory` to use, or None = no memory.
         gsd_m: metres per unit of the positions given (1.0 = metres).
         frame_step: frame-id difference between successive calls (one sample; 0.4 s at the models' 2.5 fps).
@@ -43,10 +45,10 @@ class LiveForecaster:
 
     def __init__(self, predictor=None, memory: SceneMemory | bool | None = True, gsd_m: float = 1.0,
                  frame_step: int = 1):
-        if predictor is None:
+        if predictor is None or isinstance(predictor, (str, os.PathLike)):
             from safeland.forecast.seq2seq import load_predictor
 
-            predictor = load_predictor()
+            predictor = load_predictor(predictor)
         if not (np.isfinite(gsd_m) and gsd_m > 0) or int(frame_step) < 1:
             raise SafelandError(f"live forecaster: gsd_m must be > 0 and frame_step >= 1, got {gsd_m}, "
                                 f"{frame_step}")
