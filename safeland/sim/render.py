@@ -202,6 +202,22 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
     Returns:
         SimFrame.
     """
+    c = _camera_centre(camera, position_m)
+    R = rotation_world_from_camera(camera, yaw_deg)
+    rays = _pixel_rays(camera, R, c)
+    hits = _cast_solids(list(scene.solids) + list(extra_solids), c, R, camera.K, rays)
+    rgb, class_ids = _shade(scene, c, rays, hits, noise_seed, noise_std)
+    sky = ~np.isfinite(rays.t)
+    normals = _normals_in_camera(R, hits.nrm, sky)
+    cam = Camera(camera.width_px, camera.height_px, camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px,
+                 float(c[2]), camera.pitch_deg)
+    return SimFrame(rgb=rgb, class_ids=class_ids.astype(np.uint8), ranks=ranks_from_ids(class_ids), depth_m=rays.t,
+                    normals=normals, instance_ids=hits.inst, camera=cam, position_m=c.copy(), yaw_deg=float(yaw_deg),
+                    world=scene)
+
+
+def _camera_centre(camera: Camera, position_m: Sequence[float] | None) -> np.ndarray:
+    """float64 (3,) camera centre: `position_m`, by default above the origin at the camera's altitude."""
     if position_m is None:
         if camera.altitude_m is None:
             raise SafelandError("the simulator needs the camera altitude: give the camera its altitude_m")
@@ -209,8 +225,34 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
     c = np.asarray(position_m, np.float64)
     if c.shape != (3,) or not np.isfinite(c).all() or c[2] <= 0:
         raise SafelandError(f"camera position must be a finite (x, y, z) with z > 0 metres, got {position_m}")
+    return c
+
+
+@dataclass(eq=False)
+class _Rays:
+    """Per-pixel world ray directions (dx, dy, dz; unit camera-z component, float32 (H, W)) and the ray
+    parameter t of the nearest hit so far (= z-depth; +inf for sky), updated in place by `_cast_solids`."""
+
+    dx: np.ndarray
+    dy: np.ndarray
+    dz: np.ndarray
+    t: np.ndarray
+
+
+@dataclass(eq=False)
+class _Hits:
+    """What the rays hit among the solids: instance ids int32 (H, W), classes uint8 (H, W) (0 = no solid),
+    world normals float32 (3, H, W) (up where no solid) and solid colours float32 (3, H, W)."""
+
+    inst: np.ndarray
+    cls_obj: np.ndarray
+    nrm: np.ndarray
+    col: np.ndarray
+
+
+def _pixel_rays(camera: Camera, R: np.ndarray, c: np.ndarray) -> _Rays:
+    """Rays through every pixel, with t set to their hit of the ground plane Z = 0."""
     h, w = camera.height_px, camera.width_px
-    R = rotation_world_from_camera(camera, yaw_deg)
     K = camera.K
     # float32 per-pixel geometry: 2 um at 30 m, and twice as fast as float64 on a laptop CPU.
     xn = ((np.arange(w) - K[0, 2]) / K[0, 0]).astype(np.float32)
@@ -222,13 +264,17 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
     dz = Rf[2, 0] * xn[None, :] + (Rf[2, 1] * yn[:, None] + Rf[2, 2])
     with np.errstate(divide="ignore"):
         t = np.where(dz < 0, np.float32(-c[2]) / np.minimum(dz, np.float32(-1e-30)), np.float32(np.inf))
+    return _Rays(dx, dy, dz, t)
+
+
+def _cast_solids(solids: list[Solid], c: np.ndarray, R: np.ndarray, K: np.ndarray, rays: _Rays) -> _Hits:
+    """Intersect the rays with every solid in view; the nearest hit wins (rays.t is lowered in place)."""
+    h, w = rays.t.shape
     inst = np.zeros((h, w), np.int32)
     cls_obj = np.zeros((h, w), np.uint8)  # class of the solid hit (0 = none)
     nrm = np.zeros((3, h, w), np.float32)
     nrm[2] = 1.0
     col = np.zeros((3, h, w), np.float32)
-
-    solids = list(scene.solids) + list(extra_solids)
     boxes = np.stack([s.aabb for s in solids]) if solids else np.zeros((0, 2, 3))
     near = np.flatnonzero(np.all((c >= boxes[:, 0]) & (c <= boxes[:, 1]), axis=1))
     for solid in (solids[i] for i in near):
@@ -239,8 +285,8 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
         if win is None:
             continue
         r0, r1, c0, c1 = win
-        wx, wy, wz = dx[r0:r1, c0:c1], dy[r0:r1, c0:c1], dz[r0:r1, c0:c1]
-        tw = t[r0:r1, c0:c1]
+        wx, wy, wz = rays.dx[r0:r1, c0:c1], rays.dy[r0:r1, c0:c1], rays.dz[r0:r1, c0:c1]
+        tw = rays.t[r0:r1, c0:c1]
         if solid.planes is not None:
             hit, th, face = _hit_convex(c, wx, wy, wz, solid.planes)
             closer = hit & (th < tw)
@@ -269,9 +315,17 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
         for ch in range(3):
             nrm[ch, r0:r1, c0:c1][closer] = n_world[ch]
             col[ch, r0:r1, c0:c1][closer] = rgb[ch]
+    return _Hits(inst, cls_obj, nrm, col)
 
+
+def _shade(scene: Scene, c: np.ndarray, rays: _Rays, hits: _Hits, noise_seed: int | None,
+           noise_std: float) -> tuple[np.ndarray, np.ndarray]:
+    """The frame's colours (uint8 (H, W, 3)) and class ids (H, W): world-anchored textures, Lambertian
+    shading, a sky ramp and sensor noise."""
+    dx, dy, dz, t = rays.dx, rays.dy, rays.dz, rays.t
+    h, w = t.shape
     sky = ~np.isfinite(t)
-    on_obj = cls_obj > 0
+    on_obj = hits.cls_obj > 0
     ts = np.where(sky, np.float32(0.0), t)
     px, py, pz = np.float32(c[0]) + ts * dx, np.float32(c[1]) + ts * dy, np.float32(c[2]) + ts * dz
     # World-anchored texture lookups (ground rasters; solids use the detail field sheared by height so
@@ -290,9 +344,9 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
     detail = cv2.remap(scene.detail, np.clip(dxc.astype(np.float32), -lim, lim),
                        np.clip(dyc.astype(np.float32), -lim, lim), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
 
-    class_ids = np.where(on_obj, cls_obj, ground_cls)
+    class_ids = np.where(on_obj, hits.cls_obj, ground_cls)
     class_ids[sky] = SKY
-    sun = scene.sun
+    sun, nrm = scene.sun, hits.nrm
     lam = np.maximum(nrm[0] * sun[0] + nrm[1] * sun[1] + nrm[2] * sun[2], 0.0)
     shade = (np.float32(0.45) + np.float32(0.55) * lam) * np.float32(1.0 / (0.45 + 0.55 * sun[2]))  # ground keeps its albedo
     tex_amp = np.where(class_ids == TREE, np.float32(0.45), np.float32(0.18))
@@ -308,28 +362,23 @@ def render_view(scene: Scene, camera: Camera, position_m: Sequence[float] | None
         grain += np.float32(0.5)  # rounding offset for the uint8 cast
     planes = []
     for ch, (horizon, zenith) in enumerate(((205, 120), (220, 165), (235, 225))):
-        v = np.where(on_obj, col[ch] * obj_tex, ground_planes[ch])
+        v = np.where(on_obj, hits.col[ch] * obj_tex, ground_planes[ch])
         v *= shade
         if any_sky:
             v = np.where(sky, np.float32(horizon) + np.float32(zenith - horizon) * up, v)
         v += grain
         planes.append(v)
-    rgb = cv2.merge([np.clip(v, 0, 255).astype(np.uint8) for v in planes])
+    return cv2.merge([np.clip(v, 0, 255).astype(np.uint8) for v in planes]), class_ids
 
-    # Normals to the camera frame: n_cam = R^T n_world.
+
+def _normals_in_camera(R: np.ndarray, nrm: np.ndarray, sky: np.ndarray) -> np.ndarray:
+    """World normals (3, H, W) to the camera frame, n_cam = R^T n_world: float32 (H, W, 3), NaN for sky."""
     n_planes = []
     for i in range(3):
         a = np.float32(R[0, i]) * nrm[0] + np.float32(R[1, i]) * nrm[1] + np.float32(R[2, i]) * nrm[2]
         a[sky] = np.nan
         n_planes.append(a)
-    normals = cv2.merge(n_planes)
-    depth = t
-    alt = float(c[2])
-    cam = Camera(camera.width_px, camera.height_px, camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px,
-                 alt, camera.pitch_deg)
-    return SimFrame(rgb=rgb, class_ids=class_ids.astype(np.uint8), ranks=ranks_from_ids(class_ids), depth_m=depth,
-                    normals=normals, instance_ids=inst, camera=cam, position_m=c.copy(), yaw_deg=float(yaw_deg),
-                    world=scene)
+    return cv2.merge(n_planes)
 
 
 def _size(size_px) -> tuple[int, int]:

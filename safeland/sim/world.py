@@ -296,6 +296,29 @@ def generate_scene(seed: int = 0, half_extent_m: float = 80.0, gsd_m: float = 0.
 
 @functools.lru_cache(maxsize=4)
 def _generate_scene_cached(seed: int, half: float, res: float) -> Scene:
+    # The order of the random draws below defines each seed's world: helpers are called in a fixed order.
+    grid = _Grid(half, res, _world_cells(half, res))
+    rng = np.random.default_rng(seed)
+    cls, lanes, road_lines = _lay_ground(rng, grid)
+    ground_albedo, detail = _ground_albedo(rng, grid, cls, road_lines)
+    # Solids. `free` marks cells where nothing else may stand (roads, sidewalks, water, paths, solids).
+    free = _Occupancy(grid, (cls != GRASS).astype(np.uint8))
+    solids: list[Solid] = []
+    _place_buildings(rng, grid, free, road_lines, solids)
+    _place_trees(rng, grid, free, solids)
+    _place_parked_cars(rng, grid, road_lines, solids)
+    _place_people(rng, grid, free, cls, solids)
+    az, el = rng.uniform(0, 2 * math.pi), math.radians(rng.uniform(35, 65))
+    sun = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    ground_albedo, shadow = _bake_shadows(grid, solids, sun, ground_albedo)
+    detail = detail.astype(np.float32)
+    for arr in (cls, ground_albedo, detail, shadow):
+        arr.flags.writeable = False  # worlds are cached and shared by every frame: keep them immutable
+    return Scene(seed, half, res, cls, ground_albedo, detail, solids, lanes, sun, shadow)
+
+
+def _world_cells(half: float, res: float) -> int:
+    """Cells per side of a world of this size and resolution, after checking both."""
     if not (10.0 <= half <= 1000.0):
         raise SafelandError(f"half_extent_m must be between 10 and 1000 metres, got {half}")
     if not (0.02 <= res <= 1.0):
@@ -303,15 +326,56 @@ def _generate_scene_cached(seed: int, half: float, res: float) -> Scene:
     n = int(round(2 * half / res))
     if n > 8000:
         raise SafelandError(f"a {2 * half} m world at {res} m per cell needs {n}x{n} cells; raise gsd_m")
-    rng = np.random.default_rng(seed)
-    cls = np.full((n, n), GRASS, np.uint8)
+    return n
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """The ground raster being built: half extent (m), metres per cell, cells per side."""
+
+    half: float
+    res: float
+    n: int
+    shift: int = 4  # cv2 fractional bits used by px()
+
+    def px(self, pts_m: np.ndarray) -> np.ndarray:
+        return _to_px(self.half, self.res, pts_m)
+
+    def thick(self, w_m: float) -> int:
+        """A line width in cells."""
+        return max(1, int(round(w_m / self.res)))
+
+
+class _Occupancy:
+    """Cells where nothing more may stand, and the test whether a new footprint fits."""
+
+    def __init__(self, grid: _Grid, blocked: np.ndarray):
+        self.grid, self.blocked = grid, blocked
+
+    def footprint_free(self, poly_m: np.ndarray, margin_m: float) -> bool:
+        # Rasterise into a small crop around the polygon: a full-size mask per attempt costs seconds.
+        g = self.grid
+        pts = g.px(poly_m)
+        k = int(math.ceil(margin_m / g.res))
+        lo = pts.min(0) // 16 - k - 1
+        hi = pts.max(0) // 16 + k + 2
+        if (lo < 0).any() or (hi > g.n).any():
+            return False
+        m = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.uint8)
+        cv2.fillPoly(m, [pts - lo * 16], 1, cv2.LINE_8, g.shift)
+        if k > 0:
+            m = cv2.dilate(m, np.ones((2 * k + 1, 2 * k + 1), np.uint8))
+        return not bool((self.blocked[lo[1]:hi[1], lo[0]:hi[0]] & m).any())
+
+    def mark(self, poly_m: np.ndarray) -> None:
+        cv2.fillPoly(self.blocked, [self.grid.px(poly_m)], 1, cv2.LINE_8, self.grid.shift)
+
+
+def _lay_ground(rng: np.random.Generator, g: _Grid):
+    """Ground classes (uint8 (n, n)), the lanes agents follow, and the roads as (p0, p1, d, nrm, off)."""
+    half, res, px, shift = g.half, g.res, g.px, g.shift
+    cls = np.full((g.n, g.n), GRASS, np.uint8)
     lanes: list[Lane] = []
-    px = functools.partial(_to_px, half, res)
-    shift = 4  # cv2 fractional bits used by px()
-
-    def thick(w_m: float) -> int:
-        return max(1, int(round(w_m / res)))
-
     # Ponds: filled ellipses, drawn first so that roads and footpaths (bridges) cross over them.
     for _ in range(int(rng.integers(1, 3))):
         c = rng.uniform(-0.8 * half, 0.8 * half, 2)
@@ -326,7 +390,7 @@ def _generate_scene_cached(seed: int, half: float, res: float) -> Scene:
         nrm = np.array([-d[1], d[0]])
         off = rng.uniform(-0.5 * half, 0.5 * half)
         p0, p1 = off * nrm - 1.5 * half * d, off * nrm + 1.5 * half * d
-        cv2.line(cls, tuple(px(p0)), tuple(px(p1)), PATH, thick(2.0), cv2.LINE_8, shift)
+        cv2.line(cls, tuple(px(p0)), tuple(px(p1)), PATH, g.thick(2.0), cv2.LINE_8, shift)
         lanes.append(Lane("walk", p0, d, 3.0 * half))
 
     # A paved plaza.
@@ -344,18 +408,23 @@ def _generate_scene_cached(seed: int, half: float, res: float) -> Scene:
         nrm = np.array([-d[1], d[0]])
         off = rng.uniform(-12, 12) if k == 0 else rng.uniform(-0.7 * half, 0.7 * half)
         p0, p1 = off * nrm - 1.5 * half * d, off * nrm + 1.5 * half * d
-        cv2.line(cls, tuple(px(p0)), tuple(px(p1)), PAVEMENT, thick(13.0), cv2.LINE_8, shift)
+        cv2.line(cls, tuple(px(p0)), tuple(px(p1)), PAVEMENT, g.thick(13.0), cv2.LINE_8, shift)
         road_lines.append((p0, p1, d, nrm, off))
     for p0, p1, d, nrm, off in road_lines:
-        cv2.line(cls, tuple(px(p0)), tuple(px(p1)), ROAD, thick(8.0), cv2.LINE_8, shift)
+        cv2.line(cls, tuple(px(p0)), tuple(px(p1)), ROAD, g.thick(8.0), cv2.LINE_8, shift)
         # Lane centres 1 m from the axis (parked cars stand at 3 m), driving on the right (nrm points
         # left of d), and the two sidewalks.
         lanes.append(Lane("road", p0 - 1.0 * nrm, d, 3.0 * half))
         lanes.append(Lane("road", p1 + 1.0 * nrm, -d, 3.0 * half))
         for side in (-1.0, 1.0):
             lanes.append(Lane("walk", p0 + side * 5.25 * nrm, d, 3.0 * half))
+    return cls, lanes, road_lines
 
-    # Albedo: per-class colour modulated by class-specific noise, then markings and paving joints.
+
+def _ground_albedo(rng: np.random.Generator, g: _Grid, cls: np.ndarray, road_lines) -> tuple[np.ndarray, np.ndarray]:
+    """Albedo: per-class colour modulated by class-specific noise, then markings and paving joints; and the
+    detail-noise field (float, (n, n)) that textures the solids."""
+    n, res, half, px = g.n, g.res, g.half, g.px
     base = np.zeros((256, 3), np.float32)
     amp = np.zeros(256, np.float32)
     for k, rgb in _GROUND_RGB.items():
@@ -372,7 +441,8 @@ def _generate_scene_cached(seed: int, half: float, res: float) -> Scene:
     marks = np.zeros((n, n), np.uint8)
     for p0, p1, d, nrm, off in road_lines:
         for s in np.arange(0.0, 3.0 * half, 6.0):  # dashed centre line: 3 m dash every 6 m
-            cv2.line(marks, tuple(px(p0 + s * d)), tuple(px(p0 + (s + 3.0) * d)), 1, thick(0.15), cv2.LINE_8, shift)
+            cv2.line(marks, tuple(px(p0 + s * d)), tuple(px(p0 + (s + 3.0) * d)), 1, g.thick(0.15), cv2.LINE_8,
+                     g.shift)
     painted = (marks > 0) & (cls == ROAD)
     planes = []
     for ch, paint in enumerate((225.0, 225.0, 215.0)):
@@ -382,30 +452,13 @@ def _generate_scene_cached(seed: int, half: float, res: float) -> Scene:
         planes.append(np.where(painted, np.float32(paint), plane))
     ground_albedo = cv2.merge([cv2.convertScaleAbs(p_) for p_ in planes])  # saturating cast to uint8
     detail = _fractal_noise(rng, n, (64, 512), (0.7, 1.0)) * 0.5
+    return ground_albedo, detail
 
-    # Solids. `blocked` marks cells where nothing else may stand (roads, sidewalks, water, paths, solids).
-    blocked = (cls != GRASS).astype(np.uint8)
-    solids: list[Solid] = []
-    next_id = 1
 
-    def footprint_free(poly_m: np.ndarray, margin_m: float) -> bool:
-        # Rasterise into a small crop around the polygon: a full-size mask per attempt costs seconds.
-        pts = px(poly_m)
-        k = int(math.ceil(margin_m / res))
-        lo = pts.min(0) // 16 - k - 1
-        hi = pts.max(0) // 16 + k + 2
-        if (lo < 0).any() or (hi > n).any():
-            return False
-        m = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.uint8)
-        cv2.fillPoly(m, [pts - lo * 16], 1, cv2.LINE_8, shift)
-        if k > 0:
-            m = cv2.dilate(m, np.ones((2 * k + 1, 2 * k + 1), np.uint8))
-        return not bool((blocked[lo[1]:hi[1], lo[0]:hi[0]] & m).any())
-
-    def mark(poly_m: np.ndarray) -> None:
-        cv2.fillPoly(blocked, [px(poly_m)], 1, cv2.LINE_8, shift)
-
-    # Buildings: the first attempts are near the origin so the default view has a roof to look at.
+def _place_buildings(rng: np.random.Generator, g: _Grid, free: _Occupancy, road_lines, solids: list[Solid]) -> None:
+    """Buildings aligned with the roads; the first attempts are near the origin so the default view has a
+    roof to look at."""
+    half = g.half
     attempts, n_build = 0, int(rng.integers(25, 45))
     placed = 0
     while placed < n_build and attempts < 400:
@@ -421,71 +474,78 @@ def _generate_scene_cached(seed: int, half: float, res: float) -> Scene:
         yaw = math.atan2(d[1], d[0]) + (math.pi / 2 if rng.random() < 0.3 else 0.0)
         u, w = np.array([math.cos(yaw), math.sin(yaw)]), np.array([-math.sin(yaw), math.cos(yaw)])
         poly = np.array([c + su * hl * u + sw * hw * w for su, sw in ((1, 1), (-1, 1), (-1, -1), (1, -1))])
-        if not footprint_free(poly, 1.5):
+        if not free.footprint_free(poly, 1.5):
             continue
         eave = float(rng.uniform(3.0, 12.0))
         roof = str(rng.choice(["gable", "gable", "hip", "flat"]))
         ridge = eave + (hw * math.tan(math.radians(rng.uniform(20, 40))) if roof != "flat" else 0.0)
         roof_rgb = np.array(_ROOF_RGB[int(rng.integers(len(_ROOF_RGB)))], np.float32)
-        solid = make_building(next_id, float(c[0]), float(c[1]), yaw, hl, hw, eave, ridge, roof, roof_rgb)
+        solid = make_building(_next_id(solids), float(c[0]), float(c[1]), yaw, hl, hw, eave, ridge, roof, roof_rgb)
         solid.info["wall_rgb"] = list(_WALL_RGB[int(rng.integers(len(_WALL_RGB)))])
         solids.append(solid)
-        mark(poly)
-        next_id += 1
+        free.mark(poly)
         placed += 1
 
-    # Trees on free grass.
+
+def _next_id(solids: list[Solid]) -> int:
+    """Instance id of the next object: one more than the last (a car's two boxes share one id)."""
+    return solids[-1].instance_id + 1 if solids else 1
+
+
+def _place_trees(rng: np.random.Generator, g: _Grid, free: _Occupancy, solids: list[Solid]) -> None:
+    """Trees on free grass."""
     for _ in range(int(rng.integers(120, 220))):
-        c = rng.uniform(-0.98 * half, 0.98 * half, 2)
+        c = rng.uniform(-0.98 * g.half, 0.98 * g.half, 2)
         r = float(rng.uniform(1.5, 3.5))
         circle = np.array([c + r * np.array([math.cos(a), math.sin(a)]) for a in np.linspace(0, 2 * math.pi, 12, False)])
-        if not footprint_free(circle, 0.0):
+        if not free.footprint_free(circle, 0.0):
             continue
         rgb = np.array([rng.uniform(30, 60), rng.uniform(70, 110), rng.uniform(25, 45)], np.float32)
-        solids.append(make_tree(next_id, float(c[0]), float(c[1]), r, float(rng.uniform(2.0, 5.0)) + r, rgb))
-        mark(circle * 0.6 + c * 0.4)  # crowns may touch, trunks not
-        next_id += 1
+        solids.append(make_tree(_next_id(solids), float(c[0]), float(c[1]), r, float(rng.uniform(2.0, 5.0)) + r, rgb))
+        free.mark(circle * 0.6 + c * 0.4)  # crowns may touch, trunks not
 
-    # Parked cars along the kerb (static scenery).
+
+def _place_parked_cars(rng: np.random.Generator, g: _Grid, road_lines, solids: list[Solid]) -> None:
+    """Parked cars along the kerb (static scenery)."""
     for p0, p1, d, nrm, off in road_lines:
         for _ in range(int(rng.integers(4, 10))):
-            s = rng.uniform(0.2, 0.8) * 3.0 * half
+            s = rng.uniform(0.2, 0.8) * 3.0 * g.half
             side = rng.choice([-1.0, 1.0])
             pos = p0 + s * d + side * 3.0 * nrm
-            if np.any(np.abs(pos) > 0.97 * half):
+            if np.any(np.abs(pos) > 0.97 * g.half):
                 continue
             heading = math.atan2(d[1], d[0]) + (0.0 if side < 0 else math.pi)
             rgb = np.array(_CAR_RGB[int(rng.integers(len(_CAR_RGB)))], np.float32)
-            solids.extend(make_car(next_id, float(pos[0]), float(pos[1]), heading, rgb))
-            next_id += 1
+            solids.extend(make_car(_next_id(solids), float(pos[0]), float(pos[1]), heading, rgb))
 
-    # Standing people on pavement, paths and grass.
-    walkable = (blocked == 0) | np.isin(cls, [PAVEMENT, PATH])
+
+def _place_people(rng: np.random.Generator, g: _Grid, free: _Occupancy, cls: np.ndarray,
+                  solids: list[Solid]) -> None:
+    """Standing people on pavement, paths and grass."""
+    walkable = (free.blocked == 0) | np.isin(cls, [PAVEMENT, PATH])
+    n = g.n
     for _ in range(int(rng.integers(15, 30))):
-        c = rng.uniform(-0.95 * half, 0.95 * half, 2)
-        col, row = (int(v) for v in (c + half) / res)
+        c = rng.uniform(-0.95 * g.half, 0.95 * g.half, 2)
+        col, row = (int(v) for v in (c + g.half) / g.res)
         if not walkable[min(row, n - 1), min(col, n - 1)]:
             continue
         rgb = np.array(_SHIRT_RGB[int(rng.integers(len(_SHIRT_RGB)))], np.float32)
-        solids.append(make_person(next_id, float(c[0]), float(c[1]), rgb, float(rng.uniform(1.55, 1.9))))
-        next_id += 1
+        solids.append(make_person(_next_id(solids), float(c[0]), float(c[1]), rgb, float(rng.uniform(1.55, 1.9))))
 
-    az, el = rng.uniform(0, 2 * math.pi), math.radians(rng.uniform(35, 65))
-    sun = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
-    # Static cast shadows on the ground, baked into the albedo (the sun never moves within a world).
-    shadow = np.zeros((n, n), np.uint8)
+
+def _bake_shadows(g: _Grid, solids: list[Solid], sun: np.ndarray,
+                  ground_albedo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Static cast shadows on the ground, baked into the albedo (the sun never moves within a world):
+    (shaded albedo, shadow mask uint8 0..255)."""
+    shadow = np.zeros((g.n, g.n), np.uint8)
     for solid in solids:
         pts = surface_points(solid)
         ground_pts = pts[:, :2] - (pts[:, 2:3] / sun[2]) * sun[None, :2]  # along the sun ray down to Z = 0
-        hull = cv2.convexHull(px(ground_pts))
-        cv2.fillConvexPoly(shadow, hull, 255, cv2.LINE_AA, shift)
+        hull = cv2.convexHull(g.px(ground_pts))
+        cv2.fillConvexPoly(shadow, hull, 255, cv2.LINE_AA, g.shift)
     # Ambient light still reaches shadowed ground; blur by ~0.2 m for a soft penumbra.
     dark = cv2.GaussianBlur(shadow, (5, 5), 0).astype(np.float32) * np.float32(SHADOW_DEPTH / 255.0)
-    ground_albedo = cv2.convertScaleAbs(ground_albedo.astype(np.float32) * (1.0 - dark)[..., None])
-    detail = detail.astype(np.float32)
-    for arr in (cls, ground_albedo, detail, shadow):
-        arr.flags.writeable = False  # worlds are cached and shared by every frame: keep them immutable
-    return Scene(seed, half, res, cls, ground_albedo, detail, solids, lanes, sun, shadow)
+    return cv2.convertScaleAbs(ground_albedo.astype(np.float32) * (1.0 - dark)[..., None]), shadow
 
 
 SHADOW_DEPTH = 0.45  # fraction of the light a cast shadow removes from the ground
