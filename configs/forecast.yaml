@@ -1,7 +1,7 @@
 # Shipped default seq2seq forecaster (safeland/weights/forecast_seq2seq.pt): 8 observed -> 12 predicted at
 # 2.5 fps, trained on the train portions of all ETH/UCY scenes and the SDD train videos, in metres.
 # The shipped file is an ensemble of this config trained with seeds 0, 1, 2 (run from the project root):
-#   for s in 0 1 2; do safeland forecast-train configs/forecast.yaml --seed $s --out runs/forecast/default_s$s; done
+#   for s in 0 1 2; do safeland train configs/forecast.yaml --set train.seed=$s --out runs/forecast/default_s$s; done
 #   safeland forecast-ensemble runs/forecast/default_s{0,1,2}/model.pt --out runs/forecast/default_ens/model.pt
 # loss l2 (mean displacement) rather than the thesis' mse: chosen on validation ADE (0.454 vs 0.461 m for mse,
 # 16 epochs; see docs/forecast.md). `--loss mse` trains the thesis variant. select: ratio keeps the epoch with
@@ -11,7 +11,8 @@
 # neighbours / neighbour_radius_m / social_rollout: the model also sees up to 8 other agents within 2 m of the
 # last observed point, re-seen from the agent's predicted state at every step (fourth session); speed_scale:
 # windows walked 0.8-1.2x as fast. Chosen on validation (seed 0: select score 0.916 vs 0.937; docs/forecast.md).
-out: runs/forecast/default
+task: forecast
+out_dir: runs/forecast/default
 obs: 8
 pred: 12
 model: {hidden: 64, embed: 32, layers: 2, dropout: 0.3, heading_frame: true,

@@ -1,8 +1,9 @@
 # The thesis' window (15 observed -> 8 predicted at 2.5 fps), otherwise as configs/forecast.yaml (one seed):
-#   safeland forecast-train configs/forecast_15_8.yaml
-#   safeland forecast-eval --dataset sdd --root ../shared/data/trajectories/sdd --scene test --obs 15 --pred 8 \
+#   safeland train configs/forecast_15_8.yaml
+#   safeland evaluate --dataset sdd --root ../shared/data/trajectories/sdd --scene test --obs 15 --pred 8 \
 #       --model runs/forecast/w15_8/model.pt
-out: runs/forecast/w15_8
+task: forecast
+out_dir: runs/forecast/w15_8
 obs: 15
 pred: 8
 model: {hidden: 64, embed: 32, layers: 2, dropout: 0.3}

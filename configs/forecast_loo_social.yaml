@@ -2,8 +2,9 @@
 # heading frame, speed scale, l2, 16 epochs), trained on ETH/UCY data only (the held-out scene's leave-one-out
 # train/val files; no SDD). Chosen over the mixed ETH/UCY + SDD recipe for the leave-one-out table on the
 # leave-one-out validation files (better for all five scenes; docs/forecast.md). One run per scene:
-#   safeland forecast-train configs/forecast_loo_social.yaml --set data.eth_ucy.scene=<scene> --out runs/forecast/loo_social_<scene>
-out: runs/forecast/loo_social
+#   safeland train configs/forecast_loo_social.yaml --set data.eth_ucy.scene=<scene> --out runs/forecast/loo_social_<scene>
+task: forecast
+out_dir: runs/forecast/loo_social
 obs: 8
 pred: 12
 model: {hidden: 64, embed: 32, layers: 2, dropout: 0.3, heading_frame: true,

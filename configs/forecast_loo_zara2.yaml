@@ -1,9 +1,10 @@
 # Leave-one-out model of the earlier ETH/UCY table (6 epochs, ETH/UCY data only; the current table in
-# docs/forecast.md uses the shipped recipe: safeland forecast-train configs/forecast.yaml --set data.eth_ucy.scene=<scene>):
+# docs/forecast.md uses the shipped recipe: safeland train configs/forecast.yaml --set data.eth_ucy.scene=<scene>):
 # trained on the zara2 split's train files (all scenes except zara2),
 # validated on its val files; evaluate on the held-out scene with
-#   safeland forecast-eval --dataset eth_ucy --root ../shared/data/trajectories/eth_ucy --scene zara2 --model runs/forecast/loo_zara2/model.pt
-out: runs/forecast/loo_zara2
+#   safeland evaluate --dataset eth_ucy --root ../shared/data/trajectories/eth_ucy --scene zara2 --model runs/forecast/loo_zara2/model.pt
+task: forecast
+out_dir: runs/forecast/loo_zara2
 obs: 8
 pred: 12
 model: {hidden: 64, embed: 32, layers: 2, dropout: 0.3}

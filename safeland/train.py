@@ -20,11 +20,7 @@ so runs are repeatable too, but a resume restarts the augmentation streams of th
 from __future__ import annotations
 
 import copy
-import json
-import math
 import os
-import random
-import time
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +30,9 @@ from safeland.errors import SafelandError
 from safeland.io import deep_merge, read_yaml_config
 
 DEFAULT_CONFIG: dict = {
-    "task": "safety",  # "safety" (safety maps) or "detect" (people and vehicles; see safeland.detect.training)
+    # "safety" (safety maps), "detect" (people and vehicles; see safeland.detect.training) or "forecast" (the
+    # trajectory forecaster, whose config has its own sections: safeland.forecast.train.FORECAST_DEFAULTS)
+    "task": "safety",
     "seed": 0,
     "out_dir": "runs/default",
     "model": {"name": "or-slznet", "kwargs": {}},
@@ -102,12 +100,27 @@ def apply_overrides(config: dict, overrides: list[str] | None) -> dict:
     return config
 
 
-def load_config(path: str | os.PathLike | None, overrides: list[str] | None = None) -> dict:
-    """Read a YAML config, merge it over `DEFAULT_CONFIG`, apply overrides, check the main keys."""
+TASKS = ("safety", "detect", "forecast")
+
+
+def load_config(path: str | os.PathLike | None, overrides: list[str] | None = None, *,
+                default_task: str = "safety") -> dict:
+    """Read a YAML config (following its `base:` configs), merge it over the defaults of its `task`, apply
+    `key.sub=value` overrides, check the main keys.
+
+    `task` (default `default_task`) picks the stack: "safety" and "detect" merge over `DEFAULT_CONFIG`,
+    "forecast" over `safeland.forecast.train.FORECAST_DEFAULTS` (checked by its `check_config`).
+    """
     user = {} if path is None else read_yaml_config(path, "configs/default.yaml", "model, data, train")
-    cfg = apply_overrides(deep_merge(DEFAULT_CONFIG, user), overrides)
-    if cfg.get("task") not in ("safety", "detect"):
-        raise SafelandError(f"task must be 'safety' or 'detect', got {cfg.get('task')!r}")
+    task = apply_overrides(user, overrides).get("task", default_task)
+    if task not in TASKS:
+        raise SafelandError(f"task must be one of {', '.join(TASKS)}, got {task!r}")
+    if task == "forecast":
+        from safeland.forecast.train import FORECAST_DEFAULTS, check_config
+
+        return check_config(apply_overrides(deep_merge(FORECAST_DEFAULTS, user), overrides),
+                            source=str(path or "config"))
+    cfg = apply_overrides(deep_merge({**DEFAULT_CONFIG, "task": task}, user), overrides)
     if not cfg["data"]["train"]:
         raise SafelandError("the config lists no training data: add entries under data.train")
     for k in ("epochs", "batch_size"):
@@ -179,7 +192,8 @@ def short_side_size(image_path, short_px: int) -> tuple[int, int]:
     return max(8, int(round(h * s / 8)) * 8), max(8, int(round(w * s / 8)) * 8)
 
 
-def _set_epoch(dataset, epoch: int) -> None:
+def set_epoch(dataset, epoch: int) -> None:
+    """Tell every part of a (Concat)Dataset which epoch runs (their augmentation streams depend on it)."""
     for ds in getattr(dataset, "datasets", [dataset]):
         if hasattr(ds, "set_epoch"):
             ds.set_epoch(epoch)
@@ -218,332 +232,60 @@ def pad_to_multiple(x, multiple: int = 32):
     return F.pad(x, (0, pw, 0, ph), mode=mode)
 
 
-# ---------------------------------------------------------------------------------------------- helpers
-
-def _dist_info() -> tuple[int, int, int]:
-    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)), int(os.environ.get("LOCAL_RANK", 0))
-
-
-def _rng_state() -> dict:
-    """RNG states as plain values + tensors, so that checkpoints stay loadable with weights_only=True."""
-    import torch
-
-    version, internal, gauss = random.getstate()
-    name, keys, pos, has_gauss, cached = np.random.get_state()
-    return {"python": [version, list(internal), gauss],
-            "numpy": [name, torch.from_numpy(keys.astype(np.int64)), int(pos), int(has_gauss), float(cached)],
-            "torch": torch.get_rng_state()}
-
-
-def _set_rng_state(state: dict) -> None:
-    import torch
-
-    version, internal, gauss = state["python"]
-    random.setstate((version, tuple(internal), gauss))
-    name, keys, pos, has_gauss, cached = state["numpy"]
-    np.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
-    torch.set_rng_state(state["torch"])
-
-
-def _seed_all(seed: int) -> None:
-    import torch
-
-    random.seed(seed)
-    np.random.seed(seed % (2 ** 32))
-    torch.manual_seed(seed)
-
-
-def _worker_init(seed: int):
-    def init(worker_id: int) -> None:
-        s = (seed * 7919 + worker_id) % (2 ** 32)
-        random.seed(s)
-        np.random.seed(s)
-    return init
-
-
-def _better(monitor: str, new: float, old: float | None) -> bool:
-    if new is None or (isinstance(new, float) and math.isnan(new)):
-        return False
-    if old is None:
-        return True
-    lower = monitor.endswith(("loss", "mse", "amse", "mae"))
-    return new < old if lower else new > old
-
-
-def _monitor_value(metrics: dict, monitor: str) -> float | None:
-    if monitor in metrics:
-        return metrics[monitor]
-    if monitor.startswith("amse_"):
-        return metrics["amse"].get(monitor[5:])
-    raise SafelandError(f"train.monitor {monitor!r} is not a validation metric; use miou, acc, dice, mse or loss")
-
-
-def validate(model, dataset, *, device, max_images: int | None = None, rank: int = 0, world: int = 1,
-             levels: int = 5) -> dict:
-    """Run a model over a validation dataset (whole images, padded to /32); pooled rank metrics.
-
-    Each process evaluates its share (every world-th image); confusion matrices are summed across processes.
-    """
-    import torch
-
-    from safeland.metrics import RankAccumulator
-    from safeland.models import decode
-
-    acc = RankAccumulator(levels=levels)
-    net = model.module if hasattr(model, "module") else model
-    was_training = net.training
-    net.eval()
-    n = len(dataset) if max_images is None else min(len(dataset), int(max_images))
-    with torch.no_grad():
-        for i in range(rank, n, world):
-            item = dataset[i]
-            image = item["image"][None].to(device)
-            h, w = image.shape[-2:]
-            dfi = item["dfi"][None].to(device) if net.input_mode != "rgb" else None
-            out = net(pad_to_multiple(image), None if dfi is None else pad_to_multiple(dfi))
-            score, ranks, _ = decode(net.output_kind, out, levels=levels)
-            gt = item["ranks"].numpy() if hasattr(item["ranks"], "numpy") else np.asarray(item["ranks"])
-            acc.update(ranks[0, :h, :w].cpu().numpy(), gt)
-    if world > 1:
-        import torch.distributed as dist
-
-        t = torch.from_numpy(np.concatenate([acc.cm.ravel(), [acc.n_images]])).to(torch.float64)
-        dist.all_reduce(t)
-        acc.cm = t[:-1].numpy().astype(np.int64).reshape(levels, levels)
-        acc.n_images = int(t[-1])
-    if was_training:
-        net.train()
-    return acc.compute()
-
-
 # ------------------------------------------------------------------------------------------------ loop
-
-def init_weights(model, path, name: str) -> None:
-    """Load a checkpoint's weights into a freshly built `model` (fine-tuning); one-sentence errors."""
-    from safeland.models.checkpoint import load_weights, read_checkpoint
-
-    ckpt = read_checkpoint(path)
-    spec_name = (ckpt.get("spec") or {}).get("name")
-    if spec_name != name:
-        raise SafelandError(f"train.init_from {path}: holds a '{spec_name}' model but model.name is '{name}'; "
-                            "fine-tune with the same architecture")
-    load_weights(model, ckpt, f"train.init_from {path}: its weights do not fit model.kwargs (copy "
-                              "them from that checkpoint's config)")
-
 
 def train(cfg: dict, *, resume: bool = False, stop_after_steps: int | None = None, quiet: bool = False,
           overwrite: bool = False) -> dict:
     """Train a model as the config says; returns a summary (best metric, steps, paths).
 
+    Dispatches on `cfg["task"]`: "safety" and "detect" run the loop below, "forecast" the forecaster's
+    (`safeland.forecast.train.train`, whose summary has its own keys: out_dir, best, val_ade_m, ...).
+
     Args:
         cfg: a config from `load_config`.
         resume: continue from `<out_dir>/last.pt` (model, optimiser, scheduler, epoch/step, RNG states).
         stop_after_steps: stop (as if killed) right after this global step has been checkpointed; used by
-            tests to simulate an interruption mid-epoch.
+            tests to simulate an interruption mid-epoch (safety and detect only).
         quiet: no progress bars.
         overwrite: start afresh in an `out_dir` that already holds a run (its checkpoints are replaced);
             without it (and without `resume`) such a folder is refused, so no trained model is lost unasked.
     """
-    import torch
+    if cfg.get("task") == "forecast":
+        from safeland.forecast.train import train as train_forecaster
+
+        if stop_after_steps is not None:
+            raise SafelandError("stop_after_steps applies to the safety and detect tasks, not to task: forecast")
+        return train_forecaster(cfg, resume=resume, progress=not quiet, overwrite=overwrite)
     import torch.distributed as dist
-    from tqdm import tqdm
 
     from safeland.io import refuse_earlier_run
-    from safeland.models import create_loss, create_model, save_checkpoint
 
-    rank, world, local_rank = _dist_info()
-    if world > 1 and not dist.is_initialized():
-        backend = "nccl" if torch.cuda.is_available() else "gloo"
-        dist.init_process_group(backend=backend)
-    device = torch.device(f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu")
-    tc = cfg["train"]
-    if tc.get("threads"):
-        torch.set_num_threads(int(tc["threads"]))
+    from safeland.train_loop import Run
+
     out_dir = Path(cfg["out_dir"])
-    last_path, best_path = out_dir / "last.pt", out_dir / "best.pt"
     refuse_earlier_run(out_dir, ("last.pt", "best.pt"), resume=resume, overwrite=overwrite)
-    is_main = rank == 0
-
-    seed = int(cfg["seed"])
-    _seed_all(seed)
-    model = create_model(cfg["model"]["name"], **(cfg["model"].get("kwargs") or {})).to(device)
-    if tc.get("init_from") and not resume:  # on resume, last.pt already holds the fine-tuned weights
-        init_weights(model, tc["init_from"], cfg["model"]["name"])
-    loss_fn = create_loss(model.output_kind, **(cfg["loss"].get("kwargs") or {}))
-    with_dfi = model.input_mode != "rgb"
-    detect = cfg["task"] == "detect"
-    if detect != (model.output_kind == "detections"):
-        raise SafelandError(f"task {cfg['task']!r} does not fit model {cfg['model']['name']!r}: use task: detect "
-                            "with a detector (centernet) and task: safety with a safety model")
-    if detect:
-        from safeland.detect import training as detect_training
-
-        train_ds = detect_training.build_train_set(cfg, data_root(cfg), len(model.classes))
-        val_ds = detect_training.build_val_sets(cfg, data_root(cfg)) if cfg["data"]["val"] else None
-    else:
-        train_ds = build_dataset(cfg, cfg["data"]["train"], training=True, with_dfi=with_dfi)
-        val_ds = build_dataset(cfg, cfg["data"]["val"], training=False, with_dfi=with_dfi) if cfg["data"]["val"] \
-            else None
-
-    frozen = tuple(tc.get("freeze") or ())
-    if frozen:
-        hit = 0
-        for name, p in model.named_parameters():
-            if name.startswith(frozen):
-                p.requires_grad_(False)
-                hit += 1
-        if hit == 0:
-            raise SafelandError(f"train.freeze {list(frozen)} matches no parameter name of {cfg['model']['name']}")
-    params = [p for p in model.parameters() if p.requires_grad]
-    opt_cls = {"adam": torch.optim.Adam, "adamw": torch.optim.AdamW}.get(str(tc["optimizer"]).lower())
-    if opt_cls is None:
-        raise SafelandError(f"train.optimizer {tc['optimizer']!r} is unknown; use adam or adamw")
-    optimizer = opt_cls(params, lr=float(tc["lr"]), weight_decay=float(tc["weight_decay"]))
-    monitor = tc["monitor"]
-    lower_better = monitor.endswith(("loss", "mse", "amse", "mae"))
-    pc = tc["plateau"]
-    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
-        optimizer, mode="min" if lower_better else "max", factor=float(pc["factor"]),
-        patience=int(pc["patience"]), min_lr=float(pc["min_lr"]))
-
-    bs = int(tc["batch_size"])
-    n_batches = len(train_ds) // (bs * world)
-    if n_batches == 0:
-        raise SafelandError(f"train.batch_size {bs} x {world} processes exceeds the {len(train_ds)} training samples")
-    if tc.get("steps_per_epoch"):
-        n_batches = int(tc["steps_per_epoch"])
-    start_epoch, start_batch, step = 0, 0, 0
-    best, history = None, []
-    if resume:
-        if not last_path.is_file():
-            raise SafelandError(f"--resume: {last_path} does not exist; run without --resume to start training")
-        from safeland.models import read_checkpoint
-
-        state = read_checkpoint(last_path)
-        ts = (state.get("extra") or {}).get("train_state")
-        if ts is None:
-            raise SafelandError(f"{last_path}: holds no training state to resume from")
-        model.load_state_dict(state["state_dict"])
-        optimizer.load_state_dict(ts["optimizer"])
-        scheduler.load_state_dict(ts["scheduler"])
-        start_epoch, start_batch, step = ts["epoch"], ts["batch"], ts["step"]
-        best, history = ts["best"], ts["history"]
-        _set_rng_state(ts["rng"][rank] if isinstance(ts["rng"], list) and rank < len(ts["rng"]) else ts["rng"])
-
-    if is_main:  # only now: a config that fails above (data, model, freeze, resume) leaves no run folder
+    run = Run(cfg, resume=resume, quiet=quiet, stop_after_steps=stop_after_steps)
+    if run.is_main:  # only now: a config that fails above (data, model, freeze, resume) leaves no run folder
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
-    net = model
-    if world > 1:
-        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None)
-    t_start = time.time()
-    max_time_s = float(tc["max_time_min"]) * 60 if tc.get("max_time_min") else None
-
-    def save_last(epoch: int, batch: int) -> None:
-        rng = _rng_state()
-        if world > 1:
-            gathered = [None] * world
-            dist.all_gather_object(gathered, rng)
-            rng = gathered
-        if not is_main:
-            return
-        ts = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "epoch": epoch,
-              "batch": batch, "step": step, "best": best, "history": history, "rng": rng, "world_size": world}
-        save_checkpoint(last_path, model, config=cfg, metrics=history[-1] if history else None,
-                        extra={"train_state": ts})
-
     stopped = False
-    log_path = out_dir / "log.jsonl"
-    for epoch in range(start_epoch, int(tc["epochs"])):
-        _set_epoch(train_ds, epoch)
-        order = epoch_order(len(train_ds), seed, epoch)
-        if n_batches * bs * world > len(order):  # steps_per_epoch longer than one pass: repeat the permutation
-            order = np.tile(order, math.ceil(n_batches * bs * world / len(order)))
-        first = start_batch if epoch == start_epoch else 0
-        mine = order[: n_batches * bs * world].reshape(n_batches, world, bs)[:, rank]
-        sampler = [list(map(int, b)) for b in mine[first:]]
-        loader = torch.utils.data.DataLoader(
-            train_ds, batch_sampler=sampler, collate_fn=collate, num_workers=int(tc["num_workers"]),
-            # An own generator: creating the iterator must not draw from the global RNG, or a resumed epoch
-            # (one iterator more) would diverge from the uninterrupted run.
-            generator=torch.Generator().manual_seed(seed + epoch),
-            worker_init_fn=_worker_init(seed + 100003 * epoch + 17 * rank) if int(tc["num_workers"]) else None)
-        net.train()
-        bar = tqdm(loader, total=n_batches, initial=first, desc=f"epoch {epoch + 1}/{tc['epochs']}",
-                   disable=quiet or not is_main, dynamic_ncols=True, unit="step")
-        run_loss, n_loss = 0.0, 0
-        for bi, batch in enumerate(bar, start=first):
-            batch = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
-            outputs = net(batch["image"], batch.get("dfi") if with_dfi else None)
-            loss, logs = loss_fn(outputs, batch)
-            if not torch.isfinite(loss):
-                raise SafelandError(f"the training loss became {loss.item()} at step {step}; lower train.lr")
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            if tc.get("grad_clip"):
-                torch.nn.utils.clip_grad_norm_(params, float(tc["grad_clip"]))
-            optimizer.step()
-            step += 1
-            run_loss += float(loss.item())
-            n_loss += 1
-            bar.set_postfix(loss=f"{run_loss / n_loss:.4f}", lr=f"{optimizer.param_groups[0]['lr']:.1e}")
-            timed_out = max_time_s is not None and time.time() - t_start > max_time_s
-            if (tc.get("ckpt_every_steps") and step % int(tc["ckpt_every_steps"]) == 0) or \
-                    (stop_after_steps is not None and step >= stop_after_steps):
-                save_last(epoch, bi + 1)
-            if stop_after_steps is not None and step >= stop_after_steps:
-                stopped = True
-                break
-            if world > 1 and max_time_s is not None:  # every process must agree to stop
-                flag = torch.tensor([1.0 if timed_out else 0.0])
-                dist.all_reduce(flag, op=dist.ReduceOp.MAX)
-                timed_out = bool(flag.item())
-            if timed_out:
-                save_last(epoch, bi + 1)
-                stopped = True
-                break
-        bar.close()
+    for epoch in range(run.start_epoch, int(cfg["train"]["epochs"])):
+        first = run.start_batch if epoch == run.start_epoch else 0
+        stopped, record = run.train_epoch(epoch, first)
         if stopped and stop_after_steps is not None:
             break
-        record = {"epoch": epoch + 1, "step": step, "train_loss": run_loss / max(n_loss, 1),
-                  "lr": optimizer.param_groups[0]["lr"], "time_s": round(time.time() - t_start, 1)}
-        if val_ds is not None and ((epoch + 1) % int(cfg["val"]["every_epochs"]) == 0 or stopped
-                                   or epoch + 1 == int(tc["epochs"])):
-            if detect:  # every process scores the whole validation set (COCO AP does not split into sums)
-                vm = detect_training.validate(net, val_ds, full_frame_px=int(cfg["data"].get(
-                    "full_frame_px", detect_training.DETECT_DEFAULTS["full_frame_px"])),
-                    max_images=cfg["val"]["max_images"])
-                record["val"] = vm
-            else:
-                vm = validate(net, val_ds, device=device, max_images=cfg["val"]["max_images"], rank=rank,
-                              world=world, levels=model.levels)
-                record["val"] = {k: vm[k] for k in ("n_images", "miou", "acc", "dice", "mse", "amse")}
-            value = _monitor_value(vm, monitor)
-            scheduler.step(value)
-            if _better(monitor, value, best):
-                best = value
-                if is_main:
-                    save_checkpoint(best_path, model, config=cfg, metrics=record)
-                    if tc.get("save_half_best"):
-                        save_checkpoint(out_dir / "best_fp16.pt", model, config=cfg, metrics=record, half=True)
-        history.append(record)
-        if is_main:
-            with open(log_path, "a", encoding="utf-8") as fh:
-                fh.write(json.dumps(record) + "\n")
-            if not quiet:
-                v = record.get("val")
-                if v and detect:
-                    summary = f", val mAP@50 {v['map50']:.3f} (" + ", ".join(
-                        f"{k} {s['map50']:.3f}" for k, s in v["sets"].items()) + ")"
-                elif v:
-                    summary = f", val mIoU {v['miou']:.3f} acc {v['acc']:.3f} VU-AMSE {v['amse']['very_unsafe']}"
-                tqdm.write(f"epoch {epoch + 1}: train loss {record['train_loss']:.4f}" + (summary if v else ""))
+        if run.val_ds is not None and ((epoch + 1) % int(cfg["val"]["every_epochs"]) == 0 or stopped
+                                       or epoch + 1 == int(cfg["train"]["epochs"])):
+            run.validate(record)
+        run.history.append(record)
+        run.log_epoch(record)
         if stopped:  # out of time mid-epoch: last.pt already points at the next batch of this epoch
             break
-        save_last(epoch + 1, 0)
-    if val_ds is None and is_main:  # nothing to select on: the last weights are the best we know
-        save_checkpoint(best_path, model, config=cfg, metrics=history[-1] if history else None)
-    if world > 1:
+        run.save_last(epoch + 1, 0)
+    if run.val_ds is None and run.is_main:  # nothing to select on: the last weights are the best we know
+        run.save(run.best_path)
+    if run.world > 1:
         dist.barrier()
-    return {"best": best, "monitor": monitor, "steps": step, "epochs_done": len(history), "stopped": stopped,
-            "last": str(last_path), "best_path": str(best_path), "world_size": world, "history": history}
+    return {"best": run.best, "monitor": run.monitor, "steps": run.step, "epochs_done": len(run.history),
+            "stopped": stopped, "last": str(run.last_path), "best_path": str(run.best_path),
+            "world_size": run.world, "history": run.history}

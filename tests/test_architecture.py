@@ -69,6 +69,8 @@ def test_cli_reports_parameters_as_its_options():
     assert in_flags("the model output is NaN; give top_k", options) == "the model output is NaN; give --top-k"
     assert in_flags("min_rank is unknown here", options) == "min_rank is unknown here"  # not this command's
     assert in_flags("cfg.yaml: missing out; pass `model`", options) == "cfg.yaml: missing out; pass --model"
+    # a quoted name is a config key, not the parameter of the same name
+    assert in_flags("c.yaml: missing 'top_k'; pass `top_k`", options) == "c.yaml: missing 'top_k'; pass --top-k"
 
 
 def _commands():

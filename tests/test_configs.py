@@ -13,9 +13,10 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 @pytest.mark.parametrize("path", sorted(CONFIGS.glob("forecast*.yaml")), ids=lambda p: p.name)
 def test_forecast_configs_load(path):
     from safeland.forecast.seq2seq import build_model
-    from safeland.forecast.train import load_config
+    from safeland.train import load_config
 
-    cfg = load_config(path)
+    cfg = load_config(path)  # the one loader: the config's task picks the forecaster's defaults and checks
+    assert cfg["task"] == "forecast"
     build_model(cfg["model"])  # the model section builds a network
     assert cfg["data"]
 

@@ -177,7 +177,8 @@ def test_eth_ucy_reader_and_cv_reproduce_published(shared_data):
 
 
 def test_leave_two_out_split_drops_the_second_scene(tmp_path):
-    from safeland.forecast.train import build_windows, load_config
+    from safeland.forecast.train import build_windows
+    from safeland.train import load_config
 
     rng = np.random.default_rng(4)
     for split in ("train", "val"):
@@ -195,7 +196,7 @@ def test_leave_two_out_split_drops_the_second_scene(tmp_path):
         with pytest.raises(SafelandError, match="exclude_scene"):
             fdata.eth_ucy_files(root, "hotel", "train", exclude_scene=bad)
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text(f"out: {tmp_path / 'run'}\ndata:\n  eth_ucy: {{root: {root}, scene: hotel}}\n")
+    cfg.write_text(f"task: forecast\nout_dir: {tmp_path / 'run'}\ndata:\n  eth_ucy: {{root: {root}, scene: hotel}}\n")
     full = build_windows(load_config(cfg))["counts"]
     cut = build_windows(load_config(cfg, ["data.eth_ucy.exclude_scene=univ"]))["counts"]
     assert cut["eth_ucy_train"] == full["eth_ucy_train"] // 2 and cut["eth_ucy_val"] == full["eth_ucy_val"] // 2
@@ -297,7 +298,8 @@ def test_untrained_seq2seq_is_constant_velocity(one_thread):
 def test_heading_frame_model_is_rotation_invariant_and_round_trips(tmp_path, one_thread):
     import torch
 
-    from safeland.forecast.seq2seq import build_model, load_predictor, rotate, save_checkpoint, CHECKPOINT_FORMAT
+    from safeland.forecast.seq2seq import build_model, load_predictor, rotate
+    from safeland.models import save_checkpoint
 
     torch.manual_seed(0)
     model = build_model({"hidden": 16, "embed": 8, "heading_frame": True}).eval()
@@ -313,10 +315,7 @@ def test_heading_frame_model_is_rotation_invariant_and_round_trips(tmp_path, one
         assert not torch.allclose(plain(obs, 12), model(obs, 12))  # the option changes the prediction
         standing = model(torch.zeros(1, 8, 2), 12)  # no direction of travel: no NaN, stays finite
     assert torch.isfinite(standing).all()
-    ck = {"format": CHECKPOINT_FORMAT, "model": {"hidden": 16, "embed": 8, "layers": 2, "dropout": 0.3,
-                                                  "heading_frame": True},
-          "obs_len": 8, "pred_len": 12, "state_dict": model.state_dict()}
-    save_checkpoint(tmp_path / "m.pt", ck)
+    save_checkpoint(tmp_path / "m.pt", model, extra={"obs_len": 8, "pred_len": 12})  # the one format
     p = load_predictor(tmp_path / "m.pt")
     assert p.model.heading_frame
     np.testing.assert_allclose(p.predict(obs.numpy().astype(np.float64)).mean,
@@ -334,23 +333,25 @@ def _tiny_config(tmp_path: Path, epochs: int) -> Path:
             rows = [f"{t * 10}\t{i}\t{x:.4f}\t{y:.4f}\n" for i in range(n) for t, (x, y) in enumerate(tracks[i])]
             (d / f"{scene}_{split}.txt").write_text("".join(rows))
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text(f"out: {tmp_path / 'run'}\nobs: 8\npred: 12\nmodel: {{hidden: 16, embed: 8}}\n"
+    cfg.write_text(f"task: forecast\nout_dir: {tmp_path / 'run'}\nobs: 8\npred: 12\nmodel: {{hidden: 16, embed: 8}}\n"
                    f"train: {{epochs: {epochs}, batch_size: 32, lr: 0.005}}\n"
                    f"data:\n  eth_ucy: {{root: {root}, scene: eth}}\n")
     return cfg
 
 
 def test_train_checkpoint_roundtrip_resume_and_cli(tmp_path, capsys, one_thread):
-    from safeland.forecast.seq2seq import load_predictor, read_checkpoint
+    from safeland.forecast.seq2seq import load_predictor
+    from safeland.models import read_checkpoint
 
     cfg = _tiny_config(tmp_path, epochs=2)
     assert main(["forecast-train", str(cfg), "--no-progress", "--epochs", "1"]) == 0
     run = tmp_path / "run"
+    last = read_checkpoint(run / "last.pt")  # the one checkpoint reader (weights_only=True)
+    assert last["extra"]["epoch"] == 0 and len(last["extra"]["train_state"]["history"]) == 1
+    assert last["output_kind"] == "trajectory" and last["spec"]["name"] == "seq2seq-forecast"
+    assert main(["train", str(cfg), "--no-progress", "--resume"]) == 0  # `train` dispatches on task: forecast
     last = read_checkpoint(run / "last.pt")
-    assert last["epoch"] == 0 and len(last["history"]) == 1
-    assert main(["forecast-train", str(cfg), "--no-progress", "--resume"]) == 0
-    last = read_checkpoint(run / "last.pt")
-    assert last["epoch"] == 1 and [h["epoch"] for h in last["history"]] == [0, 1]
+    assert last["extra"]["epoch"] == 1 and [h["epoch"] for h in last["extra"]["train_state"]["history"]] == [0, 1]
     summary = json.loads((run / "summary.json").read_text())
     assert summary["epochs_done"] == 2 and len(summary["sigma_m"]) == 12
     # round trip: the saved model predicts exactly what the checkpoint's weights predict
@@ -364,10 +365,10 @@ def test_train_checkpoint_roundtrip_resume_and_cli(tmp_path, capsys, one_thread)
     assert main(["forecast-train", str(cfg), "--no-progress", "--epochs", "1"]) == 2
     assert "--overwrite" in capsys.readouterr().err and (run / "model.pt").read_bytes() == before
     assert main(["forecast-train", str(cfg), "--no-progress", "--epochs", "1", "--overwrite"]) == 0
-    assert read_checkpoint(run / "last.pt")["epoch"] == 0
+    assert read_checkpoint(run / "last.pt")["extra"]["epoch"] == 0
     capsys.readouterr()
     out_json = tmp_path / "res.json"
-    rc = main(["forecast-eval", "--dataset", "eth_ucy", "--root", str(tmp_path / "eth_ucy"), "--scene", "eth",
+    rc = main(["evaluate", "--dataset", "eth_ucy", "--root", str(tmp_path / "eth_ucy"), "--scene", "eth",
                "--model", str(run / "model.pt"), "--json", str(out_json)])
     assert rc == 0
     res = json.loads(out_json.read_text())
@@ -376,13 +377,13 @@ def test_train_checkpoint_roundtrip_resume_and_cli(tmp_path, capsys, one_thread)
 
 
 def test_forecast_train_set_overrides(tmp_path, capsys, one_thread):
-    from safeland.forecast.seq2seq import read_checkpoint
+    from safeland.models import read_checkpoint
 
     cfg = _tiny_config(tmp_path, epochs=1)
     assert main(["forecast-train", str(cfg), "--no-progress", "--set", "model.heading_frame=true",
                  "--set", "train.mirror=true"]) == 0
     ck = read_checkpoint(tmp_path / "run" / "model.pt")
-    assert ck["model"]["heading_frame"] is True and ck["config"]["train"]["mirror"] is True
+    assert ck["spec"]["kwargs"]["heading_frame"] is True and ck["config"]["train"]["mirror"] is True
     capsys.readouterr()
     assert main(["forecast-train", str(cfg), "--no-progress", "--set", "train.mirorr=true"]) == 2
     err = capsys.readouterr().err
@@ -402,14 +403,14 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
                  "--model", str(tmp_path / "nope.pt")]) == 2
     assert main(["forecast-train", str(tmp_path / "none.yaml")]) == 2
     typo = tmp_path / "typo.yaml"
-    typo.write_text("out: x\ntrain: {epochz: 3}\ndata: {eth_ucy: {root: x, scene: eth}}\n")
+    typo.write_text("task: forecast\nout_dir: x\ntrain: {epochz: 3}\ndata: {eth_ucy: {root: x, scene: eth}}\n")
     assert main(["forecast-train", str(typo)]) == 2
     assert "unknown train key(s) ['epochz']" in capsys.readouterr().err
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
-    from safeland.forecast.seq2seq import read_checkpoint
+    from safeland.forecast.seq2seq import load_predictor
     with pytest.raises(SafelandError, match="bad.pt"):
-        read_checkpoint(bad)
+        load_predictor(bad)
 
 
 def test_mot_seq2seq_needs_scale(tmp_path):
@@ -471,30 +472,83 @@ def test_shipped_seq2seq_beats_cv_on_sdd_test_videos(shared_data, one_thread):
 
 
 def test_forecast_config_base_out_and_dropped_section(tmp_path, capsys):
-    """Forecast configs take `base:` like training configs; `--out` stands in for a missing `out`; a null
-    data section drops the base's."""
+    """Forecast configs go through the one loader (`safeland.train.load_config`): `base:` and `--set` as for
+    every config; `--out` stands in for a missing `out_dir`; a null data section drops the base's."""
     from safeland.cli import main
-    from safeland.forecast.train import load_config
+    from safeland.train import load_config
 
     base = tmp_path / "base.yaml"
-    base.write_text("out: runs/base\nmodel: {hidden: 32}\ntrain: {epochs: 3}\n"
+    base.write_text("task: forecast\nout_dir: runs/base\nmodel: {hidden: 32}\ntrain: {epochs: 3}\n"
                     "data:\n  eth_ucy: {root: E, scene: hotel}\n  sdd: {root: S}\n")
     child = tmp_path / "child.yaml"
     child.write_text("base: base.yaml\ntrain: {lr: 0.01}\ndata: {sdd: null}\n")
     cfg = load_config(child)
-    assert cfg["out"] == "runs/base" and cfg["model"]["hidden"] == 32
+    assert cfg["task"] == "forecast" and cfg["out_dir"] == "runs/base" and cfg["model"]["hidden"] == 32
     assert cfg["train"]["epochs"] == 3 and cfg["train"]["lr"] == 0.01
     assert cfg["data"] == {"eth_ucy": {"root": "E", "scene": "hotel"}}
-    assert load_config(child, ["train.epochs=5"], out=tmp_path / "r")["out"] == str(tmp_path / "r")
+    assert load_config(child, ["train.epochs=5", f"out_dir={tmp_path / 'r'}"])["out_dir"] == str(tmp_path / "r")
     assert load_config(child, ["train.epochs=5"])["train"]["epochs"] == 5
 
     no_out = tmp_path / "no_out.yaml"
-    no_out.write_text("data:\n  eth_ucy: {root: E}\n")
-    with pytest.raises(SafelandError, match="missing 'out'.*pass `out`"):
+    no_out.write_text("task: forecast\ndata:\n  eth_ucy: {root: E}\n")
+    with pytest.raises(SafelandError, match="missing 'out_dir'.*pass `out_dir`"):
         load_config(no_out)
-    assert load_config(no_out, out="runs/x")["out"] == "runs/x"
+    assert load_config(no_out, ["out_dir=runs/x"])["out_dir"] == "runs/x"
     # the CLI's --out reaches the check (it used to be applied after it): the next error is about the data
-    assert main(["forecast-train", str(no_out), "--out", str(tmp_path / "run"), "--no-progress"]) == 2
+    assert main(["train", str(no_out), "--out", str(tmp_path / "run"), "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert "missing 'out'" not in err and "E" in err
+    assert "missing 'out_dir'" not in err and "E" in err
     assert not (tmp_path / "run").exists()
+    # the older key is named, not silently ignored; forecast-train (task: forecast by default) says the same
+    old = tmp_path / "old.yaml"
+    old.write_text("out: runs/o\ndata:\n  eth_ucy: {root: E}\n")
+    assert main(["forecast-train", str(old), "--no-progress"]) == 2
+    assert "'out' is now 'out_dir'" in capsys.readouterr().err
+
+
+class _NotAWeight:  # what a hostile checkpoint could carry: any pickled object runs code on an unsafe load
+    pass
+
+
+def test_forecasters_use_the_one_checkpoint_format_read_safely(tmp_path):
+    """The shipped forecaster is an ordinary safeland checkpoint (weights_only=True loads it, `load_model`
+    rebuilds it like any model); every forecast read goes through that reader, so a file carrying pickled
+    objects is refused, also in the older forecast format; a safety checkpoint is not taken for a forecaster."""
+    import torch
+
+    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS, Seq2SeqEnsemble, load_predictor
+    from safeland.models import load_model
+    from tiny import write_tiny_checkpoint
+
+    raw = torch.load(DEFAULT_WEIGHTS, map_location="cpu", weights_only=True)
+    assert raw["format"] == "safeland-checkpoint" and raw["output_kind"] == "trajectory"
+    assert raw["spec"]["name"] == "seq2seq-forecast-ensemble" and raw["extra"]["pred_len"] == 12
+    model, ck = load_model(DEFAULT_WEIGHTS, return_checkpoint=True)
+    assert isinstance(model, Seq2SeqEnsemble) and len(model.members) == 3 and ck["label_scale"] is None
+    hostile = tmp_path / "hostile.pt"
+    torch.save({"format": "safeland-forecast-seq2seq/1", "model": {}, "payload": _NotAWeight()}, hostile)
+    with pytest.raises(SafelandError, match="hostile.pt: cannot be read as a checkpoint"):
+        load_predictor(hostile)
+    safety = write_tiny_checkpoint(tmp_path / "safety.pt", 64)
+    with pytest.raises(SafelandError, match="not a trajectory forecaster"):
+        load_predictor(safety)
+
+
+def test_evaluate_dispatches_on_the_dataset_and_refuses_foreign_options(tmp_path, capsys):
+    """`safeland evaluate` scores a forecaster on trajectory data (forecast-eval is its alias, same JSON) and
+    refuses an option the chosen kind of evaluation would ignore."""
+    root = tmp_path / "eth_ucy"
+    d = root / "eth" / "test"
+    d.mkdir(parents=True)
+    tracks = _curved_tracks(5, np.random.default_rng(1), 20)
+    (d / "eth_test.txt").write_text("".join(f"{t * 10}\t{i}\t{x:.4f}\t{y:.4f}\n" for i in range(5)
+                                            for t, (x, y) in enumerate(tracks[i])))
+    args = ["--dataset", "eth_ucy", "--root", str(root), "--scene", "eth", "--model", "cv"]
+    assert main(["evaluate", *args]) == 0
+    unified = json.loads(capsys.readouterr().out)
+    assert main(["forecast-eval", *args]) == 0
+    assert json.loads(capsys.readouterr().out) == unified and unified["n"] > 0
+    assert main(["evaluate", *args, "--haze", "0.5"]) == 2
+    assert "--haze does not apply to trajectory data" in capsys.readouterr().err
+    assert main(["evaluate", "--dataset", "aeroscapes", "--root", str(tmp_path), "--scene", "eth"]) == 2
+    assert "--scene does not apply to an image dataset" in capsys.readouterr().err

@@ -12,8 +12,8 @@ import torch
 from safeland.cli import main
 from safeland.errors import SafelandError
 from safeland.forecast import data as fdata
-from safeland.forecast.seq2seq import (Seq2SeqEnsemble, Seq2SeqPredictor, build_model, load_predictor,
-                                       read_checkpoint)
+from safeland.forecast.seq2seq import Seq2SeqEnsemble, Seq2SeqPredictor, build_model, load_predictor
+from safeland.models import read_checkpoint
 from safeland.forecast.train import val_scores
 
 
@@ -56,7 +56,7 @@ def _config(tmp_path: Path, out: str, extra_train: str = "") -> Path:
                 rows = [f"{t * 10}\t{i}\t{x:.4f}\t{y:.4f}\n" for i in range(n) for t, (x, y) in enumerate(tracks[i])]
                 (d / f"{scene}_{split}.txt").write_text("".join(rows))
     cfg = tmp_path / f"{out}.yaml"
-    cfg.write_text(f"out: {tmp_path / out}\nobs: 8\npred: 12\nmodel: {{hidden: 16, embed: 8}}\n"
+    cfg.write_text(f"task: forecast\nout_dir: {tmp_path / out}\nobs: 8\npred: 12\nmodel: {{hidden: 16, embed: 8}}\n"
                    f"train: {{epochs: 1, batch_size: 32, lr: 0.005{extra_train}}}\n"
                    f"data:\n  eth_ucy: {{root: {root}, scene: eth}}\n")
     return cfg
@@ -135,20 +135,32 @@ def test_shipped_weights_are_a_small_three_seed_ensemble():
     p = load_predictor()
     assert isinstance(p.model, Seq2SeqEnsemble) and p.info["members"] == 3  # FORECAST_MODEL_CARD.md
     assert DEFAULT_WEIGHTS.stat().st_size < 5e6  # the package ships it: keep it small
-    assert read_checkpoint(DEFAULT_WEIGHTS)["member_seeds"] == [0, 1, 2]
+    assert read_checkpoint(DEFAULT_WEIGHTS)["extra"]["member_seeds"] == [0, 1, 2]
 
 
-def test_ensemble_accepts_members_saved_before_newer_model_keys(tmp_path, capsys):
-    """A checkpoint written before a model key existed (here neighbour_history) and a new one of the same
-    network are the same model to forecast-ensemble."""
-    from safeland.forecast.seq2seq import save_checkpoint
-
+def test_ensemble_accepts_members_saved_in_the_older_format(tmp_path, capsys):
+    """A checkpoint of the older forecast format "safeland-forecast-seq2seq/1", written before a model key
+    existed (here neighbour_history), is read safely (weights_only=True) and converted on reading: it predicts
+    as before and is the same model as a new checkpoint of the same network to forecast-ensemble."""
     cfg = _config(tmp_path, "run")
     for seed in (0, 1):
         assert main(["forecast-train", str(cfg), "--no-progress", "--seed", str(seed), "--out",
                      str(tmp_path / f"s{seed}")]) == 0
-    old = read_checkpoint(tmp_path / "s0" / "model.pt")
-    del old["model"]["neighbour_history"]
-    save_checkpoint(tmp_path / "s0" / "model.pt", old)
-    assert main(["forecast-ensemble", str(tmp_path / "s0" / "model.pt"), str(tmp_path / "s1" / "model.pt"),
+    new = read_checkpoint(tmp_path / "s0" / "model.pt")
+    x = new["extra"]
+    model = {k: v for k, v in new["spec"]["kwargs"].items() if k != "neighbour_history"}
+    config = {("out" if k == "out_dir" else k): v for k, v in new["config"].items() if k != "task"}
+    old = {"format": "safeland-forecast-seq2seq/1", "model": model, "obs_len": x["obs_len"],
+           "pred_len": x["pred_len"], "fps": 2.5, "units": "metres", "state_dict": new["state_dict"],
+           "epoch": x["epoch"], "config": config, "sigma_m": x["sigma_m"],
+           "sigma_m_by_speed": x["sigma_m_by_speed"], "sigma_speed_edges_m": x["sigma_speed_edges_m"]}
+    legacy = tmp_path / "legacy.pt"
+    torch.save(old, legacy)
+    up = read_checkpoint(legacy)
+    assert up["spec"] == new["spec"] and up["config"]["task"] == "forecast" and up["config"]["out_dir"]
+    obs = _tracks(4, np.random.default_rng(3), 8)
+    a, b = load_predictor(legacy).predict(obs), load_predictor(tmp_path / "s0" / "model.pt").predict(obs)
+    np.testing.assert_array_equal(a.mean, b.mean)
+    np.testing.assert_array_equal(a.sigma, b.sigma)
+    assert main(["forecast-ensemble", str(legacy), str(tmp_path / "s1" / "model.pt"),
                  "--out", str(tmp_path / "ens.pt")]) == 0

@@ -198,7 +198,7 @@ def test_social_config_trains_and_evaluates(tmp_path, capsys, one_thread, histor
             rows = [f"{t * 10}\t{i}\t{x:.4f}\t{y:.4f}\n" for i in range(4) for t, (x, y) in enumerate(pos[i])]
             (d / f"{scene}_{split}.txt").write_text("".join(rows))
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text(f"out: {tmp_path / 'run'}\nobs: 8\npred: 12\nmodel: {{hidden: 8, embed: 4, neighbours: 3, "
+    cfg.write_text(f"task: forecast\nout_dir: {tmp_path / 'run'}\nobs: 8\npred: 12\nmodel: {{hidden: 8, embed: 4, neighbours: 3, "
                    f"neighbour_history: {history}, social_rollout: true}}\n"
                    f"train: {{epochs: 1, batch_size: 8}}\ndata:\n  eth_ucy: {{root: {root}, scene: eth}}\n")
     assert main(["forecast-train", str(cfg), "--no-progress"]) == 0

@@ -58,7 +58,8 @@ def _ordinal_logits(ranks: torch.Tensor) -> torch.Tensor:
 
 
 def test_registry_names_and_unknown():
-    assert set(MODELS) == {"slz-regression", "or-slznet", "seg-slznet"}
+    assert set(MODELS) == {"slz-regression", "or-slznet", "seg-slznet", "centernet", "seq2seq-forecast",
+                           "seq2seq-forecast-ensemble"}
     with pytest.raises(SafelandError, match="or-slznet"):
         create_model("nope")
     with pytest.raises(SafelandError):

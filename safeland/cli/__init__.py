@@ -67,17 +67,18 @@ def in_flags(message: str, options: dict[str, str]) -> str:
     `options` maps the command's argparse dests to their option strings. A parameter-like name (with an
     underscore, or one of `PARAMETER_DESTS`) is replaced wherever it stands as a whole word outside a path; a
     plain word (`root`, `split`) only where it opens the message, as in "root /data: no such folder", or where
-    it is written in backticks ("pass `out`"), so ordinary words stay words.
+    it is written in backticks ("pass `out`"), so ordinary words stay words. A name in single quotes is a
+    config key or a value ("missing 'out_dir'"), not a parameter, and stays as written.
     """
     names = {d: d for d in options}
     names.update({p: d for p, d in PARAMETER_DESTS.items() if d in options})
     for name in sorted(names, key=len, reverse=True):
         flag = options[names[name]]
+        message = message.replace(f"`{name}`", flag)
         if "_" in name or name in PARAMETER_DESTS:
-            message = re.sub(rf"(?<![\w./-]){re.escape(name)}(?![\w/-]|\.\w)", flag, message)
+            message = re.sub(rf"(?<![\w./'-]){re.escape(name)}(?![\w/'-]|\.\w)", flag, message)
         elif re.match(rf"{re.escape(name)}\b(?![=(.])", message):
             message = flag + message[len(name):]
-        message = message.replace(f"`{name}`", flag)
     return message
 
 

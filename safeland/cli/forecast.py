@@ -1,4 +1,9 @@
-"""`safeland forecast-train`, `safeland forecast-ensemble` and `safeland forecast-eval`."""
+"""`safeland forecast-ensemble`, and the aliases `forecast-train` (= `train` with task: forecast) and
+`forecast-eval` (= `evaluate` on a trajectory dataset).
+
+The forecaster trains and evaluates through the one stack (`safeland train CONFIG`, `safeland evaluate
+--dataset eth_ucy|sdd|mot`); the aliases keep the older spellings working and add nothing of their own.
+"""
 
 from __future__ import annotations
 
@@ -7,20 +12,41 @@ import json
 
 from safeland.cli import add_no_progress_argument
 
+FORECAST_DATASETS = ("eth_ucy", "sdd", "mot")
+
+
+def add_forecast_eval_arguments(e: argparse.ArgumentParser) -> None:
+    """The options that only trajectory evaluation reads (shared by `evaluate` and `forecast-eval`)."""
+    g = e.add_argument_group("trajectory forecasters (--dataset eth_ucy, sdd or mot)")
+    g.add_argument("--scene", help="ETH/UCY scene; SDD split (train/val/test/all), scene or scene/videoN "
+                                   "(default test)")
+    g.add_argument("--frame-step", type=int, help="SDD/MOT subsampling in frames (SDD default 12 = 2.5 fps)")
+    g.add_argument("--obs", type=int, default=8, help="observed steps")
+    g.add_argument("--pred", type=int, default=12, help="predicted steps")
+    g.add_argument("--gsd-m", type=float, help="metres per pixel for MOT data")
+    g.add_argument("--m-per-px", dest="gsd_m", type=float, help=argparse.SUPPRESS)  # the old spelling
+    g.add_argument("--labels", help="SDD classes to keep, comma separated (e.g. Pedestrian)")
+    g.add_argument("--scene-memory", action="store_true",
+                   help="correct each forecast with the errors made on earlier agents of the same recording that "
+                        "were near and moving alike, replayed in time order (docs/forecast.md, 'Scene memory'); "
+                        "needs metres")
+
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("forecast-train", help="train the seq2seq trajectory forecaster from a YAML config",
-                              description="Train the seq2seq LSTM forecaster (checkpoints every epoch into the "
-                                          "config's out folder; model.pt = best weights with sigma).")
+    p = subparsers.add_parser("forecast-train", help="alias of `train` for a forecaster config (task: forecast)",
+                              description="Train the seq2seq LSTM forecaster: the same as `safeland train CONFIG` "
+                                          "with task: forecast (the default here), checkpoints every epoch into "
+                                          "the config's out_dir; model.pt = best weights with sigma.")
     p.add_argument("config", help="YAML config, e.g. configs/forecast.yaml")
-    p.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
+    p.add_argument("--resume", action="store_true", help="continue from <out_dir>/last.pt")
     p.add_argument("--overwrite", action="store_true",
-                   help="start afresh in an out folder that holds an earlier run (replaces its checkpoints)")
-    p.add_argument("--out", help="override the config's out folder")
-    p.add_argument("--epochs", type=int, help="override train.epochs")
-    p.add_argument("--max-minutes", type=float, help="override train.max_minutes (stop at an epoch boundary)")
-    p.add_argument("--loss", choices=["mse", "l2"], help="override train.loss (mse = thesis; l2 = mean distance)")
-    p.add_argument("--seed", type=int, help="override train.seed (e.g. to train ensemble members)")
+                   help="start afresh in an out_dir that holds an earlier run (replaces its checkpoints)")
+    p.add_argument("--out", dest="out_dir", help="run folder (overrides the config's out_dir)")
+    # shorthands for --set train.<key>=VALUE
+    p.add_argument("--epochs", type=int, help="= --set train.epochs=N")
+    p.add_argument("--max-minutes", type=float, help="= --set train.max_minutes=M (stop at an epoch boundary)")
+    p.add_argument("--loss", choices=["mse", "l2"], help="= --set train.loss=... (mse = thesis; l2 = mean distance)")
+    p.add_argument("--seed", type=int, help="= --set train.seed=S (e.g. to train ensemble members)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. --set model.heading_frame=true (repeatable)")
     add_no_progress_argument(p)
@@ -30,54 +56,36 @@ def register(subparsers) -> None:
                               description="Write one checkpoint whose prediction is the mean of the members' "
                                           "(e.g. the same config trained with different --seed); its sigma is "
                                           "re-calibrated on the first member's validation windows.")
-    n.add_argument("members", nargs="+", help="member checkpoints (model.pt of forecast-train runs)")
+    n.add_argument("members", nargs="+", help="member checkpoints (model.pt of forecast training runs)")
     n.add_argument("--out", required=True, help="ensemble checkpoint to write (.pt)")
     n.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     n.set_defaults(func=_ensemble)
 
-    e = subparsers.add_parser("forecast-eval", help="ADE/FDE of a trajectory predictor on ETH/UCY, SDD or MOT",
-                              description="Evaluate constant velocity or a seq2seq checkpoint; prints JSON with "
-                                          "n, ade, fde (data units), ade_m/fde_m where a scale is known, and "
-                                          "nll, nll_m, within_2sigma where the model gives a sigma.")
-    e.add_argument("--dataset", required=True, choices=["eth_ucy", "sdd", "mot"])
+    e = subparsers.add_parser("forecast-eval", help="alias of `evaluate` on ETH/UCY, SDD or MOT trajectories",
+                              description="ADE/FDE of constant velocity or a seq2seq checkpoint (the same as "
+                                          "`safeland evaluate --dataset eth_ucy|sdd|mot`); prints JSON with n, ade, "
+                                          "fde (data units), ade_m/fde_m where a scale is known, and nll, nll_m, "
+                                          "within_2sigma where the model gives a sigma.")
+    e.add_argument("--dataset", required=True, choices=list(FORECAST_DATASETS))
     e.add_argument("--root", required=True, help="eth_ucy folder, sdd folder, or a MOT file / sequence folder")
-    e.add_argument("--scene", help="ETH/UCY scene; SDD split (train/val/test/all), scene or scene/videoN "
-                                   "(default test)")
     e.add_argument("--split", default="test", choices=["train", "val", "test"], help="ETH/UCY split")
-    e.add_argument("--frame-step", type=int, help="SDD/MOT subsampling in frames (SDD default 12 = 2.5 fps)")
-    e.add_argument("--obs", type=int, default=8, help="observed steps")
-    e.add_argument("--pred", type=int, default=12, help="predicted steps")
-    e.add_argument("--model", default="cv", help="cv, seq2seq (shipped weights) or a checkpoint path")
-    e.add_argument("--gsd-m", type=float, help="metres per pixel for MOT data")
-    e.add_argument("--m-per-px", dest="gsd_m", type=float, help=argparse.SUPPRESS)  # the old spelling
-    e.add_argument("--labels", help="SDD classes to keep, comma separated (e.g. Pedestrian)")
-    e.add_argument("--scene-memory", action="store_true",
-                   help="correct each forecast with the errors made on earlier agents of the same recording that "
-                        "were near and moving alike, replayed in time order (docs/forecast.md, 'Scene memory'); "
-                        "needs metres")
+    e.add_argument("--model", default="cv", help="cv, seq2seq or default (shipped weights) or a checkpoint path")
+    add_forecast_eval_arguments(e)
     e.add_argument("--json", help="also write the result here")
     e.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
-    e.set_defaults(func=_eval)
+    e.set_defaults(func=evaluate_forecaster)
 
 
 def _train(args: argparse.Namespace) -> int:
+    from safeland.cli.model import run_training
     from safeland.errors import SafelandError
-    from safeland.forecast.train import load_config, train
 
-    cfg = load_config(args.config, args.overrides, out=args.out or None)
-    if args.epochs is not None:
-        if args.epochs < 1:
-            raise SafelandError(f"--epochs must be >= 1, got {args.epochs}")
-        cfg["train"]["epochs"] = args.epochs
-    if args.loss:
-        cfg["train"]["loss"] = args.loss
-    if args.seed is not None:
-        cfg["train"]["seed"] = args.seed
-    if args.max_minutes is not None:
-        cfg["train"]["max_minutes"] = args.max_minutes
-    s = train(cfg, resume=args.resume, progress=not args.no_progress, overwrite=args.overwrite)
-    print(json.dumps({k: v for k, v in s.items() if k != "history"}, indent=2))
-    return 0
+    if args.epochs is not None and args.epochs < 1:
+        raise SafelandError(f"--epochs must be >= 1, got {args.epochs}")
+    sugar = {"epochs": args.epochs, "loss": args.loss, "seed": args.seed, "max_minutes": args.max_minutes}
+    overrides = list(args.overrides) + [f"train.{k}={v}" for k, v in sugar.items() if v is not None]
+    return run_training(args.config, overrides, out_dir=args.out_dir, resume=args.resume, overwrite=args.overwrite,
+                        quiet=args.no_progress, default_task="forecast")
 
 
 def _ensemble(args: argparse.Namespace) -> int:
@@ -91,7 +99,9 @@ def _ensemble(args: argparse.Namespace) -> int:
     return 0
 
 
-def _eval(args: argparse.Namespace) -> int:
+def evaluate_forecaster(args: argparse.Namespace) -> int:
+    """ADE/FDE of a forecaster (`evaluate` on a trajectory dataset, and `forecast-eval`): JSON to stdout and
+    `--json`."""
     from safeland.errors import SafelandError
     from safeland.forecast.evaluate import evaluate
     from safeland.io import refuse_existing_files, write_json
@@ -100,6 +110,8 @@ def _eval(args: argparse.Namespace) -> int:
         refuse_existing_files(args.json)
     if args.gsd_m is not None and not args.gsd_m > 0:
         raise SafelandError(f"--gsd-m must be positive, got {args.gsd_m}")
+    if args.split not in ("train", "val", "test"):
+        raise SafelandError(f"--split {args.split!r}: trajectory data has the splits train, val and test")
     labels = tuple(x.strip() for x in args.labels.split(",")) if args.labels else None
     res = evaluate(args.dataset, args.root, model=args.model, obs=args.obs, pred=args.pred, scene=args.scene,
                    split=args.split, frame_step=args.frame_step, gsd_m=args.gsd_m, labels=labels,

@@ -1,4 +1,7 @@
-"""`safeland train | evaluate | map | export`: the safety-model commands (thin wrappers over the library)."""
+"""`safeland train | evaluate | map | export`: the model commands (thin wrappers over the library).
+
+`train` runs any config (its `task`: safety, detect or forecast); `evaluate` scores a safety model on a labelled
+image dataset, or a trajectory forecaster on ETH/UCY, SDD or MOT tracks (chosen by `--dataset`)."""
 
 from __future__ import annotations
 
@@ -21,9 +24,11 @@ def add_rank_threshold_argument(p: argparse.ArgumentParser) -> None:
 def register(subparsers) -> None:
     from safeland.cli import add_no_progress_argument
 
-    p = subparsers.add_parser("train", help="train a safety model from a YAML config",
-                              description="Train a safety model (see docs/training.md). Run under torchrun for "
-                                          "multi-process data-parallel training.")
+    p = subparsers.add_parser("train", help="train a model from a YAML config (task: safety, detect or forecast)",
+                              description="Train the model a config describes; its `task` picks the stack: safety "
+                                          "maps (docs/training.md; run under torchrun for multi-process "
+                                          "data-parallel training), the detector (docs/detect.md) or the "
+                                          "trajectory forecaster (docs/forecast.md).")
     p.add_argument("config", help="YAML config, e.g. configs/default.yaml")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. --set train.epochs=3 (repeatable)")
@@ -35,11 +40,18 @@ def register(subparsers) -> None:
     add_no_progress_argument(p)
     p.set_defaults(func=handle_train)
 
-    p = subparsers.add_parser("evaluate", help="evaluate a model on a labelled dataset split",
-                              description="Pooled mIoU, Acc, Dice, MSE and AMSE per rank; JSON and a confusion PNG.")
-    p.add_argument("--model", default="default", help="'default', a checkpoint .pt or an exported .onnx")
-    p.add_argument("--dataset", required=True, help="reader name: aeroscapes, semantic_drone, midair, uavid, valid, folder")
-    p.add_argument("--root", required=True, help="dataset folder")
+    from safeland.cli.forecast import add_forecast_eval_arguments
+
+    p = subparsers.add_parser("evaluate", help="evaluate a safety model or a trajectory forecaster on a dataset split",
+                              description="A safety model on a labelled image dataset: pooled mIoU, Acc, Dice, MSE "
+                                          "and AMSE per rank; JSON and a confusion PNG. A forecaster on trajectories "
+                                          "(--dataset eth_ucy, sdd or mot): ADE/FDE (and calibration) as JSON.")
+    p.add_argument("--model", default="default",
+                   help="'default' (the shipped safety model, or forecaster for trajectory data), a checkpoint .pt or "
+                        "an exported .onnx; for trajectories also cv (constant velocity) or seq2seq")
+    p.add_argument("--dataset", required=True,
+                   help="reader name: aeroscapes, semantic_drone, midair, uavid, valid, folder; or eth_ucy, sdd, mot")
+    p.add_argument("--root", required=True, help="dataset folder (for mot: a MOT file or sequence folder)")
     p.add_argument("--split", default="test", help="train, val, test or all (default test)")
     p.add_argument("--scheme", default="sequence",
                    help="split scheme: sequence (default: whole sequences/flights per split), random, official, "
@@ -58,6 +70,7 @@ def register(subparsers) -> None:
     p.add_argument("--per-class", action="store_true",
                    help="also AMSE and predicted ranks per source class of the label map (which surfaces err)")
     add_no_progress_argument(p)
+    add_forecast_eval_arguments(p)
     p.set_defaults(func=handle_evaluate)
 
     p = subparsers.add_parser("map", help="safety maps for photos (ranks, score, heat map, overlay, npz)",
@@ -88,20 +101,54 @@ def register(subparsers) -> None:
 
 
 def handle_train(args: argparse.Namespace) -> int:
+    return run_training(args.config, args.overrides, out_dir=args.out_dir, resume=args.resume,
+                        overwrite=args.overwrite, quiet=args.no_progress)
+
+
+def run_training(config: str, overrides: list[str], *, out_dir: str | None, resume: bool, overwrite: bool,
+                 quiet: bool, default_task: str = "safety") -> int:
+    """`train` (and its alias `forecast-train`): load the config, train the stack its task names, report."""
+    import json
+    import os
+
     from safeland.train import load_config, train
 
-    overrides = list(args.overrides)
-    if args.out_dir:
-        overrides.append(f"out_dir={args.out_dir}")
-    cfg = load_config(args.config, overrides)
-    summary = train(cfg, resume=args.resume, quiet=args.no_progress, overwrite=args.overwrite)
-    if summary["world_size"] == 1 or int(__import__("os").environ.get("RANK", 0)) == 0:
+    overrides = list(overrides)
+    if out_dir:
+        overrides.append(f"out_dir={out_dir}")
+    cfg = load_config(config, overrides, default_task=default_task)
+    summary = train(cfg, resume=resume, quiet=quiet, overwrite=overwrite)
+    if cfg["task"] == "forecast":
+        print(json.dumps({k: v for k, v in summary.items() if k != "history"}, indent=2))
+    elif summary["world_size"] == 1 or int(os.environ.get("RANK", 0)) == 0:
         print(f"trained {summary['steps']} steps ({summary['epochs_done']} epochs this run); best "
               f"{summary['monitor']} {summary['best']}; checkpoints {summary['best_path']}, {summary['last']}")
     return 0
 
 
+# Options of `evaluate` that only one kind of evaluation reads, with their defaults: given with the other kind
+# of dataset they are refused rather than silently ignored.
+SAFETY_ONLY = {"label_map": None, "haze": 0.0, "margin_px": 0, "backend": "torch", "max_images": None,
+               "confusion": None, "threads": None, "rank_threshold": None, "per_class": False, "scheme": "sequence"}
+FORECAST_ONLY = {"scene": None, "frame_step": None, "obs": 8, "pred": 12, "gsd_m": None, "labels": None,
+                 "scene_memory": False}
+
+
 def handle_evaluate(args: argparse.Namespace) -> int:
+    from safeland.cli.forecast import FORECAST_DATASETS, evaluate_forecaster
+
+    forecast = args.dataset in FORECAST_DATASETS
+    for dest, default in (SAFETY_ONLY if forecast else FORECAST_ONLY).items():
+        if getattr(args, dest) != default:
+            flag = getattr(args, "_options", {}).get(dest, dest)
+            what = "trajectory data (eth_ucy, sdd, mot)" if forecast else "an image dataset"
+            raise SafelandError(f"{flag} does not apply to {what}; leave it out")
+    if forecast:
+        return evaluate_forecaster(args)
+    return _evaluate_safety(args)
+
+
+def _evaluate_safety(args: argparse.Namespace) -> int:
     from safeland.evaluate import KEYS, confusion_image, evaluate, format_table
     from safeland.io import refuse_existing_files, write_json, write_png
 

@@ -1,4 +1,5 @@
-"""ADE/FDE evaluation of a predictor on a dataset selection (`safeland forecast-eval`)."""
+"""ADE/FDE evaluation of a forecaster on a dataset selection (`safeland evaluate --dataset eth_ucy|sdd|mot`,
+alias `safeland forecast-eval`)."""
 
 from __future__ import annotations
 
@@ -13,15 +14,16 @@ from safeland.forecast.predictors import ConstantVelocity, ade_fde
 
 
 def make_predictor(model: str, pred_len: int):
-    """'cv' -> ConstantVelocity; 'seq2seq' -> the shipped weights; anything else -> a checkpoint path."""
+    """'cv' -> ConstantVelocity; 'seq2seq' or 'default' -> the shipped weights; anything else -> a checkpoint
+    path (a forecaster written by `safeland train` with task: forecast)."""
     if model == "cv":
         return ConstantVelocity(pred_len)
     from safeland.forecast.seq2seq import load_predictor
 
-    if model == "seq2seq":
+    if model in ("seq2seq", "default"):
         return load_predictor(None)
     if not Path(model).is_file():
-        raise SafelandError(f"model {model}: not cv, seq2seq or an existing checkpoint file")
+        raise SafelandError(f"model {model}: not cv, seq2seq, default or an existing checkpoint file")
     return load_predictor(model)
 
 

@@ -26,7 +26,10 @@ from safeland.errors import SafelandError
 from safeland.forecast.data import neighbour_width
 from safeland.forecast.predictors import Forecast, check_obs, extrapolate_history, speed_bins
 
-CHECKPOINT_FORMAT = "safeland-forecast-seq2seq/1"
+# The registered model names (`safeland.models.MODELS`) of a single network and of an ensemble; their
+# checkpoints are ordinary safeland checkpoints (safeland.models.checkpoint) with output_kind "trajectory".
+MODEL_NAME = "seq2seq-forecast"
+ENSEMBLE_NAME = "seq2seq-forecast-ensemble"
 # The network arguments (the `model` section of configs and checkpoints) and their defaults: the thesis'
 # single-track model. Checkpoints written before a key existed were trained with its default.
 MODEL_DEFAULTS = {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3, "heading_frame": False, "neighbours": 0,
@@ -81,10 +84,20 @@ class Seq2SeqAttention(nn.Module):
             velocity; more = its recent past track as well).
     """
 
+    # what save_checkpoint records beside the weights: a forecaster of tracks, not a safety model
+    output_kind = "trajectory"
+    levels = 0
+    input_mode = "tracks"
+
     def __init__(self, hidden: int = 64, embed: int = 32, layers: int = 2, dropout: float = 0.3,
                  heading_frame: bool = False, neighbours: int = 0, neighbour_radius_m: float | None = None,
                  social_rollout: bool = False, neighbour_history: int = 1):
         super().__init__()
+        self.spec = {"name": MODEL_NAME, "kwargs": {
+            "hidden": int(hidden), "embed": int(embed), "layers": int(layers), "dropout": float(dropout),
+            "heading_frame": bool(heading_frame), "neighbours": int(neighbours),
+            "neighbour_radius_m": None if neighbour_radius_m is None else float(neighbour_radius_m),
+            "social_rollout": bool(social_rollout), "neighbour_history": int(neighbour_history)}}
         self.hidden, self.layers = hidden, layers
         self.heading_frame = bool(heading_frame)
         self.neighbours = int(neighbours)
@@ -193,11 +206,25 @@ class Seq2SeqEnsemble(nn.Module):
     forecast (a choice the thesis leaves open). Same forward signature as one member.
     """
 
+    output_kind, levels, input_mode = Seq2SeqAttention.output_kind, 0, Seq2SeqAttention.input_mode
+
     def __init__(self, members: list[Seq2SeqAttention]):
         super().__init__()
         if not members:
             raise SafelandError("an ensemble needs at least one member model")
+        specs = [m.spec["kwargs"] for m in members]
+        if any(k != specs[0] for k in specs):
+            raise SafelandError("ensemble members must share their network arguments (the model section)")
         self.members = nn.ModuleList(members)
+        self.spec = {"name": ENSEMBLE_NAME, "kwargs": {"n_members": len(members), "member": dict(specs[0])}}
+
+    @classmethod
+    def build(cls, n_members: int, member: dict) -> "Seq2SeqEnsemble":
+        """`n_members` fresh networks of the same arguments (`member`: the model section); what a checkpoint's
+        spec rebuilds before its weights are loaded."""
+        if int(n_members) < 1:
+            raise SafelandError(f"n_members must be at least 1, got {n_members}")
+        return cls([build_model(member) for _ in range(int(n_members))])
 
     @property
     def neighbours(self) -> int:
@@ -356,13 +383,6 @@ def neighbour_input(neighbours: np.ndarray, last: np.ndarray, gsd_m: np.ndarray,
     return rel
 
 
-def model_config(ckpt: dict) -> dict:
-    """The network arguments of a checkpoint (its `model` section, MODEL_KEYS)."""
-    # keys that came later are missing from older checkpoints, which were trained with their defaults (so an
-    # old and a new checkpoint of the same network compare equal)
-    return {**MODEL_DEFAULTS, **{k: ckpt["model"][k] for k in MODEL_KEYS if k in ckpt["model"]}}
-
-
 def build_model(cfg: dict) -> Seq2SeqAttention:
     """Network from a {hidden, embed, layers, dropout, heading_frame, neighbours, neighbour_radius_m,
     social_rollout, neighbour_history} dict."""
@@ -375,57 +395,85 @@ def build_model(cfg: dict) -> Seq2SeqAttention:
                             social_rollout=bool(c["social_rollout"]), neighbour_history=int(c["neighbour_history"]))
 
 
-def save_checkpoint(path: str | os.PathLike, ckpt: dict) -> Path:
-    """Write a checkpoint dict atomically (torch.save through safeland.io.atomic_path)."""
-    from safeland.io import atomic_path
+def forecast_extra(ckpt: dict) -> dict:
+    """The forecaster's entries of a checkpoint (`extra`: obs_len, pred_len, fps, units, sigma_m, ...).
 
-    with atomic_path(path) as tmp:
-        torch.save(ckpt, tmp)
-    return Path(path)
-
-
-def read_checkpoint(path: str | os.PathLike) -> dict:
-    """Read and validate a forecast checkpoint dict."""
-    p = Path(path)
-    if not p.is_file():
-        raise SafelandError(f"{p}: no such checkpoint; pass a .pt written by safeland forecast-train")
-    try:
-        ckpt = torch.load(p, map_location="cpu", weights_only=False)
-    except Exception as exc:  # torch raises many types for corrupt files
-        raise SafelandError(f"{p}: cannot be read as a torch checkpoint ({type(exc).__name__}); is it corrupt?") \
-            from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise SafelandError(f"{p}: not a safeland forecast checkpoint (format {CHECKPOINT_FORMAT} expected)")
-    return ckpt
+    Raises:
+        SafelandError: the checkpoint holds another kind of model.
+    """
+    name = (ckpt.get("spec") or {}).get("name")
+    if name not in (MODEL_NAME, ENSEMBLE_NAME) or not isinstance(ckpt.get("extra"), dict):
+        raise SafelandError(f"{ckpt.get('path', 'checkpoint')}: holds a {name!r} model, not a trajectory forecaster; "
+                            f"pass a checkpoint written by `safeland train` with task: forecast")
+    return ckpt["extra"]
 
 
-def model_from_checkpoint(ckpt: dict) -> Seq2SeqAttention | Seq2SeqEnsemble:
-    """The network of a checkpoint: one model (`state_dict`) or an ensemble (`members`: list of state dicts)."""
-    if "members" in ckpt:
-        members = []
-        for sd in ckpt["members"]:
-            m = build_model(model_config(ckpt))
-            m.load_state_dict(sd)
-            members.append(m)
-        return Seq2SeqEnsemble(members)
-    model = build_model(model_config(ckpt))
-    model.load_state_dict(ckpt["state_dict"])
-    return model
+def model_config(ckpt: dict) -> dict:
+    """The network arguments (the config's `model` section, MODEL_KEYS) of a forecaster checkpoint; for an
+    ensemble, those its members share."""
+    kwargs = ckpt["spec"]["kwargs"]
+    kwargs = kwargs["member"] if ckpt["spec"]["name"] == ENSEMBLE_NAME else kwargs
+    return {**MODEL_DEFAULTS, **{k: kwargs[k] for k in MODEL_KEYS if k in kwargs}}
+
+
+def read_forecaster(path: str | os.PathLike | None = None) -> tuple[Seq2SeqAttention | Seq2SeqEnsemble, dict]:
+    """(network in eval mode, checkpoint dict) of a forecaster checkpoint (default: the shipped weights), read
+    through `safeland.models.checkpoint.read_checkpoint` (weights_only=True; older forecast files converted)."""
+    from safeland.models.checkpoint import model_from_checkpoint, read_checkpoint
+
+    ckpt = read_checkpoint(DEFAULT_WEIGHTS if path is None else path)
+    forecast_extra(ckpt)
+    return model_from_checkpoint(ckpt), ckpt
 
 
 def load_predictor(path: str | os.PathLike | None = None, standing_m_s: float = STANDING_M_S) -> Seq2SeqPredictor:
     """Seq2SeqPredictor from a checkpoint (default: the shipped weights); ensembles average their members.
     `standing_m_s`: see `Seq2SeqPredictor` (0 = the network alone, as before the sixth session)."""
-    p = Path(path) if path is not None else DEFAULT_WEIGHTS
-    ckpt = read_checkpoint(p)
-    model = model_from_checkpoint(ckpt)
-    sigma = ckpt.get("sigma_m")
-    return Seq2SeqPredictor(model, ckpt["obs_len"], ckpt["pred_len"],
-                            None if sigma is None else np.asarray(sigma),
-                            info={"path": str(p), "epoch": ckpt.get("epoch"),
-                                  "members": len(ckpt.get("members", [0]))},
-                            sigma_m_by_speed=ckpt.get("sigma_m_by_speed"),
-                            sigma_speed_edges_m=ckpt.get("sigma_speed_edges_m"), standing_m_s=standing_m_s)
+    model, ckpt = read_forecaster(path)
+    x = forecast_extra(ckpt)
+    sigma = x.get("sigma_m")
+    n_members = len(model.members) if isinstance(model, Seq2SeqEnsemble) else 1
+    return Seq2SeqPredictor(model, x["obs_len"], x["pred_len"], None if sigma is None else np.asarray(sigma),
+                            info={"path": ckpt["path"], "epoch": x.get("epoch"), "members": n_members},
+                            sigma_m_by_speed=x.get("sigma_m_by_speed"),
+                            sigma_speed_edges_m=x.get("sigma_speed_edges_m"), standing_m_s=standing_m_s)
+
+
+# Entries of the older forecast format that were neither weights nor the network's arguments; they move to
+# `extra` (the training state of a last.pt to `extra.train_state`).
+_LEGACY_EXTRA = ("obs_len", "pred_len", "fps", "units", "epoch", "best", "data_counts", "sigma_m",
+                 "sigma_m_by_speed", "sigma_speed_edges_m", "sigma_source", "member_paths", "member_epochs",
+                 "member_seeds")
+_LEGACY_TRAIN_STATE = ("optimizer", "scheduler", "torch_rng", "numpy_rng", "history")
+
+
+def upgrade_legacy_checkpoint(old: dict, source: str = "checkpoint") -> dict:
+    """A checkpoint of the older format "safeland-forecast-seq2seq/1" (already read with weights_only=True) as
+    a safeland checkpoint: the same weights, window, sigma and config, nothing recomputed.
+
+    Raises:
+        SafelandError: the old file lacks its model section or weights.
+    """
+    from safeland.models.checkpoint import FORMAT, VERSION
+
+    if not isinstance(old.get("model"), dict) or not ("state_dict" in old or "members" in old):
+        raise SafelandError(f"{source}: an old-format forecast checkpoint without its model section or weights")
+    net = {**MODEL_DEFAULTS, **{k: old["model"][k] for k in MODEL_KEYS if k in old["model"]}}
+    net = build_model(net).spec["kwargs"]  # the arguments as the network records them
+    if "members" in old:
+        spec = {"name": ENSEMBLE_NAME, "kwargs": {"n_members": len(old["members"]), "member": net}}
+        state = {f"members.{i}.{k}": v for i, sd in enumerate(old["members"]) for k, v in sd.items()}
+    else:
+        spec, state = {"name": MODEL_NAME, "kwargs": net}, dict(old["state_dict"])
+    extra = {k: old[k] for k in _LEGACY_EXTRA if k in old}
+    if all(k in old for k in _LEGACY_TRAIN_STATE):
+        extra["train_state"] = {k: old[k] for k in _LEGACY_TRAIN_STATE}
+    config = old.get("config")
+    if isinstance(config, dict):
+        config = {"task": "forecast", **{("out_dir" if k == "out" else k): v for k, v in config.items()}}
+    return {"format": FORMAT, "version": VERSION, "spec": spec, "state_dict": state, "output_kind": "trajectory",
+            "levels": 0, "input_mode": "tracks", "normalization": None, "label_scale": None, "config": config,
+            "metrics": None, "dtype": "float32", "extra": extra}
 
 
 def rotate(x: torch.Tensor, angle_rad: torch.Tensor) -> torch.Tensor:
@@ -442,6 +490,5 @@ def rotate_states(x: torch.Tensor, angle_rad: torch.Tensor) -> torch.Tensor:
 
 
 __all__ = ["Seq2SeqAttention", "Seq2SeqEnsemble", "Seq2SeqPredictor", "build_model", "load_predictor",
-           "model_from_checkpoint", "model_config", "read_checkpoint", "save_checkpoint", "rotate", "rotate_states",
-           "obs_features",
-           "CHECKPOINT_FORMAT", "DEFAULT_WEIGHTS", "MODEL_KEYS"]
+           "read_forecaster", "forecast_extra", "model_config", "upgrade_legacy_checkpoint", "rotate", "rotate_states",
+           "obs_features", "MODEL_NAME", "ENSEMBLE_NAME", "DEFAULT_WEIGHTS", "MODEL_KEYS"]

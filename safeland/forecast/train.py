@@ -1,7 +1,13 @@
-"""Training the seq2seq forecaster from a YAML config (`safeland forecast-train CONFIG`).
+"""Training the seq2seq forecaster: `safeland train CONFIG` with `task: forecast` (`forecast-train` is an alias).
+
+The config is read by the one loader, `safeland.train.load_config` (`base:` configs, `--set` overrides), which
+fills `FORECAST_DEFAULTS` and calls `check_config` here. Checkpoints are ordinary safeland checkpoints
+(`safeland.models.checkpoint`, output_kind "trajectory"): the window, units and calibrated sigma are in their
+`extra`, the resume state of last.pt in `extra.train_state`.
 
 Config keys (see configs/forecast.yaml):
-    out: run folder (checkpoints last.pt / best.pt, history.json, model.pt = best weights + sigma).
+    task: forecast.
+    out_dir: run folder (checkpoints last.pt / best.pt, summary.json, model.pt = best weights + sigma).
     obs, pred: window lengths in steps (8/12 benchmark protocol, 15/8 thesis).
     model: {hidden, embed, layers, dropout, heading_frame, neighbours, neighbour_radius_m, social_rollout,
         neighbour_history} (heading_frame: predict in each track's own direction-of-travel frame; neighbours: how
@@ -30,7 +36,6 @@ Relative paths are resolved against the current folder. All windows are converte
 
 from __future__ import annotations
 
-import copy
 import os
 import time
 from pathlib import Path
@@ -38,12 +43,12 @@ from pathlib import Path
 import numpy as np
 
 from safeland.errors import SafelandError
-from safeland.io import read_yaml_config
 from safeland.forecast import data as fdata
 from safeland.forecast.predictors import (SIGMA_SPEED_EDGES_M_S, ConstantVelocity, ade_fde, residual_sigma,
                                           residual_sigma_by_speed)
 
-DEFAULTS = {
+FORECAST_DEFAULTS = {
+    "task": "forecast",
     "obs": 8, "pred": 12,
     "model": {"hidden": 64, "embed": 32, "layers": 2, "dropout": 0.3, "heading_frame": False,
               "neighbours": 0, "neighbour_radius_m": None, "social_rollout": False, "neighbour_history": 1},
@@ -52,44 +57,33 @@ DEFAULTS = {
               "seed": 0, "threads": 1, "max_minutes": 30.0, "grad_clip": 1.0, "weight_decay": 0.0, "loss": "mse",
               "init_from": None, "select": "ade"},
 }
+SECTIONS = ("task", "out_dir", "obs", "pred", "model", "train", "data")
 
 
-def load_config(path: str | os.PathLike, overrides: list[str] | None = None, *,
-                out: str | os.PathLike | None = None) -> dict:
-    """Read a YAML config (with its `base:` configs, as for `safeland train`), apply `key.sub=value` overrides
-    (`--set`) and `out` (the run folder, `--out`), fill defaults and check the keys."""
-    from safeland.train import apply_overrides
-
-    p = Path(path)
-    cfg = apply_overrides(read_yaml_config(p, "configs/forecast.yaml", "out, obs, pred, model, train, data"),
-                          overrides)
-    if out is not None:
-        cfg["out"] = str(out)
-    return merge_defaults(cfg, source=str(p))
-
-
-def merge_defaults(cfg: dict, source: str = "config") -> dict:
-    out = copy.deepcopy(DEFAULTS)
-    for k, v in cfg.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k].update(v)
-        else:
-            out[k] = v
-    if "out" not in out:
-        raise SafelandError(f"{source}: missing 'out' (the run folder); add one or pass `out`")
+def check_config(cfg: dict, source: str = "config") -> dict:
+    """Check a forecast config already merged over `FORECAST_DEFAULTS` (by `safeland.train.load_config`);
+    drops data sections set to null. Returns the config."""
+    if "out" in cfg:
+        raise SafelandError(f"{source}: 'out' is now 'out_dir' (as in every training config); rename it")
+    unknown = set(cfg) - set(SECTIONS)
+    if unknown:
+        raise SafelandError(f"{source}: unknown key(s) {sorted(unknown)} for task: forecast; known: "
+                            f"{', '.join(SECTIONS)}")
+    if not cfg.get("out_dir"):
+        raise SafelandError(f"{source}: missing 'out_dir' (the run folder); add one or pass `out_dir`")
     # `sdd: null` (or --set data.sdd=null) drops a data section that a base config brought in
-    out["data"] = {k: v for k, v in (out.get("data") or {}).items() if v is not None}
-    if not out.get("data"):
+    cfg["data"] = {k: v for k, v in (cfg.get("data") or {}).items() if v is not None}
+    if not cfg["data"]:
         raise SafelandError(f"{source}: missing 'data' (eth_ucy and/or sdd sections)")
     for section in ("model", "train"):
-        extra = set(out[section]) - set(DEFAULTS[section])
+        extra = set(cfg[section]) - set(FORECAST_DEFAULTS[section])
         if extra:
             raise SafelandError(f"{source}: unknown {section} key(s) {sorted(extra)}; known: "
-                                f"{', '.join(sorted(DEFAULTS[section]))}")
-    unknown = set(out["data"]) - {"eth_ucy", "sdd"}
+                                f"{', '.join(sorted(FORECAST_DEFAULTS[section]))}")
+    unknown = set(cfg["data"]) - {"eth_ucy", "sdd"}
     if unknown:
         raise SafelandError(f"{source}: unknown data section(s) {sorted(unknown)}; use eth_ucy and/or sdd")
-    return out
+    return cfg
 
 
 def _eth_ucy_split_files(root: Path, scene: str, split: str, exclude_scene: str | None = None) -> list[Path]:
@@ -186,16 +180,21 @@ def make_loss(name: str):
 
 def init_weights(model, spec: str, model_cfg: dict) -> None:
     """Start from a checkpoint's weights (`train.init_from`: a path or "shipped")."""
-    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS, model_config, read_checkpoint
+    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS, ENSEMBLE_NAME, forecast_extra, model_config
+    from safeland.models.checkpoint import load_weights, read_checkpoint
 
     path = DEFAULT_WEIGHTS if str(spec) == "shipped" else Path(spec)
     ck = read_checkpoint(path)
+    forecast_extra(ck)
+    if ck["spec"]["name"] == ENSEMBLE_NAME:
+        raise SafelandError(f"train.init_from {path}: is an ensemble of {ck['spec']['kwargs']['n_members']} "
+                            "networks; fine-tune from one member's model.pt")
     have = model_config(ck)
     want = {k: model_cfg.get(k) for k in have}
     if {k: v for k, v in have.items() if k != "dropout"} != {k: v for k, v in want.items() if k != "dropout"}:
         raise SafelandError(f"train.init_from {path}: its model {have} does not match the config's model "
                             f"{want}; copy the checkpoint's model section into the config")
-    model.load_state_dict(ck["state_dict"])
+    load_weights(model, ck, f"train.init_from {path}: its weights do not fit the config's model")
 
 
 def val_scores(p: np.ndarray, val_rel: np.ndarray, obs: int, source: np.ndarray) -> dict:
@@ -297,21 +296,21 @@ def _evaluate_m(model, val_rel, obs: int, pred: int, batch: int = 4096,
 
 
 def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, overwrite: bool = False) -> dict:
-    """Train, checkpointing every epoch; returns a summary dict (also written to <out>/summary.json).
+    """Train, checkpointing every epoch; returns a summary dict (also written to <out_dir>/summary.json).
 
-    With `resume`, continues from <out>/last.pt (model, optimiser, scheduler, RNG and history). A folder that
+    With `resume`, continues from <out_dir>/last.pt (model, optimiser, scheduler, RNG and history). A folder that
     already holds a run is refused unless `resume` or `overwrite` (start afresh, replacing its checkpoints).
     """
     import torch
     from tqdm import tqdm
 
-    from safeland.forecast.seq2seq import CHECKPOINT_FORMAT, build_model, read_checkpoint, save_checkpoint
+    from safeland.forecast.seq2seq import build_model
     from safeland.io import check_out_dir, ensure_out_dir, refuse_earlier_run, write_json
 
     tcfg = cfg["train"]
     obs, pred = int(cfg["obs"]), int(cfg["pred"])
-    refuse_earlier_run(Path(cfg["out"]), ("last.pt", "best.pt", "model.pt"), resume=resume, overwrite=overwrite)
-    out = check_out_dir(cfg["out"])  # created below, once data and model are known to be good
+    refuse_earlier_run(Path(cfg["out_dir"]), ("last.pt", "best.pt", "model.pt"), resume=resume, overwrite=overwrite)
+    out = check_out_dir(cfg["out_dir"])  # created below, once data and model are known to be good
     torch.set_num_threads(int(tcfg["threads"]))
     seed = int(tcfg["seed"])
     torch.manual_seed(seed)
@@ -336,24 +335,17 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
     out = ensure_out_dir(out)
     last_path, best_path = out / "last.pt", out / "best.pt"
     if resume:
-        ck = read_checkpoint(last_path)
-        model.load_state_dict(ck["state_dict"])
-        opt.load_state_dict(ck["optimizer"])
-        sched.load_state_dict(ck["scheduler"])
-        start_epoch, history, best = ck["epoch"] + 1, ck["history"], ck["best"]
-        torch.set_rng_state(ck["torch_rng"])
-        rng = np.random.default_rng()
-        rng.bit_generator.state = ck["numpy_rng"]
+        start_epoch, history, best, rng = _resume(last_path, model, opt, sched)
         log(f"resumed from {last_path} at epoch {start_epoch}")
 
-    def ckpt(epoch: int, with_state: bool) -> dict:
-        d = {"format": CHECKPOINT_FORMAT, "model": dict(cfg["model"]), "obs_len": obs, "pred_len": pred,
-             "fps": 2.5, "units": "metres", "state_dict": model.state_dict(), "epoch": epoch, "best": best,
-             "history": history, "data_counts": data["counts"], "config": cfg}
+    def save(path: Path, epoch: int, with_state: bool) -> None:
+        extra = {"obs_len": obs, "pred_len": pred, "fps": 2.5, "units": "metres", "epoch": epoch, "best": best,
+                 "data_counts": data["counts"]}
         if with_state:
-            d.update(optimizer=opt.state_dict(), scheduler=sched.state_dict(), torch_rng=torch.get_rng_state(),
-                     numpy_rng=rng.bit_generator.state)
-        return d
+            extra["train_state"] = {"optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+                                    "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state,
+                                    "history": history}
+        _save(path, model, cfg, history[-1] if history else None, extra)
 
     loss_fn = make_loss(str(tcfg["loss"]))
     select = str(tcfg["select"])
@@ -390,8 +382,8 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
         score = v_ade if select == "ade" else sc["ratio"]
         if score < best.get("score", best["val_ade"]):
             best = {"val_ade": v_ade, "val_fde": v_fde, "epoch": epoch, "select": select, "score": score}
-            save_checkpoint(best_path, ckpt(epoch, with_state=False))
-        save_checkpoint(last_path, ckpt(epoch, with_state=True))
+            save(best_path, epoch, with_state=False)
+        save(last_path, epoch, with_state=True)
         per = ", ".join(f"{k[:-10]} {sc[k]:.3f}" for k in sc if k.endswith("_ade_ratio"))
         log(f"epoch {epoch + 1}/{epochs}: train loss ({tcfg['loss']}) {total / max(nb, 1):.4f}, "
             f"val ADE/FDE {v_ade:.3f}/{v_fde:.3f} m (CV {cv_ade:.3f}/{cv_fde:.3f}; ADE/CV {per}), "
@@ -400,22 +392,54 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
             log(f"stopping after {tcfg['max_minutes']} minutes (train.max_minutes); --resume continues")
             stopped_early = True
             break
-
-    # final model: best weights + per-step sigma from their validation residuals
-    ck = read_checkpoint(best_path)
-    model.load_state_dict(ck["state_dict"])
-    v_ade, v_fde, p = _evaluate_m(model, val_rel, obs, pred, val_nbr=val_nbr)
-    final = {k: v for k, v in ck.items() if k not in ("history",)}
-    final.update(calibration(p, val_rel, obs, data["val_source"]))
-    sigma = np.asarray(final["sigma_m"])
-    save_checkpoint(out / "model.pt", final)
-    summary = {"out": str(out), "epochs_done": len(history), "stopped_early": stopped_early, "best": best,
+    v_ade, v_fde, p, sigma = _write_final_model(out, best_path, model, cfg, val_rel, obs, pred, val_nbr, data)
+    summary = {"out_dir": str(out), "epochs_done": len(history), "stopped_early": stopped_early, "best": best,
                "val_ade_m": v_ade, "val_fde_m": v_fde, "val_cv_ade_m": cv_ade, "val_cv_fde_m": cv_fde,
                "val": val_scores(p, val_rel, obs, data["val_source"]),
                "sigma_m": [round(float(s), 4) for s in sigma], "counts": data["counts"],
                "n_params": int(sum(p.numel() for p in model.parameters())), "history": history}
     write_json(out / "summary.json", summary)
     return summary
+
+
+def _save(path: Path, model, cfg: dict, metrics: dict | None, extra: dict) -> None:
+    """A forecaster checkpoint in the one safeland format (`safeland.models.save_checkpoint`)."""
+    from safeland.models.checkpoint import save_checkpoint
+
+    save_checkpoint(path, model, config=cfg, metrics=metrics, extra=extra)
+
+
+def _resume(last_path: Path, model, opt, sched):
+    """Restore model, optimiser, scheduler and RNGs from last.pt; returns (next epoch, history, best, rng)."""
+    import torch
+
+    from safeland.models.checkpoint import load_weights, read_checkpoint
+
+    ck = read_checkpoint(last_path)
+    ts = (ck.get("extra") or {}).get("train_state")
+    if ts is None:
+        raise SafelandError(f"{last_path}: holds no training state to resume from")
+    load_weights(model, ck, f"{last_path}: its weights do not fit the config's model")
+    opt.load_state_dict(ts["optimizer"])
+    sched.load_state_dict(ts["scheduler"])
+    torch.set_rng_state(ts["torch_rng"])
+    rng = np.random.default_rng()
+    rng.bit_generator.state = ts["numpy_rng"]
+    return ck["extra"]["epoch"] + 1, ts["history"], ck["extra"]["best"], rng
+
+
+def _write_final_model(out: Path, best_path: Path, model, cfg: dict, val_rel, obs: int, pred: int, val_nbr, data):
+    """model.pt: the best epoch's weights with the per-step sigma of their validation residuals. Returns
+    (val ADE, val FDE, predictions, sigma)."""
+    from safeland.models.checkpoint import load_weights, read_checkpoint
+
+    ck = read_checkpoint(best_path)
+    load_weights(model, ck, f"{best_path}: its weights do not fit the config's model")
+    v_ade, v_fde, p = _evaluate_m(model, val_rel, obs, pred, val_nbr=val_nbr)
+    extra = dict(ck["extra"])
+    extra.update(calibration(p, val_rel, obs, data["val_source"]))
+    _save(out / "model.pt", model, cfg, ck.get("metrics"), extra)
+    return v_ade, v_fde, p, np.asarray(extra["sigma_m"])
 
 
 def build_ensemble(members: list[str | os.PathLike], out: str | os.PathLike, log=print) -> dict:
@@ -430,44 +454,41 @@ def build_ensemble(members: list[str | os.PathLike], out: str | os.PathLike, log
     """
     import torch
 
-    from safeland.forecast.seq2seq import model_config, model_from_checkpoint, read_checkpoint, save_checkpoint
+    from safeland.forecast.seq2seq import ENSEMBLE_NAME, Seq2SeqEnsemble, forecast_extra, model_config
+    from safeland.models.checkpoint import model_from_checkpoint, read_checkpoint
 
     if len(members) < 2:
         raise SafelandError(f"an ensemble needs at least two member checkpoints, got {len(members)}")
     cks = [read_checkpoint(m) for m in members]
     first = cks[0]
-    for m, ck in zip(members, cks):
-        if "members" in ck:
+    window = [(forecast_extra(ck)["obs_len"], ck["extra"]["pred_len"], model_config(ck)) for ck in cks]
+    for m, ck, w in zip(members, cks, window):
+        if ck["spec"]["name"] == ENSEMBLE_NAME:
             raise SafelandError(f"{m}: is already an ensemble; pass single-model checkpoints (model.pt)")
-        same = (ck["obs_len"], ck["pred_len"], model_config(ck)) == \
-            (first["obs_len"], first["pred_len"], model_config(first))
-        if not same:
+        if w != window[0]:
             raise SafelandError(f"{m}: its window or model section differs from {members[0]}; ensemble members "
                                 "must share obs, pred and model")
     cfg = first["config"]
-    obs, pred = int(first["obs_len"]), int(first["pred_len"])
+    obs, pred = int(first["extra"]["obs_len"]), int(first["extra"]["pred_len"])
     data = build_windows(cfg)
     val_rel = data["val"] - data["val"][:, obs - 1:obs]
-    scores = []
-    for ck in cks:
-        scores.append(val_scores(_evaluate_m(model_from_checkpoint(ck), val_rel, obs, pred,
-                                             val_nbr=data.get("val_nbr"))[2], val_rel, obs,
-                                 data["val_source"]))
-    # the first member's window, model and config (its data section gives the validation windows), no epoch
-    ens = {k: v for k, v in first.items() if k not in ("state_dict", "history", "sigma_m", "sigma_source", "best",
-                                                        "epoch", "sigma_m_by_speed", "sigma_speed_edges_m")}
-    ens["members"] = [ck["state_dict"] for ck in cks]
-    ens["member_paths"] = [str(m) for m in members]
-    ens["member_epochs"] = [ck.get("epoch") for ck in cks]
-    ens["member_seeds"] = [ck.get("config", {}).get("train", {}).get("seed") for ck in cks]
+    nets = [model_from_checkpoint(ck) for ck in cks]
+    scores = [val_scores(_evaluate_m(net, val_rel, obs, pred, val_nbr=data.get("val_nbr"))[2], val_rel, obs,
+                         data["val_source"]) for net in nets]
+    # the first member's window and config (its data section gives the validation windows), no epoch
+    extra = {k: v for k, v in first["extra"].items() if k in ("obs_len", "pred_len", "fps", "units", "data_counts")}
+    extra["member_paths"] = [str(m) for m in members]
+    extra["member_epochs"] = [ck["extra"].get("epoch") for ck in cks]
+    extra["member_seeds"] = [(ck.get("config") or {}).get("train", {}).get("seed") for ck in cks]
     torch.set_num_threads(int(cfg["train"].get("threads", 1)))
-    _, _, p = _evaluate_m(model_from_checkpoint(ens), val_rel, obs, pred, val_nbr=data.get("val_nbr"))
-    ens.update(calibration(p, val_rel, obs, data["val_source"]))
-    ens["sigma_source"] = "the ensemble's " + ens["sigma_source"]
-    save_checkpoint(out, ens)
+    ensemble = Seq2SeqEnsemble(nets)
+    _, _, p = _evaluate_m(ensemble, val_rel, obs, pred, val_nbr=data.get("val_nbr"))
+    extra.update(calibration(p, val_rel, obs, data["val_source"]))
+    extra["sigma_source"] = "the ensemble's " + extra["sigma_source"]
+    _save(Path(out), ensemble, cfg, None, extra)
     summary = {"out": str(out), "members": [str(m) for m in members], "member_val": scores,
                "val": val_scores(p, val_rel, obs, data["val_source"]),
-               "sigma_m": [round(float(s), 4) for s in ens["sigma_m"]]}
+               "sigma_m": [round(float(s), 4) for s in extra["sigma_m"]]}
     member_ade = ", ".join(f"{s['val_ade_m']:.3f}" for s in scores)
     log(f"ensemble of {len(members)}: val ADE/FDE {summary['val']['val_ade_m']:.3f}/"
         f"{summary['val']['val_fde_m']:.3f} m (members' ADE {member_ade})")

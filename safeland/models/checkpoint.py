@@ -5,8 +5,13 @@ Format (a dict saved with torch.save, loadable with `weights_only=True`):
      "output_kind", "levels", "input_mode", "normalization", "label_scale", "config", "metrics",
      "dtype": "float16"|"float32", "extra": {...}}
 `label_scale` names the target scale the model was trained on: "ranks5" (the 5 ordinal ranks, Ch. 4) or
-"grades3" (the 3-grade continuous score, Ch. 3). `config` and `metrics` must hold only plain Python values
+"grades3" (the 3-grade continuous score, Ch. 3); None for a trajectory forecaster (`output_kind` "trajectory",
+whose window, units and calibrated sigma travel in `extra`, see `safeland.forecast.seq2seq`). `config` and `metrics` must hold only plain Python values
 (dict, list, str, number, bool, None), which is what makes the file safe to load.
+
+Every checkpoint the project reads goes through `read_checkpoint` (`torch.load(..., weights_only=True)`: no
+pickled code runs). Forecast checkpoints of the older format "safeland-forecast-seq2seq/1" are converted on
+reading (`safeland.forecast.seq2seq.upgrade_legacy_checkpoint`), so earlier runs stay usable.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from safeland.io import atomic_path
 
 FORMAT = "safeland-checkpoint"
 VERSION = 1
+LEGACY_FORECAST_FORMAT = "safeland-forecast-seq2seq/1"
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "default.pt"
 
 
@@ -53,7 +59,7 @@ def save_checkpoint(path: str | os.PathLike, model: nn.Module, *, config: dict |
     for k, v in model.state_dict().items():
         v = v.detach().cpu()
         state[k] = v.half() if (half and v.is_floating_point()) else v.clone()
-    if label_scale is None:
+    if label_scale is None and model.output_kind != "trajectory":  # a forecaster has no label scale
         label_scale = "grades3" if model.output_kind == "score" else "ranks5"
     ckpt = {
         "format": FORMAT,
@@ -92,6 +98,10 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     except Exception as exc:  # noqa: BLE001 - any failure means an unusable file
         raise SafelandError(f"{p}: cannot be read as a checkpoint ({type(exc).__name__}); is it corrupt or "
                             "truncated? re-save or re-download it") from None
+    if isinstance(ckpt, dict) and ckpt.get("format") == LEGACY_FORECAST_FORMAT:
+        from safeland.forecast.seq2seq import upgrade_legacy_checkpoint
+
+        ckpt = upgrade_legacy_checkpoint(ckpt, source=str(p))
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise SafelandError(f"{p}: not a safeland checkpoint (no format '{FORMAT}'); save models with "
                             "safeland.models.save_checkpoint")
@@ -132,15 +142,40 @@ def load_model(path: str | os.PathLike = "default", *, return_checkpoint: bool =
     Raises:
         SafelandError: missing/corrupt file, unknown architecture, or weights that do not fit it.
     """
+    ckpt = read_checkpoint(path)
+    model = model_from_checkpoint(ckpt)
+    return (model, ckpt) if return_checkpoint else model
+
+
+def model_from_checkpoint(ckpt: dict) -> nn.Module:
+    """Build the model a checkpoint dict (from `read_checkpoint`) describes and load its weights: eval mode,
+    float32.
+
+    Raises:
+        SafelandError: unknown architecture, or weights that do not fit it.
+    """
     from safeland.models import create_model
 
-    ckpt = read_checkpoint(path)
     spec = ckpt["spec"]
     if not isinstance(spec, dict) or "name" not in spec:
-        raise SafelandError(f"{ckpt['path']}: checkpoint spec is malformed")
+        raise SafelandError(f"{ckpt.get('path', 'checkpoint')}: checkpoint spec is malformed")
     kwargs = dict(spec.get("kwargs") or {})
-    kwargs["pretrained"] = False  # the state_dict carries every weight; never read the ImageNet file here
+    if _takes_pretrained(spec["name"]):
+        kwargs["pretrained"] = False  # the state_dict carries every weight; never read the ImageNet file here
     model = create_model(spec["name"], **kwargs)
-    load_weights(model, ckpt, f"{ckpt['path']}: weights do not fit the '{spec['name']}' architecture")
-    model = model.float().eval()
-    return (model, ckpt) if return_checkpoint else model
+    load_weights(model, ckpt, f"{ckpt.get('path', 'checkpoint')}: weights do not fit the '{spec['name']}' "
+                              "architecture")
+    return model.float().eval()
+
+
+def _takes_pretrained(name: str) -> bool:
+    """Whether the registered model `name` has a `pretrained` argument (image encoders; not the forecaster)."""
+    import inspect
+
+    from safeland.models import MODELS
+
+    build = MODELS.get(name)
+    if build is None:
+        return True  # create_model reports the unknown name
+    params = inspect.signature(build).parameters
+    return "pretrained" in params or any(p.kind is p.VAR_KEYWORD for p in params.values())

@@ -1,0 +1,382 @@
+"""The training loop of the image models (task: safety and task: detect) behind `safeland.train.train`.
+
+`Run` holds one run's model, data, optimiser and the state its checkpoints carry; `train.train` drives it epoch
+by epoch. Each epoch visits the seeded permutation `train.epoch_order`; `last.pt` keeps the resume state in its
+`extra.train_state` (see the module docstring of `safeland.train`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+
+from safeland.errors import SafelandError
+from safeland.train import build_dataset, collate, data_root, epoch_order, pad_to_multiple, set_epoch
+
+def _dist_info() -> tuple[int, int, int]:
+    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)), int(os.environ.get("LOCAL_RANK", 0))
+
+
+def _rng_state() -> dict:
+    """RNG states as plain values + tensors, so that checkpoints stay loadable with weights_only=True."""
+    import torch
+
+    version, internal, gauss = random.getstate()
+    name, keys, pos, has_gauss, cached = np.random.get_state()
+    return {"python": [version, list(internal), gauss],
+            "numpy": [name, torch.from_numpy(keys.astype(np.int64)), int(pos), int(has_gauss), float(cached)],
+            "torch": torch.get_rng_state()}
+
+
+def _set_rng_state(state: dict) -> None:
+    import torch
+
+    version, internal, gauss = state["python"]
+    random.setstate((version, tuple(internal), gauss))
+    name, keys, pos, has_gauss, cached = state["numpy"]
+    np.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
+    torch.set_rng_state(state["torch"])
+
+
+def _seed_all(seed: int) -> None:
+    import torch
+
+    random.seed(seed)
+    np.random.seed(seed % (2 ** 32))
+    torch.manual_seed(seed)
+
+
+def _worker_init(seed: int):
+    def init(worker_id: int) -> None:
+        s = (seed * 7919 + worker_id) % (2 ** 32)
+        random.seed(s)
+        np.random.seed(s)
+    return init
+
+
+def _better(monitor: str, new: float, old: float | None) -> bool:
+    if new is None or (isinstance(new, float) and math.isnan(new)):
+        return False
+    if old is None:
+        return True
+    lower = monitor.endswith(("loss", "mse", "amse", "mae"))
+    return new < old if lower else new > old
+
+
+def _monitor_value(metrics: dict, monitor: str) -> float | None:
+    if monitor in metrics:
+        return metrics[monitor]
+    if monitor.startswith("amse_"):
+        return metrics["amse"].get(monitor[5:])
+    raise SafelandError(f"train.monitor {monitor!r} is not a validation metric; use miou, acc, dice, mse or loss")
+
+
+def validate(model, dataset, *, device, max_images: int | None = None, rank: int = 0, world: int = 1,
+             levels: int = 5) -> dict:
+    """Run a model over a validation dataset (whole images, padded to /32); pooled rank metrics.
+
+    Each process evaluates its share (every world-th image); confusion matrices are summed across processes.
+    """
+    import torch
+
+    from safeland.metrics import RankAccumulator
+    from safeland.models import decode
+
+    acc = RankAccumulator(levels=levels)
+    net = model.module if hasattr(model, "module") else model
+    was_training = net.training
+    net.eval()
+    n = len(dataset) if max_images is None else min(len(dataset), int(max_images))
+    with torch.no_grad():
+        for i in range(rank, n, world):
+            item = dataset[i]
+            image = item["image"][None].to(device)
+            h, w = image.shape[-2:]
+            dfi = item["dfi"][None].to(device) if net.input_mode != "rgb" else None
+            out = net(pad_to_multiple(image), None if dfi is None else pad_to_multiple(dfi))
+            score, ranks, _ = decode(net.output_kind, out, levels=levels)
+            gt = item["ranks"].numpy() if hasattr(item["ranks"], "numpy") else np.asarray(item["ranks"])
+            acc.update(ranks[0, :h, :w].cpu().numpy(), gt)
+    if world > 1:
+        import torch.distributed as dist
+
+        t = torch.from_numpy(np.concatenate([acc.cm.ravel(), [acc.n_images]])).to(torch.float64)
+        dist.all_reduce(t)
+        acc.cm = t[:-1].numpy().astype(np.int64).reshape(levels, levels)
+        acc.n_images = int(t[-1])
+    if was_training:
+        net.train()
+    return acc.compute()
+
+
+
+def init_weights(model, path, name: str) -> None:
+    """Load a checkpoint's weights into a freshly built `model` (fine-tuning); one-sentence errors."""
+    from safeland.models.checkpoint import load_weights, read_checkpoint
+
+    ckpt = read_checkpoint(path)
+    spec_name = (ckpt.get("spec") or {}).get("name")
+    if spec_name != name:
+        raise SafelandError(f"train.init_from {path}: holds a '{spec_name}' model but model.name is '{name}'; "
+                            "fine-tune with the same architecture")
+    load_weights(model, ckpt, f"train.init_from {path}: its weights do not fit model.kwargs (copy "
+                              "them from that checkpoint's config)")
+
+
+def _process_group():
+    """(rank, world size, local rank, device) of this process; joins the process group under torchrun."""
+    import torch
+    import torch.distributed as dist
+
+    rank, world, local_rank = _dist_info()
+    if world > 1 and not dist.is_initialized():
+        backend = "nccl" if torch.cuda.is_available() else "gloo"
+        dist.init_process_group(backend=backend)
+    device = torch.device(f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu")
+    return rank, world, local_rank, device
+
+
+def _freeze(model, prefixes: tuple[str, ...], name: str) -> None:
+    """`train.freeze`: parameters whose names start with one of `prefixes` stop learning."""
+    hit = 0
+    for pname, p in model.named_parameters():
+        if pname.startswith(prefixes):
+            p.requires_grad_(False)
+            hit += 1
+    if hit == 0:
+        raise SafelandError(f"train.freeze {list(prefixes)} matches no parameter name of {name}")
+
+
+class Run:
+    """One safety or detect training run: model, data, optimiser and the state checkpoints carry.
+
+    Built in the order the RNGs must be drawn (seed, model, data), so a run is repeatable and a resumed one
+    continues as the uninterrupted run would.
+    """
+
+    def __init__(self, cfg: dict, *, resume: bool, quiet: bool, stop_after_steps: int | None):
+        import torch
+
+        self.cfg, self.tc, self.quiet, self.stop_after_steps = cfg, cfg["train"], quiet, stop_after_steps
+        tc = self.tc
+        self.rank, self.world, local_rank, self.device = _process_group()
+        if tc.get("threads"):
+            torch.set_num_threads(int(tc["threads"]))
+        self.out_dir = Path(cfg["out_dir"])
+        self.last_path, self.best_path = self.out_dir / "last.pt", self.out_dir / "best.pt"
+        self.is_main = self.rank == 0
+        self.seed = int(cfg["seed"])
+        _seed_all(self.seed)
+        self._build_model_and_data(resume)
+        self._build_optimiser()
+        self.bs = int(tc["batch_size"])
+        n_batches = len(self.train_ds) // (self.bs * self.world)
+        if n_batches == 0:
+            raise SafelandError(f"train.batch_size {self.bs} x {self.world} processes exceeds the "
+                                f"{len(self.train_ds)} training samples")
+        self.n_batches = int(tc["steps_per_epoch"]) if tc.get("steps_per_epoch") else n_batches
+        self.start_epoch, self.start_batch, self.step = 0, 0, 0
+        self.best, self.history = None, []
+        if resume:
+            self._resume()
+        self.net = self.model
+        if self.world > 1:
+            self.net = torch.nn.parallel.DistributedDataParallel(
+                self.model, device_ids=[local_rank] if self.device.type == "cuda" else None)
+        self.t_start = time.time()
+        self.max_time_s = float(tc["max_time_min"]) * 60 if tc.get("max_time_min") else None
+
+    def _build_model_and_data(self, resume: bool) -> None:
+        from safeland.models import create_loss, create_model
+
+        cfg, tc = self.cfg, self.tc
+        self.model = create_model(cfg["model"]["name"], **(cfg["model"].get("kwargs") or {})).to(self.device)
+        if tc.get("init_from") and not resume:  # on resume, last.pt already holds the fine-tuned weights
+            init_weights(self.model, tc["init_from"], cfg["model"]["name"])
+        self.loss_fn = create_loss(self.model.output_kind, **(cfg["loss"].get("kwargs") or {}))
+        self.with_dfi = self.model.input_mode != "rgb"
+        self.detect = cfg["task"] == "detect"
+        if self.detect != (self.model.output_kind == "detections"):
+            raise SafelandError(f"task {cfg['task']!r} does not fit model {cfg['model']['name']!r}: use task: "
+                                "detect with a detector (centernet) and task: safety with a safety model")
+        if self.detect:
+            from safeland.detect import training as detect_training
+
+            self.train_ds = detect_training.build_train_set(cfg, data_root(cfg), len(self.model.classes))
+            self.val_ds = detect_training.build_val_sets(cfg, data_root(cfg)) if cfg["data"]["val"] else None
+        else:
+            self.train_ds = build_dataset(cfg, cfg["data"]["train"], training=True, with_dfi=self.with_dfi)
+            self.val_ds = build_dataset(cfg, cfg["data"]["val"], training=False, with_dfi=self.with_dfi) \
+                if cfg["data"]["val"] else None
+
+    def _build_optimiser(self) -> None:
+        import torch
+
+        tc = self.tc
+        frozen = tuple(tc.get("freeze") or ())
+        if frozen:
+            _freeze(self.model, frozen, self.cfg["model"]["name"])
+        self.params = [p for p in self.model.parameters() if p.requires_grad]
+        opt_cls = {"adam": torch.optim.Adam, "adamw": torch.optim.AdamW}.get(str(tc["optimizer"]).lower())
+        if opt_cls is None:
+            raise SafelandError(f"train.optimizer {tc['optimizer']!r} is unknown; use adam or adamw")
+        self.optimizer = opt_cls(self.params, lr=float(tc["lr"]), weight_decay=float(tc["weight_decay"]))
+        self.monitor = tc["monitor"]
+        lower_better = self.monitor.endswith(("loss", "mse", "amse", "mae"))
+        pc = tc["plateau"]
+        self.scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            self.optimizer, mode="min" if lower_better else "max", factor=float(pc["factor"]),
+            patience=int(pc["patience"]), min_lr=float(pc["min_lr"]))
+
+    def _resume(self) -> None:
+        from safeland.models import read_checkpoint
+
+        if not self.last_path.is_file():
+            raise SafelandError(f"resume: {self.last_path} does not exist; start without `resume` to begin training")
+        state = read_checkpoint(self.last_path)
+        ts = (state.get("extra") or {}).get("train_state")
+        if ts is None:
+            raise SafelandError(f"{self.last_path}: holds no training state to resume from")
+        self.model.load_state_dict(state["state_dict"])
+        self.optimizer.load_state_dict(ts["optimizer"])
+        self.scheduler.load_state_dict(ts["scheduler"])
+        self.start_epoch, self.start_batch, self.step = ts["epoch"], ts["batch"], ts["step"]
+        self.best, self.history = ts["best"], ts["history"]
+        rng = ts["rng"]
+        _set_rng_state(rng[self.rank] if isinstance(rng, list) and self.rank < len(rng) else rng)
+
+    def save(self, path: Path, metrics: dict | None = None, **kwargs) -> None:
+        from safeland.models import save_checkpoint
+
+        if metrics is None:
+            metrics = self.history[-1] if self.history else None
+        save_checkpoint(path, self.model, config=self.cfg, metrics=metrics, **kwargs)
+
+    def save_last(self, epoch: int, batch: int) -> None:
+        """last.pt with everything a resume needs (every process's RNG states under DDP)."""
+        import torch.distributed as dist
+
+        rng = _rng_state()
+        if self.world > 1:
+            gathered = [None] * self.world
+            dist.all_gather_object(gathered, rng)
+            rng = gathered
+        if not self.is_main:
+            return
+        ts = {"optimizer": self.optimizer.state_dict(), "scheduler": self.scheduler.state_dict(), "epoch": epoch,
+              "batch": batch, "step": self.step, "best": self.best, "history": self.history, "rng": rng,
+              "world_size": self.world}
+        self.save(self.last_path, extra={"train_state": ts})
+
+    def _loader(self, epoch: int, first: int):
+        import torch
+
+        bs, world, tc = self.bs, self.world, self.tc
+        order = epoch_order(len(self.train_ds), self.seed, epoch)
+        if self.n_batches * bs * world > len(order):  # steps_per_epoch longer than one pass: repeat it
+            order = np.tile(order, math.ceil(self.n_batches * bs * world / len(order)))
+        mine = order[: self.n_batches * bs * world].reshape(self.n_batches, world, bs)[:, self.rank]
+        sampler = [list(map(int, b)) for b in mine[first:]]
+        return torch.utils.data.DataLoader(
+            self.train_ds, batch_sampler=sampler, collate_fn=collate, num_workers=int(tc["num_workers"]),
+            # An own generator: creating the iterator must not draw from the global RNG, or a resumed epoch
+            # (one iterator more) would diverge from the uninterrupted run.
+            generator=torch.Generator().manual_seed(self.seed + epoch),
+            worker_init_fn=_worker_init(self.seed + 100003 * epoch + 17 * self.rank)
+            if int(tc["num_workers"]) else None)
+
+    def train_epoch(self, epoch: int, first: int) -> tuple[bool, dict]:
+        """One epoch from batch `first`; returns (stopped early, the epoch's record)."""
+        import torch
+        import torch.distributed as dist
+        from tqdm import tqdm
+
+        tc = self.tc
+        set_epoch(self.train_ds, epoch)
+        loader = self._loader(epoch, first)
+        self.net.train()
+        bar = tqdm(loader, total=self.n_batches, initial=first, desc=f"epoch {epoch + 1}/{tc['epochs']}",
+                   disable=self.quiet or not self.is_main, dynamic_ncols=True, unit="step")
+        run_loss, n_loss, stopped = 0.0, 0, False
+        for bi, batch in enumerate(bar, start=first):
+            batch = {k: (v.to(self.device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+            outputs = self.net(batch["image"], batch.get("dfi") if self.with_dfi else None)
+            loss, logs = self.loss_fn(outputs, batch)
+            if not torch.isfinite(loss):
+                raise SafelandError(f"the training loss became {loss.item()} at step {self.step}; lower train.lr")
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            if tc.get("grad_clip"):
+                torch.nn.utils.clip_grad_norm_(self.params, float(tc["grad_clip"]))
+            self.optimizer.step()
+            self.step += 1
+            run_loss += float(loss.item())
+            n_loss += 1
+            bar.set_postfix(loss=f"{run_loss / n_loss:.4f}", lr=f"{self.optimizer.param_groups[0]['lr']:.1e}")
+            timed_out = self.max_time_s is not None and time.time() - self.t_start > self.max_time_s
+            killed = self.stop_after_steps is not None and self.step >= self.stop_after_steps
+            if (tc.get("ckpt_every_steps") and self.step % int(tc["ckpt_every_steps"]) == 0) or killed:
+                self.save_last(epoch, bi + 1)
+            if killed:
+                stopped = True
+                break
+            if self.world > 1 and self.max_time_s is not None:  # every process must agree to stop
+                flag = torch.tensor([1.0 if timed_out else 0.0])
+                dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+                timed_out = bool(flag.item())
+            if timed_out:
+                self.save_last(epoch, bi + 1)
+                stopped = True
+                break
+        bar.close()
+        record = {"epoch": epoch + 1, "step": self.step, "train_loss": run_loss / max(n_loss, 1),
+                  "lr": self.optimizer.param_groups[0]["lr"], "time_s": round(time.time() - self.t_start, 1)}
+        return stopped, record
+
+    def validate(self, record: dict) -> None:
+        """Validation figures into `record`, the plateau scheduler's step, and best.pt when they improve."""
+        cfg = self.cfg
+        if self.detect:  # every process scores the whole validation set (COCO AP does not split into sums)
+            from safeland.detect import training as detect_training
+
+            vm = detect_training.validate(self.net, self.val_ds, full_frame_px=int(cfg["data"].get(
+                "full_frame_px", detect_training.DETECT_DEFAULTS["full_frame_px"])),
+                max_images=cfg["val"]["max_images"])
+            record["val"] = vm
+        else:
+            vm = validate(self.net, self.val_ds, device=self.device, max_images=cfg["val"]["max_images"],
+                          rank=self.rank, world=self.world, levels=self.model.levels)
+            record["val"] = {k: vm[k] for k in ("n_images", "miou", "acc", "dice", "mse", "amse")}
+        value = _monitor_value(vm, self.monitor)
+        self.scheduler.step(value)
+        if _better(self.monitor, value, self.best):
+            self.best = value
+            if self.is_main:
+                self.save(self.best_path, metrics=record)
+                if self.tc.get("save_half_best"):
+                    self.save(self.out_dir / "best_fp16.pt", metrics=record, half=True)
+
+    def log_epoch(self, record: dict) -> None:
+        """Append the record to log.jsonl and print a line (main process)."""
+        from tqdm import tqdm
+
+        if not self.is_main:
+            return
+        with open(self.out_dir / "log.jsonl", "a", encoding="utf-8") as fh:
+            fh.write(json.dumps(record) + "\n")
+        if self.quiet:
+            return
+        v = record.get("val")
+        summary = ""
+        if v and self.detect:
+            summary = f", val mAP@50 {v['map50']:.3f} (" + ", ".join(
+                f"{k} {s['map50']:.3f}" for k, s in v["sets"].items()) + ")"
+        elif v:
+            summary = f", val mIoU {v['miou']:.3f} acc {v['acc']:.3f} VU-AMSE {v['amse']['very_unsafe']}"
+        tqdm.write(f"epoch {record['epoch']}: train loss {record['train_loss']:.4f}" + summary)
