@@ -107,3 +107,14 @@ def test_output_options_are_called_out_and_old_spellings_still_parse():
     fe = commands["forecast-eval"]
     base = ["--dataset", "mot", "--root", "r"]
     assert fe.parse_args(base + ["--gsd-m", "0.5"]).gsd_m == fe.parse_args(base + ["--m-per-px", "0.5"]).gsd_m == 0.5
+
+
+def test_one_class_per_name_across_the_package():
+    """Two classes of one name (there were two `Predictor`s: the image one and the forecasting protocol) make
+    every import ambiguous to a reader; the forecasting interface is `Forecaster`."""
+    seen: dict[str, list[str]] = {}
+    for p in PACKAGE.rglob("*.py"):
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
+                seen.setdefault(node.name, []).append(p.relative_to(PACKAGE).as_posix())
+    assert seen["Predictor"] == ["inference.py"] and seen["Forecaster"] == ["forecast/predictors.py"]

@@ -1,15 +1,17 @@
 """Trajectory forecasting: readers, the constant-velocity baseline, the thesis' seq2seq LSTM, evaluation.
 
-Predictors share one interface: `predict(obs (N, T_obs, 2)) -> Forecast(mean (N, T_pred, 2), sigma)`.
+Forecasters share one interface (`Forecaster`): `predict(obs (N, T_obs, 2)) -> Forecast(mean (N, T_pred, 2),
+sigma)`.
 The seq2seq network (and its shipped weights) works in metres at 2.5 fps; see docs/forecast.md.
 """
 
 from safeland.forecast.data import (TrackSet, load_windows, read_eth_ucy, read_mot, read_sdd, read_sdd_scales,
                                     window_rows, windows)
-from safeland.forecast.predictors import ConstantVelocity, Forecast, ade_fde, extrapolate_history, residual_sigma
+from safeland.forecast.predictors import (ConstantVelocity, Forecast, Forecaster, ade_fde, extrapolate_history,
+                                          residual_sigma)
 
 __all__ = ["TrackSet", "load_windows", "read_eth_ucy", "read_mot", "read_sdd", "read_sdd_scales", "window_rows",
-           "windows", "ConstantVelocity", "Forecast", "ade_fde", "extrapolate_history", "residual_sigma",
+           "windows", "ConstantVelocity", "Forecast", "Forecaster", "ade_fde", "extrapolate_history", "residual_sigma",
            "load_predictor"]
 
 

@@ -1,6 +1,6 @@
-"""The predictor interface, the constant-velocity baseline, history padding and ADE/FDE.
+"""The forecaster interface (`Forecaster`), the constant-velocity baseline, history padding and ADE/FDE.
 
-A predictor maps observed positions `obs` float (N, T_obs, 2) to a `Forecast` of the next T_pred positions
+A forecaster maps observed positions `obs` float (N, T_obs, 2) to a `Forecast` of the next T_pred positions
 in the same units, with a per-step isotropic uncertainty `sigma`.
 """
 
@@ -28,8 +28,9 @@ class Forecast:
     sigma: np.ndarray | None = None
 
 
-class Predictor(Protocol):
-    """Anything with `predict(obs (N, T_obs, 2)) -> Forecast` and a horizon `pred_len`."""
+class Forecaster(Protocol):
+    """Anything with `predict(obs (N, T_obs, 2)) -> Forecast` and a horizon `pred_len`: `ConstantVelocity`,
+    `seq2seq.Seq2SeqPredictor`. (Not `safeland.inference.Predictor`, which turns an image into a safety map.)"""
 
     pred_len: int
 

@@ -241,7 +241,7 @@ class Seq2SeqEnsemble(nn.Module):
 
 
 class Seq2SeqPredictor:
-    """`Predictor` wrapper: numpy in data units -> `Forecast`, with calibrated per-step sigma.
+    """A `Forecaster` around the network: numpy in data units -> `Forecast`, with calibrated per-step sigma.
 
     The network (one `Seq2SeqAttention` or a `Seq2SeqEnsemble`) works in metres. `gsd_m` converts other
     units (SDD pixels: the video's scale) on the way in and out; the default 1.0 treats inputs as metres. `predict` keeps the last `obs_len` steps of longer
