@@ -118,3 +118,23 @@ def test_one_class_per_name_across_the_package():
             if isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
                 seen.setdefault(node.name, []).append(p.relative_to(PACKAGE).as_posix())
     assert seen["Predictor"] == ["inference.py"] and seen["Forecaster"] == ["forecast/predictors.py"]
+
+
+VIDEO_CHAIN = ["egomotion", "detect", "track", "forecast", "dynamic"]  # docs/ARCHITECTURE.md, in order
+
+
+def test_video_chain_stages_import_only_earlier_stages():
+    """The Ch. 5 packages are a chain (egomotion -> detect -> track -> forecast -> dynamic): no stage imports a
+    later one, so the folder order is the data flow."""
+    found = []
+    for i, stage in enumerate(VIDEO_CHAIN):
+        files = [PACKAGE / f"{stage}.py"] if (PACKAGE / f"{stage}.py").is_file() else (PACKAGE / stage).rglob("*.py")
+        for p in files:
+            for node in ast.walk(ast.parse(p.read_text())):
+                names = [node.module or ""] if isinstance(node, ast.ImportFrom) else \
+                    [a.name for a in node.names] if isinstance(node, ast.Import) else []
+                for name in names:
+                    parts = name.split(".")
+                    if len(parts) > 1 and parts[0] == "safeland" and parts[1] in VIDEO_CHAIN[i + 1:]:
+                        found.append(f"{p.relative_to(PACKAGE)}:{node.lineno} imports {name}")
+    assert not found, "a video stage imports a later one:\n" + "\n".join(found)
