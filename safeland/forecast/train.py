@@ -24,8 +24,9 @@ Config keys (see configs/forecast.yaml):
         kept epoch is chosen on validation:
         "ade" = lowest ADE over all validation windows pooled (ETH/UCY's 5,521 windows outweigh SDD's 419),
         "ratio" = lowest mean over the data sections (eth_ucy, sdd) of ADE / constant-velocity ADE, so each
-        dataset counts the same. init_from: a forecast checkpoint (or "shipped") whose weights start
-        the run (fine-tuning); its model section must match.
+        dataset counts the same. init_from: a single forecaster's checkpoint (a run's model.pt) whose
+        weights start the run (fine-tuning); its model section must match; an ensemble (e.g. "shipped", the
+        shipped weights) is refused.
     data.eth_ucy: {root, scene, exclude_scene}: scene "all" = every scene's train/val portion (files
         de-duplicated by name), or one scene name = that scene's leave-one-out train/val splits (test scene
         unseen); exclude_scene (optional, with one scene) = also leave out a second scene's recordings.
