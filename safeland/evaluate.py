@@ -79,6 +79,10 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
     lm = label_map or reader.default_label_map
     if predictor is None:
         predictor = Predictor.load(model, backend=backend, threads=threads, rank_threshold=rank_threshold)
+    other = {"trajectory": "a trajectory forecaster: evaluate it on trajectory data (`dataset` eth_ucy, sdd or mot)",
+             "detections": "a detector: evaluate it with safeland.detect.evaluate (safeland detect-eval)"}
+    if predictor.output_kind in other:
+        raise SafelandError(f"model {model}: is {other[predictor.output_kind]}, not a safety model")
     with_dfi = predictor.input_mode != "rgb"
     scores = predictor.output_kind == "score"  # score models are also scored on the 3-grade ground truth
     ds = SafetyDataset(samples, lm, levels=5, target="both" if scores else "ranks", with_dfi=with_dfi,

@@ -552,3 +552,14 @@ def test_evaluate_dispatches_on_the_dataset_and_refuses_foreign_options(tmp_path
     assert "--haze does not apply to trajectory data" in capsys.readouterr().err
     assert main(["evaluate", "--dataset", "aeroscapes", "--root", str(tmp_path), "--scene", "eth"]) == 2
     assert "--scene does not apply to an image dataset" in capsys.readouterr().err
+
+
+def test_evaluate_refuses_a_forecaster_on_an_image_dataset(aeroscapes_root, capsys):
+    """A forecaster checkpoint given for a safety evaluation is named as such (it used to fail later, asking
+    for depth as if it were a DFI model)."""
+    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS
+
+    assert main(["evaluate", "--model", str(DEFAULT_WEIGHTS), "--dataset", "aeroscapes", "--root",
+                 str(aeroscapes_root), "--max-images", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "is a trajectory forecaster" in err and "--dataset eth_ucy, sdd or mot" in err
