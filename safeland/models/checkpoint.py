@@ -6,8 +6,9 @@ Format (a dict saved with torch.save, loadable with `weights_only=True`):
      "dtype": "float16"|"float32", "extra": {...}}
 `label_scale` names the target scale the model was trained on: "ranks5" (the 5 ordinal ranks, Ch. 4) or
 "grades3" (the 3-grade continuous score, Ch. 3); None for a trajectory forecaster (`output_kind` "trajectory",
-whose window, units and calibrated sigma travel in `extra`, see `safeland.forecast.seq2seq`). `config` and `metrics` must hold only plain Python values
-(dict, list, str, number, bool, None), which is what makes the file safe to load.
+whose window, units and calibrated sigma travel in `extra`, see `safeland.forecast.seq2seq`). `config` and
+`metrics` must hold only plain Python values (dict, list, str, number, bool, None), which is what makes the file
+safe to load.
 
 Every checkpoint the project reads goes through `read_checkpoint` (`torch.load(..., weights_only=True)`: no
 pickled code runs). Forecast checkpoints of the older format "safeland-forecast-seq2seq/1" are converted on
