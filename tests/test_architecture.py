@@ -69,6 +69,8 @@ def test_cli_reports_parameters_as_its_options():
     assert in_flags("the model output is NaN; give top_k", options) == "the model output is NaN; give --top-k"
     assert in_flags("min_rank is unknown here", options) == "min_rank is unknown here"  # not this command's
     assert in_flags("cfg.yaml: missing out; pass `model`", options) == "cfg.yaml: missing out; pass --model"
+    # a quoted name is a config key, not the parameter of the same name
+    assert in_flags("c.yaml: missing 'top_k'; pass `top_k`", options) == "c.yaml: missing 'top_k'; pass --top-k"
 
 
 def _commands():
@@ -105,3 +107,34 @@ def test_output_options_are_called_out_and_old_spellings_still_parse():
     fe = commands["forecast-eval"]
     base = ["--dataset", "mot", "--root", "r"]
     assert fe.parse_args(base + ["--gsd-m", "0.5"]).gsd_m == fe.parse_args(base + ["--m-per-px", "0.5"]).gsd_m == 0.5
+
+
+def test_one_class_per_name_across_the_package():
+    """Two classes of one name (there were two `Predictor`s: the image one and the forecasting protocol) make
+    every import ambiguous to a reader; the forecasting interface is `Forecaster`."""
+    seen: dict[str, list[str]] = {}
+    for p in PACKAGE.rglob("*.py"):
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
+                seen.setdefault(node.name, []).append(p.relative_to(PACKAGE).as_posix())
+    assert seen["Predictor"] == ["inference.py"] and seen["Forecaster"] == ["forecast/predictors.py"]
+
+
+VIDEO_CHAIN = ["egomotion", "detect", "track", "forecast", "dynamic"]  # docs/ARCHITECTURE.md, in order
+
+
+def test_video_chain_stages_import_only_earlier_stages():
+    """The Ch. 5 packages are a chain (egomotion -> detect -> track -> forecast -> dynamic): no stage imports a
+    later one, so the folder order is the data flow."""
+    found = []
+    for i, stage in enumerate(VIDEO_CHAIN):
+        files = [PACKAGE / f"{stage}.py"] if (PACKAGE / f"{stage}.py").is_file() else (PACKAGE / stage).rglob("*.py")
+        for p in files:
+            for node in ast.walk(ast.parse(p.read_text())):
+                names = [node.module or ""] if isinstance(node, ast.ImportFrom) else \
+                    [a.name for a in node.names] if isinstance(node, ast.Import) else []
+                for name in names:
+                    parts = name.split(".")
+                    if len(parts) > 1 and parts[0] == "safeland" and parts[1] in VIDEO_CHAIN[i + 1:]:
+                        found.append(f"{p.relative_to(PACKAGE)}:{node.lineno} imports {name}")
+    assert not found, "a video stage imports a later one:\n" + "\n".join(found)

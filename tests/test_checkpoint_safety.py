@@ -36,12 +36,11 @@ def write_evil(path, marker, fmt: str) -> str:
 @pytest.fixture
 def evil(tmp_path):
     """(safety-model checkpoint, forecast checkpoint, marker path)."""
-    from safeland.forecast.seq2seq import CHECKPOINT_FORMAT
-    from safeland.models.checkpoint import FORMAT
+    from safeland.models.checkpoint import FORMAT, LEGACY_FORECAST_FORMAT
 
     marker = tmp_path / "PAYLOAD_RAN"
     return (write_evil(tmp_path / "evil_model.pt", marker, FORMAT),
-            write_evil(tmp_path / "evil_forecast.pt", marker, CHECKPOINT_FORMAT), marker)
+            write_evil(tmp_path / "evil_forecast.pt", marker, LEGACY_FORECAST_FORMAT), marker)
 
 
 def test_control_the_payload_runs_under_a_full_unpickle(evil):

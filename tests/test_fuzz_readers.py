@@ -72,7 +72,7 @@ VALID = {
                         for f in range(8) for i in (0, 1)),
     "train.yaml": b"model: {name: or-slznet}\ndata:\n  train: [{dataset: folder, root: x}]\n"
                   b"train: {epochs: 2, lr: 0.001}\n",
-    "forecast.yaml": b"out: run\nobs: 8\npred: 12\nmodel: {hidden: 16}\ntrain: {epochs: 1}\n"
+    "forecast.yaml": b"task: forecast\nout_dir: run\nobs: 8\npred: 12\nmodel: {hidden: 16}\ntrain: {epochs: 1}\n"
                      b"data:\n  eth_ucy: {root: x, scene: eth}\n",
 }
 
@@ -103,9 +103,9 @@ def _read(kind: str, path: Path):
 
         return load_config(path)
     if kind == "forecast.yaml":
-        from safeland.forecast.train import load_config
+        from safeland.train import load_config
 
-        return load_config(path)
+        return load_config(path, default_task="forecast")
     raise AssertionError(kind)
 
 
