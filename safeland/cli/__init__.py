@@ -23,6 +23,7 @@ SUBCOMMAND_MODULES = [
     "safeland.cli.detect",
     "safeland.cli.track",
     "safeland.cli.dynamic",
+    "safeland.cli.video",
     "safeland.cli.egomotion",
     "safeland.cli.landing",
     "safeland.cli.model",

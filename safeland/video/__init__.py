@@ -1,0 +1,18 @@
+"""Video: the dynamic safety chain over a drone's video, and `safeland video`'s readers and writers.
+
+- `pipeline`: `VideoSafety(...).update(frame_rgb, t=None) -> FrameResult`, the one wiring of ego-motion,
+  detection, tracking, forecasting, the static and dynamic maps and the landing site.
+- `static`: `StaticMapCarrier`, the static map refreshed every N frames, carried and smoothed in between.
+- `sites`: `choose_sites` (the one `select_sites` call) and `SiteKeeper` (site hysteresis).
+- `sources`: `open_video(INPUT)`: frames from a video file, a folder of frames, a camera or a stream.
+- `outputs`: the annotated picture, frames.jsonl records, the report.
+
+See docs/video.md.
+"""
+
+from safeland.video.pipeline import DEFAULT_RADIUS_M, FORECAST_FPS, STAGES, FrameResult, Forecasts, VideoSafety
+from safeland.video.sites import SiteDecision, SiteKeeper, choose_sites
+from safeland.video.static import StaticMapCarrier
+
+__all__ = ["VideoSafety", "FrameResult", "Forecasts", "STAGES", "FORECAST_FPS", "DEFAULT_RADIUS_M",
+           "StaticMapCarrier", "SiteKeeper", "SiteDecision", "choose_sites"]

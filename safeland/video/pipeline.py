@@ -1,0 +1,343 @@
+"""`VideoSafety`: the one wiring of the dynamic chain (thesis Ch. 5) over a drone's video, frame by frame.
+
+    from safeland.video import VideoSafety
+    vs = VideoSafety(gsd_m=0.03, fps=25, landing=dict(footprint_m=1.5, margin_m=0.5))
+    for rgb in frames:
+        result = vs.update(rgb)        # FrameResult: motion, detections, tracks, forecasts, map, site, timings
+
+Each frame goes through: detection (`safeland.detect.Detector`) -> ego-motion with the detections masked
+(`safeland.egomotion.EgoMotion`) -> tracking with camera-motion compensation (`safeland.track.MultiObjectTracker`)
+-> forecasting, at the forecaster's 2.5 samples per second (`safeland.dynamic.DynamicSafety.observe`) -> the
+static map (`safeland.inference.Predictor`), refreshed every `static_every` frames and carried and smoothed
+between refreshes (`static.StaticMapCarrier`) -> the dynamic map (`safeland.dynamic.apply_dynamic`) -> the landing
+site with hysteresis (`sites.SiteKeeper`, the one `select_sites` call in `sites.choose_sites`).
+
+Maps are made on a "map grid": the frame scaled so that its long side is `map_px` (default 640; a 1280x720
+frame gives 640x360 maps). Detections, tracks and forecasts are in frame pixels; sites are in map-grid pixels
+(`FrameResult.to_frame_px` converts).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from safeland.dynamic import DynamicSafety, apply_dynamic
+from safeland.egomotion import CameraMotion, EgoMotion, boxes_to_mask, map_points
+from safeland.errors import SafelandError
+from safeland.track import MultiObjectTracker, Tracks
+from safeland.types import LandingSite, SafetyMap
+from safeland.video.sites import SiteKeeper, choose_sites
+from safeland.video.static import StaticMapCarrier
+
+FORECAST_FPS = 2.5  # the forecasters' sample rate
+STAGES = ("detect", "egomotion", "track", "forecast", "static", "dynamic", "sites")
+# Body radius per detector class, metres: what a corridor is drawn around (a person, a bike, a car, a bus).
+DEFAULT_RADIUS_M = {"person": 0.5, "two_wheeler": 1.0, "vehicle": 2.5, "large_vehicle": 4.0}
+DEFAULT_LANDING = {"footprint_m": 1.0, "margin_m": 0.5, "mode": "nominal"}
+
+
+@dataclass
+class Forecasts:
+    """The tracks' forecasts at one frame, frame pixels: rows in the order of `ids`."""
+
+    ids: np.ndarray  # (N,)
+    positions_px: np.ndarray  # (N, 2) current box centres
+    mean_px: np.ndarray  # (N, T, 2) forecast centres (T = 0 with no forecaster)
+    sigma_px: np.ndarray  # (N, T) per-step error std per axis (zeros where a track has no forecast yet)
+    class_names: list[str] = field(default_factory=list)
+
+
+@dataclass
+class FrameResult:
+    """What `VideoSafety.update` returns for one frame."""
+
+    index: int  # 0-based frame index
+    t: float  # time, s
+    motion: CameraMotion
+    detections: object  # supervision.Detections (frame pixels)
+    tracks: Tracks  # confirmed tracks (frame pixels)
+    forecasts: Forecasts
+    map: SafetyMap  # the dynamic map (map grid)
+    static_map: SafetyMap  # the static map it was drawn into (map grid; carried and smoothed)
+    static_refreshed: bool  # the model ran on this frame
+    site: LandingSite | None  # map-grid pixels
+    refusal: str | None
+    switched: bool
+    site_score: float  # mean safety score in the site's footprint (NaN without a site)
+    timings_ms: dict[str, float]
+    map_scale: float  # map-grid pixels per frame pixel
+
+    def to_frame_px(self, xy) -> np.ndarray:
+        """Map-grid (x, y) -> frame (x, y) pixels (pixel centres)."""
+        return (np.asarray(xy, np.float64) + 0.5) / self.map_scale - 0.5
+
+
+def _check_positive(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) \
+            or value <= 0:
+        raise SafelandError(f"{name} must be a positive number, got {value!r}")
+    return float(value)
+
+
+class VideoSafety:
+    """Dynamic safety maps and a stable landing site over a nadir video, one `update` per frame.
+
+    Args:
+        gsd_m: ground metres per frame pixel (nadir camera).
+        fps: frames per second of the video (the forecaster samples it at 2.5 per second).
+        detector: a `safeland.detect.Detector`, a detector path, or "default" (the shipped one).
+        predictor: the static safety model: a `safeland.inference.Predictor`, a model path, "default", or None
+            (all ground safe: only the agents decide).
+        backend: "torch" or "onnx", for a detector or predictor given by path.
+        forecaster: "seq2seq" (the shipped forecaster with its scene memory), "current" (each agent a disc
+            where it stands), "none" (agents not drawn: the static map alone), or a `LiveForecaster`.
+        tracker: a `safeland.track.TRACKERS` key.
+        static_every: run the static model every N frames (carried through the homography in between).
+        smoothing: weight of the past in the static map's exponential average, [0, 1) (0: none).
+        hysteresis: keep the site while acceptable (False: the best site of every frame).
+        landing: `select_sites` keyword arguments (footprint_m, margin_m, mode, min_rank, min_confidence, top_k).
+        map_px: long side of the map grid, pixels.
+        radius_m: body radius per detector class name, metres (classes not listed: "person"'s).
+        z, falloff_m: corridor width in forecast sigmas, and the moderately-safe band, as `DynamicSafety`.
+        det_conf, slice_px: detector confidence threshold and slice size (None = whole frame only).
+        zooms: working-resolution factors of the static map (`Predictor.predict_cautious`); (1,) = one pass.
+        threads: torch / onnxruntime threads for models loaded here.
+    """
+
+    def __init__(self, gsd_m: float, fps: float, *, detector="default", predictor="default", backend: str = "torch",
+                 forecaster="seq2seq", tracker: str = "bytetrack", static_every: int = 10, smoothing: float = 0.5,
+                 hysteresis: bool = True, landing: dict | None = None, map_px: int = 640,
+                 radius_m: dict | None = None, z: float = 2.0, falloff_m: float | None = None,
+                 det_conf: float | None = None, slice_px: int | None = None, zooms=(1.0,),
+                 threads: int | None = None, switch_margin: float = 0.1, switch_frames: int = 5):
+        self.gsd_m = _check_positive("gsd_m", gsd_m)
+        self.fps = _check_positive("fps", fps)
+        if not (isinstance(map_px, (int, np.integer)) and 64 <= map_px <= 8192):
+            raise SafelandError(f"map_px must be an integer number of pixels in [64, 8192], got {map_px!r}")
+        self.map_px = int(map_px)
+        self.detector = _load_detector(detector, backend, threads, det_conf)
+        self.det_conf, self.slice_px = det_conf, slice_px
+        self.predictor = _load_predictor(predictor, backend, threads)
+        self.zooms = tuple(float(z_) for z_ in zooms)
+        self.step = max(1, int(round(self.fps / FORECAST_FPS)))  # video frames per forecaster sample
+        self.draw_agents = forecaster != "none"
+        self.dynamic = DynamicSafety(m_per_px=self.gsd_m, frame_step=self.step, z=z,
+                                     forecaster=None if forecaster in ("seq2seq", "none") else forecaster)
+        self.z, self.falloff_m = float(z), falloff_m
+        self.radius_m = dict(DEFAULT_RADIUS_M if radius_m is None else radius_m)
+        for name, r in self.radius_m.items():
+            _check_positive(f"radius_m[{name!r}]", r)
+        self.landing = dict(DEFAULT_LANDING if landing is None else landing)
+        self.tracker_name = tracker
+        self.tracker = MultiObjectTracker(tracker, frame_rate=max(1, int(round(self.fps))))
+        self.ego = EgoMotion()
+        self.static = StaticMapCarrier(every=static_every, smoothing=smoothing)
+        self.keeper = SiteKeeper(hysteresis=hysteresis, switch_margin=switch_margin, switch_frames=switch_frames)
+        self.index = -1
+        self._shape: tuple[int, int] | None = None
+        self._forecast_ref: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # id -> (mean, sigma) reference px
+        self._forecast_reference = None
+
+    # ------------------------------------------------------------------------------------------- geometry
+    def _grid(self, h: int, w: int) -> tuple[tuple[int, int], float, np.ndarray]:
+        s = min(1.0, self.map_px / max(h, w))
+        shape = (max(8, int(round(h * s))), max(8, int(round(w * s))))
+        sx, sy = shape[1] / w, shape[0] / h
+        # frame pixel centres -> map-grid pixel centres (the cv2.resize convention)
+        S = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1.0]])
+        return shape, float(sx), S
+
+    # ------------------------------------------------------------------------------------------- update
+    def update(self, frame_rgb: np.ndarray, t: float | None = None, detections=None) -> FrameResult:
+        """Advance one frame.
+
+        Args:
+            frame_rgb: uint8 RGB (H, W, 3); every frame of one video has one size.
+            t: its time in seconds (default index / fps).
+            detections: `supervision.Detections` to use instead of running the detector (ground truth, or a
+                detector run elsewhere).
+        """
+        import supervision as sv
+
+        rgb = np.asarray(frame_rgb)
+        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8 or min(rgb.shape[:2]) < 32:
+            raise SafelandError(f"frame {self.index + 1}: expected a uint8 RGB (H, W, 3) frame of at least 32x32 "
+                                f"pixels, got {rgb.dtype} {rgb.shape}")
+        h, w = rgb.shape[:2]
+        if self._shape is not None and (h, w) != self._shape:
+            raise SafelandError(f"frame {self.index + 1} is {w}x{h} but earlier frames are "
+                                f"{self._shape[1]}x{self._shape[0]}; a video has one frame size")
+        self._shape = (h, w)
+        self.index += 1
+        k = self.index
+        t = k / self.fps if t is None else float(t)
+        grid, scale, S = self._grid(h, w)
+        ms: dict[str, float] = {}
+        clock = time.perf_counter()
+
+        def lap(stage: str) -> None:
+            nonlocal clock
+            now = time.perf_counter()
+            ms[stage] = ms.get(stage, 0.0) + 1000.0 * (now - clock)
+            clock = now
+
+        if detections is None:
+            if self.detector is None:
+                raise SafelandError("VideoSafety was built without a detector; pass detections= to update")
+            dets = self.detector.detect(rgb, conf=self.det_conf, slice_px=self.slice_px)
+        else:
+            dets = detections if len(detections) else sv.Detections.empty()
+        boxes = np.asarray(dets.xyxy, np.float64).reshape(-1, 4)
+        lap("detect")
+        motion = self.ego.update(rgb, mask=boxes_to_mask(boxes, (h, w), pad_px=4) if len(boxes) else None)
+        lap("egomotion")
+        scores = None if dets.confidence is None else np.asarray(dets.confidence, np.float64)
+        cids = None if dets.class_id is None else np.asarray(dets.class_id, np.int64)
+        tracks = self.tracker.update(boxes, scores, cids, homography=motion.H_prev_to_cur if motion.reliable else None)
+        lap("track")
+        forecasts = self._forecast(k, tracks, motion, self._class_names(dets, tracks))
+        lap("forecast")
+        H_ref_map = S @ motion.H_ref_to_cur @ np.linalg.inv(S)
+        refreshed = self.static.needs_refresh(motion)
+        if refreshed:
+            static = self.static.refresh(self._static_map(rgb, grid), motion, H_ref_map)
+        else:
+            static = self.static.carry(motion, H_ref_map, grid)
+        lap("static")
+        dyn = self._draw(static, forecasts, S, scale) if self.draw_agents else static
+        lap("dynamic")
+        map_gsd = self.gsd_m / scale
+        selection = choose_sites(dyn, map_gsd, self.landing)
+        H_prev_map = S @ motion.H_prev_to_cur @ np.linalg.inv(S) if motion.reliable else None
+        decision = self.keeper.update(selection, dyn, H_prev_map)
+        lap("sites")
+        return FrameResult(index=k, t=t, motion=motion, detections=dets, tracks=tracks, forecasts=forecasts, map=dyn,
+                           static_map=static, static_refreshed=refreshed, site=decision.site,
+                           refusal=decision.refusal, switched=decision.switched, site_score=decision.score,
+                           timings_ms=ms, map_scale=scale)
+
+    # ------------------------------------------------------------------------------------------- stages
+    def _class_names(self, dets, tracks: Tracks) -> list[str]:
+        names = dets.data.get("class_name") if hasattr(dets, "data") else None
+        out = []
+        for d, c in zip(tracks.det_index, tracks.class_ids):
+            if names is not None and len(names) > int(d):
+                out.append(str(names[int(d)]))
+            elif self.detector is not None and 0 <= int(c) < len(self.detector.classes):
+                out.append(self.detector.classes[int(c)])
+            else:
+                out.append("person")
+        return out
+
+    def _forecast(self, k: int, tracks: Tracks, motion: CameraMotion, names: list[str]) -> Forecasts:
+        """Forecasts of the current tracks. The forecaster runs on every `step`-th frame; its forecasts are kept
+        in the camera's reference frame and carried into the frames in between."""
+        b = tracks.boxes_xyxy
+        ids = tracks.ids.astype(np.int64)
+        centres = 0.5 * (b[:, :2] + b[:, 2:]) if len(b) else np.zeros((0, 2))
+        if motion.reference_index != self._forecast_reference:
+            self._forecast_ref.clear()  # kept in a reference that is lost
+            self._forecast_reference = motion.reference_index
+        horizon = 0
+        if self.draw_agents and not isinstance(self.dynamic.forecaster, str):
+            horizon = int(self.dynamic.forecaster.pred_len)
+            if k % self.step == 0:
+                with _one_torch_thread():
+                    fc = self.dynamic.observe(k, ids, centres, motion=motion)
+                to_ref = np.linalg.inv(motion.H_ref_to_cur)
+                sig = _sigma_rows(fc.sigma, len(ids), horizon)
+                alive = set(ids.tolist())
+                self._forecast_ref = {i: v for i, v in self._forecast_ref.items() if i in alive}
+                for row, i in enumerate(ids):
+                    self._forecast_ref[int(i)] = (map_points(to_ref, fc.mean[row]), sig[row])
+        mean = np.repeat(centres[:, None, :], horizon, axis=1) if horizon else np.zeros((len(ids), 0, 2))
+        sigma = np.zeros((len(ids), horizon))
+        for row, i in enumerate(ids):
+            kept = self._forecast_ref.get(int(i))
+            if kept is not None:
+                mean[row] = map_points(motion.H_ref_to_cur, kept[0])
+                sigma[row] = kept[1]
+        # a forecast mapped beyond the horizon of the homography stays where the agent is
+        bad = ~np.isfinite(mean).all(axis=(1, 2)) if len(ids) else np.zeros(0, bool)
+        mean[bad] = centres[bad][:, None, :]
+        return Forecasts(ids=ids, positions_px=centres, mean_px=mean, sigma_px=sigma, class_names=names)
+
+    def _static_map(self, rgb: np.ndarray, grid: tuple[int, int]) -> SafetyMap:
+        h, w = grid
+        if self.predictor is None:
+            return SafetyMap(score=np.ones(grid, np.float32), ranks=np.full(grid, 4, np.uint8),
+                             confidence=np.ones(grid, np.float32))
+        small = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA) if rgb.shape[:2] != grid else rgb
+        if tuple(self.zooms) == (1.0,):
+            return self.predictor.predict(small)
+        return self.predictor.predict_cautious(small, zooms=self.zooms)
+
+    def _draw(self, static: SafetyMap, fc: Forecasts, S: np.ndarray, scale: float) -> SafetyMap:
+        """The agents' corridors drawn into the static map, one pass per body radius."""
+        if not len(fc.ids):
+            return static
+        pos = map_points(S, fc.positions_px)
+        mean = map_points(S, fc.mean_px.reshape(-1, 2)).reshape(fc.mean_px.shape)
+        sigma = fc.sigma_px * scale
+        map_gsd = self.gsd_m / scale
+        person = self.radius_m.get("person", 0.5)
+        radii = np.array([self.radius_m.get(n, person) for n in fc.class_names])
+        out = static
+        for r in np.unique(radii):
+            rows = radii == r
+            r_px = r / map_gsd
+            falloff = None if self.falloff_m is None else self.falloff_m / map_gsd
+            out = apply_dynamic(out, pos[rows], mean[rows], sigma[rows], radius_px=r_px, z=self.z, falloff_px=falloff)
+        return out
+
+
+@contextlib.contextmanager
+def _one_torch_thread():
+    """The forecaster's small LSTMs on one thread: 60 ms instead of 340 ms for 7 agents on this 2-core machine
+    (a shared thread pool costs more than it gives at that size)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def _sigma_rows(sigma, n: int, steps: int) -> np.ndarray:
+    if sigma is None:
+        return np.zeros((n, steps))
+    s = np.asarray(sigma, np.float64)
+    return np.broadcast_to(s if s.ndim == 2 else s[None], (n, steps)).copy()
+
+
+def _load_detector(detector, backend: str, threads, conf):
+    if detector is None:
+        return None
+    if hasattr(detector, "detect"):
+        return detector
+    from safeland.detect import Detector
+
+    kw = {} if conf is None else {"conf": conf}
+    return Detector.load(detector, backend=backend, threads=threads, **kw)
+
+
+def _load_predictor(predictor, backend: str, threads):
+    if predictor is None or str(predictor) == "none":
+        return None
+    if hasattr(predictor, "predict"):
+        p = predictor
+    else:
+        from safeland.inference import Predictor
+
+        p = Predictor.load(predictor, backend=backend, threads=threads)
+    if p.input_mode != "rgb" or p.levels != 5:
+        raise SafelandError(f"static model {p.name or predictor}: the video pipeline needs an RGB model with 5 ranks "
+                            f"(OR-SLZNet or SEG-SLZNet), got a {p.input_mode}-mode model with {p.levels} levels")
+    return p
