@@ -1,9 +1,10 @@
 """`safeland dynamic`: dynamic safety maps (and landing sites) over a video's frames, from its tracks.
 
-Reads a tracker's MOTChallenge result (`safeland track` writes one) and the frames, runs ego-motion between
-the sampled frames (unless `--static-camera`), forecasts every track (`safeland.dynamic.DynamicSafety`), and
-every `--every` samples writes the dynamic map of the model's static map of that frame; with `--sites` also
-the landing sites chosen on it (the `map --sites` options and outputs).
+Reads a tracker's MOTChallenge result (`safeland track` writes one) and the frames, and feeds each sampled frame
+with its tracks to `safeland.video.VideoSafety` (the chain of `safeland video` without its detector and tracker):
+ego-motion between the samples (unless `--static-camera`), forecasts of every track, and every `--every` samples
+the dynamic map of the model's static map of that frame, written out; with `--sites` also the landing sites
+chosen on it (the `map --sites` options and outputs).
 """
 
 from __future__ import annotations
@@ -69,14 +70,11 @@ def handler(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from safeland import viz
-    from safeland.cli.sites import check_site_arguments, handle_sites
-    from safeland.dynamic import DynamicSafety
-    from safeland.egomotion import EgoMotion, boxes_to_mask
+    from safeland.cli.sites import check_site_arguments, handle_sites, parse_zooms
     from safeland.errors import SafelandError
     from safeland.io import (check_images, check_out_dir, ensure_out_dir, numbered_images, read_image,
                              refuse_existing, write_npz, write_png)
-    from safeland.track import read_mot
-    from safeland.types import SafetyMap
+    from safeland.track import Tracks, read_mot
 
     out = check_out_dir(args.out)
     if args.frame_step < 1 or args.every < 1:
@@ -115,39 +113,38 @@ def handler(args: argparse.Namespace) -> int:
         if predictor.input_mode != "rgb" or predictor.levels != 5:
             raise SafelandError(f"--model {args.model}: safeland dynamic needs an RGB model with 5 ranks (OR-SLZNet "
                                 f"or SEG-SLZNet), got a {predictor.input_mode}-mode model with {predictor.levels} levels")
-    dyn = DynamicSafety(m_per_px=m_per_px, frame_step=args.frame_step, radius_m=args.radius_m, z=args.z,
-                        falloff_m=args.falloff_m, forecaster=None if args.forecaster == "seq2seq" else "current")
-    ego = None if args.static_camera else EgoMotion()
+    # The chain of safeland video, fed the tracks of the file at the forecaster's sample rate: one call per
+    # sample, the static map made at the written samples (no smoothing), full-resolution maps, sites chosen here.
+    from safeland.video import FORECAST_FPS, VideoSafety
+
+    vs = VideoSafety(gsd_m=m_per_px, fps=FORECAST_FPS, detector=None, predictor=predictor,
+                     forecaster=None if args.forecaster == "seq2seq" else "current", static_every=args.every,
+                     smoothing=0.0, map_px=max(width, height), radius_m={"person": args.radius_m}, z=args.z,
+                     falloff_m=args.falloff_m, zooms=parse_zooms(args.zooms) if args.sites else (1.0,),
+                     choose_site=False, static_camera=args.static_camera)
     out = ensure_out_dir(out)
     written = 0
     for f, path in tqdm(sampled, desc="dynamic", unit="frame", disable=args.no_progress):
         rgb = read_image(path)
         rows = tracks.rows(f)
         boxes = tracks.boxes_xyxy[rows]
-        ids, centres = tracks.ids[rows], 0.5 * (boxes[:, :2] + boxes[:, 2:])
-        motion = None
-        if ego is not None:
-            motion = ego.update(rgb, mask=boxes_to_mask(boxes, rgb.shape[:2], pad_px=4) if len(boxes) else None)
+        n = len(boxes)
+        res = vs.update(rgb, tracks=Tracks(boxes, tracks.ids[rows].astype(np.int64), np.ones(n),
+                                           np.full(n, -1, np.int64), np.arange(n)), refresh_static=f in decisions)
         if f not in decisions:
-            dyn.observe(f, ids, centres, motion=motion)
             continue
-        if predictor is None:
-            static = SafetyMap(score=np.ones((height, width), np.float32), ranks=np.full((height, width), 4, np.uint8),
-                               confidence=np.ones((height, width), np.float32))
-        else:
-            static = predictor.predict_cautious(rgb) if args.sites else predictor.predict(rgb)
-        update = dyn.update(f, static, ids, centres, motion=motion)
+        fc = res.forecasts
         name = f"{f:06d}"
-        write_png(out / f"{name}_dynamic_ranks.png", viz.rank_palette(update.map.ranks))
-        picture = viz.overlay(rgb, viz.rank_palette(update.map.ranks), alpha=0.45)
-        write_png(out / f"{name}_dynamic_overlay.png", viz.draw_forecasts(picture, centres, update.forecast.mean))
-        sigma = update.forecast.sigma
-        write_npz(out / f"{name}_dynamic.npz", ranks=update.map.ranks, score=update.map.score,
-                  confidence=update.map.confidence, track_ids=ids, centres_px=centres,
-                  forecast_px=update.forecast.mean, forecast_sigma_px=np.zeros(0) if sigma is None else sigma)
+        write_png(out / f"{name}_dynamic_ranks.png", viz.rank_palette(res.map.ranks))
+        picture = viz.overlay(rgb, viz.rank_palette(res.map.ranks), alpha=0.45)
+        write_png(out / f"{name}_dynamic_overlay.png", viz.draw_forecasts(picture, fc.positions_px, fc.mean_px))
+        write_npz(out / f"{name}_dynamic.npz", ranks=res.map.ranks, score=res.map.score,
+                  confidence=res.map.confidence, track_ids=fc.ids, centres_px=fc.positions_px,
+                  forecast_px=fc.mean_px, forecast_sigma_px=fc.sigma_px)
         if args.sites:
-            handle_sites(args, rgb, update.map, out, name)
+            handle_sites(args, rgb, res.map, out, name)
         written += 1
+    ego = vs.ego
     print(f"wrote {written} dynamic map(s) for {len(sampled)} sampled frame(s) to {out} "
           f"({m_per_px:.4f} m/px, {'no ego-motion' if ego is None else f'{ego.resets} ego-motion reset(s)'})")
     return 0

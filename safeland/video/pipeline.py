@@ -31,7 +31,7 @@ from safeland.egomotion import CameraMotion, EgoMotion, boxes_to_mask, map_point
 from safeland.errors import SafelandError
 from safeland.track import MultiObjectTracker, Tracks
 from safeland.types import LandingSite, SafetyMap
-from safeland.video.sites import SiteKeeper, choose_sites
+from safeland.video.sites import SiteDecision, SiteKeeper, choose_sites
 from safeland.video.static import StaticMapCarrier
 
 FORECAST_FPS = 2.5  # the forecasters' sample rate
@@ -101,6 +101,8 @@ class VideoSafety:
         smoothing: weight of the past in the static map's exponential average, [0, 1) (0: none).
         hysteresis: keep the site while acceptable (False: the best site of every frame).
         landing: `select_sites` keyword arguments (footprint_m, margin_m, mode, min_rank, min_confidence, top_k).
+        choose_site: False = no site stage (a caller that chooses sites itself, or only wants the maps).
+        static_camera: the camera does not move: no ego-motion (identity homographies).
         map_px: long side of the map grid, pixels.
         radius_m: body radius per detector class name, metres (classes not listed: "person"'s).
         z, falloff_m: corridor width in forecast sigmas, and the moderately-safe band, as `DynamicSafety`.
@@ -114,7 +116,8 @@ class VideoSafety:
                  hysteresis: bool = True, landing: dict | None = None, map_px: int = 640,
                  radius_m: dict | None = None, z: float = 2.0, falloff_m: float | None = None,
                  det_conf: float | None = None, slice_px: int | None = None, zooms=(1.0,),
-                 threads: int | None = None, switch_margin: float = 0.1, switch_frames: int = 5):
+                 threads: int | None = None, switch_margin: float = 0.1, switch_frames: int = 5,
+                 choose_site: bool = True, static_camera: bool = False):
         self.gsd_m = _check_positive("gsd_m", gsd_m)
         self.fps = _check_positive("fps", fps)
         if not (isinstance(map_px, (int, np.integer)) and 64 <= map_px <= 8192):
@@ -135,7 +138,8 @@ class VideoSafety:
         self.landing = dict(DEFAULT_LANDING if landing is None else landing)
         self.tracker_name = tracker
         self.tracker = MultiObjectTracker(tracker, frame_rate=max(1, int(round(self.fps))))
-        self.ego = EgoMotion()
+        self.ego = None if static_camera else EgoMotion()
+        self.choose_site = bool(choose_site)
         self.static = StaticMapCarrier(every=static_every, smoothing=smoothing)
         self.keeper = SiteKeeper(hysteresis=hysteresis, switch_margin=switch_margin, switch_frames=switch_frames)
         self.index = -1
@@ -153,7 +157,8 @@ class VideoSafety:
         return shape, float(sx), S
 
     # ------------------------------------------------------------------------------------------- update
-    def update(self, frame_rgb: np.ndarray, t: float | None = None, detections=None) -> FrameResult:
+    def update(self, frame_rgb: np.ndarray, t: float | None = None, detections=None,
+               tracks: Tracks | None = None, refresh_static: bool = False) -> FrameResult:
         """Advance one frame.
 
         Args:
@@ -161,6 +166,8 @@ class VideoSafety:
             t: its time in seconds (default index / fps).
             detections: `supervision.Detections` to use instead of running the detector (ground truth, or a
                 detector run elsewhere).
+            tracks: `Tracks` to use instead of detecting and tracking (a tracker's output, e.g. a MOT file).
+            refresh_static: run the static model on this frame whatever the schedule.
         """
         import supervision as sv
 
@@ -186,7 +193,10 @@ class VideoSafety:
             ms[stage] = ms.get(stage, 0.0) + 1000.0 * (now - clock)
             clock = now
 
-        if detections is None:
+        if tracks is not None:
+            dets = sv.Detections(xyxy=np.asarray(tracks.boxes_xyxy, np.float32).reshape(-1, 4)) if len(tracks) \
+                else sv.Detections.empty()
+        elif detections is None:
             if self.detector is None:
                 raise SafelandError("VideoSafety was built without a detector; pass detections= to update")
             dets = self.detector.detect(rgb, conf=self.det_conf, slice_px=self.slice_px)
@@ -194,16 +204,22 @@ class VideoSafety:
             dets = detections if len(detections) else sv.Detections.empty()
         boxes = np.asarray(dets.xyxy, np.float64).reshape(-1, 4)
         lap("detect")
-        motion = self.ego.update(rgb, mask=boxes_to_mask(boxes, (h, w), pad_px=4) if len(boxes) else None)
+        if self.ego is None:
+            motion = CameraMotion(frame_index=k, H_prev_to_cur=np.eye(3), H_ref_to_cur=np.eye(3), reference_index=0,
+                                  reliable=k > 0)
+        else:
+            motion = self.ego.update(rgb, mask=boxes_to_mask(boxes, (h, w), pad_px=4) if len(boxes) else None)
         lap("egomotion")
-        scores = None if dets.confidence is None else np.asarray(dets.confidence, np.float64)
-        cids = None if dets.class_id is None else np.asarray(dets.class_id, np.int64)
-        tracks = self.tracker.update(boxes, scores, cids, homography=motion.H_prev_to_cur if motion.reliable else None)
+        if tracks is None:
+            scores = None if dets.confidence is None else np.asarray(dets.confidence, np.float64)
+            cids = None if dets.class_id is None else np.asarray(dets.class_id, np.int64)
+            tracks = self.tracker.update(boxes, scores, cids,
+                                         homography=motion.H_prev_to_cur if motion.reliable else None)
         lap("track")
         forecasts = self._forecast(k, tracks, motion, self._class_names(dets, tracks))
         lap("forecast")
         H_ref_map = S @ motion.H_ref_to_cur @ np.linalg.inv(S)
-        refreshed = self.static.needs_refresh(motion)
+        refreshed = refresh_static or self.static.needs_refresh(motion)
         if refreshed:
             static = self.static.refresh(self._static_map(rgb, grid), motion, H_ref_map)
         else:
@@ -211,10 +227,11 @@ class VideoSafety:
         lap("static")
         dyn = self._draw(static, forecasts, S, scale) if self.draw_agents else static
         lap("dynamic")
-        map_gsd = self.gsd_m / scale
-        selection = choose_sites(dyn, map_gsd, self.landing)
-        H_prev_map = S @ motion.H_prev_to_cur @ np.linalg.inv(S) if motion.reliable else None
-        decision = self.keeper.update(selection, dyn, H_prev_map)
+        decision = SiteDecision(None, None, False, float("nan"))
+        if self.choose_site:
+            selection = choose_sites(dyn, self.gsd_m / scale, self.landing)
+            H_prev_map = S @ motion.H_prev_to_cur @ np.linalg.inv(S) if motion.reliable else None
+            decision = self.keeper.update(selection, dyn, H_prev_map)
         lap("sites")
         return FrameResult(index=k, t=t, motion=motion, detections=dets, tracks=tracks, forecasts=forecasts, map=dyn,
                            static_map=static, static_refreshed=refreshed, site=decision.site,
