@@ -89,18 +89,22 @@ def _static_part(out: Path, seed: int, model: str, lines: list[str]) -> None:
 
 
 def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
-    from safeland.egomotion import EgoMotion, boxes_to_mask, corner_error_px, map_points
+    import supervision as sv
+
+    from safeland.egomotion import corner_error_px, map_points
     from safeland.forecast.predictors import ConstantVelocity, ade_fde
     from safeland.sim import simulate_sequence
-    from safeland.track import MultiObjectTracker
+    from safeland.video import VideoSafety
 
     # 20 observed frames; the simulator's next 24 (4.8 s) are the future the landing is judged against
     scen = simulate_sequence(seed=seed, n_frames=N_OBSERVED + N_FUTURE, fps=5.0, size_px=(512, 384), altitude_m=30.0)
     shape = scen.frames[0].rgb.shape[:2]
-    ego = EgoMotion()
-    mot = MultiObjectTracker("bytetrack", frame_rate=5)
+    # the chain of `safeland video`, with the simulator's agent boxes as the detections: ego-motion, tracking
+    # with CMC and forecasting (the landing below is chosen on the frame's exact static ranks)
+    vs = VideoSafety(gsd_m=scen.frames[0].camera.gsd_m(), fps=scen.fps, detector=None, predictor=None,
+                     map_px=max(shape), radius_m={"person": BODY_RADIUS_M}, choose_site=False)
     errors, est_pairs, switches, last_id, ego_s = [], [], 0, {}, 0.0
-    observed = []  # per frame: tracker ids, box centres, camera motion
+    result = None
     for t, frame in enumerate(scen.frames[:N_OBSERVED]):
         boxes, agent_ids = [], []
         for a in scen.agents:
@@ -108,17 +112,16 @@ def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
             if np.isfinite(b).all() and a.visible_px[t] >= 20:
                 boxes.append(b)
                 agent_ids.append(a.agent_id)
-        boxes_arr = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
-        t0 = time.perf_counter()
-        motion = ego.update(frame.rgb, mask=boxes_to_mask(boxes_arr, shape, pad_px=4))
-        ego_s += time.perf_counter() - t0
-        H = motion.H_prev_to_cur
+        boxes_arr = np.asarray(boxes, dtype=np.float32).reshape(-1, 4)
+        dets = sv.Detections(xyxy=boxes_arr, confidence=np.ones(len(boxes_arr), np.float32)) if len(boxes_arr) \
+            else sv.Detections.empty()
+        result = vs.update(frame.rgb, detections=dets)
+        ego_s += result.timings_ms["egomotion"] / 1000.0
+        H = result.motion.H_prev_to_cur
         if t > 0:
             errors.append(corner_error_px(H, scen.homographies_to_next[t - 1], shape))
             est_pairs.append(H)
-        tracks = mot.update(boxes_arr, np.ones(len(boxes_arr)), homography=H if t > 0 else None)
-        b = tracks.boxes_xyxy
-        observed.append((tracks.ids.copy(), 0.5 * (b[:, :2] + b[:, 2:]), motion))
+        tracks = result.tracks
         for tid, det in zip(tracks.ids, tracks.det_index):
             agent = agent_ids[int(det)]
             if agent in last_id and last_id[agent] != int(tid):
@@ -158,30 +161,25 @@ def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
         f"ADE {float(np.mean(ade_raw)):.1f} px / FDE {float(np.mean(fde_raw)):.1f} px.",
         "", "![flight](flight.png)", "",
     ]
-    _dynamic_landing(out, scen, observed, lines)
+    _dynamic_landing(out, scen, vs, result, lines)
 
 
-def _dynamic_landing(out: Path, scen, observed: list, lines: list[str]) -> None:
+def _dynamic_landing(out: Path, scen, vs, result, lines: list[str]) -> None:
     """Sites at the flight's last observed frame on its exact static ranks, without and with the tracked agents'
     forecast corridors, each judged on where the simulator's agents really go during the next 4.8 s."""
     from safeland.cli.sites import draw_sites
-    from safeland.dynamic import DynamicSafety
     from safeland.egomotion import map_points
     from safeland.landing import select_sites
     from safeland.types import SafetyMap
 
     now = N_OBSERVED - 1
     frame = scen.frames[now]
-    # the forecaster works in the reference (first) frame's pixels, at 2.5 samples/s: every 2nd frame at 5 fps
-    dyn = DynamicSafety(m_per_px=scen.frames[0].camera.gsd_m(), frame_step=2, radius_m=BODY_RADIUS_M)
     static = SafetyMap.from_ranks(frame.ranks, confidence=np.ones(frame.ranks.shape, np.float32))
-    for t in range(now % 2, now, 2):
-        ids, centres, motion = observed[t]
-        dyn.observe(t, ids, centres, motion=motion)
-    ids, centres, motion = observed[now]
-    update = dyn.update(now, static, ids, centres, motion=motion)
+    fc = result.forecasts  # the forecasts of `result`'s frame, `now`, kept in the reference frame between samples
+    dyn_map = vs.dynamic_map(static, fc)
+    centres = fc.positions_px
     kw = dict(camera=frame.camera, footprint_m=FOOTPRINT_M, margin_m=MARGIN_M, mode="nominal")
-    choices = {"static map": select_sites(static, **kw), "dynamic map": select_sites(update.map, **kw)}
+    choices = {"static map": select_sites(static, **kw), "dynamic map": select_sites(dyn_map, **kw)}
     # the truth: every agent's ground point over the next N_FUTURE frames, in the pixels of frame `now`
     to_first = scen.homographies_to_first
     future = np.array([[map_points(np.linalg.inv(to_first[now]) @ to_first[t], a.foot_px[t][None])[0]
@@ -190,7 +188,7 @@ def _dynamic_landing(out: Path, scen, observed: list, lines: list[str]) -> None:
     reach_m = FOOTPRINT_M / 2 + BODY_RADIUS_M
     pictures, verdicts = [], []
     for name, sel in choices.items():
-        pictures.append(draw_sites(frame.rgb, update.map if name == "dynamic map" else static, sel))
+        pictures.append(draw_sites(frame.rgb, dyn_map if name == "dynamic map" else static, sel))
         if sel.best is None:
             verdicts.append(f"- On the {name}: no site ({sel.refusal}).")
             continue
@@ -199,12 +197,12 @@ def _dynamic_landing(out: Path, scen, observed: list, lines: list[str]) -> None:
                         f"the nearest agent comes within {nearest_m:.1f} m of it in the next {N_FUTURE / scen.fps:.1f} s, "
                         f"so the landing {'IS INTRUDED' if nearest_m < reach_m else 'stays clear'} "
                         f"(intruded below {reach_m:.2f} m).")
-    pictures[1] = viz.draw_forecasts(pictures[1], centres, update.forecast.mean)
+    pictures[1] = viz.draw_forecasts(pictures[1], centres, fc.mean_px)
     write_png(out / "dynamic.png", viz.panel(pictures, ["sites on the static map", "sites on the dynamic map"],
                                              height_px=300))
     lines += [
         "## Landing among moving agents",
-        f"At the flight's last observed frame the {len(ids)} tracked agents' forecasts (shipped seq2seq forecaster "
+        f"At the flight's last observed frame the {len(fc.ids)} tracked agents' forecasts (shipped seq2seq forecaster "
         "with its scene memory, fed the tracks through the estimated ego-motion) are drawn as corridors into the "
         f"frame's exact static ranks (`safeland.dynamic`), and sites for the {FOOTPRINT_M} m aircraft are chosen "
         "on both maps; each is judged against where the simulator's agents really go next.", "",

@@ -225,7 +225,7 @@ class VideoSafety:
         else:
             static = self.static.carry(motion, H_ref_map, grid)
         lap("static")
-        dyn = self._draw(static, forecasts, S, scale) if self.draw_agents else static
+        dyn = self.dynamic_map(static, forecasts) if self.draw_agents else static
         lap("dynamic")
         decision = SiteDecision(None, None, False, float("nan"))
         if self.choose_site:
@@ -294,10 +294,17 @@ class VideoSafety:
             return self.predictor.predict(small)
         return self.predictor.predict_cautious(small, zooms=self.zooms)
 
-    def _draw(self, static: SafetyMap, fc: Forecasts, S: np.ndarray, scale: float) -> SafetyMap:
-        """The agents' corridors drawn into the static map, one pass per body radius."""
+    def dynamic_map(self, static: SafetyMap, fc: Forecasts) -> SafetyMap:
+        """The agents' corridors (`fc`, frame pixels) drawn into a static map of this video's map grid (what
+        `update` does; for a caller with a static map of its own), one pass per body radius."""
+        if self._shape is None:
+            raise SafelandError("dynamic_map needs the frame size: call update with a frame first")
         if not len(fc.ids):
             return static
+        grid, scale, S = self._grid(*self._shape)
+        if static.shape != grid:
+            raise SafelandError(f"dynamic_map: the static map is {static.shape[1]}x{static.shape[0]} but this "
+                                f"video's map grid is {grid[1]}x{grid[0]}")
         pos = map_points(S, fc.positions_px)
         mean = map_points(S, fc.mean_px.reshape(-1, 2)).reshape(fc.mean_px.shape)
         sigma = fc.sigma_px * scale
