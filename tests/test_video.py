@@ -250,3 +250,26 @@ def test_video_command_bad_input_keeps_what_was_written(tmp_path, capsys):
     cap = cv2.VideoCapture(str(tmp_path / "o2" / "video.mp4"))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 3
     cap.release()
+
+
+def test_video_command_sends_the_site_of_every_frame_over_mavlink(tmp_path, monkeypatch):
+    pytest.importorskip("pymavlink")
+    from test_mavlink import _receiver
+
+    video = _write_video(tmp_path / "flight.mp4", _flight(3))
+    monkeypatch.setattr(Detector, "load", classmethod(lambda cls, *a, **k: Detector(BlobRunner(), input_px=640)))
+    rx, port = _receiver()
+    try:
+        assert cli(["video", str(video), "--out", str(tmp_path / "o"), "--altitude-m", "10", "--fov-deg", "90",
+                    "--model", "none", "--forecaster", "current", "--footprint-m", "1.5", "--no-progress",
+                    "--mavlink", f"udpout:127.0.0.1:{port}"]) == 0
+        msgs = [rx.recv_match(type="LANDING_TARGET", blocking=True, timeout=5) for _ in range(3)]
+    finally:
+        rx.close()
+    recs = [json.loads(x) for x in (tmp_path / "o" / "frames.jsonl").read_text().splitlines()]
+    assert all(m is not None for m in msgs) and all(r["mavlink"]["sent"] for r in recs)
+    for m, r in zip(msgs, recs):
+        assert m.angle_x == pytest.approx(r["mavlink"]["landing_target"]["angle_x"], abs=1e-6)
+        # the angle of the site's frame pixel seen by the 90-degree camera (fx = 160 px on 320 px)
+        x, y = r["site"]["center_px"]
+        assert abs(m.angle_x) == pytest.approx(abs(np.arctan((x + 0.5 - 160) / 160)), abs=0.02)
