@@ -48,6 +48,7 @@ from safeland.video import STAGES, VideoSafety  # noqa: E402
 AGENT_IDS = (1, 2, 3)  # AeroScapes person, bike, car
 CONFIGS = {
     "static": dict(forecaster="none"),
+    "static raw": dict(forecaster="none", smoothing=0.0, hysteresis=False),
     "current": dict(forecaster="current"),
     "dynamic": dict(),
     "dynamic raw": dict(smoothing=0.0, hysteresis=False),
@@ -82,10 +83,10 @@ def run_sequence(vs: VideoSafety, frames, detector: str) -> list[dict]:
     out = []
     for img_path, mask_path in frames:
         rgb, mask = read_image(img_path), read_label_image(mask_path)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = vs.update(rgb, detections=gt_detections(mask) if detector == "gt" else None)
-        wall = time.perf_counter() - t0
-        out.append({"res": res, "mask": mask, "wall_s": wall})
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        out.append({"res": res, "mask": mask, "wall_s": wall, "cpu_s": cpu})
     return out
 
 
@@ -144,17 +145,23 @@ def judge(run: list[dict], args, label_map) -> dict:
 
 
 def stability(run: list[dict], fps: float) -> dict:
-    switches = sum(r["res"].switched for r in run[1:] if r["res"].site is not None)
-    changed, known = 0, 0
+    out = defaultdict(float)
+    for r in run[1:]:
+        if r["res"].switched and r["res"].site_event != "new":
+            out["switches"] += 1
+            out[f"switch {r['res'].site_event}"] += 1
+    out["minutes"] = len(run) / fps / 60
     for a, b in zip(run[:-1], run[1:]):
         ra, rb = a["res"], b["res"]
         if not rb.motion.reliable:
             continue
-        prev = warp_map(ra.map.ranks, _grid_H(rb, rb.motion.H_prev_to_cur), rb.map.shape, nodata=IGNORE)
-        both = (prev != IGNORE) & (rb.map.ranks != IGNORE)
-        changed += int((prev[both] != rb.map.ranks[both]).sum())
-        known += int(both.sum())
-    return {"switches": switches, "minutes": len(run) / fps / 60, "changed": changed, "known": known}
+        H = _grid_H(rb, rb.motion.H_prev_to_cur)
+        for key, ma, mb in (("", ra.map, rb.map), ("static ", ra.static_map, rb.static_map)):
+            prev = warp_map(ma.ranks, H, mb.shape, nodata=IGNORE)
+            both = (prev != IGNORE) & (mb.ranks != IGNORE)
+            out[key + "changed"] += int((prev[both] != mb.ranks[both]).sum())
+            out[key + "known"] += int(both.sum())
+    return out
 
 
 def main(argv=None) -> int:
@@ -207,31 +214,35 @@ def main(argv=None) -> int:
             j, s = judge(run, args, label_map), stability(run, args.fps)
             for k in ("judged", "sites", "intruded"):
                 total[k] += j[k]
-            for k in ("switches", "minutes", "changed", "known"):
-                total[k] += s[k]
+            for k, v in s.items():
+                total[k] += v
             mse += j["mse"]
             wmse += j["wmse"]
             per_seq.append(f"{seq}: {j['intruded']}/{j['sites']} intruded of {j['judged']}")
             for r in run[1:]:  # the first frame pays the loading of the forecaster
-                walls.append(r["wall_s"])
+                walls.append((r["wall_s"], r["cpu_s"]))
                 for k in STAGES:
                     stage_ms[k].append(r["res"].timings_ms.get(k, 0.0))
         rows.append((name, total, mse, wmse, per_seq, stage_ms, walls))
     if not args.speed:
         print("\n| configuration | frames judged | site given | intruded (of sites) | map MSE | map WMSE | "
-              "site switches / min | pixels changing rank |")
+              "site switches / min (unacceptable + better or best) | pixels changing rank: map (static map) |")
         print("|---|---|---|---|---|---|---|---|")
         for name, t, mse, wmse, per_seq, _, _ in rows:
             avail = t["sites"] / max(t["judged"], 1)
             intr = t["intruded"] / max(t["sites"], 1)
             print(f"| {name} | {int(t['judged'])} | {100 * avail:.1f} % | {100 * intr:.1f} % ({int(t['intruded'])}) | "
-                  f"{np.mean(mse):.4f} | {np.mean(wmse):.4f} | {t['switches'] / t['minutes']:.1f} | "
-                  f"{100 * t['changed'] / max(t['known'], 1):.2f} % |")
+                  f"{np.mean(mse):.4f} | {np.mean(wmse):.4f} | {t['switches'] / t['minutes']:.1f} "
+                  f"({t['switch unacceptable'] / t['minutes']:.1f} + "
+                  f"{(t['switch better'] + t['switch best']) / t['minutes']:.1f}) | "
+                  f"{100 * t['changed'] / max(t['known'], 1):.2f} % ({100 * t['static changed'] / max(t['static known'], 1):.2f} %) |")
         for name, *_, per_seq, _, _ in rows:
             print(f"  {name}: " + "; ".join(per_seq))
     for name, _, _, _, _, stage_ms, walls in rows:
-        print(f"\n{name}: {1 / np.mean(walls):.2f} frames/s over {len(walls)} frames (VideoSafety.update, frames read "
-              f"beforehand; median {1000 * np.median(walls):.0f} ms); mean ms by stage: "
+        wall, cpu = np.array(walls).T
+        print(f"\n{name}: {1 / wall.mean():.2f} frames/s wall over {len(wall)} frames (VideoSafety.update; frames "
+              f"read beforehand; median {1000 * np.median(wall):.0f} ms); process CPU {1000 * cpu.mean():.0f} ms per "
+              f"frame (both cores together); mean wall ms by stage: "
               + ", ".join(f"{k} {np.mean(v):.1f}" for k, v in stage_ms.items()))
     return 0
 

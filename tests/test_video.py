@@ -164,20 +164,21 @@ def test_site_hysteresis_keeps_a_site_until_unsafe_or_clearly_beaten_for_long_en
     landing = dict(footprint_px=20, top_k=1)
     first = _map_with_patch(100, 160, (30, 50))
     d = keeper.update(select_sites(first, **landing), first, None)
-    assert d.switched and d.site.center_px == pytest.approx((30, 50), abs=6)
+    assert d.switched and d.event == "new" and d.site.center_px == pytest.approx((30, 50), abs=6)
     better = _map_with_patch(100, 160, (130, 50))  # now the best site is elsewhere, and scores 1.0 against 0.75
     for k in range(2):  # beaten for two frames: kept
         d = keeper.update(select_sites(better, **landing), better, np.eye(3))
-        assert not d.switched and d.site.center_px == pytest.approx((30, 50), abs=6)
+        assert not d.switched and d.event == "kept" and d.site.center_px == pytest.approx((30, 50), abs=6)
     d = keeper.update(select_sites(better, **landing), better, np.eye(3))  # the third: switch
-    assert d.switched and d.site.center_px == pytest.approx((130, 50), abs=6) and keeper.switches == 2
+    assert d.switched and d.event == "better" and d.site.center_px == pytest.approx((130, 50), abs=6)
+    assert keeper.switches == 2
     unsafe = _map_with_patch(100, 160, (30, 50))
     unsafe.ranks[30:70, 110:150] = 0  # the kept site turns unsafe: leave it at once
     d = keeper.update(select_sites(unsafe, **landing), unsafe, np.eye(3))
-    assert d.switched and not (110 <= d.site.center_px[0] <= 150)
+    assert d.switched and d.event == "unacceptable" and not (110 <= d.site.center_px[0] <= 150)
     blocked = SafetyMap.from_ranks(np.zeros((100, 160), np.uint8))
     d = keeper.update(select_sites(blocked, **landing), blocked, np.eye(3))
-    assert d.site is None and "no landable pixel" in d.refusal and "16000" in d.refusal
+    assert d.site is None and d.event == "refused" and "no landable pixel" in d.refusal and "16000" in d.refusal
     # without hysteresis the best site of each frame is taken at once
     plain = SiteKeeper(hysteresis=False)
     plain.update(select_sites(first, **landing), first, None)

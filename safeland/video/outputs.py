@@ -46,7 +46,7 @@ def frame_record(res: FrameResult, source: str = "") -> dict:
             "motion": {"reliable": bool(m.reliable), "reference_index": int(m.reference_index),
                        "H_prev_to_cur": _r(m.H_prev_to_cur, 6)},
             "detections": dets, "tracks": tracks, "forecasts": forecasts, "static_refreshed": bool(res.static_refreshed),
-            "site": site, "refusal": res.refusal, "switched": bool(res.switched),
+            "site": site, "refusal": res.refusal, "switched": bool(res.switched), "site_event": res.site_event,
             "timings_ms": {k: _r(res.timings_ms.get(k, 0.0), 2) for k in STAGES}}
 
 

@@ -68,6 +68,7 @@ class FrameResult:
     site: LandingSite | None  # map-grid pixels
     refusal: str | None
     switched: bool
+    site_event: str  # safeland.video.sites.EVENTS: kept, new, unacceptable, better, best, refused
     site_score: float  # mean safety score in the site's footprint (NaN without a site)
     timings_ms: dict[str, float]
     map_scale: float  # map-grid pixels per frame pixel
@@ -227,7 +228,7 @@ class VideoSafety:
         lap("static")
         dyn = self.dynamic_map(static, forecasts) if self.draw_agents else static
         lap("dynamic")
-        decision = SiteDecision(None, None, False, float("nan"))
+        decision = SiteDecision(None, None, False, float("nan"), "refused")
         if self.choose_site:
             selection = choose_sites(dyn, self.gsd_m / scale, self.landing)
             H_prev_map = S @ motion.H_prev_to_cur @ np.linalg.inv(S) if motion.reliable else None
@@ -235,7 +236,8 @@ class VideoSafety:
         lap("sites")
         return FrameResult(index=k, t=t, motion=motion, detections=dets, tracks=tracks, forecasts=forecasts, map=dyn,
                            static_map=static, static_refreshed=refreshed, site=decision.site,
-                           refusal=decision.refusal, switched=decision.switched, site_score=decision.score,
+                           refusal=decision.refusal, switched=decision.switched, site_event=decision.event,
+                           site_score=decision.score,
                            timings_ms=ms, map_scale=scale)
 
     # ------------------------------------------------------------------------------------------- stages

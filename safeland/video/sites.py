@@ -20,6 +20,12 @@ from safeland.landing.selection import SiteSelection, disc_mask, ranks_on_five_l
 from safeland.types import IGNORE, Camera, LandingSite, SafetyMap
 
 
+# What happened to the site at a frame: kept; new (there was none); unacceptable (the kept one left the view or
+# turned unsafe, or the camera motion was lost); better (another beat it long enough); best (no hysteresis: the
+# best site of the frame, elsewhere); refused (no site).
+EVENTS = ("kept", "new", "unacceptable", "better", "best", "refused")
+
+
 def choose_sites(safety_map: SafetyMap, gsd_m: float, landing: dict) -> SiteSelection:
     """The one place the video pipeline calls `select_sites` (nadir map, `gsd_m` m per map pixel).
 
@@ -38,6 +44,7 @@ class SiteDecision:
     refusal: str | None
     switched: bool  # a new site was taken at this frame (the first site counts)
     score: float  # mean safety score in the footprint of the site (NaN without a site)
+    event: str = "kept"  # see EVENTS
 
 
 def _footprint(shape, center, radius) -> np.ndarray | None:
@@ -73,7 +80,8 @@ class SiteKeeper:
     def update(self, selection: SiteSelection, safety_map: SafetyMap, H_prev_to_cur: np.ndarray | None) -> SiteDecision:
         """This frame's decision from its selection and map. `H_prev_to_cur` carries the kept site (map grid
         pixels); None = the camera motion is unknown, and the kept site is dropped."""
-        kept = self._carry(H_prev_to_cur, selection, safety_map) if self.site is not None else None
+        had = self.site is not None
+        kept = self._carry(H_prev_to_cur, selection, safety_map) if had else None
         best = selection.best
         if kept is not None and self.hysteresis:
             kept_score = self._score(safety_map, kept)
@@ -84,14 +92,22 @@ class SiteKeeper:
                 self._better = 0
             if self._better < self.frames:
                 self.site = kept
-                return SiteDecision(kept, None, False, kept_score)
+                return SiteDecision(kept, None, False, kept_score, "kept")
         if best is None:
             self.reset()
-            return SiteDecision(None, selection.refusal or "no site", False, float("nan"))
+            return SiteDecision(None, selection.refusal or "no site", False, float("nan"), "refused")
         switched = kept is None or np.hypot(*np.subtract(best.center_px, kept.center_px)) > best.radius_px
+        if not switched:
+            event = "kept"
+        elif not had:
+            event = "new"
+        elif kept is None:
+            event = "unacceptable"
+        else:
+            event = "better" if self.hysteresis else "best"
         self.switches += int(switched)
         self.site, self._better = best, 0
-        return SiteDecision(best, None, switched, self._score(safety_map, best))
+        return SiteDecision(best, None, switched, self._score(safety_map, best), event)
 
     @staticmethod
     def _score(safety_map: SafetyMap, site: LandingSite) -> float:
