@@ -1,6 +1,6 @@
 """Camera motion over a video: `EgoMotion` (the running state), the `CameraMotion` it returns per frame, and
-`sequence_motion`, the one loop over a sequence of frames that `safeland track --cmc`, `safeland dynamic`, the
-demo and the benchmarks share."""
+`sequence_motion`, the one loop over a sequence of frames that `safeland track --cmc` and the benchmarks share
+(`safeland.video.VideoSafety` calls `EgoMotion.update` frame by frame)."""
 
 from __future__ import annotations
 
