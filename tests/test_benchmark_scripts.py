@@ -46,3 +46,39 @@ def test_val_static_flip_tta_averages_the_mirrored_outputs():
         want = 0.5 * (model(x)["logits"] + torch.flip(model(torch.flip(x, [-1]))["logits"], [-1]))
         torch.testing.assert_close(out, want)
         assert not torch.allclose(out, model(x)["logits"])  # strided convolutions are not mirror-symmetric
+
+
+def test_bench_video_judges_a_landing_by_the_agents_of_the_next_frames():
+    """bench_video: a site is intruded when a person/bike/car pixel of this or a later frame (within the horizon,
+    the site carried by the camera motion) falls in the footprint; the reference map is lowered where agents go."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from safeland.labels import get_label_map
+    from safeland.types import LandingSite, SafetyMap
+
+    bench = _load("bench_video")
+    shift = np.array([[1, 0, -10.0], [0, 1, 0], [0, 0, 1]])  # the ground moves 10 px left per frame
+
+    def run(agent_frame: int | None):
+        out = []
+        for k in range(8):
+            mask = np.full((90, 160), 10, np.uint8)  # road
+            if k == agent_frame:
+                x = 80 - 10 * k  # where the site's ground point is at frame k
+                mask[40:50, x - 5:x + 5] = 1  # a person on it
+            site = LandingSite(center_px=(80.0 + 10 * 0, 45.0), radius_px=10, score=1, min_rank=4, mean_rank=4,
+                               confidence=1.0)
+            res = SimpleNamespace(site=site if k == 0 else None, map_scale=1.0, to_frame_px=lambda xy: np.asarray(xy),
+                                  map=SafetyMap.from_ranks(np.full((90, 160), 4, np.uint8)),
+                                  motion=SimpleNamespace(reference_index=0, H_ref_to_cur=np.linalg.matrix_power(shift, k)))
+            out.append({"res": res, "mask": mask})
+        return out
+
+    args = SimpleNamespace(footprint_m=0.6, gsd_m=0.03, horizon=5, min_future=2)
+    lm = get_label_map("aeroscapes")
+    clear, hit, late = (bench.judge(run(a), args, lm) for a in (None, 3, 7))
+    assert clear["sites"] == hit["sites"] == 1
+    assert (clear["intruded"], hit["intruded"], late["intruded"]) == (0, 1, 0)  # frame 7 is beyond the horizon
+    assert hit["wmse"][0] > clear["wmse"][0]  # the all-safe map overestimates where the person will be
