@@ -274,3 +274,25 @@ def test_video_command_sends_the_site_of_every_frame_over_mavlink(tmp_path, monk
         # the angle of the site's frame pixel seen by the 90-degree camera (fx = 160 px on 320 px)
         x, y = r["site"]["center_px"]
         assert abs(m.angle_x) == pytest.approx(abs(np.arctan((x + 0.5 - 160) / 160)), abs=0.02)
+
+
+def test_video_command_ends_cleanly_on_ctrl_c(tmp_path, monkeypatch, capsys):
+    video = _write_video(tmp_path / "flight.mp4", _flight(6))
+    monkeypatch.setattr(Detector, "load", classmethod(lambda cls, *a, **k: Detector(BlobRunner(), input_px=640)))
+    original = VideoSafety.update
+
+    def update(self, rgb, *a, **k):  # the user presses Ctrl-C during the fourth frame
+        if self.index == 2:
+            raise KeyboardInterrupt
+        return original(self, rgb, *a, **k)
+
+    monkeypatch.setattr(VideoSafety, "update", update)
+    out = tmp_path / "o"
+    assert cli(["video", str(video), "--out", str(out), "--gsd-m", str(GSD), "--model", "none", "--forecaster",
+                "current", "--footprint-m", "1.5", "--no-progress"]) == 0
+    assert "(interrupted)" in capsys.readouterr().out
+    assert len((out / "frames.jsonl").read_text().splitlines()) == 3
+    assert "interrupted before the end" in (out / "report.md").read_text()
+    cap = cv2.VideoCapture(str(out / "video.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 3
+    cap.release()

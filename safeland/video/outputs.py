@@ -78,6 +78,7 @@ def write_report(out_dir: Path, records: list[dict], fps: float, wall_s: float, 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     from safeland.io import atomic_path
 
@@ -92,6 +93,9 @@ def write_report(out_dir: Path, records: list[dict], fps: float, wall_s: float, 
     ax2 = ax.twinx()
     ax2.step(t, [len(r["tracks"]) for r in records], where="post", color="tab:red", label="tracked agents")
     ax2.set_ylabel("agents")
+    ax2.set_ylim(0, max(1, s["max_agents"]) * 1.1)
+    ax2.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_title("site footprint score (grey: no site) and tracked agents", fontsize=9)
     for r in records:
         if r["site"] is None:
             ax.axvspan(r["t_s"], r["t_s"] + 1.0 / fps, color="0.85", lw=0)
