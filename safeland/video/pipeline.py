@@ -287,14 +287,24 @@ class VideoSafety:
         return Forecasts(ids=ids, positions_px=centres, mean_px=mean, sigma_px=sigma, class_names=names)
 
     def _static_map(self, rgb: np.ndarray, grid: tuple[int, int]) -> SafetyMap:
+        """The model's map of the whole frame (the model resizes it to its own working size, as `safeland map`
+        does), brought to the map grid."""
         h, w = grid
         if self.predictor is None:
             return SafetyMap(score=np.ones(grid, np.float32), ranks=np.full(grid, 4, np.uint8),
                              confidence=np.ones(grid, np.float32))
-        small = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA) if rgb.shape[:2] != grid else rgb
         if tuple(self.zooms) == (1.0,):
-            return self.predictor.predict(small)
-        return self.predictor.predict_cautious(small, zooms=self.zooms)
+            m = self.predictor.predict(rgb)
+        else:
+            m = self.predictor.predict_cautious(rgb, zooms=self.zooms)
+        if m.shape == grid:
+            return m
+
+        def area(a):
+            return None if a is None else cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA)
+
+        ranks = None if m.ranks is None else cv2.resize(m.ranks, (w, h), interpolation=cv2.INTER_NEAREST)
+        return SafetyMap(score=area(m.score), ranks=ranks, confidence=area(m.confidence), levels=m.levels)
 
     def dynamic_map(self, static: SafetyMap, fc: Forecasts) -> SafetyMap:
         """The agents' corridors (`fc`, frame pixels) drawn into a static map of this video's map grid (what
