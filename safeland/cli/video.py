@@ -51,6 +51,10 @@ def register(subparsers) -> None:
     for action in p._actions:  # every frame gets a site here: --sites is implied
         if action.dest == "sites":
             action.help = argparse.SUPPRESS
+        if action.dest == "zooms":
+            action.help = ("static map at these working-resolution factors, merged cautiously (default 1 at video "
+                           "rate; 1,2 as map --sites costs about 4x the static stage)")
+    p.set_defaults(zooms="1")
     p.set_defaults(func=handler)
 
 
