@@ -296,3 +296,14 @@ def test_video_command_ends_cleanly_on_ctrl_c(tmp_path, monkeypatch, capsys):
     cap = cv2.VideoCapture(str(out / "video.mp4"))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 3
     cap.release()
+
+
+def test_a_detection_the_tracker_has_not_confirmed_is_drawn_where_it_stands():
+    frame = _flight(1)[0]
+    vs = VideoSafety(GSD, FPS, detector=Detector(BlobRunner(), input_px=640), predictor=None, forecaster="current",
+                     landing=LANDING)
+    res = vs.update(frame)  # first frame: the tracker has confirmed nothing yet
+    assert len(res.detections) == 1 and len(res.tracks) == 0
+    x1, y1, x2, y2 = _agent_box(0)
+    assert res.map.ranks[(y1 + y2) // 2, (x1 + x2) // 2] == 0
+    np.testing.assert_allclose(res.forecasts.untracked_px, [[(x1 + x2) / 2, (y1 + y2) / 2]], atol=1)

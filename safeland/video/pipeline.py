@@ -50,6 +50,10 @@ class Forecasts:
     mean_px: np.ndarray  # (N, T, 2) forecast centres (T = 0 with no forecaster)
     sigma_px: np.ndarray  # (N, T) per-step error std per axis (zeros where a track has no forecast yet)
     class_names: list[str] = field(default_factory=list)
+    # detections not (yet) in a confirmed track: drawn where they stand (a new agent is unsafe before the tracker
+    # confirms it)
+    untracked_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    untracked_classes: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -218,6 +222,7 @@ class VideoSafety:
                                          homography=motion.H_prev_to_cur if motion.reliable else None)
         lap("track")
         forecasts = self._forecast(k, tracks, motion, self._class_names(dets, tracks))
+        self._add_untracked(forecasts, dets, tracks)
         lap("forecast")
         H_ref_map = S @ motion.H_ref_to_cur @ np.linalg.inv(S)
         refreshed = refresh_static or self.static.needs_refresh(motion)
@@ -286,6 +291,15 @@ class VideoSafety:
         mean[bad] = centres[bad][:, None, :]
         return Forecasts(ids=ids, positions_px=centres, mean_px=mean, sigma_px=sigma, class_names=names)
 
+    def _add_untracked(self, fc: Forecasts, dets, tracks: Tracks) -> None:
+        rows = np.setdiff1d(np.arange(len(dets)), tracks.det_index)
+        if not len(rows):
+            return
+        b = np.asarray(dets.xyxy, np.float64)[rows]
+        fc.untracked_px = 0.5 * (b[:, :2] + b[:, 2:])
+        names = dets.data.get("class_name")
+        fc.untracked_classes = [str(names[r]) if names is not None and len(names) > r else "person" for r in rows]
+
     def _static_map(self, rgb: np.ndarray, grid: tuple[int, int]) -> SafetyMap:
         """The model's map of the whole frame (the model resizes it to its own working size, as `safeland map`
         does), brought to the map grid."""
@@ -311,7 +325,7 @@ class VideoSafety:
         `update` does; for a caller with a static map of its own), one pass per body radius."""
         if self._shape is None:
             raise SafelandError("dynamic_map needs the frame size: call update with a frame first")
-        if not len(fc.ids):
+        if not len(fc.ids) and not len(fc.untracked_px):
             return static
         grid, scale, S = self._grid(*self._shape)
         if static.shape != grid:
@@ -329,6 +343,13 @@ class VideoSafety:
             r_px = r / map_gsd
             falloff = None if self.falloff_m is None else self.falloff_m / map_gsd
             out = apply_dynamic(out, pos[rows], mean[rows], sigma[rows], radius_px=r_px, z=self.z, falloff_px=falloff)
+        if len(fc.untracked_px):  # discs where they stand, no forecast
+            upos = map_points(S, fc.untracked_px)
+            uradii = np.array([self.radius_m.get(n, person) for n in fc.untracked_classes])
+            for r in np.unique(uradii):
+                rows = uradii == r
+                falloff = None if self.falloff_m is None else self.falloff_m / map_gsd
+                out = apply_dynamic(out, upos[rows], None, None, radius_px=r / map_gsd, z=self.z, falloff_px=falloff)
         return out
 
 
