@@ -235,7 +235,8 @@ def main(argv=None) -> int:
                   f"{np.mean(mse):.4f} | {np.mean(wmse):.4f} | {t['switches'] / t['minutes']:.1f} "
                   f"({t['switch unacceptable'] / t['minutes']:.1f} + "
                   f"{(t['switch better'] + t['switch best']) / t['minutes']:.1f}) | "
-                  f"{100 * t['changed'] / max(t['known'], 1):.2f} % ({100 * t['static changed'] / max(t['static known'], 1):.2f} %) |")
+                  f"{100 * t['changed'] / max(t['known'], 1):.2f} % "
+                  f"({100 * t['static changed'] / max(t['static known'], 1):.2f} %) |")
         for name, *_, per_seq, _, _ in rows:
             print(f"  {name}: " + "; ".join(per_seq))
     for name, _, _, _, _, stage_ms, walls in rows:

@@ -68,11 +68,10 @@ def test_bench_video_judges_a_landing_by_the_agents_of_the_next_frames():
             if k == agent_frame:
                 x = 80 - 10 * k  # where the site's ground point is at frame k
                 mask[40:50, x - 5:x + 5] = 1  # a person on it
-            site = LandingSite(center_px=(80.0 + 10 * 0, 45.0), radius_px=10, score=1, min_rank=4, mean_rank=4,
-                               confidence=1.0)
+            site = LandingSite(center_px=(80.0, 45.0), radius_px=10, score=1, min_rank=4, mean_rank=4, confidence=1.0)
+            motion = SimpleNamespace(reference_index=0, H_ref_to_cur=np.linalg.matrix_power(shift, k))
             res = SimpleNamespace(site=site if k == 0 else None, map_scale=1.0, to_frame_px=lambda xy: np.asarray(xy),
-                                  map=SafetyMap.from_ranks(np.full((90, 160), 4, np.uint8)),
-                                  motion=SimpleNamespace(reference_index=0, H_ref_to_cur=np.linalg.matrix_power(shift, k)))
+                                  map=SafetyMap.from_ranks(np.full((90, 160), 4, np.uint8)), motion=motion)
             out.append({"res": res, "mask": mask})
         return out
 

@@ -87,7 +87,8 @@ def test_video_safety_keeps_the_landing_clear_of_a_walking_agent_under_a_moving_
     assert sum(r.motion.reliable for r in cv) == len(frames) - 1
     assert {int(i) for r in cv for i in r.tracks.ids} == {1}
     later = cv[10]
-    assert later.forecasts.mean_px.shape == (1, 12, 2) and later.forecasts.mean_px[0, -1, 0] > later.forecasts.positions_px[0, 0] + 50
+    fc = later.forecasts
+    assert fc.mean_px.shape == (1, 12, 2) and fc.mean_px[0, -1, 0] > fc.positions_px[0, 0] + 50  # ahead, to the right
     assert [r.static_refreshed for r in cv[:11]] == [k % 5 == 0 for k in range(11)]
     assert set(cv[1].timings_ms) == {"detect", "egomotion", "track", "forecast", "static", "dynamic", "sites"}
     # the static map alone lets the agent walk into the site; the forecast corridor does not

@@ -45,7 +45,8 @@ def frame_record(res: FrameResult, source: str = "") -> dict:
     return {"schema": SCHEMA_NAME, "version": SCHEMA_VERSION, "source": source, "frame": res.index, "t_s": _r(res.t, 4),
             "motion": {"reliable": bool(m.reliable), "reference_index": int(m.reference_index),
                        "H_prev_to_cur": _r(m.H_prev_to_cur, 6)},
-            "detections": dets, "tracks": tracks, "forecasts": forecasts, "static_refreshed": bool(res.static_refreshed),
+            "detections": dets, "tracks": tracks, "forecasts": forecasts,
+            "static_refreshed": bool(res.static_refreshed),
             "site": site, "refusal": res.refusal, "switched": bool(res.switched), "site_event": res.site_event,
             "timings_ms": {k: _r(res.timings_ms.get(k, 0.0), 2) for k in STAGES}}
 

@@ -331,25 +331,24 @@ class VideoSafety:
         if static.shape != grid:
             raise SafelandError(f"dynamic_map: the static map is {static.shape[1]}x{static.shape[0]} but this "
                                 f"video's map grid is {grid[1]}x{grid[0]}")
-        pos = map_points(S, fc.positions_px)
-        mean = map_points(S, fc.mean_px.reshape(-1, 2)).reshape(fc.mean_px.shape)
-        sigma = fc.sigma_px * scale
+        # untracked detections join as agents whose forecast stays where they are (a disc), so that each body
+        # radius costs one drawing pass (three distance transforms of the map)
+        steps = fc.mean_px.shape[1]
+        positions = np.vstack([fc.positions_px, fc.untracked_px])
+        paths = np.concatenate([fc.mean_px, np.repeat(fc.untracked_px[:, None, :], steps, axis=1)])
+        sigma = np.vstack([fc.sigma_px, np.zeros((len(fc.untracked_px), steps))]) * scale
+        names = list(fc.class_names) + list(fc.untracked_classes)
+        pos = map_points(S, positions)
+        mean = map_points(S, paths.reshape(-1, 2)).reshape(paths.shape)
         map_gsd = self.gsd_m / scale
         person = self.radius_m.get("person", 0.5)
-        radii = np.array([self.radius_m.get(n, person) for n in fc.class_names])
+        radii = np.array([self.radius_m.get(n, person) for n in names])
+        falloff = None if self.falloff_m is None else self.falloff_m / map_gsd
         out = static
         for r in np.unique(radii):
             rows = radii == r
-            r_px = r / map_gsd
-            falloff = None if self.falloff_m is None else self.falloff_m / map_gsd
-            out = apply_dynamic(out, pos[rows], mean[rows], sigma[rows], radius_px=r_px, z=self.z, falloff_px=falloff)
-        if len(fc.untracked_px):  # discs where they stand, no forecast
-            upos = map_points(S, fc.untracked_px)
-            uradii = np.array([self.radius_m.get(n, person) for n in fc.untracked_classes])
-            for r in np.unique(uradii):
-                rows = uradii == r
-                falloff = None if self.falloff_m is None else self.falloff_m / map_gsd
-                out = apply_dynamic(out, upos[rows], None, None, radius_px=r / map_gsd, z=self.z, falloff_px=falloff)
+            out = apply_dynamic(out, pos[rows], mean[rows], sigma[rows], radius_px=r / map_gsd, z=self.z,
+                                falloff_px=falloff)
         return out
 
 
