@@ -111,6 +111,8 @@ def test_video_safety_refuses_bad_frames():
         vs.update(np.zeros((64, 80, 3), np.float32))
     with pytest.raises(SafelandError, match="gsd_m must be a positive number"):
         VideoSafety(0, FPS, detector=None, predictor=None)
+    with pytest.raises(SafelandError, match="forecaster must be"):
+        VideoSafety(GSD, FPS, detector=None, predictor=None, forecaster="kalman")
 
 
 def _motion(k: int, H_ref: np.ndarray, reference: int = 0) -> CameraMotion:

@@ -167,7 +167,7 @@ def handler(args: argparse.Namespace) -> int:
           f"{100 * s['availability']:.1f} % of frames, {s['site_switches']} switch(es), "
           f"{s['fps_end_to_end'] or 0:.2f} frames/s end to end ({gsd:.4f} m/px, {vs.ego.resets} ego-motion reset(s))")
     if not records:
-        print(f"safeland video: no frame was processed", file=sys.stderr)
+        print("safeland video: no frame was processed", file=sys.stderr)
     return 0
 
 

@@ -134,8 +134,12 @@ class VideoSafety:
         self.zooms = tuple(float(z_) for z_ in zooms)
         self.step = max(1, int(round(self.fps / FORECAST_FPS)))  # video frames per forecaster sample
         self.draw_agents = forecaster != "none"
+        if isinstance(forecaster, str) and forecaster not in ("seq2seq", "current", "none"):
+            raise SafelandError(f"forecaster must be 'seq2seq', 'current', 'none' or a LiveForecaster, got {forecaster!r}")
+        # "none" builds the light "current" forecaster (never used: nothing is drawn), not the seq2seq model
         self.dynamic = DynamicSafety(m_per_px=self.gsd_m, frame_step=self.step, z=z,
-                                     forecaster=None if forecaster in ("seq2seq", "none") else forecaster)
+                                     forecaster={"seq2seq": None, "none": "current"}.get(forecaster, forecaster)
+                                     if isinstance(forecaster, str) else forecaster)
         self.z, self.falloff_m = float(z), falloff_m
         self.radius_m = dict(DEFAULT_RADIUS_M if radius_m is None else radius_m)
         for name, r in self.radius_m.items():
