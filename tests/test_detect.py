@@ -346,3 +346,28 @@ def test_cli_export_writes_a_detector_graph(tmp_path, capsys):
     assert "peak mismatches" in capsys.readouterr().out
     det = Detector.load(tmp_path / "d.onnx")
     assert det.input_px == 256 and det.classes == CLASSES
+
+
+# ------------------------------------------------------------------------------------------ the shipped model
+
+def test_shipped_detector_is_small_half_precision_and_loads():
+    from safeland.detect import DEFAULT_DETECTOR
+    from safeland.models import read_checkpoint
+
+    assert DEFAULT_DETECTOR.is_file() and DEFAULT_DETECTOR.stat().st_size <= 10e6
+    ckpt = read_checkpoint(DEFAULT_DETECTOR)
+    assert ckpt["dtype"] == "float16" and ckpt["spec"]["name"] == "centernet"
+    det = Detector.load("default")
+    assert det.classes == CLASSES and det.input_px == 640
+
+
+def test_shipped_detector_finds_cars_and_people_on_validation_images(shared_data):
+    """Real data, val splits only (the test splits are for the documented figures): the shipped model must
+    keep finding what it found when it was chosen (docs/detection.md gives the full-split figures)."""
+    from safeland.detect.evaluate import EVAL_CONF, evaluate_detector
+
+    det = Detector.load("default", conf=EVAL_CONF)
+    cars = shared_detection_samples("cats_cars", shared_data / "detection/cats_cars", "val")[:24]
+    assert evaluate_detector(det, cars)["per_class"]["vehicle"]["ap50"] >= 0.85
+    people = shared_detection_samples("semantic_drone", shared_data / "semantic_drone", "val")
+    assert evaluate_detector(det, people, slice_px=640)["per_class"]["person"]["recall50"] >= 0.5
