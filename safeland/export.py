@@ -200,8 +200,8 @@ def checkpoint_metadata(model, src, config: dict | None = None) -> dict:
     training config and `extra` stored in that file (`config`, if given, replaces the stored one)."""
     import torch
 
-    try:
-        state = torch.load(resolve_checkpoint_path(src), map_location="cpu", weights_only=False)
+    try:  # a safeland checkpoint holds plain values only: never unpickle more than that
+        state = torch.load(resolve_checkpoint_path(src), map_location="cpu", weights_only=True)
     except Exception:  # load_model has already reported unreadable files; here they only lack metadata
         state = None
     state = state if isinstance(state, dict) else {}
@@ -213,3 +213,114 @@ def resolve_checkpoint_path(src) -> Path:
     if str(src) == "default":
         return Path(__file__).resolve().parent / "weights" / "default.pt"
     return Path(src)
+
+
+# ------------------------------------------------------------------------------------- cache of exports
+# Exporting the shipped model takes ~1.6 s of a 2-core CPU, at every start. The export is a pure function of
+# the checkpoint's bytes, the decoding threshold and the code that builds the graph, so it is cached under a
+# key of those, in a user cache folder, and checked (SHA-256 of the ONNX bytes) before it is used.
+CACHE_ENV = "SAFELAND_CACHE_DIR"
+
+
+def cache_dir() -> Path:
+    """Where exports are cached: $SAFELAND_CACHE_DIR, else $XDG_CACHE_HOME/safeland, else ~/.cache/safeland."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base).expanduser() / "safeland"
+
+
+def _sha256_file(path: Path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _graph_code_hash() -> str:
+    """Hash of the sources that shape the exported graph (models, decoding, this file): a code change
+    invalidates the cache even when the version number stays."""
+    import hashlib
+
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha256(f"opset{OPSET}".encode())
+    for f in sorted((here / "models").glob("*.py")) + [here / "export.py"]:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def onnx_cache_key(checkpoint: str | os.PathLike, rank_threshold: float = 0.5) -> str:
+    """Cache key of the ONNX export of a checkpoint file ("default" = the shipped one)."""
+    import hashlib
+
+    p = resolve_checkpoint_path(checkpoint)
+    parts = f"{_sha256_file(p)}|{float(rank_threshold)!r}|{_graph_code_hash()}"
+    return hashlib.sha256(parts.encode()).hexdigest()[:32]
+
+
+def _read_cached(entry: Path, digest_file: Path) -> bytes | None:
+    """The cached bytes if the entry exists and matches its recorded SHA-256, else None (rebuild)."""
+    import hashlib
+
+    try:
+        data = entry.read_bytes()
+        recorded = json.loads(digest_file.read_text(encoding="utf-8"))["sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return data if hashlib.sha256(data).hexdigest() == recorded else None
+
+
+def cached_onnx_runner(checkpoint: str | os.PathLike, *, rank_threshold: float | None = None,
+                       threads: int | None = None) -> "OnnxRunner":
+    """An `OnnxRunner` for a safeland checkpoint, exported once and then read from the cache.
+
+    A cache hit imports neither torch nor onnx (start-up in well under a second); a miss exports the model
+    (as `Predictor.load` always did), checks the ONNX against PyTorch once, and stores it atomically. An
+    entry that does not match its recorded SHA-256, or that onnxruntime cannot load, is rebuilt. If the
+    cache folder cannot be written the export is used from memory.
+    """
+    thr = 0.5 if rank_threshold is None else rank_threshold
+    ckpt_path = resolve_checkpoint_path(checkpoint)
+    folder = cache_dir() / "onnx"
+    entry = digest_file = None
+    if ckpt_path.is_file():
+        key = onnx_cache_key(checkpoint, thr)
+        entry, digest_file = folder / f"{key}.onnx", folder / f"{key}.json"
+        data = _read_cached(entry, digest_file)
+        if data is not None:
+            try:
+                return OnnxRunner(data, threads=threads)
+            except SafelandError:
+                pass  # a damaged entry that still matched its digest file: export again below
+    from safeland.models import load_model
+
+    net, ckpt = load_model(checkpoint, return_checkpoint=True)  # reports missing / corrupt checkpoints
+    meta = model_metadata(net, ckpt.get("config"), ckpt.get("extra"))
+    meta["rank_threshold"] = float(thr)  # validated by the InferenceWrapper of onnx_bytes
+    data = onnx_bytes(net, metadata=meta)
+    if entry is not None:
+        report = check_parity(net, data, rank_threshold=meta["rank_threshold"])
+        if not report["ok"]:
+            raise SafelandError(f"the ONNX export of {checkpoint} disagrees with PyTorch ({report}); "
+                                "use backend torch")
+        _store(entry, digest_file, data)
+    return OnnxRunner(data, threads=threads)
+
+
+def _store(entry: Path, digest_file: Path, data: bytes) -> None:
+    import hashlib
+    import warnings
+
+    try:
+        with atomic_path(entry) as tmp:
+            tmp.write_bytes(data)
+        with atomic_path(digest_file) as tmp:  # written last: an entry without it is never trusted
+            tmp.write_text(json.dumps({"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data)}),
+                           encoding="utf-8")
+    except OSError as exc:
+        warnings.warn(f"cannot cache the ONNX export in {entry.parent} ({exc.strerror}); set {CACHE_ENV} "
+                      "to a writable folder to start faster", stacklevel=3)

@@ -23,6 +23,7 @@ memory on load). Both run the same `InferenceWrapper` graph, so they agree to ~1
 from __future__ import annotations
 
 import os
+import time
 
 import cv2
 import numpy as np
@@ -123,6 +124,8 @@ class Predictor:
         self.name = name
         self.output_kind = output_kind
         self.rank_threshold = float(rank_threshold)  # what the runner decodes with (reported, not applied here)
+        self.network_s = 0.0  # seconds spent inside the network (runner calls), for throughput figures
+        self.network_calls = 0
 
     @classmethod
     def load(cls, model: str | os.PathLike = "default", backend: str = "torch", tile_px: int = 512,
@@ -132,7 +135,8 @@ class Predictor:
 
         Args:
             model: "default" (the shipped model), a safeland checkpoint path, or an exported .onnx file.
-            backend: "torch" or "onnx" (onnxruntime; a checkpoint is exported in memory first).
+            backend: "torch", "onnx" (onnxruntime; a checkpoint is exported once and cached, see
+                `safeland.export.cached_onnx_runner`) or "auto" (onnx when onnxruntime and onnx are installed).
             tile_px, overlap_px: tiling of large images (see module docstring).
             resize_short_px: "auto" = the training resolution stored with the model; None = native; or px.
             threads: intra-op threads for the backend (None = library default).
@@ -141,10 +145,12 @@ class Predictor:
                 model's own: 0.5, or what an .onnx file was exported with). 0.75 is the cost-sensitive choice
                 for the asymmetric cost (alpha 1, beta 3): fewer optimistic errors, a little less mIoU.
         """
-        from safeland.export import OnnxRunner, checkpoint_metadata, onnx_bytes
+        from safeland.export import OnnxRunner, cached_onnx_runner, checkpoint_metadata
 
+        if backend == "auto":
+            backend = default_backend()
         if backend not in ("torch", "onnx"):
-            raise SafelandError(f"backend {backend!r} is unknown; use torch or onnx")
+            raise SafelandError(f"backend {backend!r} is unknown; use torch, onnx or auto")
         is_onnx_file = str(model).lower().endswith(".onnx")
         if is_onnx_file:
             if backend != "onnx":
@@ -163,17 +169,17 @@ class Predictor:
             if rank_threshold is not None and float(rank_threshold) != baked:
                 raise SafelandError(f"{model}: this ONNX file decodes with rank threshold {baked:g}; export it "
                                     f"again with rank_threshold {rank_threshold:g}")
+        elif backend == "onnx":  # exported once per checkpoint, then read from the cache (no torch import)
+            runner = cached_onnx_runner(model, rank_threshold=rank_threshold, threads=threads)
+            meta = runner.metadata
         else:
             from safeland.models import load_model
 
             net = load_model(model)
             meta = checkpoint_metadata(net, model)
-            # InferenceWrapper (inside both runners) validates it for this model
+            # InferenceWrapper validates it for this model
             meta["rank_threshold"] = 0.5 if rank_threshold is None else float(rank_threshold)
-            if backend == "onnx":
-                runner = OnnxRunner(onnx_bytes(net, metadata=meta), threads=threads)
-            else:
-                runner = _TorchRunner(net, threads=threads, device=device, rank_threshold=meta["rank_threshold"])
+            runner = _TorchRunner(net, threads=threads, device=device, rank_threshold=meta["rank_threshold"])
         resize = meta.get("resize_short_px") if resize_short_px == "auto" else resize_short_px
         return cls(runner, levels=int(meta.get("levels", 5)), input_mode=meta.get("input_mode", "rgb"),
                    resize_short_px=resize, tile_px=tile_px, overlap_px=overlap_px, name=str(model),
@@ -237,11 +243,29 @@ class Predictor:
         return merge_cautious(self.predict_zooms(rgb, dfi, zooms))
 
     def predict_with_cautious(self, rgb: np.ndarray, dfi: np.ndarray | None = None,
-                              zooms: tuple[float, ...] = LANDING_ZOOMS) -> tuple[SafetyMap, SafetyMap]:
-        """(`predict` map, `predict_cautious` map over `zooms`) with the 1x pass run once for both."""
+                              zooms: tuple[float, ...] = LANDING_ZOOMS,
+                              needed=None) -> tuple[SafetyMap, SafetyMap]:
+        """(`predict` map, `predict_cautious` map over `zooms`) with the 1x pass run once for both.
+
+        needed: optional `f(map_1x) -> bool (H, W)`, the pixels where the finer passes can change what the
+            caller decides (landing: the pixels landable on the 1x map, `landing.landable_mask`: the merge
+            only lowers a map, so elsewhere it cannot make ground landable). Tiles of the finer passes whose
+            pixels miss it, grown by 3 px, are skipped, and outside it the merge keeps the 1x values. Every
+            needed pixel keeps exactly the value of the full computation (each tile covering it is run).
+            Only with 1 among `zooms`.
+        """
         zs = check_zooms(zooms)
-        maps = self.predict_zooms(rgb, dfi, (1.0,) + tuple(z for z in zs if z != 1.0))
-        return maps[0], merge_cautious(maps if 1.0 in zs else maps[1:])
+        dfi = self._check_inputs(rgb, dfi)
+        first = self._predict_at(rgb, dfi, 1.0)
+        finer = [z for z in zs if z != 1.0]
+        mask = None
+        if needed is not None and 1.0 in zs and finer:
+            mask = np.asarray(needed(first), bool)
+            if mask.shape != first.shape:
+                raise SafelandError(f"needed must return a mask of the map's shape {first.shape}, got {mask.shape}")
+            mask = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0  # bilinear/rectified reads
+        maps = [first] + [self._predict_at(rgb, dfi, z, needed=mask, fill=first) for z in finer]
+        return first, merge_cautious(maps if 1.0 in zs else maps[1:])
 
     def predict_zooms(self, rgb: np.ndarray, dfi: np.ndarray | None = None,
                       zooms: tuple[float, ...] = LANDING_ZOOMS) -> list[SafetyMap]:
@@ -249,8 +273,13 @@ class Predictor:
         dfi = self._check_inputs(rgb, dfi)
         return [self._predict_at(rgb, dfi, z) for z in check_zooms(zooms)]
 
-    def _predict_at(self, rgb: np.ndarray, dfi: np.ndarray | None, zoom: float) -> SafetyMap:
+    def _predict_at(self, rgb: np.ndarray, dfi: np.ndarray | None, zoom: float, needed: np.ndarray | None = None,
+                    fill: SafetyMap | None = None) -> SafetyMap:
+        """The map at one zoom; with `needed` (bool (H, W)) only the tiles that touch it run and the pixels
+        outside it take `fill`'s values."""
         h0, w0 = rgb.shape[:2]
+        if needed is not None and not needed.any():
+            return fill
         h, w = self._working_size(h0, w0, zoom)
         if (h, w) != (h0, w0):
             interp = cv2.INTER_AREA if h < h0 else cv2.INTER_LINEAR
@@ -260,11 +289,20 @@ class Predictor:
             img, d = rgb, dfi
         x = (img.astype(np.float32) / 255.0).transpose(2, 0, 1)
         dx = np.clip(d, 0, 1).transpose(2, 0, 1).astype(np.float32) if d is not None else None
-        score, ranks, conf = self._run_tiled(x, dx)
+        work_needed = None
+        if needed is not None:  # working pixels read by a needed photo pixel's resize, grown by 2 px
+            work_needed = needed if (h, w) == (h0, w0) else \
+                cv2.resize(needed.astype(np.uint8), (w, h), interpolation=cv2.INTER_AREA) > 0
+            work_needed = cv2.dilate(work_needed.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+        score, ranks, conf = self._run_tiled(x, dx, work_needed)
         if (h, w) != (h0, w0):
             score = cv2.resize(score, (w0, h0), interpolation=cv2.INTER_LINEAR)
             conf = cv2.resize(conf, (w0, h0), interpolation=cv2.INTER_LINEAR)
             ranks = cv2.resize(ranks.astype(np.uint8), (w0, h0), interpolation=cv2.INTER_NEAREST)
+        if needed is not None:
+            score = np.where(needed, score, fill.score)
+            conf = np.where(needed, conf, fill.confidence)
+            ranks = np.where(needed, ranks, fill.ranks)
         return SafetyMap(score=np.clip(score, 0, 1).astype(np.float32), ranks=ranks.astype(np.uint8),
                          confidence=np.clip(conf, 0, 1).astype(np.float32), levels=self.levels)
 
@@ -274,11 +312,16 @@ class Predictor:
         H, W = _ceil32(h), _ceil32(w)
         xp = _pad(x, H, W)[None]
         dp = _pad(d, H, W)[None] if d is not None else None
+        t = time.perf_counter()
         score, ranks, conf = self.runner(np.ascontiguousarray(xp), None if dp is None else np.ascontiguousarray(dp))
+        self.network_s += time.perf_counter() - t
+        self.network_calls += 1
         return (np.asarray(score, np.float32)[:h, :w], np.asarray(ranks)[:h, :w].astype(np.int64),
                 np.asarray(conf, np.float32)[:h, :w])
 
-    def _run_tiled(self, x: np.ndarray, d: np.ndarray | None):
+    def _run_tiled(self, x: np.ndarray, d: np.ndarray | None, needed: np.ndarray | None = None):
+        """Maps of a working image; with `needed` (bool (h, w)) tiles that do not touch it are skipped (their
+        pixels are left at 0)."""
         h, w = x.shape[1:]
         t = self.tile_px
         if h <= t and w <= t:
@@ -293,6 +336,8 @@ class Predictor:
         for yi, y0 in enumerate(ys):
             for xi, x0 in enumerate(xs):
                 sl = (slice(y0, y0 + th), slice(x0, x0 + tw))
+                if needed is not None and not needed[sl].any():
+                    continue
                 s, r, c = self._run_one(x[:, sl[0], sl[1]], None if d is None else d[:, sl[0], sl[1]])
                 wy = _ramp(th, self.overlap_px, yi == 0, yi == len(ys) - 1)
                 wx = _ramp(tw, self.overlap_px, xi == 0, xi == len(xs) - 1)
@@ -303,7 +348,16 @@ class Predictor:
                 take = wt > best_w[sl]
                 ranks[sl] = np.where(take, r, ranks[sl])
                 best_w[sl] = np.where(take, wt, best_w[sl])
-        return score / weight, ranks, conf / weight
+        safe_w = np.maximum(weight, 1e-12)  # 0 only where every tile was skipped
+        return score / safe_w, ranks, conf / safe_w
+
+
+def default_backend() -> str:
+    """"onnx" when onnxruntime and onnx are installed (about 3x faster on a CPU), else "torch"."""
+    import importlib.util
+
+    have = all(importlib.util.find_spec(m) is not None for m in ("onnxruntime", "onnx"))
+    return "onnx" if have else "torch"
 
 
 def check_zooms(zooms) -> tuple[float, ...]:

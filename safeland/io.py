@@ -106,13 +106,23 @@ def atomic_path(dest: str | os.PathLike) -> Iterator[Path]:
             tmp_path.unlink()
 
 
-def write_png(path: str | os.PathLike, array: np.ndarray) -> Path:
-    """Write a uint8 (H, W) or (H, W, 3|4) array, or a uint16 (H, W) array, as PNG atomically."""
+def write_png(path: str | os.PathLike, array: np.ndarray, *, compress_level: int = 6,
+              palette: np.ndarray | None = None) -> Path:
+    """Write a uint8 (H, W) or (H, W, 3|4) array, or a uint16 (H, W) array, as PNG atomically.
+
+    compress_level: zlib level 0..9 (6 = PIL's default; 1 encodes a photo-sized picture ~3x faster, ~20% larger).
+    palette: (N, 3) uint8 colours for a uint8 (H, W) index array: an indexed PNG that viewers show in those
+    colours and that keeps the indices (one byte a pixel: ~3x faster to encode than the RGB picture).
+    """
     array = np.asarray(array)
     if array.dtype not in (np.uint8, np.uint16):
         raise ValueError(f"write_png expects uint8 or uint16, got {array.dtype}")
+    img = Image.fromarray(array)
+    if palette is not None:
+        img = Image.fromarray(array, mode="P") if array.ndim == 2 else img
+        img.putpalette(np.asarray(palette, np.uint8).ravel().tolist())
     with atomic_path(path) as tmp:
-        Image.fromarray(array).save(tmp, format="PNG")
+        img.save(tmp, format="PNG", compress_level=int(compress_level))
     return Path(path)
 
 
@@ -123,11 +133,19 @@ def write_json(path: str | os.PathLike, data: object) -> Path:
     return Path(path)
 
 
-def write_npz(path: str | os.PathLike, **arrays: np.ndarray) -> Path:
-    """Write a compressed .npz atomically."""
+def write_npz(path: str | os.PathLike, compress_level: int | None = None, **arrays: np.ndarray) -> Path:
+    """Write a compressed .npz atomically (`compress_level` 1..9 = zlib level; None = numpy's default, 6)."""
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+        if compress_level is None:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
+        else:  # what savez_compressed does, with the level chosen (numpy offers no such argument)
+            import zipfile
+
+            with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED, compresslevel=int(compress_level)) as zf:
+                for name, arr in arrays.items():
+                    with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                        np.lib.format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
     return Path(path)
 
 

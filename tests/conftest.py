@@ -64,3 +64,15 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _private_cache(tmp_path_factory):
+    """Cached ONNX exports go to a folder of the test session, never into the user's ~/.cache."""
+    before = os.environ.get("SAFELAND_CACHE_DIR")
+    os.environ["SAFELAND_CACHE_DIR"] = str(tmp_path_factory.mktemp("safeland_cache"))
+    yield
+    if before is None:
+        os.environ.pop("SAFELAND_CACHE_DIR", None)
+    else:
+        os.environ["SAFELAND_CACHE_DIR"] = before

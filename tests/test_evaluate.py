@@ -153,19 +153,19 @@ def test_map_cli_outputs_overwrite_and_bad_image(tiny_ckpt, tmp_path, capsys):
     a = tmp_path / "a.png"
     Image.fromarray(np.random.default_rng(1).integers(0, 256, (75, 130, 3), dtype=np.uint8)).save(a)
     out = tmp_path / "out"
-    assert main(["map", str(a), "--out", str(out), "--model", str(tiny_ckpt)]) == 0
+    assert main(["map", str(a), "--out", str(out), "--model", str(tiny_ckpt), "--save", "all"]) == 0
     for suffix in ("_ranks.png", "_score.png", "_heat.png", "_overlay.png"):
         im = np.asarray(Image.open(out / f"a{suffix}"))
         assert im.shape[:2] == (75, 130)
     z = np.load(out / "a.npz")
     assert z["ranks"].shape == (75, 130) and z["ranks"].dtype == np.uint8
-    assert z["score"].dtype == np.float32 and 0 <= z["confidence"].min() <= z["confidence"].max() <= 1
-    # same maps as the library call
-    smap = Predictor.load(tiny_ckpt).predict(np.asarray(Image.open(a).convert("RGB")))
+    assert z["score"].dtype == np.float16 and 0 <= z["confidence"].min() <= z["confidence"].max() <= 1
+    # same maps as the library call (the default backend is auto: onnxruntime when installed)
+    smap = Predictor.load(tiny_ckpt, backend="auto").predict(np.asarray(Image.open(a).convert("RGB")))
     np.testing.assert_array_equal(z["ranks"], smap.ranks)
-    assert main(["map", str(a), "--out", str(out), "--model", str(tiny_ckpt)]) == 2
+    assert main(["map", str(a), "--out", str(out), "--model", str(tiny_ckpt), "--save", "all"]) == 2
     assert "--overwrite" in capsys.readouterr().err
-    assert main(["map", str(a), "--out", str(out), "--model", str(tiny_ckpt), "--overwrite"]) == 0
+    assert main(["map", str(a), "--out", str(out), "--model", str(tiny_ckpt), "--save", "all", "--overwrite"]) == 0
     bad = tmp_path / "broken.jpg"
     bad.write_bytes(b"\xff\xd8\xff not really a jpeg")
     # a bad image among good ones: refused before anything is written, not even the output folder
@@ -188,7 +188,7 @@ def test_map_cli_with_sites(tiny_ckpt, tmp_path):
     from safeland.inference import merge_cautious
     from safeland.landing import LandingSpec, select_sites
 
-    pred = Predictor.load(tiny_ckpt)
+    pred = Predictor.load(tiny_ckpt, backend="auto")
     rgb = np.asarray(Image.open(a).convert("RGB"))
     cautious = merge_cautious(pred.predict_zooms(rgb, zooms=(1, 2)))
     expected = select_sites(cautious, LandingSpec(footprint_px=8, mode="threshold", min_rank=0, min_confidence=0))

@@ -50,6 +50,9 @@ def register(subparsers) -> None:
     p.add_argument("--zooms", default="1,2", metavar="Z[,Z...]",
                    help="working-resolution factors of the model's map; several = the most cautious merge "
                         "(Predictor.predict_cautious: landable only where every resolution agrees); 1 = one pass")
+    from safeland.cli.sites import add_zoom_tiles_argument
+
+    add_zoom_tiles_argument(p)
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N images")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results (with per-image decisions) here")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
@@ -101,7 +104,13 @@ def handler(args) -> int:
     from safeland.cli.sites import parse_zooms
 
     zooms = parse_zooms(args.zooms)
-    predict = predictor.predict if zooms == (1.0,) else (lambda rgb: predictor.predict_cautious(rgb, zooms=zooms))
+    if 1.0 in zooms:
+        from safeland.cli.sites import cautious_predictor
+
+        both = cautious_predictor(predictor, zooms, spec, args.zoom_tiles)
+        predict = lambda rgb: both(rgb)[1]  # noqa: E731
+    else:
+        predict = lambda rgb: predictor.predict_cautious(rgb, zooms=zooms)  # noqa: E731
     result = evaluate_landing(predict, samples, spec, label_map, progress=not args.no_progress,
                               per_image=args.json is not None)
     # "model" already holds the model policy's figures, so the checkpoint goes under "model_path".

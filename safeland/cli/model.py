@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from safeland.errors import SafelandError
+from safeland.mapping import DEFAULT_SAVE, OUTPUTS
 
 DEPTH_EXTS = (".npy", ".npz", ".png", ".exr", ".tif", ".tiff")
 
@@ -60,17 +61,25 @@ def register(subparsers) -> None:
     add_no_progress_argument(p)
     p.set_defaults(func=handle_evaluate)
 
-    p = subparsers.add_parser("map", help="safety maps for photos (ranks, score, heat map, overlay, npz)",
-                              description="Write <stem>_ranks.png, <stem>_score.png, <stem>_heat.png, "
-                                          "<stem>_overlay.png and <stem>.npz per image.")
+    p = subparsers.add_parser("map", help="safety maps for photos (ranks, overlay, npz, score, heat)",
+                              description="Write, per image, the outputs named by --save (default "
+                                          "<stem>_ranks.png, <stem>_overlay.png and <stem>.npz). Photos are "
+                                          "decoded, mapped and written in parallel (docs/throughput.md).")
     p.add_argument("images", nargs="+", help="photos (any size)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--model", default="default", help="'default', a checkpoint .pt or an exported .onnx")
-    p.add_argument("--backend", default="torch", choices=("torch", "onnx"))
+    p.add_argument("--backend", default="auto", choices=("auto", "torch", "onnx"),
+                   help="auto (default): onnxruntime when installed (the checkpoint's export is cached), else torch")
+    p.add_argument("--save", default=",".join(DEFAULT_SAVE), metavar="NAME[,NAME...]",
+                   help=f"outputs per image among {', '.join(OUTPUTS)} or all (default {','.join(DEFAULT_SAVE)}): "
+                        "ranks = indexed PNG whose values are the ranks, npz = ranks uint8 + score and confidence "
+                        "float16, score = 8-bit gray, heat and overlay = pictures")
     p.add_argument("--depth", default=None, metavar="DIR",
                    help="folder of depth maps <stem>.npy/.png/... (needed by dfi/fusion models)")
     p.add_argument("--tile-px", type=int, default=512, help="largest side run in one pass; larger is tiled")
     p.add_argument("--threads", type=int, default=None, help="inference threads")
+    p.add_argument("--writers", type=int, default=2, metavar="N",
+                   help="threads that encode and write outputs beside inference (default 2)")
     add_rank_threshold_argument(p)
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     from safeland.cli.sites import add_site_arguments
@@ -137,40 +146,47 @@ def _find_depth(depth_dir: Path, stem: str) -> Path:
 def handle_map(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from safeland import viz
     from safeland.inference import Predictor
-    from safeland.io import check_images, check_out_dir, ensure_out_dir, read_image, refuse_existing, write_npz, write_png
+    from safeland.io import check_images, check_out_dir, ensure_out_dir, read_image, refuse_existing
+    from safeland.mapping import StageTimes, check_save, output_paths, overlapped, write_map_outputs
 
     out = check_out_dir(args.out)
+    save = check_save(args.save)
+    if args.writers < 1:
+        raise SafelandError(f"--writers must be at least 1, got {args.writers}")
     sizes = check_images(args.images)  # every input is checked before anything is written
     stems = [Path(p).stem for p in args.images]
     dup = {s for s in stems if stems.count(s) > 1}
     if dup:
         raise SafelandError(f"several images share the name {sorted(dup)[0]!r}; their outputs would collide "
                             "(rename them or run them separately)")
-    suffixes = ("_ranks.png", "_score.png", "_heat.png", "_overlay.png", ".npz")
-    if getattr(args, "sites", False):
-        suffixes += ("_sites.json", "_sites.png")
+    sites = getattr(args, "sites", False)
+    site_suffixes = ("_sites.json", "_sites.png") if sites else ()
     if not args.overwrite:
-        refuse_existing([out / f"{s}{suf}" for s in stems for suf in suffixes], out)
+        refuse_existing([f for s in stems for f in output_paths(out, s, save)] +
+                        [out / f"{s}{suf}" for s in stems for suf in site_suffixes], out)
     depth_dir = Path(args.depth) if args.depth else None
     if depth_dir is not None and not depth_dir.is_dir():
         raise SafelandError(f"--depth {depth_dir}: no such folder")
-    zooms = None
-    if getattr(args, "sites", False):
-        from safeland.cli.sites import check_site_arguments, parse_zooms
+    predict_sites = None
+    if sites:
+        from safeland.cli.sites import check_site_arguments
 
-        zooms = parse_zooms(args.zooms)
         check_site_arguments(args, *sizes[0])
     predictor = Predictor.load(args.model, backend=args.backend, tile_px=args.tile_px, threads=args.threads,
                                rank_threshold=args.rank_threshold)
     if predictor.input_mode != "rgb" and depth_dir is None:
         raise SafelandError(f"the model is a {predictor.input_mode}-mode model and needs depth: pass --depth DIR")
+    if sites:
+        from safeland.cli.sites import site_map_predictor
+
+        predict_sites = site_map_predictor(args, predictor)
     from tqdm import tqdm
 
     out = ensure_out_dir(out)
-    bar = tqdm(list(zip(args.images, stems)), desc="map", unit="image", disable=args.no_progress or len(stems) < 2)
-    for path, stem in bar:
+
+    def read(job):
+        path, stem = job
         rgb = read_image(path)
         dfi = None
         if predictor.input_mode != "rgb":
@@ -182,24 +198,34 @@ def handle_map(args: argparse.Namespace) -> int:
                                     f"is {rgb.shape[1]}x{rgb.shape[0]} px")
             dfi = make_dfi(depth, hfov_deg=getattr(args, "fov_deg", None),
                            up=up_from_pitch(getattr(args, "pitch_deg", 0.0) or 0.0))
-        site_map = None
-        if zooms is not None:  # --sites: the written map is the 1x pass; sites use the cautious merge
-            smap, site_map = predictor.predict_with_cautious(rgb, dfi, zooms)
-        else:
-            smap = predictor.predict(rgb, dfi)
-        colour = viz.rank_palette(smap.ranks)
-        write_png(out / f"{stem}_ranks.png", colour)
-        write_png(out / f"{stem}_score.png", viz.score_gray(smap.score))
-        write_png(out / f"{stem}_heat.png", viz.score_heat(smap.score))
-        write_png(out / f"{stem}_overlay.png", viz.overlay(rgb, colour, alpha=0.5))
-        write_npz(out / f"{stem}.npz", ranks=smap.ranks, score=smap.score, confidence=smap.confidence)
-        counts = np.bincount(smap.ranks.ravel(), minlength=5)[:5] / smap.ranks.size
-        tqdm.write(f"{path}: {rgb.shape[1]}x{rgb.shape[0]} px, ranks VU..VS " +
-                   " ".join(f"{c:.0%}" for c in counts) + f" -> {out}/{stem}_*", file=sys.stdout)
-        if getattr(args, "sites", False):
-            from safeland.cli.sites import handle_sites
+        return rgb, dfi
 
+    def compute(job, data):
+        rgb, dfi = data
+        if predict_sites is not None:  # --sites: the written map is the 1x pass; sites use the cautious merge
+            return predict_sites(rgb, dfi)
+        return predictor.predict(rgb, dfi), None
+
+    def write(job, data, maps):
+        from safeland.cli.sites import handle_sites
+
+        (path, stem), (rgb, _), (smap, site_map) = job, data, maps
+        write_map_outputs(out, stem, rgb, smap, save)
+        if sites:
             handle_sites(args, rgb, site_map, out, stem)
+
+    times = StageTimes()
+    jobs = list(zip(args.images, stems))
+    bar = tqdm(total=len(jobs), desc="map", unit="photo", disable=args.no_progress or len(jobs) < 2)
+    for (path, stem), (smap, _) in overlapped(jobs, read, compute, write, writers=args.writers, times=times):
+        counts = np.bincount(smap.ranks.ravel(), minlength=5)[:5] / smap.ranks.size
+        bar.update(1)
+        bar.write(f"{path}: {smap.shape[1]}x{smap.shape[0]} px, ranks VU..VS " +
+                  " ".join(f"{c:.0%}" for c in counts) + f" -> {out}/{stem}_*", file=sys.stdout)
+    bar.close()
+    share = predictor.network_s / times.wall_s if times.wall_s > 0 else 0.0
+    print(f"mapped {times.n} photo(s) in {times.wall_s:.2f} s ({times.per_second:.2f} photos/s; network "
+          f"{share:.0%} of the time)")
     return 0
 
 

@@ -48,8 +48,45 @@ def add_site_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--zooms", default="1,2", metavar="Z[,Z...]",
                    help="sites are chosen on the most cautious merge of the model's maps at these working-"
                         "resolution factors (default 1,2; 1 = the written map only); see docs/landing.md")
+    add_zoom_tiles_argument(g)
     g.add_argument("--mavlink", default=None, metavar="udpout:HOST:PORT",
                    help="send the best site as a MAVLink LANDING_TARGET (needs safeland[mavlink])")
+
+
+def add_zoom_tiles_argument(parser) -> None:
+    """`--zoom-tiles needed|all` (map --sites, evaluate-landing): where the finer --zooms passes run."""
+    parser.add_argument("--zoom-tiles", choices=("needed", "all"), default="needed",
+                        help="needed (default): the finer --zooms passes run only on tiles holding pixels that "
+                             "are landable on the 1x map (the only ones they can change; same sites); all: "
+                             "everywhere, as before")
+
+
+def cautious_predictor(predictor, zooms, spec, zoom_tiles: str = "needed"):
+    """`f(rgb, dfi=None) -> (1x map, map the sites are chosen on)` for these --zooms and --zoom-tiles."""
+    from safeland.landing import landable_mask
+
+    if zooms == (1.0,):
+        def one(rgb, dfi=None):
+            m = predictor.predict(rgb, dfi)
+            return m, m
+        return one
+    needed = (lambda m: landable_mask(m, spec)) if zoom_tiles == "needed" else None
+    return lambda rgb, dfi=None: predictor.predict_with_cautious(rgb, dfi, zooms, needed=needed)
+
+
+def site_map_predictor(args, predictor):
+    """`map --sites`: the cautious predictor for the options (the rule comes from the LandingSpec; the camera
+    only scales the footprint, which the landable mask does not depend on)."""
+    zooms = parse_zooms(args.zooms)
+    return cautious_predictor(predictor, zooms, spec_for_rule(args), getattr(args, "zoom_tiles", "needed"))
+
+
+def spec_for_rule(args):
+    """A `LandingSpec` with the options' landing rule (mode, rank floor, confidence), for `landable_mask`."""
+    from safeland.landing import LandingSpec
+
+    return LandingSpec(footprint_px=1.0, mode=args.mode, min_rank=args.min_rank,
+                       min_confidence=args.min_confidence, top_k=1)
 
 
 def parse_zooms(text: str) -> tuple[float, ...]:

@@ -6,11 +6,12 @@ Stable API: `LandingSpec` (footprint, margin, ground scale or camera, rule; chec
 """
 
 from safeland.landing.report import sites_document
-from safeland.landing.selection import SiteSelection, select_sites
+from safeland.landing.selection import SiteSelection, landable_mask, select_sites
 from safeland.landing.spec import (DEFAULT_FOOTPRINT_M, DEFAULT_MARGIN_M, DEFAULT_WEIGHTS, MODES,
                                    LandingSpec)
 
 __all__ = ["DEFAULT_FOOTPRINT_M", "DEFAULT_MARGIN_M", "DEFAULT_WEIGHTS", "MODES", "LandingSpec", "SiteSelection",
+           "landable_mask",
            "select_sites", "sites_document", "evaluate_landing", "judge_site"]
 
 

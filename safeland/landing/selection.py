@@ -295,6 +295,15 @@ def select_sites(safety_map: SafetyMap, spec: LandingSpec) -> SiteSelection:
     return _select_in_image(lm, spec, cam)
 
 
+def landable_mask(safety_map: SafetyMap, spec: LandingSpec) -> np.ndarray:
+    """bool (H, W): the pixels `select_sites` may land on under `spec` (rank floor, confidence, known rank).
+
+    A site's footprint covers such pixels only, so a map that is lowered elsewhere gives the same sites
+    (`Predictor.predict_with_cautious(needed=...)` skips the finer passes there).
+    """
+    return _apply_rule(safety_map, spec).landable
+
+
 def _apply_rule(safety_map: SafetyMap, spec: LandingSpec) -> _Landable:
     """Check the map and mark its landable pixels under the spec's mode, rank floor and confidence."""
     if not isinstance(safety_map, SafetyMap):

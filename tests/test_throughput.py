@@ -1,0 +1,225 @@
+"""Issue 20: the ONNX export cache, the outputs of `safeland map`, the overlapped pipeline and the finer
+landing passes that run only where they can change the sites."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from safeland.cli import main
+from safeland.errors import SafelandError
+from tests.tiny import write_tiny_checkpoint
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpt(tmp_path_factory):
+    return write_tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny.pt", resize_short_px=64)
+
+
+# ---------------------------------------------------------------------------------------- export cache
+def test_onnx_export_is_cached_checked_and_rebuilt_when_corrupt(tiny_ckpt, tmp_path, monkeypatch):
+    pytest.importorskip("onnxruntime")
+    from safeland import export
+    from safeland.inference import Predictor
+
+    monkeypatch.setenv("SAFELAND_CACHE_DIR", str(tmp_path / "cache"))
+    rgb = np.random.default_rng(0).integers(0, 256, (70, 100, 3), dtype=np.uint8)
+    exports = []
+    real = export.onnx_bytes
+    monkeypatch.setattr(export, "onnx_bytes", lambda *a, **k: exports.append(1) or real(*a, **k))
+    first = Predictor.load(tiny_ckpt, backend="onnx").predict(rgb)
+    entries = sorted((tmp_path / "cache" / "onnx").glob("*.onnx"))
+    assert len(exports) == 1 and len(entries) == 1
+    again = Predictor.load(tiny_ckpt, backend="onnx")
+    assert len(exports) == 1 and again.resize_short_px == 64  # metadata read back from the cached file
+    np.testing.assert_array_equal(again.predict(rgb).ranks, first.ranks)
+    # another decoding threshold is another entry
+    Predictor.load(tiny_ckpt, backend="onnx", rank_threshold=0.75)
+    assert len(exports) == 2
+    # a damaged entry is not trusted: rebuilt, and the maps are right again
+    data = bytearray(entries[0].read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    entries[0].write_bytes(bytes(data))
+    rebuilt = Predictor.load(tiny_ckpt, backend="onnx").predict(rgb)
+    assert len(exports) == 3
+    np.testing.assert_array_equal(rebuilt.ranks, first.ranks)
+    # a truncated entry whose digest file is gone, too
+    entries[0].write_bytes(entries[0].read_bytes()[:100])
+    entries[0].with_suffix(".json").unlink()
+    Predictor.load(tiny_ckpt, backend="onnx")
+    assert len(exports) == 4
+    # a changed checkpoint is another key
+    other = write_tiny_checkpoint(tmp_path / "other.pt", resize_short_px=96)
+    assert export.onnx_cache_key(other) != export.onnx_cache_key(tiny_ckpt)
+
+
+def test_cached_start_imports_neither_torch_nor_onnx(tiny_ckpt, tmp_path):
+    pytest.importorskip("onnxruntime")
+    env = dict(os.environ, SAFELAND_CACHE_DIR=str(tmp_path / "c"))
+    code = ("import sys; from safeland.inference import Predictor; Predictor.load(sys.argv[1], backend='onnx'); "
+            "print('torch' in sys.modules, 'onnx' in sys.modules)")
+    subprocess.run([sys.executable, "-c", code, str(tiny_ckpt)], env=env, check=True, capture_output=True)
+    out = subprocess.run([sys.executable, "-c", code, str(tiny_ckpt)], env=env, check=True, capture_output=True,
+                         text=True).stdout.split()
+    assert out == ["False", "False"]
+
+
+def test_cache_folder_follows_the_environment(monkeypatch, tmp_path):
+    from safeland.export import cache_dir
+
+    monkeypatch.delenv("SAFELAND_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_dir() == tmp_path / "xdg" / "safeland"
+    monkeypatch.setenv("SAFELAND_CACHE_DIR", str(tmp_path / "mine"))
+    assert cache_dir() == tmp_path / "mine"
+
+
+# --------------------------------------------------------------------------------------------- outputs
+def _map(h=60, w=90, seed=0):
+    from safeland.types import SafetyMap
+
+    rng = np.random.default_rng(seed)
+    ranks = rng.integers(0, 5, (h, w)).astype(np.uint8)
+    ranks[0, 0] = 255
+    return SafetyMap(score=rng.random((h, w), dtype=np.float32), ranks=ranks,
+                     confidence=rng.random((h, w), dtype=np.float32), levels=5)
+
+
+def test_outputs_keep_what_the_docs_say(tmp_path):
+    from safeland import viz
+    from safeland.mapping import OUTPUTS, check_save, write_map_outputs
+
+    smap, rgb = _map(), np.full((60, 90, 3), 100, np.uint8)
+    written = write_map_outputs(tmp_path, "a", rgb, smap, "all")
+    assert [p.name for p in written] == [f"a{s}" for s in OUTPUTS.values()]
+    ranks_png = Image.open(tmp_path / "a_ranks.png")
+    assert ranks_png.mode == "P"
+    np.testing.assert_array_equal(np.asarray(ranks_png), smap.ranks)  # the values are the ranks
+    np.testing.assert_array_equal(np.asarray(ranks_png.convert("RGB")), viz.rank_palette(smap.ranks))  # colours
+    z = np.load(tmp_path / "a.npz")
+    assert z["ranks"].dtype == np.uint8 and z["score"].dtype == np.float16
+    np.testing.assert_array_equal(z["ranks"], smap.ranks)
+    assert np.abs(z["score"].astype(np.float32) - smap.score).max() <= 2.5e-4
+    assert np.abs(z["confidence"].astype(np.float32) - smap.confidence).max() <= 2.5e-4
+    gray = np.asarray(Image.open(tmp_path / "a_score.png"))
+    assert np.abs(gray / 255.0 - smap.score).max() <= 0.5 / 255 + 1e-6
+    assert check_save("npz, ranks") == ("ranks", "npz")
+    for bad in ("ranks,ranks", "nonsense", ""):
+        with pytest.raises(SafelandError, match="save must name each output once"):
+            check_save(bad)
+
+
+# -------------------------------------------------------------------------------------------- pipeline
+def test_overlapped_keeps_order_overlaps_and_stops_at_the_first_error():
+    from safeland.mapping import StageTimes, overlapped
+
+    written, threads = [], set()
+
+    def read(i):
+        threads.add(threading.current_thread().name)
+        time.sleep(0.01)
+        return i * 10
+
+    def write(i, data, result):
+        threads.add(threading.current_thread().name)
+        time.sleep(0.02 * (i % 2))  # out-of-order finishing writes
+        written.append(result)
+
+    times = StageTimes()
+    got = list(overlapped(range(8), read, lambda i, d: d + 1, write, times=times))
+    assert got == [(i, i * 10 + 1) for i in range(8)]
+    assert sorted(written) == [i * 10 + 1 for i in range(8)] and times.n == 8
+    assert any(t.startswith("safeland-read") for t in threads) and any(t.startswith("safeland-write") for t in threads)
+    assert times.read_s > 0 and times.write_s > 0 and times.wall_s > 0
+
+    def bad_read(i):
+        if i == 3:
+            raise SafelandError("photo 3 is broken")
+        return i
+
+    with pytest.raises(SafelandError, match="photo 3"):
+        list(overlapped(range(8), bad_read, lambda i, d: d))
+    done = []
+
+    def bad_write(i, d, r):
+        if i == 1:
+            raise OSError("disk full")
+        done.append(i)
+
+    with pytest.raises(OSError, match="disk full"):
+        list(overlapped(range(50), lambda i: i, lambda i, d: d, bad_write, writers=1))
+    assert len(done) < 50  # stopped early
+
+
+# ------------------------------------------------------------------------------ finer passes, needed only
+def _context_runner(image, dfi=None):
+    """A fake network whose output depends on its neighbourhood (a 9x9 box blur of the red channel, reflected
+    at the tile border), so tiling and blending matter as they do for a CNN."""
+    import cv2
+
+    score = cv2.blur(np.ascontiguousarray(image[0, 0]), (9, 9))
+    return score, np.minimum((score * 5).astype(np.int64), 4), np.ones_like(score)
+
+
+def test_finer_pass_skips_tiles_without_landable_pixels_and_keeps_the_sites():
+    from safeland.inference import Predictor, merge_cautious
+    from safeland.landing import LandingSpec, landable_mask, select_sites
+
+    pred = Predictor(_context_runner, resize_short_px=64, tile_px=64, overlap_px=16)
+    rng = np.random.default_rng(3)
+    rgb = rng.integers(0, 256, (96, 160, 3), dtype=np.uint8)
+    rgb[:, :50, 0] = rng.integers(200, 256, (96, 50), dtype=np.uint8)  # a bright (landable) left strip
+    rgb[:, 50:, 0] //= 3  # unlandable elsewhere
+    spec = LandingSpec(footprint_px=6, mode="threshold", min_rank=4, min_confidence=0.0, top_k=3)
+    full = merge_cautious(pred.predict_zooms(rgb, zooms=(1, 2)))
+    pred.network_calls = 0
+    one, needed_only = pred.predict_with_cautious(rgb, zooms=(1, 2), needed=lambda m: landable_mask(m, spec))
+    calls_needed = pred.network_calls
+    pred.network_calls = 0
+    pred.predict_with_cautious(rgb, zooms=(1, 2))
+    calls_all = pred.network_calls
+    land = landable_mask(one, spec)
+    assert 0.05 < land.mean() < 0.5, "the test image must hold landable and unlandable ground"
+    assert calls_needed < calls_all
+    for name in ("score", "ranks", "confidence"):  # exact wherever the 1x map is landable
+        np.testing.assert_array_equal(getattr(needed_only, name)[land], getattr(full, name)[land])
+    np.testing.assert_array_equal(landable_mask(needed_only, spec), landable_mask(full, spec))
+    a, b = select_sites(full, spec), select_sites(needed_only, spec)
+    assert a.sites and [s.to_dict() for s in a.sites] == [s.to_dict() for s in b.sites]
+    # outside the needed pixels the merge is the 1x map
+    assert (needed_only.ranks[~land] >= full.ranks[~land]).all()
+    # nothing landable: the 1x pass only
+    pred.network_calls = 0
+    pred.predict_with_cautious(rgb, zooms=(1, 2), needed=lambda m: np.zeros(m.shape, bool))
+    one_x = pred.network_calls
+    pred.network_calls = 0
+    pred.predict(rgb)
+    assert one_x == pred.network_calls
+
+
+# ------------------------------------------------------------------------------------------------ CLI
+def test_map_cli_default_outputs_summary_and_save_option(tiny_ckpt, tmp_path, capsys):
+    paths = []
+    for i in range(3):
+        p = tmp_path / f"p{i}.png"
+        Image.fromarray(np.random.default_rng(i).integers(0, 256, (70, 110, 3), dtype=np.uint8)).save(p)
+        paths.append(str(p))
+    out = tmp_path / "out"
+    assert main(["map", *paths, "--out", str(out), "--model", str(tiny_ckpt), "--no-progress"]) == 0
+    assert sorted(f.name for f in out.iterdir()) == sorted(f"p{i}{s}" for i in range(3)
+                                                           for s in ("_ranks.png", "_overlay.png", ".npz"))
+    assert "photos/s" in capsys.readouterr().out
+    assert main(["map", paths[0], "--out", str(tmp_path / "o2"), "--model", str(tiny_ckpt), "--save", "heat,score",
+                 "--backend", "torch"]) == 0
+    assert sorted(f.name for f in (tmp_path / "o2").iterdir()) == ["p0_heat.png", "p0_score.png"]
+    assert main(["map", paths[0], "--out", str(tmp_path / "o3"), "--model", str(tiny_ckpt), "--save", "ranks,pdf"]) == 2
+    assert "--save must name each output once" in capsys.readouterr().err and not (tmp_path / "o3").exists()
