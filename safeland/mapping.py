@@ -202,3 +202,140 @@ def overlapped(items: Iterable, read: Callable, compute: Callable, write: Callab
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
         times.wall_s = time.perf_counter() - start
+
+
+def map_photos(predictor, jobs, out_dir: str | os.PathLike, save=DEFAULT_SAVE, *, read: Callable | None = None,
+               predict: Callable | None = None, after: Callable | None = None, writers: int = 2,
+               on_result: Callable | None = None, times: StageTimes | None = None) -> StageTimes:
+    """Map photos into `out_dir` with reading, inference and writing overlapped (see `overlapped`).
+
+    Args:
+        predictor: a `safeland.inference.Predictor`.
+        jobs: (path, stem) pairs; outputs are named after the stem.
+        save: output names (`check_save`).
+        read: `f(path, stem) -> (rgb, dfi)`; default `safeland.io.read_image` and no DFI.
+        predict: `f(rgb, dfi) -> (map written, map for `after`)`; default `(predictor.predict(rgb, dfi), None)`.
+        after: `f(rgb, second map, stem)` run in the writer threads after the outputs (e.g. landing sites).
+        on_result: `f(path, stem, map)` in the calling thread as each map is ready (progress, logging).
+
+    Returns:
+        the `StageTimes` of the run (`predictor.network_s` holds the network's share).
+    """
+    from safeland.io import read_image
+
+    save = check_save(save)
+    read = read or (lambda path, stem: (read_image(path), None))
+    predict = predict or (lambda rgb, dfi: (predictor.predict(rgb, dfi), None))
+
+    def write(job, data, maps):
+        write_map_outputs(out_dir, job[1], data[0], maps[0], save)
+        if after is not None:
+            after(data[0], maps[1], job[1])
+
+    times = times if times is not None else StageTimes()
+    for (path, stem), maps in overlapped(list(jobs), lambda job: read(*job), lambda job, data: predict(*data),
+                                         write, writers=writers, times=times):
+        if on_result is not None:
+            on_result(path, stem, maps[0])
+    return times
+
+
+# ------------------------------------------------------------------------------------ large orthophotos
+# A photo above this many pixels is mapped in windows: shrunk whole to the network's working resolution it
+# would lose every object (a 10000 px orthophoto at 448 px: 22 photo px per model px), and its full-size
+# float maps would need gigabytes.
+LARGE_PHOTO_PX = 36_000_000
+WINDOW_PX = 1000          # a window is mapped as a photo of this size would be (the training photos' scale)
+WINDOW_OVERLAP_PX = 128   # windows overlap; each keeps the part nearer its own centre
+PREVIEW_PX = 4096         # long side of the pictures (overlay, score, heat) of a windowed map
+
+
+def window_bounds(size: int, window: int, overlap: int) -> list[tuple[int, int, int, int]]:
+    """(start, stop, keep_start, keep_stop) of overlapping windows along one axis: window i is read over
+    [start, stop) and supplies [keep_start, keep_stop), cut at the middle of each overlap; the kept parts
+    tile [0, size) exactly."""
+    from safeland.inference import _tile_starts
+
+    window = min(window, size)
+    starts = _tile_starts(size, window, overlap)
+    cuts = [0] + [(starts[i] + starts[i - 1] + window) // 2 for i in range(1, len(starts))] + [size]
+    return [(s, s + window, cuts[i], cuts[i + 1]) for i, s in enumerate(starts)]
+
+
+def map_in_windows(predictor, rgb, out_dir: str | os.PathLike, stem: str, save=DEFAULT_SAVE, *,
+                   window_px: int = WINDOW_PX, overlap_px: int | None = None, preview_px: int = PREVIEW_PX,
+                   npz_dtype="float16", compress_level: int = COMPRESS_LEVEL) -> list[Path]:
+    """Map a large photo (an orthophoto) window by window with memory bounded by the window, not the photo.
+
+    Each `window_px` window is predicted as a photo of that size would be (`Predictor.predict`), so the ground
+    scale the network sees is that of a `window_px` photo. Full-resolution maps are assembled in memory-mapped
+    files beside the outputs (ranks 1 byte a pixel, score and confidence 2 each) and written from there:
+    `ranks` (indexed PNG) and `npz` at full resolution; `overlay`, `score` and `heat` as pictures whose long
+    side is at most `preview_px` (readable; a 10000 px RGB PNG is not). Windows overlap by `overlap_px`
+    (default min(128, window_px / 4)). Returns the files written.
+    """
+    import tempfile
+
+    import cv2
+    import numpy as np
+
+    from safeland import viz
+    from safeland.io import atomic_path, write_png
+
+    save = check_save(save)
+    overlap_px = min(WINDOW_OVERLAP_PX, window_px // 4) if overlap_px is None else overlap_px
+    if predictor.input_mode != "rgb":
+        raise SafelandError(f"windowed mapping runs rgb-mode models only; this one is {predictor.input_mode}")
+    if window_px < 64 or not (0 <= overlap_px < window_px // 2):
+        raise SafelandError(f"window_px must be at least 64 and overlap_px in [0, window_px / 2), got "
+                            f"{window_px} and {overlap_px}")
+    h, w = rgb.shape[:2]
+    out_dir = Path(out_dir)
+    written = []
+    with tempfile.TemporaryDirectory(prefix=f".{stem}.", dir=out_dir) as tmp:
+        fmt = np.lib.format
+        ranks = fmt.open_memmap(Path(tmp) / "ranks.npy", mode="w+", dtype=np.uint8, shape=(h, w))
+        score = fmt.open_memmap(Path(tmp) / "score.npy", mode="w+", dtype=npz_dtype, shape=(h, w))
+        conf = fmt.open_memmap(Path(tmp) / "confidence.npy", mode="w+", dtype=npz_dtype, shape=(h, w))
+        s = min(1.0, preview_px / max(h, w))  # the pictures are assembled small, window by window
+        ph, pw = max(1, round(h * s)), max(1, round(w * s))
+        small_score = np.zeros((ph, pw), np.float32)
+        small_ranks = np.zeros((ph, pw), np.uint8)
+        photo = np.zeros((ph, pw, 3), np.uint8)
+        for y0, y1, ky0, ky1 in window_bounds(h, window_px, overlap_px):
+            for x0, x1, kx0, kx1 in window_bounds(w, window_px, overlap_px):
+                window = np.ascontiguousarray(rgb[y0:y1, x0:x1])
+                m = predictor.predict(window)
+                keep = (slice(ky0 - y0, ky1 - y0), slice(kx0 - x0, kx1 - x0))
+                ranks[ky0:ky1, kx0:kx1] = m.ranks[keep]
+                score[ky0:ky1, kx0:kx1] = m.score[keep]
+                conf[ky0:ky1, kx0:kx1] = m.confidence[keep]
+                py0, py1, px0, px1 = round(ky0 * s), round(ky1 * s), round(kx0 * s), round(kx1 * s)
+                if py1 > py0 and px1 > px0:
+                    size = (px1 - px0, py1 - py0)
+                    small_score[py0:py1, px0:px1] = cv2.resize(m.score[keep], size, interpolation=cv2.INTER_AREA)
+                    small_ranks[py0:py1, px0:px1] = cv2.resize(m.ranks[keep], size, interpolation=cv2.INTER_NEAREST)
+                    photo[py0:py1, px0:px1] = cv2.resize(window[keep], size, interpolation=cv2.INTER_AREA)
+        for name in save:
+            path = out_dir / f"{stem}{OUTPUTS[name]}"
+            if name == "ranks":
+                write_png(path, ranks, palette=_level_palette(predictor.levels), compress_level=compress_level)
+            elif name == "npz":
+                import zipfile
+
+                with atomic_path(path) as tmp_npz, zipfile.ZipFile(tmp_npz, "w", zipfile.ZIP_DEFLATED,
+                                                                   compresslevel=compress_level) as zf:
+                    for key, arr in (("ranks", ranks), ("score", score), ("confidence", conf)):
+                        with zf.open(f"{key}.npy", "w", force_zip64=True) as fh:
+                            fmt.write_array(fh, arr, allow_pickle=False)
+            else:
+                if name == "overlay":
+                    picture = viz.overlay(photo, viz.rank_palette(small_ranks, levels=predictor.levels), 0.5)
+                elif name == "score":
+                    picture = viz.score_gray(small_score)[..., 0]
+                else:
+                    picture = viz.score_heat(small_score)
+                write_png(path, picture, compress_level=compress_level)
+            written.append(path)
+        del ranks, score, conf  # close the memory maps before their folder goes
+    return written

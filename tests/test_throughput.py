@@ -110,6 +110,8 @@ def test_outputs_keep_what_the_docs_say(tmp_path):
     np.testing.assert_array_equal(z["ranks"], smap.ranks)
     assert np.abs(z["score"].astype(np.float32) - smap.score).max() <= 2.5e-4
     assert np.abs(z["confidence"].astype(np.float32) - smap.confidence).max() <= 2.5e-4
+    overlay = viz.overlay(rgb, viz.rank_palette(smap.ranks), alpha=0.5)  # lossless through the fast encoder
+    np.testing.assert_array_equal(np.asarray(Image.open(tmp_path / "a_overlay.png")), overlay)
     gray = np.asarray(Image.open(tmp_path / "a_score.png"))
     assert np.abs(gray / 255.0 - smap.score).max() <= 0.5 / 255 + 1e-6
     assert check_save("npz, ranks") == ("ranks", "npz")
@@ -223,3 +225,40 @@ def test_map_cli_default_outputs_summary_and_save_option(tiny_ckpt, tmp_path, ca
     assert sorted(f.name for f in (tmp_path / "o2").iterdir()) == ["p0_heat.png", "p0_score.png"]
     assert main(["map", paths[0], "--out", str(tmp_path / "o3"), "--model", str(tiny_ckpt), "--save", "ranks,pdf"]) == 2
     assert "--save must name each output once" in capsys.readouterr().err and not (tmp_path / "o3").exists()
+
+
+# ------------------------------------------------------------------------------------------ orthophotos
+def test_windows_tile_the_photo_and_each_keeps_its_own_prediction(tmp_path):
+    from safeland.inference import Predictor
+    from safeland.mapping import map_in_windows, window_bounds
+
+    for size, win, ov in ((300, 64, 16), (64, 64, 16), (50, 64, 16), (1000, 333, 100)):
+        b = window_bounds(size, win, ov)
+        assert b[0][2] == 0 and b[-1][3] == size
+        assert all(b[i][3] == b[i + 1][2] for i in range(len(b) - 1))
+        assert all(s <= ks < ke <= e for s, e, ks, ke in b)
+    pred = Predictor(_context_runner, resize_short_px=32, tile_px=64, overlap_px=16)
+    rgb = np.random.default_rng(5).integers(0, 256, (150, 230, 3), dtype=np.uint8)
+    written = map_in_windows(pred, rgb, tmp_path, "ortho", "all", window_px=64, overlap_px=16, preview_px=100)
+    assert [p.name for p in written] == ["ortho_ranks.png", "ortho_score.png", "ortho_heat.png",
+                                         "ortho_overlay.png", "ortho.npz"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # the memory maps are gone
+    z = np.load(tmp_path / "ortho.npz")
+    assert z["ranks"].shape == (150, 230) and z["score"].dtype == np.float16
+    np.testing.assert_array_equal(np.asarray(Image.open(tmp_path / "ortho_ranks.png")), z["ranks"])
+    y0, y1, ky0, ky1 = window_bounds(150, 64, 16)[1]
+    x0, x1, kx0, kx1 = window_bounds(230, 64, 16)[2]
+    alone = pred.predict(np.ascontiguousarray(rgb[y0:y1, x0:x1]))
+    np.testing.assert_array_equal(z["ranks"][ky0:ky1, kx0:kx1], alone.ranks[ky0 - y0:ky1 - y0, kx0 - x0:kx1 - x0])
+    assert Image.open(tmp_path / "ortho_overlay.png").size == (100, 65)  # shrunk to preview_px
+
+
+def test_map_cli_windows_large_photos_and_refuses_sites_on_them(tiny_ckpt, tmp_path, capsys):
+    p = tmp_path / "ortho.png"
+    Image.fromarray(np.random.default_rng(0).integers(0, 256, (200, 260, 3), dtype=np.uint8)).save(p)
+    assert main(["map", str(p), "--out", str(tmp_path / "o"), "--model", str(tiny_ckpt), "--window-px", "96"]) == 0
+    assert "windows of 96 px" in capsys.readouterr().out
+    assert np.load(tmp_path / "o" / "ortho.npz")["ranks"].shape == (200, 260)
+    assert main(["map", str(p), "--out", str(tmp_path / "o2"), "--model", str(tiny_ckpt), "--window-px", "96",
+                 "--sites", "--footprint-px", "8"]) == 2
+    assert "--sites needs whole photos" in capsys.readouterr().err and not (tmp_path / "o2").exists()

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from safeland.errors import SafelandError
-from safeland.mapping import DEFAULT_SAVE, OUTPUTS
+from safeland.mapping import DEFAULT_SAVE, LARGE_PHOTO_PX, OUTPUTS, WINDOW_PX
 
 DEPTH_EXTS = (".npy", ".npz", ".png", ".exr", ".tif", ".tiff")
 
@@ -78,6 +78,10 @@ def register(subparsers) -> None:
                    help="folder of depth maps <stem>.npy/.png/... (needed by dfi/fusion models)")
     p.add_argument("--tile-px", type=int, default=512, help="largest side run in one pass; larger is tiled")
     p.add_argument("--threads", type=int, default=None, help="inference threads")
+    p.add_argument("--window-px", type=int, default=None, metavar="N",
+                   help="map each photo in windows of N px, each read as an N px photo would be (orthophotos; "
+                        f"default: only photos above {LARGE_PHOTO_PX // 1_000_000} MP, in windows of {WINDOW_PX} px); "
+                        "ranks and npz stay full size, the pictures are shrunk to 4096 px")
     p.add_argument("--writers", type=int, default=2, metavar="N",
                    help="threads that encode and write outputs beside inference (default 2)")
     add_rank_threshold_argument(p)
@@ -148,7 +152,7 @@ def handle_map(args: argparse.Namespace) -> int:
 
     from safeland.inference import Predictor
     from safeland.io import check_images, check_out_dir, ensure_out_dir, read_image, refuse_existing
-    from safeland.mapping import StageTimes, check_save, output_paths, overlapped, write_map_outputs
+    from safeland.mapping import check_save, map_photos, output_paths
 
     out = check_out_dir(args.out)
     save = check_save(args.save)
@@ -161,6 +165,12 @@ def handle_map(args: argparse.Namespace) -> int:
         raise SafelandError(f"several images share the name {sorted(dup)[0]!r}; their outputs would collide "
                             "(rename them or run them separately)")
     sites = getattr(args, "sites", False)
+    if args.window_px is not None and args.window_px < 64:
+        raise SafelandError(f"--window-px must be at least 64, got {args.window_px}")
+    windowed = {stem for stem, (w, h) in zip(stems, sizes) if args.window_px is not None or w * h > LARGE_PHOTO_PX}
+    if windowed and sites:
+        raise SafelandError(f"--sites needs whole photos, but {sorted(windowed)[0]} is mapped in windows (above "
+                            f"{LARGE_PHOTO_PX // 1_000_000} MP or --window-px); map it without --sites")
     site_suffixes = ("_sites.json", "_sites.png") if sites else ()
     if not args.overwrite:
         refuse_existing([f for s in stems for f in output_paths(out, s, save)] +
@@ -185,8 +195,7 @@ def handle_map(args: argparse.Namespace) -> int:
 
     out = ensure_out_dir(out)
 
-    def read(job):
-        path, stem = job
+    def read(path, stem):
         rgb = read_image(path)
         dfi = None
         if predictor.input_mode != "rgb":
@@ -200,28 +209,32 @@ def handle_map(args: argparse.Namespace) -> int:
                            up=up_from_pitch(getattr(args, "pitch_deg", 0.0) or 0.0))
         return rgb, dfi
 
-    def compute(job, data):
-        rgb, dfi = data
-        if predict_sites is not None:  # --sites: the written map is the 1x pass; sites use the cautious merge
-            return predict_sites(rgb, dfi)
-        return predictor.predict(rgb, dfi), None
-
-    def write(job, data, maps):
+    def after(rgb, site_map, stem):
         from safeland.cli.sites import handle_sites
 
-        (path, stem), (rgb, _), (smap, site_map) = job, data, maps
-        write_map_outputs(out, stem, rgb, smap, save)
-        if sites:
-            handle_sites(args, rgb, site_map, out, stem)
+        handle_sites(args, rgb, site_map, out, stem)
 
-    times = StageTimes()
-    jobs = list(zip(args.images, stems))
+    jobs = [(p, s) for p, s in zip(args.images, stems) if s not in windowed]
+    if windowed:
+        from safeland.mapping import map_in_windows
+
+        for path, stem in zip(args.images, stems):
+            if stem in windowed:
+                if predictor.input_mode != "rgb":
+                    raise SafelandError(f"{path}: windowed mapping needs an rgb-mode model")
+                window = args.window_px or WINDOW_PX
+                map_in_windows(predictor, read_image(path), out, stem, save, window_px=window)
+                print(f"{path}: mapped in windows of {window} px -> {out}/{stem}_*")
     bar = tqdm(total=len(jobs), desc="map", unit="photo", disable=args.no_progress or len(jobs) < 2)
-    for (path, stem), (smap, _) in overlapped(jobs, read, compute, write, writers=args.writers, times=times):
+
+    def report(path, stem, smap):
         counts = np.bincount(smap.ranks.ravel(), minlength=5)[:5] / smap.ranks.size
         bar.update(1)
         bar.write(f"{path}: {smap.shape[1]}x{smap.shape[0]} px, ranks VU..VS " +
                   " ".join(f"{c:.0%}" for c in counts) + f" -> {out}/{stem}_*", file=sys.stdout)
+
+    times = map_photos(predictor, jobs, out, save, read=read, predict=predict_sites, after=after if sites else None,
+                       writers=args.writers, on_result=report)
     bar.close()
     share = predictor.network_s / times.wall_s if times.wall_s > 0 else 0.0
     print(f"mapped {times.n} photo(s) in {times.wall_s:.2f} s ({times.per_second:.2f} photos/s; network "
