@@ -136,9 +136,12 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
             p.predict = predict
             return p
 
-        def predict_cautious(self, rgb, zooms):  # the CLI's default: merge of the 1x and 2x passes
+        def predict_with_cautious(self, rgb, dfi=None, zooms=(1, 2), needed=None):
+            # the CLI's default: merge of the 1x and 2x passes, the 2x one only where the 1x map is landable
             zoom_calls.append(zooms)
-            return predict(rgb)
+            m = predict(rgb)
+            assert needed is not None and needed(m).dtype == bool
+            return m, m
 
     zoom_calls = []
 

@@ -262,3 +262,40 @@ def test_map_cli_windows_large_photos_and_refuses_sites_on_them(tiny_ckpt, tmp_p
     assert main(["map", str(p), "--out", str(tmp_path / "o2"), "--model", str(tiny_ckpt), "--window-px", "96",
                  "--sites", "--footprint-px", "8"]) == 2
     assert "--sites needs whole photos" in capsys.readouterr().err and not (tmp_path / "o2").exists()
+
+
+# ----------------------------------------------------------------------------------------- scale-out
+@pytest.mark.slow
+def test_two_dask_workers_write_the_same_maps_as_the_plain_run(tiny_ckpt, tmp_path, capsys):
+    pytest.importorskip("distributed")
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    for i in range(5):
+        Image.fromarray(np.random.default_rng(i).integers(0, 256, (70, 100, 3), dtype=np.uint8)).save(
+            folder / f"f{i}.png")
+    common = ["--model", str(tiny_ckpt), "--threads", "1", "--save", "all", "--no-progress"]
+    assert main(["map", str(folder), "--out", str(tmp_path / "plain"), *common]) == 0
+    uris = [f"file://{folder / f'f{i}.png'}" for i in (0, 1, 2)] + [str(folder / "f3.png"), str(folder / "f4.png")]
+    assert main(["map", *uris, "--out", str(tmp_path / "dask"), "--cluster", "local:2", *common]) == 0
+    assert "on local:2" in capsys.readouterr().out
+    plain = sorted(p.name for p in (tmp_path / "plain").iterdir())
+    assert plain == sorted(p.name for p in (tmp_path / "dask").iterdir()) and len(plain) == 25
+    for name in plain:
+        a, b = tmp_path / "plain" / name, tmp_path / "dask" / name
+        if name.endswith(".npz"):
+            za, zb = np.load(a), np.load(b)
+            for k in za.files:
+                np.testing.assert_array_equal(za[k], zb[k])
+        else:
+            np.testing.assert_array_equal(np.asarray(Image.open(a)), np.asarray(Image.open(b)))
+
+
+def test_cluster_arguments_are_checked_before_any_work(tmp_path):
+    pytest.importorskip("distributed")
+    from safeland.cluster import map_on_dask, source_stem
+
+    assert source_stem("s3://bucket/flight/0001.jpg?x=1") == "0001" and source_stem("a/b/c.png") == "c"
+    with pytest.raises(SafelandError, match="share the name"):
+        map_on_dask(["a/x.jpg", "s3://b/x.jpg"], tmp_path, address="local:1")
+    with pytest.raises(SafelandError, match="local:N needs a positive number"):
+        map_on_dask(["a/x.jpg"], tmp_path, address="local:zero")

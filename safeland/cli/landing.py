@@ -104,7 +104,9 @@ def handler(args) -> int:
     from safeland.cli.sites import parse_zooms
 
     zooms = parse_zooms(args.zooms)
-    if 1.0 in zooms:
+    if zooms == (1.0,):
+        predict = predictor.predict
+    elif 1.0 in zooms:
         from safeland.cli.sites import cautious_predictor
 
         both = cautious_predictor(predictor, zooms, spec, args.zoom_tiles)

@@ -65,7 +65,7 @@ def register(subparsers) -> None:
                               description="Write, per image, the outputs named by --save (default "
                                           "<stem>_ranks.png, <stem>_overlay.png and <stem>.npz). Photos are "
                                           "decoded, mapped and written in parallel (docs/throughput.md).")
-    p.add_argument("images", nargs="+", help="photos (any size)")
+    p.add_argument("images", nargs="+", help="photos (any size), or folders of photos")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--model", default="default", help="'default', a checkpoint .pt or an exported .onnx")
     p.add_argument("--backend", default="auto", choices=("auto", "torch", "onnx"),
@@ -82,6 +82,9 @@ def register(subparsers) -> None:
                    help="map each photo in windows of N px, each read as an N px photo would be (orthophotos; "
                         f"default: only photos above {LARGE_PHOTO_PX // 1_000_000} MP, in windows of {WINDOW_PX} px); "
                         "ranks and npz stay full size, the pictures are shrunk to 4096 px")
+    p.add_argument("--cluster", default=None, metavar="ADDRESS",
+                   help="map on a Dask cluster (extra cluster): local:N = N local worker processes, or "
+                        "tcp://HOST:PORT of a running scheduler; images may then be fsspec URIs (s3://, http://)")
     p.add_argument("--writers", type=int, default=2, metavar="N",
                    help="threads that encode and write outputs beside inference (default 2)")
     add_rank_threshold_argument(p)
@@ -158,6 +161,9 @@ def handle_map(args: argparse.Namespace) -> int:
     save = check_save(args.save)
     if args.writers < 1:
         raise SafelandError(f"--writers must be at least 1, got {args.writers}")
+    args.images = _expand_folders(args.images)
+    if args.cluster:
+        return _map_on_cluster(args, out, save)
     sizes = check_images(args.images)  # every input is checked before anything is written
     stems = [Path(p).stem for p in args.images]
     dup = {s for s in stems if stems.count(s) > 1}
@@ -239,6 +245,45 @@ def handle_map(args: argparse.Namespace) -> int:
     share = predictor.network_s / times.wall_s if times.wall_s > 0 else 0.0
     print(f"mapped {times.n} photo(s) in {times.wall_s:.2f} s ({times.per_second:.2f} photos/s; network "
           f"{share:.0%} of the time)")
+    return 0
+
+
+def _expand_folders(items: list[str]) -> list[str]:
+    """Folders among the images stand for the photos in them (sorted by name)."""
+    from safeland.io import IMAGE_SUFFIXES
+
+    out = []
+    for item in items:
+        if "://" not in item and Path(item).is_dir():
+            found = sorted(str(f) for f in Path(item).iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+            if not found:
+                raise SafelandError(f"{item}: a folder without .jpg/.png/.tif photos")
+            out.extend(found)
+        else:
+            out.append(item)
+    return out
+
+
+def _map_on_cluster(args: argparse.Namespace, out: Path, save) -> int:
+    from safeland.cluster import map_on_dask, source_stem
+    from safeland.io import check_images, refuse_existing
+    from safeland.mapping import output_paths
+
+    if getattr(args, "sites", False) or args.depth or args.window_px:
+        raise SafelandError("--cluster maps whole photos with rgb models: drop --sites, --depth and --window-px")
+    local = [s[len("file://"):] if s.startswith("file://") else s for s in args.images]
+    check_images([s for s in local if "://" not in s])  # remote URIs are checked by the workers that read them
+    if not args.overwrite:
+        refuse_existing([f for s in args.images for f in output_paths(out, source_stem(s), save)], out)
+    import time
+
+    t = time.perf_counter()
+    files = map_on_dask(args.images, out, address=args.cluster, model=args.model, backend=args.backend,
+                        save=save, tile_px=args.tile_px, threads=args.threads or 1,
+                        rank_threshold=args.rank_threshold, writers=args.writers)
+    wall = time.perf_counter() - t
+    print(f"mapped {len(args.images)} photo(s) on {args.cluster} in {wall:.2f} s "
+          f"({len(args.images) / wall:.2f} photos/s, start-up included); {len(files)} files in {out}")
     return 0
 
 
