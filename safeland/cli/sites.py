@@ -187,4 +187,7 @@ def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str) ->
     doc = sites_document(selection, (mh, mw), camera, source=str(stem), zooms=zooms, mavlink=mavlink)
     out_dir = Path(out_dir)
     write_json(out_dir / f"{stem}_sites.json", doc)
-    write_png(out_dir / f"{stem}_sites.png", draw_sites(image_rgb, safety_map, selection))
+    from safeland.mapping import COMPRESS_LEVEL  # the fast encode of every picture `map` writes
+
+    write_png(out_dir / f"{stem}_sites.png", draw_sites(image_rgb, safety_map, selection),
+              compress_level=COMPRESS_LEVEL)
