@@ -193,6 +193,8 @@ def handle_map(args: argparse.Namespace) -> int:
                                rank_threshold=args.rank_threshold)
     if predictor.input_mode != "rgb" and depth_dir is None:
         raise SafelandError(f"the model is a {predictor.input_mode}-mode model and needs depth: pass --depth DIR")
+    if windowed and predictor.input_mode != "rgb":
+        raise SafelandError(f"{sorted(windowed)[0]} is mapped in windows, which needs an rgb-mode model")
     if sites:
         from safeland.cli.sites import site_map_predictor
 
@@ -226,8 +228,6 @@ def handle_map(args: argparse.Namespace) -> int:
 
         for path, stem in zip(args.images, stems):
             if stem in windowed:
-                if predictor.input_mode != "rgb":
-                    raise SafelandError(f"{path}: windowed mapping needs an rgb-mode model")
                 window = args.window_px or WINDOW_PX
                 map_in_windows(predictor, read_image(path), out, stem, save, window_px=window)
                 print(f"{path}: mapped in windows of {window} px -> {out}/{stem}_*")
@@ -239,9 +239,13 @@ def handle_map(args: argparse.Namespace) -> int:
         bar.write(f"{path}: {smap.shape[1]}x{smap.shape[0]} px, ranks VU..VS " +
                   " ".join(f"{c:.0%}" for c in counts) + f" -> {out}/{stem}_*", file=sys.stdout)
 
+    predictor.network_s = 0.0  # the summary's network share is that of these photos
     times = map_photos(predictor, jobs, out, save, read=read, predict=predict_sites, after=after if sites else None,
-                       writers=args.writers, on_result=report)
+                       writers=1 if getattr(args, "mavlink", None) else args.writers,  # targets in photo order
+                       on_result=report)
     bar.close()
+    if not jobs:
+        return 0
     share = predictor.network_s / times.wall_s if times.wall_s > 0 else 0.0
     print(f"mapped {times.n} photo(s) in {times.wall_s:.2f} s ({times.per_second:.2f} photos/s; network "
           f"{share:.0%} of the time)")
