@@ -2,6 +2,7 @@
 
     python benchmarks/bench_map.py [--photos 8] [--sizes 1500x1000,4000x3000] [--backends onnx,torch]
                                    [--data ../shared/data] [--threads N]
+    python benchmarks/bench_map.py --zoom-tiles-check [--backends onnx]
 
 Photos are real Semantic Drone images (1500x1000; the 4000x3000 ones are the same photos upscaled with
 cv2.INTER_CUBIC, saved as JPEG quality 90 like a camera's), mapped with the shipped model through
@@ -16,6 +17,7 @@ and with `--sites` (1.5 m disc at 0.02 m/px, `--zooms 1,2`, `--zoom-tiles needed
 3. with --sites, one photo's landing stages run one after the other: 1x pass, 2x pass (needed tiles / all
    tiles), merge, site search, sites document and picture.
 Stage times of threads overlap, so read + predict + write exceeds the wall time per photo on 2 cores.
+With --zoom-tiles-check it only compares `--zoom-tiles needed` with `all` on the landing benchmark's images.
 """
 
 from __future__ import annotations
@@ -124,6 +126,43 @@ def landing_stages(path: str, backend: str, threads: int | None, repeat: int = 3
     return stages
 
 
+def zoom_tiles_check(data: Path, backend: str, threads: int | None, limit: int | None = None) -> None:
+    """`--zoom-tiles needed` against `all` on the landing benchmark's val and test images: the top-3 sites
+    (every field of `LandingSite.to_dict`) must be identical; prints the 2x tiles run and the time."""
+    from safeland.datasets import create_reader
+    from safeland.inference import Predictor
+    from safeland.io import read_image
+    from safeland.landing import LandingSpec, landable_mask, select_sites
+
+    pred = Predictor.load("default", backend=backend, threads=threads)
+    spec = LandingSpec(gsd_m=0.02, top_k=3)  # evaluate-landing's default footprint, 3 sites
+    print("\n| dataset | split | images | identical top-3 sites and refusals | network calls needed / all | "
+          "cautious map s/image needed / all |\n|---|---|---|---|---|---|")
+    for name in ("semantic_drone", "aeroscapes"):
+        reader = create_reader(name, data / name)
+        for split in ("val", "test"):
+            same = n = calls_n = calls_a = 0
+            t_n = t_a = 0.0
+            for sample in reader.samples(split)[:limit]:
+                rgb = read_image(sample.image_path)
+                got = {}
+                for mode in ("all", "needed"):
+                    c0, t = pred.network_calls, time.perf_counter()
+                    _, m = pred.predict_with_cautious(rgb, zooms=(1.0, 2.0), needed=(
+                        (lambda x: landable_mask(x, spec)) if mode == "needed" else None))
+                    dt, dc = time.perf_counter() - t, pred.network_calls - c0
+                    sel = select_sites(m, spec)
+                    got[mode] = ([st.to_dict() for st in sel.sites], sel.refusal)
+                    if mode == "all":
+                        t_a, calls_a = t_a + dt, calls_a + dc
+                    else:
+                        t_n, calls_n = t_n + dt, calls_n + dc
+                n += 1
+                same += got["all"] == got["needed"]
+            print(f"| {name} | {split} | {n} | {same}/{n} | {calls_n} / {calls_a} | {t_n / n:.3f} / {t_a / n:.3f} |",
+                  flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"))
@@ -132,10 +171,16 @@ def main() -> None:
     ap.add_argument("--backends", default="onnx,torch")
     ap.add_argument("--threads", type=int, default=None, help="inference threads (default: the backend's)")
     ap.add_argument("--no-startup", action="store_true")
+    ap.add_argument("--zoom-tiles-check", action="store_true",
+                    help="only compare --zoom-tiles needed with all on the landing benchmark's val/test images")
+    ap.add_argument("--limit", type=int, default=None, help="with --zoom-tiles-check: first N images per split")
     args = ap.parse_args()
     print(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}, {os.cpu_count()} CPUs")
     backends = args.backends.split(",")
+    if args.zoom_tiles_check:
+        zoom_tiles_check(Path(args.data), backends[0], args.threads, args.limit)
+        return
     if not args.no_startup:
         print("\n| start-up (fresh interpreter to model ready) | s |\n|---|---|")
         with tempfile.TemporaryDirectory() as cold:
