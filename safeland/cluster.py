@@ -115,7 +115,6 @@ def map_on_dask(sources, out_dir: str | os.PathLike, *, address: str | None = No
     if batch_size < 1:
         raise SafelandError(f"batch_size must be at least 1, got {batch_size}")
     out_dir = str(Path(out_dir))
-    Path(out_dir).mkdir(parents=True, exist_ok=True)
     key = (str(model), backend, int(tile_px), threads, rank_threshold)
     jobs = list(zip(sources, stems))
     batches = [jobs[i:i + batch_size] for i in range(0, len(jobs), batch_size)]
@@ -140,6 +139,7 @@ def map_on_dask(sources, out_dir: str | os.PathLike, *, address: str | None = No
                 raise SafelandError(f"address {address}: no Dask scheduler answers there ({exc.__class__.__name__});"
                                     " start one (dask scheduler) or use local:N") from None
     try:
+        Path(out_dir).mkdir(parents=True, exist_ok=True)  # only once the cluster answers
         futures = [client.submit(map_batch, b, out_dir, key, save, writers, pure=False) for b in batches]
         results = client.gather(futures)
     finally:

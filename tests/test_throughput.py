@@ -299,3 +299,7 @@ def test_cluster_arguments_are_checked_before_any_work(tmp_path):
         map_on_dask(["a/x.jpg", "s3://b/x.jpg"], tmp_path, address="local:1")
     with pytest.raises(SafelandError, match="local:N needs a positive number"):
         map_on_dask(["a/x.jpg"], tmp_path, address="local:zero")
+    photo = tmp_path / "x.png"
+    Image.fromarray(np.zeros((40, 40, 3), np.uint8)).save(photo)
+    assert main(["map", str(photo), "--out", str(tmp_path / "o"), "--cluster", "local:zero"]) == 2
+    assert not (tmp_path / "o").exists()

@@ -58,7 +58,7 @@ def add_no_progress_argument(parser: argparse.ArgumentParser) -> None:
 # Library parameters whose command-line option has another name.
 PARAMETER_DESTS = {"fmt": "format", "hfov_deg": "fov_deg", "dfi": "depth", "size_px": "size", "n_frames": "frames",
                    "pred_len": "pred", "endpoint": "mavlink",
-                   "slice_px": "slice", "iou_threshold": "iou"}
+                   "slice_px": "slice", "iou_threshold": "iou", "address": "cluster"}
 
 
 def in_flags(message: str, options: dict[str, str]) -> str:
