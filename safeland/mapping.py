@@ -143,6 +143,14 @@ def overlapped(items: Iterable, read: Callable, compute: Callable, write: Callab
     stop = threading.Event()
     start = time.perf_counter()
 
+    def hand_over(entry) -> None:
+        while not stop.is_set():  # the consumer may have stopped: never block for good
+            try:
+                q.put(entry, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
     def reader():
         try:
             for item in items:
@@ -151,16 +159,11 @@ def overlapped(items: Iterable, read: Callable, compute: Callable, write: Callab
                 t = time.perf_counter()
                 data = read(item)
                 times.add("read_s", time.perf_counter() - t)
-                while not stop.is_set():
-                    try:
-                        q.put((item, data, None), timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
+                hand_over((item, data, None))
         except BaseException as exc:  # handed to the consumer, raised there
-            q.put((None, None, exc))
+            hand_over((None, None, exc))
             return
-        q.put(_DONE)
+        hand_over(_DONE)
 
     def timed_write(item, data, result):
         t = time.perf_counter()

@@ -160,6 +160,9 @@ def test_overlapped_keeps_order_overlaps_and_stops_at_the_first_error():
     with pytest.raises(OSError, match="disk full"):
         list(overlapped(range(50), lambda i: i, lambda i, d: d, bad_write, writers=1))
     assert len(done) < 50  # stopped early
+    gen = overlapped(range(100), lambda i: i, lambda i, d: d, lambda i, d, r: None, prefetch=1)
+    assert next(gen) == (0, 0)
+    gen.close()  # a consumer that stops early: the threads end, nothing hangs
 
 
 # ------------------------------------------------------------------------------ finer passes, needed only
