@@ -265,6 +265,30 @@ def window_bounds(size: int, window: int, overlap: int) -> list[tuple[int, int, 
     return [(s, s + window, cuts[i], cuts[i + 1]) for i, s in enumerate(starts)]
 
 
+def read_large_photo(path: str | os.PathLike):
+    """A large photo as RGB uint8 (H, W, 3) holding one copy of its pixels at the peak.
+
+    `safeland.io.read_image` passes through PIL's decoded image, a converted copy and the array (about 4.5x
+    the pixels at its peak: 1.4 GB for a 10000 px square orthophoto); OpenCV decodes 8-bit RGB files straight
+    into the array, converted to RGB in place. The file is first checked by `safeland.io.check_images`
+    (the same header checks and image-size limit as every other reader); other modes (16-bit, gray, palette,
+    alpha) and files OpenCV cannot decode go through `read_image`.
+    """
+    import cv2
+
+    from safeland.io import check_images, read_image
+
+    check_images([path])
+    from PIL import Image
+
+    with Image.open(path) as img:
+        mode = img.mode
+    arr = cv2.imread(str(path), cv2.IMREAD_COLOR) if mode == "RGB" else None
+    if arr is None:
+        return read_image(path)
+    return cv2.cvtColor(arr, cv2.COLOR_BGR2RGB, dst=arr)
+
+
 def map_in_windows(predictor, rgb, out_dir: str | os.PathLike, stem: str, save=DEFAULT_SAVE, *,
                    window_px: int = WINDOW_PX, overlap_px: int | None = None, preview_px: int = PREVIEW_PX,
                    npz_dtype="float16", compress_level: int = COMPRESS_LEVEL) -> list[Path]:

@@ -306,3 +306,17 @@ def test_cluster_arguments_are_checked_before_any_work(tmp_path):
     Image.fromarray(np.zeros((40, 40, 3), np.uint8)).save(photo)
     assert main(["map", str(photo), "--out", str(tmp_path / "o"), "--cluster", "local:zero"]) == 2
     assert not (tmp_path / "o").exists()
+
+
+def test_large_photos_read_like_read_image(tmp_path):
+    from safeland.io import read_image
+    from safeland.mapping import read_large_photo
+
+    rgb = np.random.default_rng(1).integers(0, 256, (40, 60, 3), dtype=np.uint8)
+    for name, img in (("a.png", Image.fromarray(rgb)), ("g.png", Image.fromarray(rgb[..., 0])),
+                      ("q.jpg", Image.fromarray(rgb)), ("t.png", Image.fromarray(np.dstack([rgb, rgb[..., :1]])))):
+        img.save(tmp_path / name)
+        np.testing.assert_array_equal(read_large_photo(tmp_path / name), read_image(tmp_path / name))
+    (tmp_path / "bad.jpg").write_bytes(b"not a photo")
+    with pytest.raises(SafelandError, match="bad.jpg"):
+        read_large_photo(tmp_path / "bad.jpg")

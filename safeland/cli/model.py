@@ -224,12 +224,12 @@ def handle_map(args: argparse.Namespace) -> int:
 
     jobs = [(p, s) for p, s in zip(args.images, stems) if s not in windowed]
     if windowed:
-        from safeland.mapping import map_in_windows
+        from safeland.mapping import map_in_windows, read_large_photo
 
         for path, stem in zip(args.images, stems):
             if stem in windowed:
                 window = args.window_px or WINDOW_PX
-                map_in_windows(predictor, read_image(path), out, stem, save, window_px=window)
+                map_in_windows(predictor, read_large_photo(path), out, stem, save, window_px=window)
                 print(f"{path}: mapped in windows of {window} px -> {out}/{stem}_*")
     bar = tqdm(total=len(jobs), desc="map", unit="photo", disable=args.no_progress or len(jobs) < 2)
 
