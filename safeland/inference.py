@@ -145,7 +145,7 @@ class Predictor:
                 model's own: 0.5, or what an .onnx file was exported with). 0.75 is the cost-sensitive choice
                 for the asymmetric cost (alpha 1, beta 3): fewer optimistic errors, a little less mIoU.
         """
-        from safeland.export import OnnxRunner, cached_onnx_runner, checkpoint_metadata
+        from safeland.export import OnnxRunner, cached_onnx_runner, model_metadata
 
         if backend == "auto":
             backend = default_backend()
@@ -175,8 +175,8 @@ class Predictor:
         else:
             from safeland.models import load_model
 
-            net = load_model(model)
-            meta = checkpoint_metadata(net, model)
+            net, ckpt = load_model(model, return_checkpoint=True)
+            meta = model_metadata(net, ckpt.get("config"), ckpt.get("extra"))  # the file is read once
             # InferenceWrapper validates it for this model
             meta["rank_threshold"] = 0.5 if rank_threshold is None else float(rank_threshold)
             runner = _TorchRunner(net, threads=threads, device=device, rank_threshold=meta["rank_threshold"])
