@@ -23,6 +23,7 @@ With --zoom-tiles-check it only compares `--zoom-tiles needed` with `all` on the
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
@@ -173,15 +174,18 @@ def main() -> None:
     ap.add_argument("--no-startup", action="store_true")
     ap.add_argument("--zoom-tiles-check", action="store_true",
                     help="only compare --zoom-tiles needed with all on the landing benchmark's val/test images")
+    ap.add_argument("--one", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--stages", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--limit", type=int, default=None, help="with --zoom-tiles-check: first N images per split")
     args = ap.parse_args()
-    print(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average "
-          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}, {os.cpu_count()} CPUs")
+    if not args.one:
+        print(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average "
+              f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}, {os.cpu_count()} CPUs")
     backends = args.backends.split(",")
     if args.zoom_tiles_check:
         zoom_tiles_check(Path(args.data), backends[0], args.threads, args.limit)
         return
-    if not args.no_startup:
+    if not args.no_startup and not args.one:
         print("\n| start-up (fresh interpreter to model ready) | s |\n|---|---|")
         with tempfile.TemporaryDirectory() as cold:
             for b in backends:
@@ -189,24 +193,40 @@ def main() -> None:
                     print(f"| onnx, empty cache (exports once) | {startup_s(b, cold, repeat=1):.2f} |")
                 print(f"| {b}{', cache warm' if b == 'onnx' else ''} | {startup_s(b, cold if b == 'onnx' else None):.2f} |")
     src = Path(args.data) / "semantic_drone"
+    if args.stages:  # a child process: the landing stages of one photo with one backend
+        b, path = args.stages.split(",", 1)
+        print(json.dumps(landing_stages(path, b, args.threads)))
+        return
+    if args.one:  # a child process: one configuration, its figures as JSON on the last line
+        size_text, b, sites, folder = args.one.split(",", 3)
+        jobs = [(str(f), f.stem) for f in sorted(Path(folder).glob(f"*_{size_text}.jpg"))]
+        out = Path(folder) / f"out_{size_text}_{b}_{sites}"
+        print(json.dumps(run_config(jobs, b, sites == "1", args.threads, out)))
+        return
     print("\n| photo | backend | --sites | photos/s | wall ms/photo | read ms | predict ms | network ms | "
           "write ms | network share |\n|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for size_text in args.sizes.split(","):
             size = tuple(int(v) for v in size_text.split("x"))
-            jobs = make_photos(src, args.photos, size, tmp)
+            make_photos(src, args.photos, size, tmp)
             for b in backends:
                 for sites in (False, True):
-                    out = tmp / f"out_{size_text}_{b}_{sites}"
-                    r = run_config(jobs, b, sites, args.threads, out)
+                    # each configuration in a fresh process: no thread pools of an earlier backend left spinning
+                    cmd = [sys.executable, __file__, "--one", f"{size_text},{b},{int(sites)},{tmp}", "--data", args.data]
+                    if args.threads:
+                        cmd += ["--threads", str(args.threads)]
+                    r = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.splitlines()[-1])
                     print(f"| {size_text} | {b} | {'yes' if sites else 'no'} | {r['photos_s']:.2f} | {r['wall']:.0f} | "
                           f"{r['read']:.0f} | {r['predict']:.0f} | {r['network']:.0f} | {r['write']:.0f} | "
                           f"{r['share']:.0%} |", flush=True)
         print("\n| landing stages, one 1500x1000 photo, one after the other | " +
               " | ".join(backends) + " |\n|---|" + "---|" * len(backends))
         path = make_photos(src, 1, (1500, 1000), tmp)[0][0]
-        rows = [landing_stages(path, b, args.threads) for b in backends]
+        rows = [json.loads(subprocess.run([sys.executable, __file__, "--stages", f"{b},{path}", "--data", args.data]
+                                          + (["--threads", str(args.threads)] if args.threads else []),
+                                          check=True, capture_output=True, text=True).stdout.splitlines()[-1])
+                for b in backends]
         for k in rows[0]:
             cells = " | ".join(f"{r[k]:.0%}" if k.startswith("landable") else f"{r[k]:.0f} ms" for r in rows)
             print(f"| {k} | {cells} |")
