@@ -22,7 +22,7 @@ from safeland.errors import SafelandError
 # The largest image read whole: 64 megapixels (8000 x 8000), above the 48 MP of the largest drone cameras and
 # about 1.5 GB of working arrays in `safeland map`. A larger orthophoto is legitimate but must be cut into tiles
 # first; Pillow's own decompression-bomb limit (179 MP, an exception) never gets the chance to fire.
-MAX_IMAGE_PIXELS = 64_000_000
+MAX_IMAGE_PIXELS = 256_000_000  # 16000 x 16000; `safeland map` maps photos above 36 MP in windows
 
 
 def open_image(path: str | os.PathLike, verify: bool = False) -> Image.Image:
@@ -240,25 +240,57 @@ def clean_stale_temp_files(folder: str | os.PathLike) -> int:
     return removed
 
 
-def save_png(path: str | os.PathLike, array: np.ndarray) -> None:
-    """Write a uint8 (H, W) or (H, W, 3|4) array, or a uint16 (H, W) array, as PNG (in place: for a path from
-    `atomic_paths`; else use `write_png`)."""
+def save_png(path: str | os.PathLike, array: np.ndarray, *, compress_level: int = 6,
+             palette: np.ndarray | None = None) -> None:
+    """Write a uint8 (H, W) or (H, W, 3|4) array, or a uint16 (H, W) array, as PNG in place (for a path from
+    `atomic_paths`; else use `write_png`).
+
+    compress_level: zlib level 0..9. 6 = PIL's encoder as always; below 6, uint8 gray/RGB pictures are encoded
+        by OpenCV with the SUB filter (a 1500x1000 photo: 63 ms at level 1 vs 610 ms at 6, files ~5% larger).
+    palette: (N, 3) uint8 colours for a uint8 (H, W) index array: an indexed PNG that viewers show in those
+        colours and that keeps the indices (one byte a pixel: ~20x faster to encode than the RGB picture).
+    """
     array = np.asarray(array)
     if array.dtype not in (np.uint8, np.uint16):
         raise ValueError(f"write_png expects uint8 or uint16, got {array.dtype}")
-    Image.fromarray(array).save(path, format="PNG")
+    if compress_level < 6 and palette is None and array.dtype == np.uint8 and (
+            array.ndim == 2 or (array.ndim == 3 and array.shape[2] == 3)):
+        import cv2
+
+        bgr = array if array.ndim == 2 else np.ascontiguousarray(array[..., ::-1])
+        ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, int(compress_level),
+                                             cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB])
+        if not ok:  # pragma: no cover - OpenCV refuses only impossible shapes
+            raise ValueError(f"cannot encode a {array.shape} array as PNG")
+        Path(path).write_bytes(buf.tobytes())
+        return
+    img = Image.fromarray(array)
+    if palette is not None:
+        img = Image.fromarray(array, mode="P") if array.ndim == 2 else img
+        img.putpalette(np.asarray(palette, np.uint8).ravel().tolist())
+    img.save(path, format="PNG", compress_level=int(compress_level))
 
 
-def save_npz(path: str | os.PathLike, **arrays: np.ndarray) -> None:
-    """Write a compressed .npz in place (for a path from `atomic_paths`; else use `write_npz`)."""
-    with open(path, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
+def save_npz(path: str | os.PathLike, compress_level: int | None = None, **arrays: np.ndarray) -> None:
+    """Write a compressed .npz in place (`compress_level` 1..9 = zlib level; None = numpy's default, 6; for a
+    path from `atomic_paths`, else use `write_npz`)."""
+    if compress_level is None:
+        with open(path, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+        return
+    import zipfile  # what savez_compressed does, with the level chosen (numpy offers no such argument)
+
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=int(compress_level)) as zf:
+        for name, arr in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
 
 
-def write_png(path: str | os.PathLike, array: np.ndarray) -> Path:
+def write_png(path: str | os.PathLike, array: np.ndarray, *, compress_level: int = 6,
+              palette: np.ndarray | None = None) -> Path:
     """`save_png` atomically."""
     with atomic_path(path) as tmp:
-        save_png(tmp, array)
+        save_png(tmp, array, compress_level=compress_level, palette=palette)
     return Path(path)
 
 
@@ -269,10 +301,10 @@ def write_json(path: str | os.PathLike, data: object) -> Path:
     return Path(path)
 
 
-def write_npz(path: str | os.PathLike, **arrays: np.ndarray) -> Path:
+def write_npz(path: str | os.PathLike, compress_level: int | None = None, **arrays: np.ndarray) -> Path:
     """`save_npz` atomically."""
     with atomic_path(path) as tmp:
-        save_npz(tmp, **arrays)
+        save_npz(tmp, compress_level=compress_level, **arrays)
     return Path(path)
 
 

@@ -78,7 +78,7 @@ def test_map_writes_each_image_set_whole(tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(io, "save_npz", fail_on_second)
     out = tmp_path / "out"
-    assert main(["map", *imgs, "--out", str(out)]) == 2
+    assert main(["map", *imgs, "--out", str(out), "--save", "all"]) == 2
     names = sorted(p.name for p in out.iterdir())
     assert names == ["a.npz", "a_heat.png", "a_overlay.png", "a_ranks.png", "a_score.png"], names
 

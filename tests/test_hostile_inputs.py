@@ -38,13 +38,13 @@ def one_error_line(capsys, *needles: str) -> str:
     return err
 
 
-@pytest.mark.parametrize("claimed", [(20000, 20000), (9000, 9000)])
+@pytest.mark.parametrize("claimed", [(20000, 20000), (16001, 16000)])
 def test_oversized_images_are_refused_with_the_tiling_advice(tmp_path, capsys, claimed):
     big = png_claiming(tmp_path / "big.png", *claimed)
     good = photo(tmp_path / "good.png")
     for argv in (["map", str(big), "--out", str(tmp_path / "out")], ["egomotion", str(big), str(good)]):
         assert main(argv) == 2
-        one_error_line(capsys, str(big), "tiles", "64 megapixels")
+        one_error_line(capsys, str(big), "tiles", "256 megapixels")
     assert not (tmp_path / "out").exists()
 
 

@@ -90,7 +90,7 @@ def test_map_survives_sigkill_at_random_moments(tmp_path):
         imgs.append(p)
     stems = [p.stem for p in imgs]
     out = tmp_path / "maps"
-    args = ["map", *imgs, "--out", out, "--model", model, "--threads", "1"]
+    args = ["map", *imgs, "--out", out, "--model", model, "--threads", "1", "--save", "all"]
     t0 = time.time()
     assert not _kill_at(args, 600)  # an undisturbed run in a forked process, as the killed ones: its duration
     full_s = time.time() - t0

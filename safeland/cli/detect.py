@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from safeland.cli.numbers import COUNT, number
 from safeland.errors import SafelandError
 
 
@@ -15,12 +16,12 @@ def _add_detector_options(p: argparse.ArgumentParser) -> None:
                         "(your own ultralytics weights, extra 'yolo'; a pickle: only files you trust)")
     p.add_argument("--backend", choices=("torch", "onnx"), default="torch",
                    help="run a checkpoint with PyTorch or onnxruntime (extra 'onnx')")
-    p.add_argument("--input-px", type=int, default=None,
+    p.add_argument("--input-px", type=number(32, 8192, integer=True), default=None,
                    help="long side of the whole-frame pass (default: the model's, 640 for the shipped one)")
-    p.add_argument("--slice", type=int, default=None, metavar="PX",
+    p.add_argument("--slice", type=number(64, 4096, integer=True), default=None, metavar="PX",
                    help="also detect on native-resolution slices of PX x PX (small objects); default: whole frame")
-    p.add_argument("--overlap", type=float, default=0.2, help="share of a slice its neighbours overlap (default 0.2)")
-    p.add_argument("--threads", type=int, default=None, help="CPU threads for inference")
+    p.add_argument("--overlap", type=number(0, 0.9), default=0.2, help="share of a slice its neighbours overlap (default 0.2)")
+    p.add_argument("--threads", type=COUNT, default=None, help="CPU threads for inference")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -32,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "det.txt (MOTChallenge detections, frames in name order) that `safeland track --dets` reads.")
     p.add_argument("images", nargs="+", help="image files, or one folder of a video's frames")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--conf", type=float, default=0.3, help="confidence threshold in (0, 1] (default 0.3)")
+    p.add_argument("--conf", type=number(0, 1, lo_open=True), default=0.3, help="confidence threshold in (0, 1] (default 0.3)")
     p.add_argument("--overwrite", action="store_true", help="replace outputs of an earlier run")
     _add_detector_options(p)
     p.set_defaults(func=_detect)
@@ -45,7 +46,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--images", default=None, help="folder of its images (default: images/ beside the JSON)")
     e.add_argument("--json", default=None, help="also write the scores to this JSON file")
     e.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
-    e.add_argument("--max-images", type=int, default=None, help="evaluate only the first N images")
+    e.add_argument("--max-images", type=COUNT, default=None, help="evaluate only the first N images")
     _add_detector_options(e)
     e.set_defaults(func=_detect_eval)
 

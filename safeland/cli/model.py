@@ -11,6 +11,7 @@ from pathlib import Path
 
 from safeland.errors import SafelandError
 from safeland.cli.numbers import COUNT, FRACTION, NON_NEGATIVE_INT, PROBABILITY, number
+from safeland.mapping import DEFAULT_SAVE, LARGE_PHOTO_PX, OUTPUTS, WINDOW_PX
 
 DEPTH_EXTS = (".npy", ".npz", ".png", ".exr", ".tif", ".tiff")
 
@@ -74,19 +75,34 @@ def register(subparsers) -> None:
     add_forecast_eval_arguments(p)
     p.set_defaults(func=handle_evaluate)
 
-    p = subparsers.add_parser("map", help="safety maps for photos (ranks, score, heat map, overlay, npz)",
-                              description="Write <stem>_ranks.png, <stem>_score.png, <stem>_heat.png, "
-                                          "<stem>_overlay.png and <stem>.npz per image.")
-    p.add_argument("images", nargs="+", help="photos (any size)")
+    p = subparsers.add_parser("map", help="safety maps for photos (ranks, overlay, npz, score, heat)",
+                              description="Write, per image, the outputs named by --save (default "
+                                          "<stem>_ranks.png, <stem>_overlay.png and <stem>.npz). Photos are "
+                                          "decoded, mapped and written in parallel (docs/throughput.md).")
+    p.add_argument("images", nargs="+", help="photos (any size), or folders of photos")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--model", default="default", help="'default', a checkpoint .pt or an exported .onnx")
-    p.add_argument("--backend", default="torch", choices=("torch", "onnx"))
+    p.add_argument("--backend", default="auto", choices=("auto", "torch", "onnx"),
+                   help="auto (default): onnxruntime when installed (the checkpoint's export is cached), else torch")
+    p.add_argument("--save", default=",".join(DEFAULT_SAVE), metavar="NAME[,NAME...]",
+                   help=f"outputs per image among {', '.join(OUTPUTS)} or all (default {','.join(DEFAULT_SAVE)}): "
+                        "ranks = indexed PNG whose values are the ranks, npz = ranks uint8 + score and confidence "
+                        "float16, score = 8-bit gray, heat and overlay = pictures")
     p.add_argument("--depth", default=None, metavar="DIR",
                    help="folder of depth maps <stem>.npy/.png/... (needed by dfi/fusion models)")
     p.add_argument("--tile-px", type=number(128, integer=True, multiple_of=32), default=512,
                    help="largest side run in one pass, a multiple of 32, at least 128 (tiles overlap by 64 px); "
                         "larger is tiled")
     p.add_argument("--threads", type=COUNT, default=None, help="inference threads")
+    p.add_argument("--window-px", type=number(64, integer=True), default=None, metavar="N",
+                   help="map each photo in windows of N px, each read as an N px photo would be (orthophotos; "
+                        f"default: only photos above {LARGE_PHOTO_PX // 1_000_000} MP, in windows of {WINDOW_PX} px); "
+                        "ranks and npz stay full size, the pictures are shrunk to 4096 px")
+    p.add_argument("--cluster", default=None, metavar="ADDRESS",
+                   help="map on a Dask cluster (extra cluster): local:N = N local worker processes, or "
+                        "tcp://HOST:PORT of a running scheduler; images may then be fsspec URIs (s3://, http://)")
+    p.add_argument("--writers", type=COUNT, default=2, metavar="N",
+                   help="threads that encode and write outputs beside inference (default 2)")
     add_rank_threshold_argument(p)
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     from safeland.cli.sites import add_site_arguments
@@ -186,12 +202,17 @@ def _find_depth(depth_dir: Path, stem: str) -> Path:
 def handle_map(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from safeland import viz
     from safeland.inference import Predictor
-    from safeland.io import (MIN_IMAGE_PX, atomic_paths, check_images, check_out_dir, ensure_out_dir, read_image,
-                             refuse_existing, save_npz, save_png)
+    from safeland.io import MIN_IMAGE_PX, check_images, check_out_dir, ensure_out_dir, read_image, refuse_existing
+    from safeland.mapping import check_save, map_photos, output_paths
 
     out = check_out_dir(args.out)
+    save = check_save(args.save)
+    if args.writers < 1:
+        raise SafelandError(f"--writers must be at least 1, got {args.writers}")
+    args.images = _expand_folders(args.images)
+    if args.cluster:
+        return _map_on_cluster(args, out, save)
     # every input is decoded (a truncated body shows only then) and sized before the model loads or anything
     # is written
     sizes = check_images(args.images, decode=True, min_px=MIN_IMAGE_PX)
@@ -200,28 +221,40 @@ def handle_map(args: argparse.Namespace) -> int:
     if dup:
         raise SafelandError(f"several images share the name {sorted(dup)[0]!r}; their outputs would collide "
                             "(rename them or run them separately)")
-    map_suffixes = ("_ranks.png", "_score.png", "_heat.png", "_overlay.png", ".npz")
-    suffixes = map_suffixes + (("_sites.json", "_sites.png") if getattr(args, "sites", False) else ())
+    sites = getattr(args, "sites", False)
+    if args.window_px is not None and args.window_px < 64:
+        raise SafelandError(f"--window-px must be at least 64, got {args.window_px}")
+    windowed = {stem for stem, (w, h) in zip(stems, sizes) if args.window_px is not None or w * h > LARGE_PHOTO_PX}
+    if windowed and sites:
+        raise SafelandError(f"--sites needs whole photos, but {sorted(windowed)[0]} is mapped in windows (above "
+                            f"{LARGE_PHOTO_PX // 1_000_000} MP or --window-px); map it without --sites")
+    site_suffixes = ("_sites.json", "_sites.png") if sites else ()
     if not args.overwrite:
-        refuse_existing([out / f"{s}{suf}" for s in stems for suf in suffixes], out)
+        refuse_existing([f for s in stems for f in output_paths(out, s, save)] +
+                        [out / f"{s}{suf}" for s in stems for suf in site_suffixes], out)
     depth_dir = Path(args.depth) if args.depth else None
     if depth_dir is not None and not depth_dir.is_dir():
         raise SafelandError(f"--depth {depth_dir}: no such folder")
-    zooms = None
-    if getattr(args, "sites", False):
-        from safeland.cli.sites import check_site_arguments, parse_zooms
+    predict_sites = None
+    if sites:
+        from safeland.cli.sites import check_site_arguments
 
-        zooms = parse_zooms(args.zooms)
         check_site_arguments(args, *sizes[0])
     predictor = Predictor.load(args.model, backend=args.backend, tile_px=args.tile_px, threads=args.threads,
                                rank_threshold=args.rank_threshold)
     if predictor.input_mode != "rgb" and depth_dir is None:
         raise SafelandError(f"the model is a {predictor.input_mode}-mode model and needs depth: pass --depth DIR")
+    if windowed and predictor.input_mode != "rgb":
+        raise SafelandError(f"{sorted(windowed)[0]} is mapped in windows, which needs an rgb-mode model")
+    if sites:
+        from safeland.cli.sites import site_map_predictor
+
+        predict_sites = site_map_predictor(args, predictor)
     from tqdm import tqdm
 
     out = ensure_out_dir(out)
-    bar = tqdm(list(zip(args.images, stems)), desc="map", unit="image", disable=args.no_progress or len(stems) < 2)
-    for path, stem in bar:
+
+    def read(path, stem):
         rgb = read_image(path)
         dfi = None
         if predictor.input_mode != "rgb":
@@ -233,27 +266,79 @@ def handle_map(args: argparse.Namespace) -> int:
                                     f"is {rgb.shape[1]}x{rgb.shape[0]} px")
             dfi = make_dfi(depth, hfov_deg=getattr(args, "fov_deg", None),
                            up=up_from_pitch(getattr(args, "pitch_deg", 0.0) or 0.0))
-        site_map = None
-        if zooms is not None:  # --sites: the written map is the 1x pass; sites use the cautious merge
-            smap, site_map = predictor.predict_with_cautious(rgb, dfi, zooms)
-        else:
-            smap = predictor.predict(rgb, dfi)
-        colour = viz.rank_palette(smap.ranks)
-        # the image's five files appear together (renamed into place at the end), so a killed run leaves
-        # each image's maps complete or absent
-        with atomic_paths([out / f"{stem}{suf}" for suf in map_suffixes]) as (ranks, score, heat, overlay, npz):
-            save_png(ranks, colour)
-            save_png(score, viz.score_gray(smap.score))
-            save_png(heat, viz.score_heat(smap.score))
-            save_png(overlay, viz.overlay(rgb, colour, alpha=0.5))
-            save_npz(npz, ranks=smap.ranks, score=smap.score, confidence=smap.confidence)
-        counts = np.bincount(smap.ranks.ravel(), minlength=5)[:5] / smap.ranks.size
-        tqdm.write(f"{path}: {rgb.shape[1]}x{rgb.shape[0]} px, ranks VU..VS " +
-                   " ".join(f"{c:.0%}" for c in counts) + f" -> {out}/{stem}_*", file=sys.stdout)
-        if getattr(args, "sites", False):
-            from safeland.cli.sites import handle_sites
+        return rgb, dfi
 
-            handle_sites(args, rgb, site_map, out, stem)
+    def after(rgb, site_map, stem):
+        from safeland.cli.sites import handle_sites
+
+        handle_sites(args, rgb, site_map, out, stem)
+
+    jobs = [(p, s) for p, s in zip(args.images, stems) if s not in windowed]
+    if windowed:
+        from safeland.mapping import map_in_windows, read_large_photo
+
+        for path, stem in zip(args.images, stems):
+            if stem in windowed:
+                window = args.window_px or WINDOW_PX
+                map_in_windows(predictor, read_large_photo(path), out, stem, save, window_px=window)
+                print(f"{path}: mapped in windows of {window} px -> {out}/{stem}_*")
+    bar = tqdm(total=len(jobs), desc="map", unit="photo", disable=args.no_progress or len(jobs) < 2)
+
+    def report(path, stem, smap):
+        counts = np.bincount(smap.ranks.ravel(), minlength=5)[:5] / smap.ranks.size
+        bar.update(1)
+        bar.write(f"{path}: {smap.shape[1]}x{smap.shape[0]} px, ranks VU..VS " +
+                  " ".join(f"{c:.0%}" for c in counts) + f" -> {out}/{stem}_*", file=sys.stdout)
+
+    predictor.network_s = 0.0  # the summary's network share is that of these photos
+    times = map_photos(predictor, jobs, out, save, read=read, predict=predict_sites, after=after if sites else None,
+                       writers=1 if getattr(args, "mavlink", None) else args.writers,  # targets in photo order
+                       on_result=report)
+    bar.close()
+    if not jobs:
+        return 0
+    share = predictor.network_s / times.wall_s if times.wall_s > 0 else 0.0
+    print(f"mapped {times.n} photo(s) in {times.wall_s:.2f} s ({times.per_second:.2f} photos/s; network "
+          f"{share:.0%} of the time)")
+    return 0
+
+
+def _expand_folders(items: list[str]) -> list[str]:
+    """Folders among the images stand for the photos in them (sorted by name)."""
+    from safeland.io import IMAGE_SUFFIXES
+
+    out = []
+    for item in items:
+        if "://" not in item and Path(item).is_dir():
+            found = sorted(str(f) for f in Path(item).iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+            if not found:
+                raise SafelandError(f"{item}: a folder without .jpg/.png/.tif photos")
+            out.extend(found)
+        else:
+            out.append(item)
+    return out
+
+
+def _map_on_cluster(args: argparse.Namespace, out: Path, save) -> int:
+    from safeland.cluster import map_on_dask, source_stem
+    from safeland.io import check_images, refuse_existing
+    from safeland.mapping import output_paths
+
+    if getattr(args, "sites", False) or args.depth or args.window_px:
+        raise SafelandError("--cluster maps whole photos with rgb models: drop --sites, --depth and --window-px")
+    local = [s[len("file://"):] if s.startswith("file://") else s for s in args.images]
+    check_images([s for s in local if "://" not in s])  # remote URIs are checked by the workers that read them
+    if not args.overwrite:
+        refuse_existing([f for s in args.images for f in output_paths(out, source_stem(s), save)], out)
+    import time
+
+    t = time.perf_counter()
+    files = map_on_dask(args.images, out, address=args.cluster, model=args.model, backend=args.backend,
+                        save=save, tile_px=args.tile_px, threads=args.threads or 1,
+                        rank_threshold=args.rank_threshold, writers=args.writers)
+    wall = time.perf_counter() - t
+    print(f"mapped {len(args.images)} photo(s) on {args.cluster} in {wall:.2f} s "
+          f"({len(args.images) / wall:.2f} photos/s, start-up included); {len(files)} files in {out}")
     return 0
 
 

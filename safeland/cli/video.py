@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from safeland.cli.numbers import COUNT, FRACTION, number
+
 OUTPUTS = ("video.mp4", "frames.jsonl", "tracks.txt", "report.md", "report.png")
 
 
@@ -26,25 +28,25 @@ def register(subparsers) -> None:
                     "--altitude-m with --fov-deg.")
     p.add_argument("input", metavar="INPUT", help="video file, folder of frames, camera index (0) or stream URL")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--fps", type=float, default=None,
+    p.add_argument("--fps", type=number(0, 1000, lo_open=True, hi_open=True), default=None,
                    help="frames per second of INPUT (default: the video's own; needed for a folder of frames)")
-    p.add_argument("--static-every", type=int, default=10, metavar="N",
+    p.add_argument("--static-every", type=COUNT, default=10, metavar="N",
                    help="run the static safety model every N frames, carrying its map in between (default 10)")
     p.add_argument("--model", default="default",
                    help="static safety model: default, a checkpoint, an exported .onnx, or 'none' (all ground safe)")
     p.add_argument("--detector", default="default", help="detector: default, a checkpoint or an exported .onnx")
     p.add_argument("--backend", default="torch", choices=("torch", "onnx"), help="runtime of both models")
-    p.add_argument("--det-conf", type=float, default=None, help="detector confidence threshold (default: its own)")
-    p.add_argument("--slice-px", type=int, default=None, help="also detect in native slices of this size (slow)")
+    p.add_argument("--det-conf", type=number(0, 1, lo_open=True), default=None, help="detector confidence threshold (default: its own)")
+    p.add_argument("--slice-px", type=number(64, 4096, integer=True), default=None, help="also detect in native slices of this size (slow)")
     p.add_argument("--forecaster", default="seq2seq", choices=("seq2seq", "current", "none"),
                    help="seq2seq: shipped forecaster; current: agents where they stand; none: agents not drawn")
     p.add_argument("--tracker", default="bytetrack", help="tracker (see safeland track)")
-    p.add_argument("--map-px", type=int, default=640, help="long side of the working maps, pixels (default 640)")
-    p.add_argument("--smoothing", type=float, default=0.5,
+    p.add_argument("--map-px", type=number(32, 8192, integer=True), default=640, help="long side of the working maps, pixels (default 640)")
+    p.add_argument("--smoothing", type=FRACTION, default=0.5,
                    help="weight of the past in the static map's temporal average, [0, 1) (default 0.5; 0 = none)")
     p.add_argument("--no-hysteresis", action="store_true", help="take the best site of every frame")
-    p.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
-    p.add_argument("--threads", type=int, default=None, help="threads of the models")
+    p.add_argument("--max-frames", type=COUNT, default=None, help="stop after this many frames")
+    p.add_argument("--threads", type=COUNT, default=None, help="threads of the models")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_site_arguments(p)
