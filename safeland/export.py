@@ -187,6 +187,12 @@ def export_onnx(model, path: str | os.PathLike, *, config: dict | None = None, c
     metadata["rank_threshold"] = float(rank_threshold)  # validated by the InferenceWrapper of onnx_bytes
     data = onnx_bytes(model, metadata=metadata)
     report = check_parity(model, data, rank_threshold=metadata["rank_threshold"]) if check else {"ok": True}
+    return write_checked_onnx(data, report, path)
+
+
+def write_checked_onnx(data: bytes, report: dict, path: str | os.PathLike) -> dict:
+    """Write ONNX bytes atomically if their parity `report` says ok (else refuse); returns the report with
+    "path" and "size_mb" added. Shared by the safety-model and detector exports."""
     if not report["ok"]:
         raise SafelandError(f"the ONNX export disagrees with PyTorch ({report}); not writing {path}")
     with atomic_path(path) as tmp:

@@ -14,7 +14,6 @@ from PIL import Image
 from safeland.cli import main as cli
 from safeland.detect import CLASSES, SOURCE_CLASSES, Detector, class_id, mask_boxes, read_coco, read_visdrone, read_yolo
 from safeland.detect.dataset import DetectionTrainSet, draw_targets
-from safeland.detect.detector import TorchDetectorRunner
 from safeland.detect.evaluate import coco_ground_truth, coco_scores
 from safeland.detect.readers import DetectionSample, shared_detection_samples
 from safeland.errors import SafelandError

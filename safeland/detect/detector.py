@@ -16,12 +16,16 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from safeland.detect.classes import CLASSES
 from safeland.errors import SafelandError
+
+if TYPE_CHECKING:  # the annotations only; supervision is imported where it is used
+    import supervision as sv
 
 DEFAULT_DETECTOR = Path(__file__).resolve().parents[1] / "weights" / "detector.pt"
 DEFAULT_INPUT_PX = 640

@@ -11,7 +11,6 @@ import contextlib
 import io
 import time
 
-import numpy as np
 
 from safeland.detect.classes import CLASSES
 from safeland.errors import SafelandError, missing_extra
@@ -21,8 +20,6 @@ EVAL_CONF = 0.01  # keep low-confidence boxes: AP integrates over the whole prec
 
 def coco_ground_truth(samples, classes=CLASSES) -> dict:
     """A COCO ground-truth dict for samples (image ids 1.., category id = class index + 1)."""
-    from safeland.io import read_image  # noqa: F401 - sizes come from the sample or the file header
-
     images, annotations = [], []
     for i, s in enumerate(samples, 1):
         w, h = s.width, s.height

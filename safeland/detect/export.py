@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 
 from safeland.errors import SafelandError, missing_extra
-from safeland.io import atomic_path
 
 OPSET = 17
 PARITY_ATOL = 1e-4
@@ -118,10 +117,7 @@ def check_detector_parity(model, data: bytes, hw_list=((192, 320), (256, 224))) 
 def export_detector_onnx(model, path: str | os.PathLike, *, input_px: int = 640, check: bool = True) -> dict:
     """Write the detector as ONNX (atomically) after checking parity with PyTorch; returns the report."""
     data = detector_onnx_bytes(model, input_px=input_px)
+    from safeland.export import write_checked_onnx
+
     report = check_detector_parity(model, data) if check else {"ok": True}
-    if not report["ok"]:
-        raise SafelandError(f"the ONNX export disagrees with PyTorch ({report}); not writing {path}")
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
-    report.update(path=str(path), size_mb=round(len(data) / 1e6, 2))
-    return report
+    return write_checked_onnx(data, report, path)
