@@ -253,18 +253,22 @@ def _graph_code_hash() -> str:
 
     here = Path(__file__).resolve().parent
     h = hashlib.sha256(f"opset{OPSET}".encode())
-    for f in sorted((here / "models").glob("*.py")) + [here / "export.py"]:
+    for f in sorted((here / "models").glob("*.py")) + [here / "export.py", here / "detect" / "export.py"]:
         h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
 
 def onnx_cache_key(checkpoint: str | os.PathLike, rank_threshold: float = 0.5) -> str:
-    """Cache key of the ONNX export of a checkpoint file ("default" = the shipped one)."""
+    """Cache key of the ONNX export of a safety-model checkpoint file ("default" = the shipped one)."""
+    return _cache_key(resolve_checkpoint_path(checkpoint), repr(float(rank_threshold)))
+
+
+def _cache_key(checkpoint_path: Path, variant: str) -> str:
+    """Key of one export of a checkpoint file: its bytes, what else shapes the graph (`variant`), the code."""
     import hashlib
 
-    p = resolve_checkpoint_path(checkpoint)
-    parts = f"{_sha256_file(p)}|{float(rank_threshold)!r}|{_graph_code_hash()}"
+    parts = f"{_sha256_file(checkpoint_path)}|{variant}|{_graph_code_hash()}"
     return hashlib.sha256(parts.encode()).hexdigest()[:32]
 
 
@@ -280,41 +284,54 @@ def _read_cached(entry: Path, digest_file: Path) -> bytes | None:
     return data if hashlib.sha256(data).hexdigest() == recorded else None
 
 
-def cached_onnx_runner(checkpoint: str | os.PathLike, *, rank_threshold: float | None = None,
-                       threads: int | None = None) -> "OnnxRunner":
-    """An `OnnxRunner` for a safeland checkpoint, exported once and then read from the cache.
+def cached_export(checkpoint_path: Path, variant: str, build, load):
+    """`load(onnx bytes)` of a checkpoint file's export, read from the cache, or made by `build(check)` and
+    stored there. The one cache behind the safety models and the detector.
 
-    A cache hit imports neither torch nor onnx (start-up in well under a second); a miss exports the model
-    (as `Predictor.load` always did), checks the ONNX against PyTorch once, and stores it atomically. An
-    entry that does not match its recorded SHA-256, or that onnxruntime cannot load, is rebuilt. If the
-    cache folder cannot be written the export is used from memory.
+    A hit imports neither torch nor onnx. A miss calls `build(check=True)` (export, then parity with PyTorch
+    before anything is stored) and writes the entry atomically. An entry that does not match its recorded
+    SHA-256, or that `load` refuses (a SafelandError), is rebuilt. Without the checkpoint file (nothing to
+    key on) or a writable cache folder the export is used from memory.
     """
-    thr = 0.5 if rank_threshold is None else rank_threshold
-    ckpt_path = resolve_checkpoint_path(checkpoint)
-    folder = cache_dir() / "onnx"
     entry = digest_file = None
-    if ckpt_path.is_file():
-        key = onnx_cache_key(checkpoint, thr)
+    if checkpoint_path.is_file():
+        key = _cache_key(checkpoint_path, variant)
+        folder = cache_dir() / "onnx"
         entry, digest_file = folder / f"{key}.onnx", folder / f"{key}.json"
         data = _read_cached(entry, digest_file)
         if data is not None:
             try:
-                return OnnxRunner(data, threads=threads)
+                return load(data)
             except SafelandError:
                 pass  # a damaged entry that still matched its digest file: export again below
-    from safeland.models import load_model
-
-    net, ckpt = load_model(checkpoint, return_checkpoint=True)  # reports missing / corrupt checkpoints
-    meta = model_metadata(net, ckpt.get("config"), ckpt.get("extra"))
-    meta["rank_threshold"] = float(thr)  # validated by the InferenceWrapper of onnx_bytes
-    data = onnx_bytes(net, metadata=meta)
+    data = build(check=entry is not None)
     if entry is not None:
-        report = check_parity(net, data, rank_threshold=meta["rank_threshold"])
-        if not report["ok"]:
-            raise SafelandError(f"the ONNX export of {checkpoint} disagrees with PyTorch ({report}); "
-                                "use backend torch")
         _store(entry, digest_file, data)
-    return OnnxRunner(data, threads=threads)
+    return load(data)
+
+
+def cached_onnx_runner(checkpoint: str | os.PathLike, *, rank_threshold: float | None = None,
+                       threads: int | None = None) -> "OnnxRunner":
+    """An `OnnxRunner` for a safeland safety-model checkpoint, exported once and then read from the cache
+    (`cached_export`: start-up in well under a second on a hit)."""
+    thr = 0.5 if rank_threshold is None else rank_threshold
+
+    def build(check: bool) -> bytes:
+        from safeland.models import load_model
+
+        net, ckpt = load_model(checkpoint, return_checkpoint=True)  # reports missing / corrupt checkpoints
+        meta = model_metadata(net, ckpt.get("config"), ckpt.get("extra"))
+        meta["rank_threshold"] = float(thr)  # validated by the InferenceWrapper of onnx_bytes
+        data = onnx_bytes(net, metadata=meta)
+        if check:
+            report = check_parity(net, data, rank_threshold=meta["rank_threshold"])
+            if not report["ok"]:
+                raise SafelandError(f"the ONNX export of {checkpoint} disagrees with PyTorch ({report}); "
+                                    "use backend torch")
+        return data
+
+    return cached_export(resolve_checkpoint_path(checkpoint), repr(float(thr)), build,
+                         lambda data: OnnxRunner(data, threads=threads))
 
 
 def _store(entry: Path, digest_file: Path, data: bytes) -> None:

@@ -370,3 +370,18 @@ def test_shipped_detector_finds_cars_and_people_on_validation_images(shared_data
     assert evaluate_detector(det, cars)["per_class"]["vehicle"]["ap50"] >= 0.85
     people = shared_detection_samples("semantic_drone", shared_data / "semantic_drone", "val")
     assert evaluate_detector(det, people, slice_px=640)["per_class"]["person"]["recall50"] >= 0.5
+
+
+def test_onnx_detector_export_is_cached(tmp_path, monkeypatch):
+    pytest.importorskip("onnxruntime")
+    from safeland import export
+
+    monkeypatch.setenv("SAFELAND_CACHE_DIR", str(tmp_path / "cache"))
+    ckpt = tiny_detector_checkpoint(tmp_path / "d.pt")
+    first = Detector.load(ckpt, backend="onnx")
+    assert len(list((tmp_path / "cache" / "onnx").glob("*.onnx"))) == 1
+    monkeypatch.setattr("safeland.detect.export.detector_onnx_bytes",
+                        lambda *a, **k: pytest.fail("a cache hit must not export again"))
+    second = Detector.load(ckpt, backend="onnx")
+    assert second.input_px == first.input_px == 256 and second.classes == CLASSES
+    assert export.cache_dir() == tmp_path / "cache"

@@ -85,28 +85,28 @@ class Detector:
         if text.endswith(".onnx"):
             from safeland.detect.export import OnnxDetectorRunner
 
-            runner = OnnxDetectorRunner(text, threads=threads)
-            meta = runner.metadata
-            return cls(runner, meta.get("classes") or CLASSES, input_px=input_px or int(meta.get("input_px") or
-                                                                                      DEFAULT_INPUT_PX), conf=conf)
-        from safeland.models import load_model
-
+            return cls._from_onnx(OnnxDetectorRunner(text, threads=threads), input_px, conf)
         path = DEFAULT_DETECTOR if text == "default" else Path(text)
         if text == "default" and not path.is_file():
             raise SafelandError(f"the shipped detector {path} is missing from this install; reinstall safeland or "
                                 "pass a detector checkpoint")
-        net, ckpt = load_model(path, return_checkpoint=True)
-        if getattr(net, "output_kind", None) != "detections":
-            raise SafelandError(f"{path}: holds a '{ckpt['spec']['name']}' safety model, not a detector; pass a "
-                                "detector checkpoint (safeland train with task: detect)")
-        input_px = input_px or trained_input_px(ckpt)
-        if backend == "onnx":
-            from safeland.detect.export import OnnxDetectorRunner, detector_onnx_bytes
+        if backend == "onnx":  # exported once, then read from the export cache (no torch import on a hit)
+            from safeland.detect.export import cached_detector_runner
 
-            runner = OnnxDetectorRunner(detector_onnx_bytes(net, input_px=input_px), threads=threads)
-        else:
-            runner = TorchDetectorRunner(net, threads=threads)
-        return cls(runner, net.classes, input_px=input_px, conf=conf)
+            return cls._from_onnx(cached_detector_runner(path, threads=threads), input_px, conf)
+        from safeland.models import load_model
+
+        net, ckpt = load_model(path, return_checkpoint=True)
+        require_detector(net, ckpt)
+        return cls(TorchDetectorRunner(net, threads=threads), net.classes, input_px=input_px or trained_input_px(ckpt),
+                   conf=conf)
+
+    @classmethod
+    def _from_onnx(cls, runner, input_px: int | None, conf: float) -> "Detector":
+        """A detector around an ONNX runner: classes and whole-frame size from the file's metadata."""
+        meta = runner.metadata
+        return cls(runner, meta.get("classes") or CLASSES,
+                   input_px=input_px or int(meta.get("input_px") or DEFAULT_INPUT_PX), conf=conf)
 
     # ------------------------------------------------------------------------------------------- passes
     def detect(self, rgb: np.ndarray, *, conf: float | None = None, slice_px: int | None = None,
@@ -165,6 +165,13 @@ class Detector:
         if len(det) == 0 or det.confidence is None:
             return det
         return det[np.argsort(-det.confidence, kind="stable")]
+
+
+def require_detector(net, ckpt: dict) -> None:
+    """Refuse a checkpoint that holds a safety model or a forecaster, naming its file."""
+    if getattr(net, "output_kind", None) != "detections":
+        raise SafelandError(f"{ckpt['path']}: holds a '{ckpt['spec']['name']}' model, not a detector; pass a "
+                            "detector checkpoint (safeland train with task: detect)")
 
 
 def trained_input_px(ckpt: dict) -> int:

@@ -114,6 +114,29 @@ def check_detector_parity(model, data: bytes, hw_list=((192, 320), (256, 224))) 
             "ok": worst <= PARITY_ATOL and mismatch <= 0.01 * cells}
 
 
+def cached_detector_runner(checkpoint: str | os.PathLike, threads: int | None = None) -> OnnxDetectorRunner:
+    """An onnxruntime runner for a detector checkpoint file, exported once and then read from the cache that
+    the safety models use (`safeland.export.cached_export`); its classes and input size are in the metadata."""
+    from safeland.export import cached_export
+
+    path = Path(checkpoint)
+
+    def build(check: bool) -> bytes:
+        from safeland.detect.detector import require_detector, trained_input_px
+        from safeland.models import load_model
+
+        net, ckpt = load_model(path, return_checkpoint=True)
+        require_detector(net, ckpt)
+        data = detector_onnx_bytes(net, input_px=trained_input_px(ckpt))
+        if check:
+            report = check_detector_parity(net, data)
+            if not report["ok"]:
+                raise SafelandError(f"the ONNX export of {path} disagrees with PyTorch ({report}); use backend torch")
+        return data
+
+    return cached_export(path, "detector", build, lambda data: OnnxDetectorRunner(data, threads=threads))
+
+
 def export_detector_onnx(model, path: str | os.PathLike, *, input_px: int = 640, check: bool = True) -> dict:
     """Write the detector as ONNX (atomically) after checking parity with PyTorch; returns the report."""
     data = detector_onnx_bytes(model, input_px=input_px)
