@@ -92,7 +92,8 @@ def _detect(args: argparse.Namespace) -> int:
     _check_common(args)
     out = check_out_dir(args.out)
     frames, is_video = _inputs(args.images)
-    check_images([p for _, p in frames])  # every input is checked before anything is written
+    # every input is decoded (a truncated body shows only then) before the model loads or anything is written
+    check_images([p for _, p in frames], decode=True, min_px=8)
     stems = [p.stem for _, p in frames]
     dup = {s for s in stems if stems.count(s) > 1}
     if dup:
