@@ -2,6 +2,8 @@
 
     python benchmarks/bench_models.py                       # all registry entries, default arguments
     python benchmarks/bench_models.py --models or-slznet --kwargs '{"head_stride": 8}' --size 512
+    python benchmarks/bench_models.py --models or-slznet --kwargs '{"head_stride": 8, "pretrained": false}' \
+        --encoders lite0,lite1,lite2 --threads 1      # the EfficientNet-Lite encoders compared (docs/models.md)
 
 Per model: parameters, fp16 checkpoint size, torch forward ms (1 and 2 threads, inference mode, batch 1),
 onnxruntime ms of the exported `InferenceWrapper` (1 and 2 intra-op threads) when onnx/onnxruntime are
@@ -151,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--train", action="store_true",
                         help="also time one AdamW step on a batch of 8 crops of --train-size pixels")
     parser.add_argument("--train-size", type=int, default=256)
+    parser.add_argument("--encoders", default=None,
+                        help="comma-separated rgb_encoder values: one row per model and encoder (e.g. lite0,lite1)")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
@@ -174,6 +178,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{os.getloadavg()[0]:.1f}; ms = median / min wall (min process CPU) of {args.repeats} runs; "
           "peak = ru_maxrss of the measuring process")
     header = ["model", "mode", "params M", "fp16 MB"]
+    encoders = args.encoders.split(",") if args.encoders else [None]
     for t in threads:
         header += [f"torch {t}t ms", "peak MB"]
     if args.train:
@@ -183,14 +188,16 @@ def main(argv: list[str] | None = None) -> int:
         for t in threads:
             header += [f"onnx {t}t ms", "peak MB"]
     print(" | ".join(header))
-    for name in names:
-        base = {"name": name, "kwargs": kwargs, "size": args.size, "repeats": args.repeats, "threads": 1,
+    for name, enc in [(n, e) for n in names for e in encoders]:
+        kw = kwargs if enc is None else {**kwargs, "rgb_encoder": enc}
+        base = {"name": name, "kwargs": kw, "size": args.size, "repeats": args.repeats, "threads": 1,
                 "train_size": args.train_size}
+        label = name if enc is None else f"{name} ({enc})"
         info = _run_child({**base, "what": "info"})
         if "error" in info:
-            print(f"{name} | error: {info['error']}")
+            print(f"{label} | error: {info['error']}")
             continue
-        row = [name, str(info["spec"]["kwargs"].get("mode", "rgb")), f"{info['params_m']:.2f}",
+        row = [label, str(info["spec"]["kwargs"].get("mode", "rgb")), f"{info['params_m']:.2f}",
                f"{info['fp16_mb']:.1f}"]
         with tempfile.TemporaryDirectory() as tmp:
             path = str(Path(tmp) / "m.onnx")

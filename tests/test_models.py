@@ -313,6 +313,51 @@ def test_lite0_imagenet_weights_are_real():
     assert torch.equal(model.rgb_encoder._blocks[15]._project_conv.weight, net._blocks[15]._project_conv.weight)
 
 
+@pytest.mark.parametrize("variant,size", [("lite1", 240), ("lite2", 260)])
+def test_lite1_lite2_imagenet_weights_are_real(variant, size):
+    """The larger EfficientNet-Lite encoders load their PyPI weights strictly and classify real photos."""
+    pytest.importorskip(f"efficientnet_{variant}_pytorch_model")
+    pytest.importorskip("skimage")
+    import cv2
+
+    from skimage import data
+
+    from safeland.models.encoders import IMAGENET_MEAN, IMAGENET_STD, LiteClassifier
+
+    net = LiteClassifier(variant, pretrained=True).eval()
+
+    def top1(img: np.ndarray) -> int:
+        x = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
+        x = (x - np.array(IMAGENET_MEAN, np.float32)) / np.array(IMAGENET_STD, np.float32)
+        with torch.no_grad():
+            return int(net(torch.from_numpy(x.transpose(2, 0, 1)[None].copy())).argmax())
+
+    assert 281 <= top1(data.chelsea()) <= 285  # tabby / tiger / Persian / Siamese / Egyptian cat
+    assert top1(data.coffee()) in (967, 968)  # espresso / cup
+    model = create_model("or-slznet", mode="rgb", rgb_encoder=variant, pretrained=True)
+    assert torch.equal(model.rgb_encoder._conv_stem.weight, net._conv_stem.weight)
+    assert torch.equal(model.rgb_encoder._blocks[20]._project_conv.weight, net._blocks[20]._project_conv.weight)
+
+
+@pytest.mark.parametrize("variant,channels", [("lite0", (16, 24, 40, 112, 320)), ("lite1", (16, 24, 40, 112, 320)),
+                                              ("lite2", (16, 24, 48, 120, 352))])
+def test_lite_encoders_unet_forward_shapes(variant, channels):
+    """Each EfficientNet-Lite variant gives features at strides 2..32 and a full-size OR-SLZNet output."""
+    from safeland.models.encoders import build_encoder
+
+    enc = build_encoder(variant, pretrained=False).eval()
+    assert enc.out_channels == channels
+    with torch.no_grad():
+        feats = enc(torch.rand(1, 3, 64, 96))
+    assert [tuple(f.shape[1:]) for f in feats] == [(c, 64 // s, 96 // s) for c, s in zip(channels, (2, 4, 8, 16, 32))]
+    model = create_model("or-slznet", mode="rgb", rgb_encoder=variant, pretrained=False).eval()
+    with torch.no_grad():
+        out = model(torch.rand(2, 3, 64, 96))
+    assert tuple(out["logits"].shape) == (2, 4, 64, 96)
+    n_blocks = {"lite0": 16, "lite1": 21, "lite2": 21}[variant]
+    assert len(enc._blocks) == n_blocks
+
+
 def test_smp_encoder_needs_extra():
     """Without the smp extra an smp encoder is one clear error (tests/test_smp.py covers it installed)."""
     if importlib.util.find_spec("segmentation_models_pytorch") is None:
