@@ -22,6 +22,7 @@ memory on load). Both run the same `InferenceWrapper` graph, so they agree to ~1
 
 from __future__ import annotations
 
+import copy
 import os
 import time
 
@@ -35,6 +36,9 @@ from safeland.types import IGNORE, SafetyMap
 MULTIPLE = 32
 # Working-resolution factors of `predict_cautious` (landing decisions): the training resolution and twice it.
 LANDING_ZOOMS = (1.0, 2.0)
+# Views of `predict_checked` (the refusal on unfamiliar ground): the horizontal mirror of the photo and the
+# photo at half the working resolution; see `disagreement`.
+CHECK_VIEWS = ("flip", 0.5)
 
 
 class _TorchRunner:
@@ -209,8 +213,10 @@ class Predictor:
         if self.resize_short_px is None:
             return h, w
         s = self.resize_short_px / min(h, w)
-        if zoom != 1.0:  # a finer working resolution never goes beyond the photo's own pixels
+        if zoom > 1.0:  # a finer working resolution never goes beyond the photo's own pixels
             s = max(s, min(s * zoom, 1.0))
+        elif zoom < 1.0:  # a coarser one (a disagreement view, `predict_views`)
+            s *= zoom
         return max(MULTIPLE, int(round(h * s))), max(MULTIPLE, int(round(w * s)))
 
     def predict(self, rgb: np.ndarray, dfi: np.ndarray | None = None) -> SafetyMap:
@@ -274,6 +280,75 @@ class Predictor:
         """One SafetyMap per working-resolution factor in `zooms` (1 = `predict`), all at (H, W)."""
         dfi = self._check_inputs(rgb, dfi)
         return [self._predict_at(rgb, dfi, z) for z in check_zooms(zooms)]
+
+    def predict_views(self, rgb: np.ndarray, dfi: np.ndarray | None = None,
+                      views: tuple = CHECK_VIEWS) -> list[SafetyMap]:
+        """One SafetyMap per view, all at (H, W) and aligned with the photo: "flip" = the map of the
+        horizontally mirrored photo, mirrored back; a number z = the map at z x the working resolution
+        (as `predict_zooms`; 0.5 = half the training short side)."""
+        dfi = self._check_inputs(rgb, dfi)
+        out = []
+        for v in check_views(views):
+            if v == "flip":
+                m = self._predict_at(np.ascontiguousarray(rgb[:, ::-1]), None if dfi is None else
+                                     np.ascontiguousarray(dfi[:, ::-1]), 1.0)
+                back = {k: None if a is None else np.ascontiguousarray(a[:, ::-1])
+                        for k, a in (("score", m.score), ("ranks", m.ranks), ("confidence", m.confidence))}
+                out.append(SafetyMap(**back, levels=m.levels))
+            else:
+                out.append(self._predict_at(rgb, dfi, float(v)))
+        return out
+
+    def predict_checked(self, rgb: np.ndarray, dfi: np.ndarray | None = None, zooms: tuple = LANDING_ZOOMS,
+                        views: tuple = CHECK_VIEWS, max_disagreement: float = 0.25,
+                        needed=None) -> tuple[SafetyMap, SafetyMap]:
+        """(`predict` map, the map to land on): `predict_with_cautious` over `zooms`, where in addition every
+        pixel on which the 1x map and its `views` disagree by more than `max_disagreement` becomes unknown.
+
+        The views (default: the mirrored photo and half the working resolution) show the same ground, so
+        a model that knows the ground gives them the same score; on ground it has not learnt (other
+        terrain, other ground scales) its reading drifts between them. `disagreement` measures that
+        drift per pixel (highest minus lowest score over the 1x map and the views, 0..1; one rank =
+        0.25) and `refuse_where` marks the pixels above the threshold unknown (rank 255, confidence 0),
+        which every landing rule counts as unsafe. The views are also merged into the landing map with
+        `merge_cautious`. Costs 1 + 0.25 passes more than `predict_with_cautious` with the default views.
+
+        Args:
+            rgb, dfi, zooms, needed: as `predict_with_cautious` (`needed` sees the checked 1x map).
+            views: see `predict_views`; () = no check.
+            max_disagreement: the largest score spread, in [0, 1], at which a pixel may still be landed on.
+        """
+        t = check_max_disagreement(max_disagreement)
+        dfi = self._check_inputs(rgb, dfi)
+        first = self._predict_at(rgb, dfi, 1.0)
+        others = self.predict_views(rgb, dfi, views) if views else []
+        spread = disagreement([first] + others)
+        checked = refuse_where(merge_cautious([first] + others), spread > t)
+        zs = check_zooms(zooms)
+        finer = [z for z in zs if z != 1.0]
+        mask = None
+        if needed is not None and finer:
+            mask = np.asarray(needed(checked), bool)
+            if mask.shape != first.shape:
+                raise SafelandError(f"needed must return a mask of the map's shape {first.shape}, got {mask.shape}")
+            mask = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0  # bilinear/rectified reads
+        maps = [checked] + [self._predict_at(rgb, dfi, z, needed=mask, fill=checked) for z in finer]
+        return first, merge_cautious(maps)
+
+    def for_ground_scale(self, factor: float) -> "Predictor":
+        """This predictor for photos at `factor` x the ground resolution of the ones it was trained on.
+
+        A photo shrunk by `factor` (0.5 = each pixel covers twice the ground, as from twice the altitude)
+        would be resized back to the training short side by `predict`, hiding the change of ground scale.
+        The returned copy (same network) scales its working short side by `factor` too, so the network
+        sees the ground at `factor` x its training scale (e.g. 0.25 ~ an 8 cm/px orthophoto for 2 cm/px
+        training photos). A predictor at native resolution (`resize_short_px` None) is returned as is.
+        """
+        f = positive_factor(factor)
+        clone = copy.copy(self)
+        if self.resize_short_px is not None:
+            clone.resize_short_px = max(MULTIPLE, int(round(self.resize_short_px * f)))
+        return clone
 
     def _predict_at(self, rgb: np.ndarray, dfi: np.ndarray | None, zoom: float, needed: np.ndarray | None = None,
                     fill: SafetyMap | None = None) -> SafetyMap:
@@ -368,6 +443,63 @@ def check_zooms(zooms) -> tuple[float, ...]:
     if not zs or any(not (isinstance(z, (int, float)) and 0 < z <= 8) for z in zs):
         raise SafelandError(f"zooms must be working-resolution factors in (0, 8], e.g. 1,2; got {zooms!r}")
     return tuple(float(z) for z in zs)
+
+
+def check_views(views) -> tuple:
+    """Validate disagreement views: "flip" or working-resolution factors in (0, 8] (e.g. ("flip", 0.5))."""
+    vs = tuple(views)
+    bad = [v for v in vs if v != "flip" and not (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                 and 0 < v <= 8)]
+    if bad:
+        raise SafelandError(f"views must be 'flip' or working-resolution factors in (0, 8], e.g. flip,0.5; "
+                            f"got {bad[0]!r}")
+    return tuple(v if v == "flip" else float(v) for v in vs)
+
+
+def check_max_disagreement(value) -> float:
+    """Validate a disagreement threshold: a score spread in [0, 1] (one rank = 0.25)."""
+    try:
+        t = float(value)
+    except (TypeError, ValueError):
+        raise SafelandError(f"max_disagreement must be a number in [0, 1], got {value!r}") from None
+    if not 0.0 <= t <= 1.0:
+        raise SafelandError(f"max_disagreement must be a score spread in [0, 1] (one rank = 0.25), got {value!r}")
+    return t
+
+
+def positive_factor(value) -> float:
+    """A ground-scale factor: a finite number in (0, 8]."""
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        raise SafelandError(f"the ground-scale factor must be a number in (0, 8], e.g. 0.5, got {value!r}") from None
+    if not 0.0 < f <= 8.0:
+        raise SafelandError(f"the ground-scale factor must be a number in (0, 8], e.g. 0.5, got {value!r}")
+    return f
+
+
+def disagreement(maps: list[SafetyMap]) -> np.ndarray:
+    """float32 (H, W) in [0, 1]: highest minus lowest score over same-size maps of one photo (0 = they agree)."""
+    if not maps:
+        raise SafelandError("disagreement needs at least one safety map")
+    if any(m.shape != maps[0].shape for m in maps):
+        raise SafelandError(f"disagreement needs maps of one size, got {[m.shape for m in maps]}")
+    scores = [np.asarray(m.score, np.float32) for m in maps]
+    return (np.maximum.reduce(scores) - np.minimum.reduce(scores)).astype(np.float32)
+
+
+def refuse_where(smap: SafetyMap, mask: np.ndarray) -> SafetyMap:
+    """A copy of `smap` whose pixels under `mask` (bool (H, W)) are unknown: rank 255, confidence 0, score 0.
+
+    Unknown pixels count as unsafe in every landing rule (`safeland.landing`), so no site touches them.
+    """
+    mask = np.asarray(mask, bool)
+    if mask.shape != smap.shape:
+        raise SafelandError(f"refusal mask shape {mask.shape} differs from the map's {smap.shape}")
+    ranks = None if smap.ranks is None else np.where(mask, IGNORE, smap.ranks).astype(np.uint8)
+    conf = np.ones(smap.shape, np.float32) if smap.confidence is None else smap.confidence
+    return SafetyMap(score=np.where(mask, 0.0, smap.score).astype(np.float32), ranks=ranks,
+                     confidence=np.where(mask, 0.0, conf).astype(np.float32), levels=smap.levels)
 
 
 def merge_cautious(maps: list[SafetyMap]) -> SafetyMap:

@@ -186,3 +186,91 @@ def test_predict_with_cautious_equals_predict_and_predict_cautious(tiny_ckpt):
         np.testing.assert_array_equal(one.ranks, p.predict(rgb).ranks)
         np.testing.assert_array_equal(cautious.ranks, p.predict_cautious(rgb, zooms=zooms).ranks)
         np.testing.assert_allclose(cautious.score, p.predict_cautious(rgb, zooms=zooms).score)
+
+
+# ---------------------------------------------------------------- refusal on unfamiliar ground (issue 21)
+
+def _position_runner(calls):
+    """A fake network that reads the pixel's column instead of the ground: score = column / width. Mirroring
+    the photo moves every reading, so the map and its mirror disagree by |2 x / w - 1| (0 at the centre)."""
+    def run(image, dfi=None):
+        calls.append(image.shape)
+        h, w = image.shape[2:]
+        score = np.tile(np.linspace(0.0, 1.0, w, dtype=np.float32), (h, 1))
+        return score, np.full((h, w), 4, np.int64), np.ones((h, w), np.float32)
+    return run
+
+
+def test_flip_view_agrees_with_a_ground_reading_model_and_refuses_a_position_reading_one():
+    from safeland.inference import disagreement
+    from safeland.landing import LandingSpec, select_sites
+    from safeland.types import IGNORE
+
+    rgb = np.random.default_rng(1).integers(0, 256, (64, 128, 3), dtype=np.uint8)
+    ground = Predictor(_pointwise_runner([]), resize_short_px=None)
+    one = ground.predict(rgb)
+    (flip,) = ground.predict_views(rgb, views=("flip",))
+    np.testing.assert_allclose(flip.score, one.score, atol=1e-6)  # mirrored back onto the photo
+    assert disagreement([one, flip]).max() < 1e-6
+    _, checked = ground.predict_checked(rgb, zooms=(1,), views=("flip",), max_disagreement=0.0)
+    np.testing.assert_array_equal(checked.ranks, one.ranks)  # nothing refused where the views agree
+
+    calls = []
+    position = Predictor(_position_runner(calls), resize_short_px=None)
+    plain, checked = position.predict_checked(rgb, zooms=(1,), views=("flip",), max_disagreement=0.25)
+    assert len(calls) == 2  # the photo and its mirror
+    x = np.arange(128)
+    spread = np.abs(2 * x / 127.0 - 1)
+    refused = checked.ranks[0] == IGNORE
+    np.testing.assert_array_equal(refused, spread > 0.25 + 1e-6)
+    assert (plain.ranks == 4).all() and (checked.confidence[0][refused] == 0).all()
+    # every rule treats the refused pixels as unsafe: the site sits in the agreeing centre band
+    site = select_sites(checked, LandingSpec(footprint_px=20)).best
+    assert abs(site.center_px[0] - 63.5) <= 0.25 * 127 / 2 - 10 + 1
+    assert select_sites(plain, LandingSpec(footprint_px=20)).best is not None
+    # with no views the check changes nothing, and a threshold of 1 refuses nothing
+    _, none = position.predict_checked(rgb, zooms=(1,), views=(), max_disagreement=0.0)
+    np.testing.assert_array_equal(none.ranks, plain.ranks)
+    _, lax = position.predict_checked(rgb, zooms=(1,), views=("flip",), max_disagreement=1.0)
+    assert (lax.ranks != IGNORE).all()
+    with pytest.raises(SafelandError, match="max_disagreement"):
+        position.predict_checked(rgb, max_disagreement=1.5)
+    with pytest.raises(SafelandError, match="views"):
+        position.predict_views(rgb, views=("mirror",))
+
+
+def test_coarser_view_and_ground_scale_change_the_working_resolution():
+    calls = []
+    pred = Predictor(_pointwise_runner(calls), resize_short_px=64)
+    rgb = np.full((128, 192, 3), 100, np.uint8)
+    pred.predict_views(rgb, views=(0.5,))
+    assert calls[-1][2:] == (32, 64)  # 32 x 96 working image, padded to a multiple of 32
+    scaled = pred.for_ground_scale(0.25)
+    assert scaled.resize_short_px == 32 and pred.resize_short_px == 64 and scaled.runner is pred.runner
+    small = cv2_resize(rgb, 0.25)
+    assert scaled.predict(small).shape == small.shape[:2]
+    assert calls[-1][2:] == (32, 64)  # the 32 x 48 photo stays at 32 px: same ground per model pixel as 1x
+    assert Predictor(_pointwise_runner([]), resize_short_px=None).for_ground_scale(0.5).resize_short_px is None
+    with pytest.raises(SafelandError, match="ground-scale"):
+        pred.for_ground_scale(0)
+
+
+def cv2_resize(rgb, f):
+    from safeland.landing.benchmark import rescale_photo
+    return rescale_photo(rgb, f)
+
+
+def test_predict_checked_with_zooms_matches_the_cautious_map_where_views_agree(tiny_ckpt):
+    """With a lax threshold and no views, predict_checked is predict_with_cautious; `needed` keeps it."""
+    from safeland.landing import LandingSpec, landable_mask
+
+    p = Predictor.load(tiny_ckpt)
+    rgb = np.random.default_rng(5).integers(0, 256, (70, 90, 3), dtype=np.uint8)
+    one, cautious = p.predict_with_cautious(rgb, zooms=(1, 2))
+    one_c, checked = p.predict_checked(rgb, zooms=(1, 2), views=(), max_disagreement=1.0)
+    np.testing.assert_array_equal(one_c.ranks, one.ranks)
+    np.testing.assert_array_equal(checked.ranks, cautious.ranks)
+    spec = LandingSpec(footprint_px=10)
+    _, full = p.predict_checked(rgb, zooms=(1, 2), max_disagreement=0.1)
+    _, fast = p.predict_checked(rgb, zooms=(1, 2), max_disagreement=0.1, needed=lambda m: landable_mask(m, spec))
+    np.testing.assert_array_equal(landable_mask(full, spec), landable_mask(fast, spec))

@@ -143,7 +143,16 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
             assert needed is not None and needed(m).dtype == bool
             return m, m
 
-    zoom_calls = []
+        def predict_checked(self, rgb, dfi=None, zooms=(1, 2), views=(), max_disagreement=0.25, needed=None):
+            checks.append((zooms, views, max_disagreement))
+            m = predict(rgb)
+            return m, m
+
+        def for_ground_scale(self, factor):
+            scales.append(factor)
+            return self
+
+    zoom_calls, checks, scales = [], [], []
 
     monkeypatch.setattr(datasets, "create_reader", lambda name, root: FakeReader(), raising=False)
     monkeypatch.setattr(inference, "Predictor", FakePredictor)
@@ -157,6 +166,18 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
     assert doc["dataset"] == "synthetic" and len(doc["per_image"]) == 5
     assert doc["zooms"] == [1.0, 2.0] and zoom_calls == [(1.0, 2.0)] * 5
     assert "oracle" in capsys.readouterr().out
+    assert doc["disagreement_check"] is None and doc["ground_scale"] == 1.0 and scales == [1.0]
+    # --max-disagreement runs Predictor.predict_checked with the --check-views; --ground-scale reaches the
+    # predictor (for_ground_scale) and the benchmark
+    assert main(["evaluate-landing", "--model", "fake", "--dataset", "synthetic", "--root", str(tmp_path),
+                 "--footprint-px", "20", "--json", str(out), "--overwrite", "--no-progress",
+                 "--max-disagreement", "0.3", "--check-views", "flip"]) == 0
+    doc = json.loads(out.read_text())
+    assert checks == [((1.0, 2.0), ("flip",), 0.3)] * 5
+    assert doc["disagreement_check"] == {"max_disagreement": 0.3, "views": ["flip"]}
+    assert main(["evaluate-landing", "--dataset", "x", "--root", str(tmp_path), "--max-disagreement", "0.3",
+                 "--check-views", "flip,mirror"]) == 2
+    assert "--check-views" in capsys.readouterr().err
     # --zooms 1 is the single pass (predict); a bad list is one clear error.
     assert main(["evaluate-landing", "--dataset", "x", "--root", str(tmp_path), "--footprint-px", "20",
                  "--zooms", "1", "--no-progress"]) == 0 and len(zoom_calls) == 5
@@ -168,6 +189,35 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
                "--gsd-m", "0.02"])
     err = capsys.readouterr().err
     assert rc == 2 and "not both" in err and "Traceback" not in err
+
+
+def test_ground_scale_shows_the_model_a_smaller_photo_and_judges_on_the_photo():
+    """At ground scale 0.5 the model gets the 50x50 photo and a 10 px footprint; its site is mapped back to
+    the 100x100 photo and judged there with the 20 px footprint, beside the unchanged oracle and centre."""
+    from safeland.landing.benchmark import rescale_photo, scaled_spec
+
+    gt = np.zeros((H, W), np.uint8)
+    yy, xx = np.mgrid[:H, :W]
+    gt[(xx - 69.5) ** 2 + (yy - 29.5) ** 2 <= 20 ** 2] = 4  # one safe disc, centre (69.5, 29.5)
+    seen = []
+
+    def predict(rgb):
+        seen.append(rgb.shape)
+        small = rescale_photo(gt[..., None].repeat(3, 2), 0.5)[..., 0]  # the GT, as the model sees it
+        return SafetyMap.from_ranks(small)
+
+    res = evaluate_landing(predict, [(np.zeros((H, W, 3), np.uint8), gt, "a")], LandingSpec(footprint_px=20),
+                           progress=False, per_image=True, ground_scale=0.5)
+    assert seen == [(50, 50, 3)] and res["ground_scale"] == 0.5
+    rec = res["per_image"][0]
+    cx, cy = rec["model"]["center_px"]
+    assert abs(cx - 69.5) <= 2 and abs(cy - 29.5) <= 2 and not rec["model"]["unsafe"]
+    assert res["footprint"]["radius_px"] == 10.0 and res["oracle"]["n_landings"] == 1
+    assert scaled_spec(LandingSpec(gsd_m=0.02), 0.25).gsd_m == pytest.approx(0.08)
+    assert scaled_spec(LandingSpec(footprint_px=20), 0.5).footprint_px == 10
+    with pytest.raises(SafelandError, match="ground-scale"):
+        evaluate_landing(predict, [(np.zeros((H, W, 3), np.uint8), gt)], LandingSpec(footprint_px=20),
+                         progress=False, ground_scale=-1)
 
 
 @pytest.mark.parametrize("fixture", ["semantic_drone_root", "aeroscapes_root"])

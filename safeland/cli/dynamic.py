@@ -107,6 +107,9 @@ def handler(args: argparse.Namespace) -> int:
         refuse_existing([out / f"{n}{s}" for n in names for s in suffixes], out)
     if args.sites:
         check_site_arguments(args, width, height)
+    if getattr(args, "max_disagreement", None) is not None:
+        raise SafelandError("--max-disagreement (the refusal on unfamiliar ground) is not available in "
+                            "safeland dynamic yet; use it with safeland map --sites")
     predictor = None
     if args.model != "none":
         from safeland.inference import Predictor

@@ -51,9 +51,14 @@ def register(subparsers) -> None:
     p.add_argument("--zooms", default="1,2", metavar="Z[,Z...]",
                    help="working-resolution factors of the model's map; several = the most cautious merge "
                         "(Predictor.predict_cautious: landable only where every resolution agrees); 1 = one pass")
-    from safeland.cli.sites import add_zoom_tiles_argument
+    from safeland.cli.sites import add_check_arguments, add_zoom_tiles_argument
 
     add_zoom_tiles_argument(p)
+    add_check_arguments(p)
+    p.add_argument("--ground-scale", type=POSITIVE, default=1.0, metavar="F",
+                   help="the model sees every photo resized by F (0.5 = half the pixels per metre, as from twice "
+                        "the altitude; 0.25 ~ 8 cm/px) with its working resolution scaled alike; sites are judged "
+                        "on the photo's own ground truth")
     p.add_argument("--limit", type=COUNT, default=None, help="evaluate only the first N images")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results (with per-image decisions) here")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
@@ -99,25 +104,28 @@ def handler(args) -> int:
     label_map = args.label_map or getattr(reader, "default_label_map", None)
     if label_map is None:
         raise SafelandError(f"--dataset {args.dataset}: the masks need a label map; pass --label-map NAME|FILE")
-    predictor = Predictor.load(args.model, backend=args.backend, device=args.device, threads=args.threads,
-                               rank_threshold=args.rank_threshold)
-    from safeland.cli.sites import parse_zooms
+    from safeland.cli.sites import cautious_predictor, parse_views, parse_zooms
 
     zooms = parse_zooms(args.zooms)
-    if zooms == (1.0,):
+    views = parse_views(args.check_views)
+    if args.max_disagreement is not None and 1.0 not in zooms:
+        raise SafelandError("--max-disagreement compares views with the 1x map: include 1 in --zooms")
+    predictor = Predictor.load(args.model, backend=args.backend, device=args.device, threads=args.threads,
+                               rank_threshold=args.rank_threshold).for_ground_scale(args.ground_scale)
+    if zooms == (1.0,) and args.max_disagreement is None:
         predict = predictor.predict
     elif 1.0 in zooms:
-        from safeland.cli.sites import cautious_predictor
-
-        both = cautious_predictor(predictor, zooms, spec, args.zoom_tiles)
+        both = cautious_predictor(predictor, zooms, spec, args.zoom_tiles, args.max_disagreement, views)
         predict = lambda rgb: both(rgb)[1]  # noqa: E731
     else:
         predict = lambda rgb: predictor.predict_cautious(rgb, zooms=zooms)  # noqa: E731
     result = evaluate_landing(predict, samples, spec, label_map, progress=not args.no_progress,
-                              per_image=args.json is not None)
+                              per_image=args.json is not None, ground_scale=args.ground_scale)
     # "model" already holds the model policy's figures, so the checkpoint goes under "model_path".
+    check = None if args.max_disagreement is None else {"max_disagreement": args.max_disagreement,
+                                                        "views": list(views)}
     result = {"dataset": args.dataset, "split": args.split, "model_path": str(args.model), "zooms": list(zooms),
-              **result}
+              "disagreement_check": check, **result}
     print(_table(result))
     if args.json:
         from safeland.io import write_json

@@ -50,6 +50,7 @@ def add_site_arguments(parser: argparse.ArgumentParser) -> None:
                    help="sites are chosen on the most cautious merge of the model's maps at these working-"
                         "resolution factors (default 1,2; 1 = the written map only); see docs/landing.md")
     add_zoom_tiles_argument(g)
+    add_check_arguments(g)
     g.add_argument("--mavlink", default=None, metavar="udpout:HOST:PORT",
                    help="send the best site as a MAVLink LANDING_TARGET (needs safeland[mavlink])")
 
@@ -62,10 +63,42 @@ def add_zoom_tiles_argument(parser) -> None:
                              "everywhere, as before")
 
 
-def cautious_predictor(predictor, zooms, spec, zoom_tiles: str = "needed"):
-    """`f(rgb, dfi=None) -> (1x map, map the sites are chosen on)` for these --zooms and --zoom-tiles."""
+def add_check_arguments(parser) -> None:
+    """`--max-disagreement T --check-views V[,V...]` (map --sites, evaluate-landing): the refusal on
+    unfamiliar ground (`Predictor.predict_checked`)."""
+    parser.add_argument("--max-disagreement", type=FRACTION, default=None, metavar="T",
+                        help="refuse pixels where the map and its --check-views disagree by more than T in score "
+                             "(0..1, one rank = 0.25): the model does not know that ground (off by default)")
+    parser.add_argument("--check-views", default="flip,0.5", metavar="V[,V...]",
+                        help="views compared by --max-disagreement: flip (the mirrored photo) and/or working-"
+                             "resolution factors such as 0.5")
+
+
+def parse_views(text: str) -> tuple:
+    """--check-views "flip,0.5" -> ("flip", 0.5)."""
+    from safeland.inference import check_views
+
+    views = []
+    for t in str(text).split(","):
+        t = t.strip()
+        try:
+            views.append(t if t == "flip" else float(t))
+        except ValueError:
+            raise SafelandError(f"--check-views must list flip and/or numbers such as 0.5, e.g. flip,0.5; "
+                                f"got {text!r}") from None
+    return check_views(views)
+
+
+def cautious_predictor(predictor, zooms, spec, zoom_tiles: str = "needed", max_disagreement: float | None = None,
+                       views: tuple = ()):
+    """`f(rgb, dfi=None) -> (1x map, map the sites are chosen on)` for these --zooms and --zoom-tiles, with
+    the disagreement refusal of `Predictor.predict_checked` when `max_disagreement` is given."""
     from safeland.landing import landable_mask
 
+    if max_disagreement is not None:
+        needed = (lambda m: landable_mask(m, spec)) if zoom_tiles == "needed" else None
+        return lambda rgb, dfi=None: predictor.predict_checked(rgb, dfi, zooms, views=views,
+                                                               max_disagreement=max_disagreement, needed=needed)
     if zooms == (1.0,):
         def one(rgb, dfi=None):
             m = predictor.predict(rgb, dfi)
@@ -79,7 +112,8 @@ def site_map_predictor(args, predictor):
     """`map --sites`: the cautious predictor for the options (the rule comes from the LandingSpec; the camera
     only scales the footprint, which the landable mask does not depend on)."""
     zooms = parse_zooms(args.zooms)
-    return cautious_predictor(predictor, zooms, spec_for_rule(args), getattr(args, "zoom_tiles", "needed"))
+    return cautious_predictor(predictor, zooms, spec_for_rule(args), getattr(args, "zoom_tiles", "needed"),
+                              args.max_disagreement, parse_views(args.check_views))
 
 
 def spec_for_rule(args):
@@ -143,6 +177,7 @@ def check_site_arguments(args, width_px: int, height_px: int) -> None:
     image's size stops `map --sites` before it writes anything.
     """
     parse_zooms(args.zooms)
+    parse_views(args.check_views)
     camera = camera_from_args(args, width_px, height_px)
     spec_from_args(args, camera)
     if args.mavlink:

@@ -124,8 +124,33 @@ def _load(sample, label_map) -> tuple[str, np.ndarray, np.ndarray]:
     return name, rgb, gt
 
 
+def scaled_spec(spec: LandingSpec, factor: float) -> LandingSpec:
+    """The same footprint on a photo resized by `factor` (its m/px divided by `factor`, or its px footprint
+    multiplied by it)."""
+    if factor == 1.0:
+        return spec
+    if spec.gsd_m is not None:
+        return replace(spec, gsd_m=spec.gsd_m / factor)
+    if spec.footprint_px is not None:
+        return replace(spec, footprint_px=spec.footprint_px * factor)
+    raise SafelandError("a ground-scale factor needs a nadir spec with gsd_m or footprint_px")
+
+
+def rescale_photo(rgb: np.ndarray, factor: float) -> np.ndarray:
+    """`rgb` resized by `factor` (area averaging when shrinking): the photo a camera with a `1/factor` x
+    coarser ground resolution would take of the same ground."""
+    import cv2
+
+    if factor == 1.0:
+        return rgb
+    h, w = rgb.shape[:2]
+    size = (max(8, int(round(w * factor))), max(8, int(round(h * factor))))
+    return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA if factor < 1 else cv2.INTER_LINEAR)
+
+
 def evaluate_landing(predict_fn: Callable[[np.ndarray], SafetyMap], samples: Iterable, spec: LandingSpec,
-                     label_map=None, progress: bool = True, per_image: bool = False) -> dict:
+                     label_map=None, progress: bool = True, per_image: bool = False,
+                     ground_scale: float = 1.0) -> dict:
     """Run the landing-safety benchmark (see the module docstring for the policies and keys).
 
     Args:
@@ -138,6 +163,11 @@ def evaluate_landing(predict_fn: Callable[[np.ndarray], SafetyMap], samples: Ite
         label_map: LabelMap, built-in name or file turning masks into GT ranks.
         progress: show a tqdm progress bar.
         per_image: add a "per_image" list with every decision.
+        ground_scale: the model sees each photo resized by this factor (`rescale_photo`; 0.5 = half the
+            pixels per metre, as from twice the altitude) and chooses its site there with the same metric
+            footprint (`scaled_spec`); the site is mapped back and judged on the photo's own ground truth,
+            where the oracle and centre policies also run (they do not depend on the model's view). Use a
+            `predict_fn` made for that scale (`Predictor.for_ground_scale`).
 
     Returns:
         {"model": {...}, "oracle": {...}, "center": {...}, "footprint": {...}, "mode": ...,
@@ -154,21 +184,30 @@ def evaluate_landing(predict_fn: Callable[[np.ndarray], SafetyMap], samples: Ite
     samples = list(samples)
     if not samples:
         raise SafelandError("the landing benchmark got no samples; check the dataset, its root folder and the split")
+    from safeland.inference import positive_factor
+
+    factor = positive_factor(ground_scale)
+    model_spec = scaled_spec(spec, factor)
     bar = tqdm(samples, desc="evaluate-landing", unit="img", disable=not progress)
     radius_px = None
     for sample in bar:
         name, rgb, gt = _load(sample, label_map)
-        pred = predict_fn(rgb)
-        if not isinstance(pred, SafetyMap) or pred.shape != gt.shape:
+        seen = rescale_photo(rgb, factor)
+        pred = predict_fn(seen)
+        if not isinstance(pred, SafetyMap) or pred.shape != seen.shape[:2]:
             got = pred.shape if isinstance(pred, SafetyMap) else type(pred).__name__
-            raise SafelandError(f"{name}: the predictor returned {got}; expected a SafetyMap of {gt.shape}")
-        sel_model = select_sites(pred, spec)
+            raise SafelandError(f"{name}: the predictor returned {got}; expected a SafetyMap of {seen.shape[:2]}")
+        sel_model = select_sites(pred, model_spec)
         sel_oracle = select_sites(SafetyMap.from_ranks(gt), spec)
-        radius_px = sel_model.required_radius_px
+        radius_px = sel_oracle.required_radius_px
         oracle_lands = sel_oracle.best is not None
         h, w = gt.shape
+        model_c = None
+        if sel_model.best is not None:  # pixel centres back to the photo's own pixels
+            (cx, cy), (sh, sw) = sel_model.best.center_px, seen.shape[:2]
+            model_c = ((cx + 0.5) * w / sw - 0.5, (cy + 0.5) * h / sh - 0.5)
         decisions = {
-            "model": sel_model.best.center_px if sel_model.best else None,
+            "model": model_c,
             "oracle": sel_oracle.best.center_px if sel_oracle.best else None,
             "center": ((w - 1) / 2.0, (h - 1) / 2.0),
         }
@@ -184,7 +223,7 @@ def evaluate_landing(predict_fn: Callable[[np.ndarray], SafetyMap], samples: Ite
     oa = out["oracle"]["availability"]
     result = {**{k: out["model"][k] for k in KEYS}, **out,
               "availability_vs_oracle": None if not oa else round(out["model"]["availability"] / oa, 6),
-              "mode": spec.mode, "footprint": {"radius_px": radius_px, "footprint_px": spec.footprint_px,
+              "mode": spec.mode, "ground_scale": factor, "footprint": {"radius_px": radius_px, "footprint_px": spec.footprint_px,
                                                "footprint_m": spec.footprint_m, "gsd_m": spec.gsd_m,
                                                "margin_m": spec.margin_m}}
     if per_image:
