@@ -30,7 +30,7 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
              label_map=None, haze: float = 0.0, backend: str = "torch", scheme: str = "sequence",
              max_images: int | None = None, margin_px: int = 0, progress: bool = True,
              predictor=None, threads: int | None = None, seed: int = 0, per_class: bool = False,
-             rank_threshold: float | None = None) -> dict:
+             rank_threshold: float | None = None, ground_scale: float = 1.0) -> dict:
     """Evaluate a model on one split of a dataset.
 
     Args:
@@ -46,6 +46,10 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
         margin_px: Ch. 4 unsafe band around very unsafe pixels in the ground truth.
         predictor: an existing `Predictor` to use.
         rank_threshold: decoding threshold of an ordinal model (`Predictor.load`; None = the model's own).
+        ground_scale: evaluate at this factor of the photos' ground resolution (0.5 = half the pixels per
+            metre, as from twice the altitude): each photo is resized by it (`landing.benchmark.rescale_photo`),
+            the predictor's working resolution scaled alike (`Predictor.for_ground_scale`), and the map
+            resized back (ranks nearest) to be scored against the photo's own ground truth.
         per_class: also break the errors down by the dataset's source classes (which surfaces cause the
             costly errors, e.g. water called ground).
 
@@ -77,8 +81,13 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
                                 f"{split} images have none (first: {missing[0].image_path}); use a dataset "
                                 "with depth such as midair, or set `haze` to 0")
     lm = label_map or reader.default_label_map
+    from safeland.inference import positive_factor
+    from safeland.landing.benchmark import rescale_photo
+
+    factor = positive_factor(ground_scale)
     if predictor is None:
         predictor = Predictor.load(model, backend=backend, threads=threads, rank_threshold=rank_threshold)
+    predictor = predictor.for_ground_scale(factor)
     other = {"trajectory": "a trajectory forecaster: evaluate it on trajectory data (`dataset` eth_ucy, sdd or mot)",
              "detections": "a detector: evaluate it with safeland.detect.evaluate (safeland detect-eval)"}
     if predictor.output_kind in other:
@@ -95,7 +104,12 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
         item = ds[i]
         rgb = np.clip(np.rint(item["image"].numpy().transpose(1, 2, 0) * 255.0), 0, 255).astype(np.uint8)
         dfi = item["dfi"].numpy().transpose(1, 2, 0) if with_dfi else None
-        smap = predictor.predict(rgb, dfi)
+        if factor != 1.0:  # the photo at another ground scale; its map back onto the photo's own GT
+            seen = rescale_photo(rgb, factor)
+            smap = _back_to(predictor.predict(seen, None if dfi is None else cv2_resize_like(dfi, seen)),
+                            rgb.shape[:2])
+        else:
+            smap = predictor.predict(rgb, dfi)
         acc.update(smap.ranks, item["ranks"].numpy(), pred_score=smap.score if scores else None,
                    gt_score=item["scores"].numpy() if scores else None,
                    valid=item["valid"].numpy() if scores else None)
@@ -103,11 +117,31 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
             _add_per_class(class_cm, lm_obj, samples[i].mask_path, smap.ranks, item["ranks"].numpy())
     out = acc.compute()
     out.update(dataset=dataset, split=split, label_map=str(getattr(ds.label_map, "name", lm)),
-               model=str(model if predictor is None else predictor.name), haze=float(haze),
+               model=str(model if predictor is None else predictor.name), haze=float(haze), ground_scale=factor,
                rank_threshold=float(getattr(predictor, "rank_threshold", 0.5)))
     if per_class:
         out["per_class"] = _per_class_summary(class_cm, lm_obj, predictor.levels)
     return out
+
+
+def cv2_resize_like(arr: np.ndarray, like: np.ndarray) -> np.ndarray:
+    """`arr` (H, W, C) resized (bilinear) to the height and width of `like`."""
+    import cv2
+
+    return cv2.resize(arr, (like.shape[1], like.shape[0]), interpolation=cv2.INTER_LINEAR)
+
+
+def _back_to(smap, shape: tuple[int, int]):
+    """A SafetyMap resized to `shape` (h, w): score and confidence bilinear, ranks nearest."""
+    import cv2
+
+    from safeland.types import SafetyMap
+
+    size = (shape[1], shape[0])
+    lin = {k: None if a is None else cv2.resize(np.asarray(a, np.float32), size, interpolation=cv2.INTER_LINEAR)
+           for k, a in (("score", smap.score), ("confidence", smap.confidence))}
+    ranks = None if smap.ranks is None else cv2.resize(smap.ranks, size, interpolation=cv2.INTER_NEAREST)
+    return SafetyMap(score=lin["score"], ranks=ranks, confidence=lin["confidence"], levels=smap.levels)
 
 
 def _add_per_class(class_cm: dict, label_map, mask_path, pred_ranks: np.ndarray, gt_ranks: np.ndarray) -> None:
@@ -147,6 +181,7 @@ def format_table(result: dict) -> str:
     t = result.get("rank_threshold", 0.5)
     lines = [f"{result.get('dataset', '')} / {result.get('split', '')}  ({result['n_images']} images, "
              f"label map {result.get('label_map', '')}, haze {result.get('haze', 0)}"
+             + (f", ground scale {result['ground_scale']:g}x" if result.get("ground_scale", 1.0) != 1.0 else "")
              + (f", rank threshold {t:g})" if t != 0.5 else ")"),
              f"  mIoU {f(result['miou'])}   Acc {f(result['acc'])}   Dice {f(result['dice'])}   "
              f"MSE {f(result['mse'])}   MAE {f(result.get('mae'))}",

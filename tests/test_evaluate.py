@@ -107,6 +107,35 @@ def test_evaluate_matches_predictor_by_hand(tiny_ckpt, folder_data):
     assert res["amse"]["total"] == pytest.approx(want["amse"]["total"])
 
 
+def test_evaluate_at_another_ground_scale_by_hand(tiny_ckpt, folder_data, capsys):
+    """--ground-scale 0.5: the predictor sees each photo halved at half its working short side; the map is
+    resized back (ranks nearest) and scored against the photo's own ground truth."""
+    import cv2
+
+    from safeland import metrics
+    from safeland.labels import get_label_map, to_ranks
+    from safeland.landing.benchmark import rescale_photo
+
+    res = evaluate(tiny_ckpt, "folder", folder_data, split="all", label_map="sim", progress=False, ground_scale=0.5)
+    pred = Predictor.load(tiny_ckpt).for_ground_scale(0.5)
+    assert pred.resize_short_px == 32
+    acc = metrics.RankAccumulator()
+    for i in range(3):
+        rgb = np.asarray(Image.open(folder_data / "images" / f"s_{i}.png"))
+        gt = to_ranks(np.asarray(Image.open(folder_data / "masks" / f"s_{i}.png")), get_label_map("sim"))
+        small = pred.predict(rescale_photo(rgb, 0.5)).ranks
+        acc.update(cv2.resize(small, (90, 70), interpolation=cv2.INTER_NEAREST), gt)
+    want = acc.compute()
+    assert res["ground_scale"] == 0.5 and res["miou"] == pytest.approx(want["miou"])
+    assert res["amse"]["total"] == pytest.approx(want["amse"]["total"])
+    assert "ground scale 0.5x" in format_table(res)
+    assert main(["evaluate", "--model", str(tiny_ckpt), "--dataset", "folder", "--root", str(folder_data),
+                 "--split", "all", "--label-map", "sim", "--ground-scale", "0.5", "--no-progress"]) == 0
+    assert "ground scale 0.5x" in capsys.readouterr().out
+    assert main(["evaluate", "--model", str(tiny_ckpt), "--dataset", "folder", "--root", str(folder_data),
+                 "--ground-scale", "0"]) == 2
+
+
 def test_score_model_gets_three_grade_score_metrics(tiny_ckpt, folder_data, tmp_path):
     """A Ch. 3 regression model is also scored on its score map against the 3-grade ground truth."""
     import torch
@@ -203,8 +232,18 @@ def test_map_cli_with_sites(tiny_ckpt, tmp_path):
     assert main(["map", str(a), "--out", str(tmp_path / "o2"), "--model", str(tiny_ckpt), "--sites",
                  "--footprint-px", "8", "--zooms", "0,2"]) == 2
     assert not (tmp_path / "o2").exists()
+    # --max-disagreement: sites on the checked map of Predictor.predict_checked (mirror + half resolution)
+    assert main(["map", str(a), "--out", str(tmp_path / "o4"), "--model", str(tiny_ckpt), "--sites",
+                 "--footprint-px", "8", "--mode", "threshold", "--min-rank", "0", "--min-confidence", "0",
+                 "--max-disagreement", "0.00002"]) == 0
+    _, checked = pred.predict_checked(rgb, max_disagreement=0.00002)
+    expected = select_sites(checked, LandingSpec(footprint_px=8, mode="threshold", min_rank=0, min_confidence=0))
+    doc = json.loads((tmp_path / "o4" / "b_sites.json").read_text())
+    assert (doc["sites"][0]["center_px"] if doc["sites"] else None) == \
+        (list(expected.best.center_px) if expected.best else None)
+    assert (checked.ranks == 255).any() and (checked.ranks != 255).any()  # the check refused some ground
     # every site option is checked before the first map is made, so a bad one writes nothing either
-    for bad_options in (["--footprint-m", "-1"], ["--altitude-m", "40"], ["--footprint-px", "8", "--top-k", "0"],
+    for bad_options in (["--footprint-m", "-1"], ["--footprint-px", "8", "--check-views", "up"], ["--altitude-m", "40"], ["--footprint-px", "8", "--top-k", "0"],
                         ["--footprint-px", "8", "--mavlink", "udpout:127.0.0.1:14550"],
                         ["--gsd-m", "0.05", "--altitude-m", "20", "--mavlink", "nonsense"]):
         assert main(["map", str(a), "--out", str(tmp_path / "o3"), "--model", str(tiny_ckpt), "--sites",

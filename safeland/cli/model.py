@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from safeland.errors import SafelandError
-from safeland.cli.numbers import COUNT, FRACTION, NON_NEGATIVE_INT, PROBABILITY, number
+from safeland.cli.numbers import COUNT, FRACTION, NON_NEGATIVE_INT, POSITIVE, PROBABILITY, number
 from safeland.mapping import DEFAULT_SAVE, LARGE_PHOTO_PX, OUTPUTS, WINDOW_PX
 
 DEPTH_EXTS = (".npy", ".npz", ".png", ".exr", ".tif", ".tiff")
@@ -61,6 +61,9 @@ def register(subparsers) -> None:
     p.add_argument("--label-map", default=None, help="label map name or file (default: the dataset's Table 4.1 map)")
     p.add_argument("--haze", type=FRACTION, default=0.0, help="fraction of images to haze (needs depth), e.g. 0.25")
     p.add_argument("--margin-px", type=NON_NEGATIVE_INT, default=0, help="unsafe band around very unsafe GT pixels")
+    p.add_argument("--ground-scale", type=POSITIVE, default=1.0, metavar="F",
+                   help="evaluate at F x the photos' ground resolution (0.5 = as from twice the altitude): the "
+                        "model sees each photo resized by F, its map is compared with the photo's own GT")
     p.add_argument("--backend", default="torch", choices=("torch", "onnx"))
     p.add_argument("--max-images", type=COUNT, default=None, help="evaluate only the first N images")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON")
@@ -148,7 +151,8 @@ def run_training(config: str, overrides: list[str], *, out_dir: str | None, resu
 # Options of `evaluate` that only one kind of evaluation reads, with their defaults: given with the other kind
 # of dataset they are refused rather than silently ignored.
 SAFETY_ONLY = {"label_map": None, "haze": 0.0, "margin_px": 0, "backend": "torch", "max_images": None,
-               "confusion": None, "threads": None, "rank_threshold": None, "per_class": False, "scheme": "sequence"}
+               "confusion": None, "threads": None, "rank_threshold": None, "per_class": False, "scheme": "sequence",
+               "ground_scale": 1.0}
 FORECAST_ONLY = {"scene": None, "frame_step": None, "obs": 8, "pred": 12, "gsd_m": None, "labels": None,
                  "scene_memory": False}
 
@@ -178,7 +182,7 @@ def _evaluate_safety(args: argparse.Namespace) -> int:
     result = evaluate(args.model, args.dataset, args.root, split=args.split, label_map=args.label_map,
                       haze=args.haze, backend=args.backend, scheme=args.scheme, max_images=args.max_images,
                       margin_px=args.margin_px, progress=not args.no_progress, threads=args.threads,
-                      per_class=args.per_class, rank_threshold=args.rank_threshold)
+                      per_class=args.per_class, rank_threshold=args.rank_threshold, ground_scale=args.ground_scale)
     print(format_table(result))
     if args.json:
         ordered = {k: result[k] for k in KEYS}
