@@ -48,6 +48,10 @@ DEFAULT_CONFIG: dict = {
         "margin_px": 0,  # Ch. 4 band around very unsafe pixels (ranks and scores)
         "margin_sigma_px": 0,  # Ch. 3 Gaussian margin, std in original mask pixels (target "scores" only)
         "haze_fraction": 0.0,
+        # Ground-scale augmentation of training items: [lo, hi] factors of the native ground scale, drawn
+        # log-uniformly per item after resizing (e.g. [0.25, 2.0]: 4x the altitude to twice as close); needs
+        # crop_px. None = off. See SafetyDataset(ground_scale=...) and docs/training.md.
+        "ground_scale": None,
         "train": [],  # list of {dataset, root, split, scheme, label_map, repeat}
         "val": [],
     },
@@ -185,6 +189,20 @@ def load_config(path: str | os.PathLike | None, overrides: list[str] | None = No
     if any(sg for sg in sigmas) and cfg["data"]["target"] != "scores":
         raise SafelandError("data.margin_sigma_px (the Ch. 3 Gaussian margin) applies to score targets only: "
                             "set data.target: scores (a regression model) or use data.margin_px for ranks")
+    scales = [("data.ground_scale", cfg["data"].get("ground_scale"))] + \
+        [(f"data.train entry {e.get('dataset')}: ground_scale", e["ground_scale"]) for e in cfg["data"]["train"]
+         if "ground_scale" in e]
+    if any(v is not None for _, v in scales):
+        from safeland.datasets.torch_dataset import check_ground_scale
+
+        for where, value in scales:
+            try:
+                check_ground_scale(value)
+            except SafelandError as exc:
+                raise SafelandError(f"{source}: {where}: {exc}") from None
+        if cfg["data"].get("crop_px") is None and task == "safety":
+            raise SafelandError(f"{source}: data.ground_scale needs data.crop_px (rescaled images differ in size "
+                                "until they are cropped)")
     return cfg
 
 
@@ -229,7 +247,8 @@ def build_dataset(cfg: dict, entries: list[dict], *, training: bool, with_dfi: b
             if training else float(e.get("haze_fraction", 0.0)),
             margin_px=int(e.get("margin_px", d["margin_px"])),
             margin_sigma_px=float(e.get("margin_sigma_px", d["margin_sigma_px"])) if training else 0.0,
-            seed=int(cfg["seed"]) + 1000 * i + seed_offset)
+            seed=int(cfg["seed"]) + 1000 * i + seed_offset,
+            ground_scale=e.get("ground_scale", d.get("ground_scale")) if training else None)
         parts.extend([ds] * int(e.get("repeat", 1)))
     return tud.ConcatDataset(parts)
 

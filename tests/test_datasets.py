@@ -297,6 +297,54 @@ def test_augmentation_keeps_image_and_labels_aligned(tmp_path):
         np.testing.assert_array_equal(rank_of_channel[item["image"].argmax(0)], item["ranks"])
 
 
+def test_ground_scale_augmentation_rescales_pads_with_ignored_labels(tmp_path):
+    r = _folder(tmp_path)
+    colour_rank = torch.tensor([0, 2, 4])
+    # a fixed quarter scale: the 24x32 image becomes 6x8 (one pixel per 4x4 class block), padded to the crop
+    ds = SafetyDataset(r.samples(), ONEHOT_MAP, crop_px=(16, 16), augment=True, seed=3, ground_scale=(0.25, 0.25))
+    for i in range(len(ds)):
+        item = ds[i]
+        assert item["image"].shape == (3, 16, 16)
+        known = item["ranks"] != 255
+        assert int(known.sum()) == 6 * 8  # only the real pixels carry labels; the padding is ignored
+        np.testing.assert_array_equal(colour_rank[item["image"].argmax(0)][known], item["ranks"][known])
+    # twice as close: 48x64, every crop pixel labelled and (but for blended block edges) aligned
+    ds = SafetyDataset(r.samples(), ONEHOT_MAP, crop_px=(16, 16), augment=True, seed=3, ground_scale=(2.0, 2.0))
+    item = ds[0]
+    assert (item["ranks"] != 255).all()
+    assert (colour_rank[item["image"].argmax(0)] == item["ranks"]).float().mean() > 0.9
+    # a range: the scale changes from item to item and epoch to epoch, deterministically
+    ds = SafetyDataset(r.samples(), ONEHOT_MAP, crop_px=(16, 16), augment=True, seed=3, ground_scale=(0.25, 2.0))
+    counts = set()
+    for epoch in range(6):
+        ds.set_epoch(epoch)
+        counts |= {int((ds[i]["ranks"] != 255).sum()) for i in range(len(ds))}
+    assert len(counts) > 2 and max(counts) == 256 and min(counts) < 256
+    ds.set_epoch(2)
+    torch.testing.assert_close(ds[1]["image"], ds[1]["image"])
+    # validation items (no augmentation) are never rescaled
+    val = SafetyDataset(r.samples(), ONEHOT_MAP, augment=False, ground_scale=(0.25, 2.0))
+    assert val[0]["image"].shape == (3, 24, 32)
+    for bad in ((2.0, 1.0), (0, 1), "x", (1, 2, 3)):
+        with pytest.raises(SafelandError, match="ground_scale"):
+            SafetyDataset(r.samples(), ONEHOT_MAP, crop_px=16, augment=True, ground_scale=bad)
+    with pytest.raises(SafelandError, match="crop_px"):
+        SafetyDataset(r.samples(), ONEHOT_MAP, augment=True, ground_scale=(0.5, 2))
+
+
+def test_ground_scale_config_key_is_checked():
+    from safeland.train import load_config
+
+    entry = "data.train=[{dataset: folder, root: x}]"
+    cfg = load_config(None, [entry, "data.crop_px=64", "data.ground_scale=[0.25, 2.0]"])
+    assert cfg["data"]["ground_scale"] == [0.25, 2.0]
+    assert load_config(None, [entry])["data"]["ground_scale"] is None
+    with pytest.raises(SafelandError, match="data.ground_scale"):
+        load_config(None, [entry, "data.crop_px=64", "data.ground_scale=[2, 1]"])
+    with pytest.raises(SafelandError, match="crop_px"):
+        load_config(None, [entry, "data.ground_scale=[0.5, 2]"])
+
+
 def test_geometry_moves_cues_with_labels(tmp_path):
     r = _folder(tmp_path)
     ds = SafetyDataset(r.samples(), ONEHOT_MAP, crop_px=12, augment=True, seed=2)

@@ -205,6 +205,32 @@ def test_ordinal_weighted_bce_hand_value():
         create_loss("ordinal", weights=[1, 2])
 
 
+def test_ordinal_rank_weights_rebalance_by_ground_truth_rank():
+    """rank_weights[Y] weighs each pixel's BCE and rank cost (weighted means); all ones = the plain loss."""
+    # two pixels: rank 0 predicted 2 (over by 2: cost beta * 4), rank 4 predicted 4 (cost 0)
+    gt = torch.tensor([[[0, 4]]])
+    out = {"logits": _ordinal_logits(torch.tensor([[[2, 4]]]))}
+    only_rank = dict(weights=[0, 0, 0, 0], dice_weight=0.0, beta=3.0)
+    plain = create_loss("ordinal", **only_rank)(out, {"ranks": gt})[1]["rank"]
+    ones = create_loss("ordinal", rank_weights=[1, 1, 1, 1, 1], **only_rank)(out, {"ranks": gt})[1]["rank"]
+    assert plain == pytest.approx(ones) and plain == pytest.approx(12 / 2, rel=1e-5)
+    boosted = create_loss("ordinal", rank_weights=[9, 1, 1, 1, 1], **only_rank)(out, {"ranks": gt})[1]["rank"]
+    assert boosted == pytest.approx(12 * 9 / 10, rel=1e-5)  # the rare very-unsafe pixel weighs 9 / 10
+    # BCE: all logits 0 (each sub-task BCE ln 2 per pixel); weights 3:1 give the same mean (all pixels equal)
+    zero = {"logits": torch.zeros(1, 4, 1, 2)}
+    bce = create_loss("ordinal", rank_loss_weight=0.0, rank_weights=[3, 1, 1, 1, 1])(zero, {"ranks": gt})[1]["bce"]
+    assert bce == pytest.approx(4 * math.log(2), rel=1e-5)
+    # ... but not once the pixels differ: a confident error on the boosted rank dominates
+    lg = torch.zeros(1, 4, 1, 2)
+    lg[0, :, 0, 0] = 4.0  # the rank-0 pixel confidently called very safe
+    w = create_loss("ordinal", rank_loss_weight=0.0, rank_weights=[3, 1, 1, 1, 1])({"logits": lg}, {"ranks": gt})
+    u = create_loss("ordinal", rank_loss_weight=0.0)({"logits": lg}, {"ranks": gt})
+    assert w[1]["bce"] > u[1]["bce"]
+    for bad in ([1, 2], [0, 0, 0, 0, 0], [-1, 1, 1, 1, 1]):
+        with pytest.raises(SafelandError, match="rank_weights"):
+            create_loss("ordinal", rank_weights=bad)
+
+
 def test_score_and_classes_losses():
     score = torch.tensor([0.2, 0.6, 1.0, 0.0]).view(1, 1, 1, 4)
     batch = {"scores": torch.tensor([[[0.0, 1.0, 0.5, 0.9]]]), "valid": torch.tensor([[[True, True, True, False]]])}

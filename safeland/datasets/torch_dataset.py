@@ -173,6 +173,11 @@ class SafetyDataset(Dataset):
         margin_px: Ch. 4 band (pixels of the original mask) around very unsafe pixels set to unsafe.
         margin_sigma_px: Ch. 3 Gaussian margin (pixels of the original mask) for target="scores".
         seed: seed of augmentation and of the hazed subset; items are deterministic given (seed, epoch, index).
+        ground_scale: (lo, hi), with `augment`: after resizing, each item is rescaled by a factor drawn
+            log-uniformly from [lo, hi] (0.25 = a quarter of the pixels per metre, as from 4x the altitude or
+            an ~8 cm/px orthophoto for 2 cm/px photos; 2 = twice as close), then cropped to `crop_px`, which it
+            needs. Where a shrunk image is smaller than the crop it is padded: the image by reflection, every
+            target as ignored (rank 255, valid False), so no label is invented. None = native scale only.
 
     Items are dicts: "image" float32 (3, H, W) in [0, 1] (not normalised), the target(s), optionally "dfi",
     "hazed" (bool) and "id" (str).
@@ -181,7 +186,7 @@ class SafetyDataset(Dataset):
     def __init__(self, samples: Sequence, label_map, levels: int = 5, target: str = "ranks",
                  with_dfi: bool = False, crop_px=None, resize_px=None, augment: bool = False,
                  haze_fraction: float = 0.0, margin_px: float = 0, seed: int = 0,
-                 margin_sigma_px: float = 0) -> None:
+                 margin_sigma_px: float = 0, ground_scale=None) -> None:
         self.samples = list(samples)
         if not self.samples:
             raise SafelandError("SafetyDataset got no samples; check the dataset root and split")
@@ -197,6 +202,10 @@ class SafetyDataset(Dataset):
         self.augment, self.haze_fraction = bool(augment), float(haze_fraction)
         self.margin_px, self.margin_sigma_px, self.seed = margin_px, margin_sigma_px, int(seed)
         self.epoch = 0
+        self.ground_scale = check_ground_scale(ground_scale)
+        if self.ground_scale is not None and self.augment and self.crop_px is None:
+            raise SafelandError("ground_scale augmentation needs crop_px (rescaled items differ in size until "
+                                "they are cropped)")
         if self.with_dfi or self.haze_fraction > 0:
             missing = [s for s in self.samples if not s.has_depth]
             if missing:
@@ -293,6 +302,26 @@ class SafetyDataset(Dataset):
 
     # -- geometry ---------------------------------------------------------------------------------------
     _NEAREST = ("ranks", "valid", "depth")
+    _PAD = {"ranks": 255, "valid": 0, "scores": 0.0, "dfi": 0.0, "depth": np.inf}  # padding = no label
+
+    def _rescale(self, image: np.ndarray, layers: dict, rng: np.random.Generator):
+        """Ground-scale augmentation: resize by a log-uniform factor, pad (targets ignored) up to the crop."""
+        lo, hi = self.ground_scale
+        f = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+        H, W = image.shape[:2]
+        h, w = max(1, int(round(H * f))), max(1, int(round(W * f)))
+        if (h, w) != (H, W):
+            image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
+            layers = {k: cv2.resize(v, (w, h), interpolation=cv2.INTER_NEAREST if k in self._NEAREST
+                                    else cv2.INTER_LINEAR) for k, v in layers.items()}
+        ch, cw = self.crop_px
+        ph, pw = max(0, ch - h), max(0, cw - w)
+        if ph or pw:  # where the shrunk image is smaller than the crop
+            mode = cv2.BORDER_REFLECT_101 if (ph < h and pw < w) else cv2.BORDER_REPLICATE
+            image = cv2.copyMakeBorder(image, 0, ph, 0, pw, mode)
+            layers = {k: cv2.copyMakeBorder(v, 0, ph, 0, pw, cv2.BORDER_CONSTANT, value=self._PAD[k])
+                      for k, v in layers.items()}
+        return image, layers
 
     def _geometry(self, image: np.ndarray, layers: dict, rng: np.random.Generator):
         if self.resize_px is not None:
@@ -301,6 +330,8 @@ class SafetyDataset(Dataset):
             image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
             layers = {k: cv2.resize(v, (w, h), interpolation=cv2.INTER_NEAREST if k in self._NEAREST
                                     else cv2.INTER_LINEAR) for k, v in layers.items()}
+        if self.augment and self.ground_scale is not None:
+            image, layers = self._rescale(image, layers, rng)
         if self.crop_px is not None:
             ch, cw = self.crop_px
             H, W = image.shape[:2]
@@ -327,6 +358,19 @@ class SafetyDataset(Dataset):
                 image = op(image)
                 layers = {key: op(v) for key, v in layers.items()}
         return np.ascontiguousarray(image), {k: np.ascontiguousarray(v) for k, v in layers.items()}
+
+
+def check_ground_scale(value) -> tuple[float, float] | None:
+    """A ground-scale range: None, or (lo, hi) with 0 < lo <= hi <= 8 (factors of the native scale)."""
+    if value is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise SafelandError(f"ground_scale must be two factors [lo, hi] such as [0.25, 2.0], got {value!r}") from None
+    if not (0 < lo <= hi <= 8) or not np.isfinite([lo, hi]).all():
+        raise SafelandError(f"ground_scale must be [lo, hi] with 0 < lo <= hi <= 8 (e.g. [0.25, 2.0]), got {value!r}")
+    return lo, hi
 
 
 def concat_datasets(datasets: Sequence[SafetyDataset]) -> ConcatDataset:

@@ -19,6 +19,10 @@ Ordinal loss (thesis Eq. 4.6-4.8 with Eq. 4.3):
 - L_g = mean over valid pixels of C(R, Y) = alpha * min(0, R - Y)^2 + beta * max(0, R - Y)^2 (Eq. 4.3) on the
   differentiable rank R = sum_k h(p_k), h(p) = 1 / (1 + exp(a (delta - p))), a = 100, delta = 0.5 (Sec. 4.2.5).
   beta > alpha makes over-estimating safety (R > Y) cost beta/alpha times more than under-estimating.
+- `rank_weights` (K numbers, default all 1): class rebalancing by ground-truth rank. Pixel i of rank Y_i
+  weighs rank_weights[Y_i] in the wBCE and L_g means, which become weighted means (sum w_i l_i / sum w_i),
+  so the loss keeps its scale and a rare rank (e.g. very unsafe at 2-5 % of the pixels) can count as much
+  as a common one. Dice, already insensitive to class frequency, is unchanged.
 """
 
 from __future__ import annotations
@@ -68,7 +72,8 @@ class OrdinalLoss(nn.Module):
 
     def __init__(self, weights=None, preset: str | None = None, alpha: float = 1.0, beta: float = 1.0,
                  rank_loss_weight: float = 1.0, a: float = 100.0, delta: float = 0.5,
-                 pos_weights=None, neg_weights=None, dice_weight: float = 1.0, levels: int = 5) -> None:
+                 pos_weights=None, neg_weights=None, dice_weight: float = 1.0, levels: int = 5,
+                 rank_weights=None) -> None:
         super().__init__()
         n = levels - 1
         if preset is not None:
@@ -82,6 +87,10 @@ class OrdinalLoss(nn.Module):
         self.register_buffer("weights", _vector("weights", weights, n))
         self.register_buffer("pos_weights", _vector("pos_weights", pos_weights, n))
         self.register_buffer("neg_weights", _vector("neg_weights", neg_weights, n))
+        rw = _vector("rank_weights", rank_weights, levels)
+        if rank_weights is not None and not (rw > 0).any():
+            raise SafelandError("loss argument rank_weights needs at least one positive weight")
+        self.register_buffer("rank_weights", rw)
         self.alpha, self.beta = float(alpha), float(beta)
         self.rank_loss_weight, self.dice_weight = float(rank_loss_weight), float(dice_weight)
         self.a, self.delta = float(a), float(delta)
@@ -107,11 +116,14 @@ class OrdinalLoss(nn.Module):
         p = torch.sigmoid(lg)
         dice = 1.0 - (2.0 * (p * y).sum(0) + 1.0) / (p.sum(0) + y.sum(0) + 1.0)  # (K-1,)
         # log-sigmoid form of Eq. 4.8: stable for large |logit|.
-        bce = -(self.pos_weights * y * F.logsigmoid(lg) + self.neg_weights * (1 - y) * F.logsigmoid(-lg)).mean(0)
+        w = self.rank_weights[y_rank]  # (N,) class rebalancing by GT rank (all ones by default)
+        w = w / w.sum().clamp_min(1e-12)
+        bce = -(w[:, None] * (self.pos_weights * y * F.logsigmoid(lg)
+                              + self.neg_weights * (1 - y) * F.logsigmoid(-lg))).sum(0)
         h = torch.sigmoid(self.a * (p - self.delta))  # = 1 / (1 + exp(a (delta - p)))
         diff = h.sum(1) - y_rank.float()
         cost = self.alpha * torch.clamp(diff, max=0) ** 2 + self.beta * torch.clamp(diff, min=0) ** 2
-        rank = cost.mean()
+        rank = (w * cost).sum()
         dice_sum = dice.sum()
         bce_sum = (self.weights * bce).sum()
         loss = self.dice_weight * dice_sum + bce_sum + self.rank_loss_weight * rank
