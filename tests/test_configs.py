@@ -34,3 +34,15 @@ def test_training_configs_load(path):
             "segmentation_models_pytorch") is None:
         pytest.skip("an smp encoder: built by tests/test_smp.py where the smp extra is installed")
     create_model(cfg["model"]["name"], **{**kwargs, "pretrained": False})
+
+
+def test_leave_one_dataset_out_config_never_sees_aeroscapes():
+    """configs/lodo_no_aeroscapes.yaml: the landing test's left-out dataset is in neither training nor the
+    validation that picks the checkpoint; the recipe is stage 1's (lite0, frozen stem), on one thread."""
+    from safeland.train import load_config
+
+    cfg = load_config(CONFIGS / "lodo_no_aeroscapes.yaml")
+    used = {e["dataset"] for e in cfg["data"]["train"] + cfg["data"]["val"]}
+    assert used == {"semantic_drone", "midair"}
+    assert cfg["model"]["kwargs"]["rgb_encoder"] == "lite0" and cfg["train"]["threads"] == 1
+    assert "rgb_encoder._conv_stem" in cfg["train"]["freeze"] and cfg["out_dir"] == "runs/lodo_no_aeroscapes"
