@@ -1,6 +1,7 @@
 """`safeland evaluate` and `safeland map` in-process on tiny temporary data, plus real-data checks."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -242,6 +243,11 @@ def test_map_cli_with_sites(tiny_ckpt, tmp_path):
     assert (doc["sites"][0]["center_px"] if doc["sites"] else None) == \
         (list(expected.best.center_px) if expected.best else None)
     assert (checked.ranks == 255).any() and (checked.ranks != 255).any()  # the check refused some ground
+    assert doc["disagreement_check"] == {"max_disagreement": 0.00002, "views": ["flip", 0.5]}
+    import jsonschema
+
+    schema = json.loads((Path(__file__).resolve().parents[1] / "safeland" / "schemas" / "sites-v1.json").read_text())
+    jsonschema.validate(doc, schema)
     # every site option is checked before the first map is made, so a bad one writes nothing either
     for bad_options in (["--footprint-m", "-1"], ["--footprint-px", "8", "--check-views", "up"], ["--altitude-m", "40"], ["--footprint-px", "8", "--top-k", "0"],
                         ["--footprint-px", "8", "--mavlink", "udpout:127.0.0.1:14550"],

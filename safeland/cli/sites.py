@@ -220,7 +220,11 @@ def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str) ->
             mavlink = {"endpoint": args.mavlink, "sent": True,
                        "landing_target": {k: (round(v, 6) if isinstance(v, float) else v) for k, v in fields.items()}}
     zooms = parse_zooms(args.zooms) if getattr(args, "zooms", None) else None
-    doc = sites_document(selection, (mh, mw), camera, source=str(stem), zooms=zooms, mavlink=mavlink)
+    check = None
+    if getattr(args, "max_disagreement", None) is not None:
+        check = {"max_disagreement": float(args.max_disagreement), "views": list(parse_views(args.check_views))}
+    doc = sites_document(selection, (mh, mw), camera, source=str(stem), zooms=zooms, mavlink=mavlink,
+                         disagreement_check=check)
     out_dir = Path(out_dir)
     write_json(out_dir / f"{stem}_sites.json", doc)
     from safeland.mapping import COMPRESS_LEVEL  # the fast encode of every picture `map` writes

@@ -11,7 +11,7 @@ SCHEMA_VERSION = 1
 
 def sites_document(selection: SiteSelection, image_shape: tuple[int, int], camera: Camera | None,
                    source: str = "", zooms: tuple[float, ...] | None = None,
-                   mavlink: dict | None = None) -> dict:
+                   mavlink: dict | None = None, disagreement_check: dict | None = None) -> dict:
     """The versioned, JSON-ready document for one map's landing decision.
 
     Args:
@@ -21,6 +21,8 @@ def sites_document(selection: SiteSelection, image_shape: tuple[int, int], camer
         source: where the map came from, e.g. the image stem.
         zooms: working-resolution factors of the cautious map, when one was used.
         mavlink: {"endpoint", "sent", ["landing_target"]} when the best site was offered over MAVLink.
+        disagreement_check: {"max_disagreement", "views"} when the map's refusal on unfamiliar ground
+            (`Predictor.predict_checked`) was used.
     """
     h, w = int(image_shape[0]), int(image_shape[1])
     cam = None
@@ -33,4 +35,6 @@ def sites_document(selection: SiteSelection, image_shape: tuple[int, int], camer
         doc["zooms"] = [float(z) for z in zooms]
     if mavlink is not None:
         doc["mavlink"] = mavlink
+    if disagreement_check is not None:
+        doc["disagreement_check"] = disagreement_check
     return doc
