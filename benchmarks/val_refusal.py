@@ -27,9 +27,20 @@ import numpy as np
 DATASETS = ("semantic_drone", "aeroscapes")
 
 
+def landing_map(one, others, fine, t):
+    """The map `Predictor.predict_checked(max_disagreement=t)` lands on, from its parts computed once: the 1x
+    map, the views' maps and the finer zooms' maps (t None = `predict_with_cautious`, no check)."""
+    from safeland.inference import disagreement, merge_cautious, refuse_where
+
+    if t is None:
+        return merge_cautious([one] + fine)
+    checked = refuse_where(merge_cautious([one] + others), disagreement([one] + others) > t)
+    return merge_cautious([checked] + fine)
+
+
 def main() -> None:
     from safeland.datasets import create_reader
-    from safeland.inference import Predictor, disagreement, merge_cautious, refuse_where
+    from safeland.inference import Predictor
     from safeland.landing import LandingSpec, evaluate_landing
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -65,15 +76,8 @@ def main() -> None:
                     cache[key] = (one, pred.predict_views(rgb, views=views), pred.predict_zooms(rgb, zooms=(2.0,)))
                 return cache[key]
 
-            def landing_map(rgb, t):
-                one, others, fine = maps_of(rgb)
-                if t is None:
-                    return merge_cautious([one] + fine)
-                checked = refuse_where(merge_cautious([one] + others), disagreement([one] + others) > t)
-                return merge_cautious([checked] + fine)
-
             for t, c, lm in [(t, c, lm) for t in thresholds for c in confidences for lm in ("", "-train")]:
-                r = evaluate_landing(lambda rgb, t=t: landing_map(rgb, t), samples, specs[c],
+                r = evaluate_landing(lambda rgb, t=t: landing_map(*maps_of(rgb), t), samples, specs[c],
                                      label_map=f"{ds}{lm}" if lm else reader.default_label_map,
                                      progress=False, ground_scale=scale)
                 m = r["model"]

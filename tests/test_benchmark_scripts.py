@@ -81,3 +81,29 @@ def test_bench_video_judges_a_landing_by_the_agents_of_the_next_frames():
     assert clear["sites"] == hit["sites"] == 1
     assert (clear["intruded"], hit["intruded"], late["intruded"]) == (0, 1, 0)  # frame 7 is beyond the horizon
     assert hit["wmse"][0] > clear["wmse"][0]  # the all-safe map overestimates where the person will be
+
+
+def test_val_refusal_replays_predict_checked_from_cached_maps(tmp_path):
+    """The threshold sweep of benchmarks/val_refusal.py lands on exactly the map `predict_checked` (and, with
+    no threshold, `predict_with_cautious`) makes, so its validation figures are those of the CLI option."""
+    import sys
+
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from tiny import write_tiny_checkpoint
+
+    from safeland.inference import Predictor
+
+    val_refusal = _load("val_refusal")
+    pred = Predictor.load(write_tiny_checkpoint(tmp_path / "t.pt", resize_short_px=64))
+    rgb = np.random.default_rng(2).integers(0, 256, (64, 96, 3), dtype=np.uint8)
+    parts = (pred.predict(rgb), pred.predict_views(rgb, views=("flip", 0.5)), pred.predict_zooms(rgb, zooms=(2.0,)))
+    for t in (0.00002, 0.5):
+        want = pred.predict_checked(rgb, zooms=(1, 2), views=("flip", 0.5), max_disagreement=t)[1]
+        got = val_refusal.landing_map(*parts, t)
+        np.testing.assert_array_equal(got.ranks, want.ranks)
+        np.testing.assert_allclose(got.confidence, want.confidence)
+    assert (val_refusal.landing_map(*parts, 0.00002).ranks == 255).any()
+    np.testing.assert_array_equal(val_refusal.landing_map(*parts, None).ranks,
+                                  pred.predict_with_cautious(rgb, zooms=(1, 2))[1].ranks)
