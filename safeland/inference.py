@@ -306,15 +306,17 @@ class Predictor:
         pixel on which the 1x map and its `views` disagree by more than `max_disagreement` becomes unknown.
 
         The views (default: the mirrored photo and half the working resolution) show the same ground, so
-        a model that knows the ground gives them the same score; on ground it has not learnt (other
-        terrain, other ground scales) its reading drifts between them. `disagreement` measures that
+        a model that knows the ground should give them the same score, and where it has not learnt the
+        ground (other terrain, other ground scales) its reading may drift between them; a consistent
+        error does not (docs/landing.md measures what this catches). `disagreement` measures that
         drift per pixel (highest minus lowest score over the 1x map and the views, 0..1; one rank =
         0.25) and `refuse_where` marks the pixels above the threshold unknown (rank 255, confidence 0),
         which every landing rule counts as unsafe. The views are also merged into the landing map with
         `merge_cautious`. Costs 1 + 0.25 passes more than `predict_with_cautious` with the default views.
 
         Args:
-            rgb, dfi, zooms, needed: as `predict_with_cautious` (`needed` sees the checked 1x map).
+            rgb, dfi, zooms, needed: as `predict_with_cautious` (`needed` sees the checked 1x map); the
+                checked 1x map is always part of the landing map, whether or not `zooms` lists 1.
             views: see `predict_views`; () = no check.
             max_disagreement: the largest score spread, in [0, 1], at which a pixel may still be landed on.
         """
