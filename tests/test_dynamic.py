@@ -203,6 +203,9 @@ def test_cli_dynamic_writes_maps_with_forecast_corridors(flight, tmp_path):
     doc = __import__("json").loads((tmp_path / "o" / "000016_sites.json").read_text())
     x, y = (int(round(v)) for v in doc["sites"][0]["center_px"])
     assert last["ranks"][y, x] >= 3  # the chosen site is off every corridor and band
+    # the refusal on unfamiliar ground is a `map --sites` option for now: dynamic says so instead of ignoring it
+    assert _run(flight, tmp_path / "d", "--every", "5", "--sites", "--footprint-m", "1.5",
+                "--max-disagreement", "0.2") == 2
     # agents where they stand: only discs, so fewer very unsafe pixels than with the forecast corridors
     assert _run(flight, tmp_path / "c", "--every", "5", "--forecaster", "current") == 0
     now = np.load(tmp_path / "c" / "000016_dynamic.npz")
