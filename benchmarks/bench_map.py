@@ -7,17 +7,19 @@
 Photos are real Semantic Drone images (1500x1000; the 4000x3000 ones are the same photos upscaled with
 cv2.INTER_CUBIC, saved as JPEG quality 90 like a camera's), mapped with the shipped model through
 `safeland.mapping.map_photos`, the code behind `safeland map`, with the default outputs (ranks, overlay, npz)
-and with `--sites` (1.5 m disc at 0.02 m/px, `--zooms 1,2`, `--zoom-tiles needed`). Prints:
+and with `--sites` (1.5 m disc at 0.02 m/px, `--zooms 1,2`, `--zoom-tiles sites` unless --zoom-tiles says
+otherwise). Prints:
 
 1. start-up: a fresh interpreter until the model is ready (CLI parser built + `Predictor.load`), cache warm,
    and once with an empty cache (the ONNX export);
 2. per configuration: photos/s (wall), and per photo: read (JPEG decode, in the reader thread), predict (of
    which network = time inside onnxruntime/PyTorch), write (encodes + files, + site search with --sites, in
    the writer threads), all in ms; network share = network time / wall time;
-3. with --sites, one photo's landing stages run one after the other: 1x pass, 2x pass (needed tiles / all
-   tiles), merge, site search, sites document and picture.
+3. with --sites, one photo's landing stages run one after the other: 1x pass, 2x pass (all tiles / needed
+   tiles / the sites' tiles with the site search rounds), merge, site search, sites document and picture.
 Stage times of threads overlap, so read + predict + write exceeds the wall time per photo on 2 cores.
-With --zoom-tiles-check it only compares `--zoom-tiles needed` with `all` on the landing benchmark's images.
+With --zoom-tiles-check it only compares `--zoom-tiles sites` and `needed` with `all` on the landing
+benchmark's val and test images (top-3 sites and refusals; network calls; time).
 """
 
 from __future__ import annotations
@@ -67,7 +69,7 @@ def startup_s(backend: str, cache: str | None, repeat: int = 3) -> float:
     return float(np.median(times))
 
 
-def run_config(jobs, backend: str, sites: bool, threads: int | None, out: Path) -> dict:
+def run_config(jobs, backend: str, sites: bool, threads: int | None, out: Path, zoom_tiles: str = "sites") -> dict:
     from safeland.cli.sites import cautious_predictor
     from safeland.inference import Predictor
     from safeland.landing import LandingSpec, select_sites, sites_document
@@ -76,29 +78,35 @@ def run_config(jobs, backend: str, sites: bool, threads: int | None, out: Path) 
 
     pred = Predictor.load("default", backend=backend, threads=threads)
     spec = LandingSpec(gsd_m=0.02, top_k=3)
-    predict = cautious_predictor(pred, (1.0, 2.0), spec) if sites else None
+    both = cautious_predictor(pred, (1.0, 2.0), spec, zoom_tiles) if sites else None
 
-    def after(rgb, site_map, stem):
+    def predict(rgb, dfi):  # as `safeland map --sites` (safeland.cli.sites.site_map_predictor)
+        first, site_map, selection = both(rgb, dfi)
+        return first, (site_map, selection)
+
+    def after(rgb, chosen, stem):
         from safeland.io import write_json, write_png
 
-        sel = select_sites(site_map, spec)
+        site_map, sel = chosen
+        sel = sel if sel is not None else select_sites(site_map, spec)
         write_json(out / f"{stem}_sites.json", sites_document(sel, site_map.shape, None, source=stem, zooms=(1, 2)))
         write_png(out / f"{stem}_sites.png", draw_sites(rgb, site_map, sel), compress_level=1)
 
-    map_photos(pred, jobs[:1], out, predict=predict, after=after if sites else None)  # warm-up
-    pred.network_s = 0.0
+    kw = {"predict": predict, "after": after} if sites else {}
+    map_photos(pred, jobs[:1], out, **kw)  # warm-up
+    pred.network_s, pred.network_calls = 0.0, 0
     times = StageTimes()
-    map_photos(pred, jobs, out, predict=predict, after=after if sites else None, times=times)
+    map_photos(pred, jobs, out, times=times, **kw)
     n = times.n
     return {"photos_s": times.per_second, "read": 1e3 * times.read_s / n, "predict": 1e3 * times.compute_s / n,
             "network": 1e3 * pred.network_s / n, "write": 1e3 * times.write_s / n,
-            "wall": 1e3 * times.wall_s / n, "share": pred.network_s / times.wall_s}
+            "wall": 1e3 * times.wall_s / n, "share": pred.network_s / times.wall_s, "calls": pred.network_calls / n}
 
 
 def landing_stages(path: str, backend: str, threads: int | None, repeat: int = 3) -> dict:
     from safeland.inference import Predictor, merge_cautious
     from safeland.io import read_image
-    from safeland.landing import LandingSpec, landable_mask, select_sites, sites_document
+    from safeland.landing import LandingSpec, landable_mask, select_sites, select_sites_cautious, sites_document
     from safeland.viz import draw_sites
 
     pred = Predictor.load("default", backend=backend, threads=threads)
@@ -115,53 +123,66 @@ def landing_stages(path: str, backend: str, threads: int | None, repeat: int = 3
     for _ in range(repeat + 1):
         one = timed("1x pass", lambda: pred.predict(rgb))
         mask = landable_mask(one, spec)
-        timed("2x pass, all tiles", lambda: pred._predict_at(rgb, None, 2.0))
-        needed = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
-        two = timed("2x pass, needed tiles", lambda: pred._predict_at(rgb, None, 2.0, needed=needed, fill=one))
-        merged = timed("merge", lambda: merge_cautious([one, two]))
+        two = timed("2x pass, all tiles", lambda: pred._predict_at(rgb, None, 2.0))
+        passes = pred.cautious_passes(rgb)  # runs the 1x pass again (not timed)
+
+        def needed_tiles():
+            passes.require(cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0)
+            return passes.merged()
+        timed("2x pass + merge, needed tiles", needed_tiles)
+        merged = timed("merge (all tiles)", lambda: merge_cautious([one, two]))
         sel = timed("site search (select_sites)", lambda: select_sites(merged, spec))
+        res = timed("2x pass + merge + site search, zoom-tiles sites",
+                    lambda: select_sites_cautious(pred.cautious_passes(rgb), spec))  # incl. a 1x pass
         timed("sites document", lambda: sites_document(sel, merged.shape, None, zooms=(1, 2)))
         timed("sites picture", lambda: draw_sites(rgb, merged, sel))
     stages = {k: float(np.median(v[1:])) for k, v in stages.items()}  # the first round warms up
+    stages["2x pass + merge + site search, zoom-tiles sites"] -= stages["1x pass"]
     stages["landable share of the 1x map"] = float(mask.mean())
+    stages["2x tiles run, zoom-tiles sites (of all)"] = f"{res.tiles_run} of {res.tiles_total}, {res.rounds} rounds"
     return stages
 
 
 def zoom_tiles_check(data: Path, backend: str, threads: int | None, limit: int | None = None) -> None:
-    """`--zoom-tiles needed` against `all` on the landing benchmark's val and test images: the top-3 sites
-    (every field of `LandingSite.to_dict`) must be identical; prints the 2x tiles run and the time."""
+    """`--zoom-tiles sites` and `needed` against `all` on the landing benchmark's val and test images: the
+    top-3 sites (every field of `LandingSite.to_dict`) and refusals must be identical; prints the network
+    calls (1x + 2x tiles) and the time of each."""
+    from safeland.cli.sites import cautious_predictor
     from safeland.datasets import create_reader
     from safeland.inference import Predictor
     from safeland.io import read_image
-    from safeland.landing import LandingSpec, landable_mask, select_sites
+    from safeland.landing import LandingSpec, select_sites
 
     pred = Predictor.load("default", backend=backend, threads=threads)
     spec = LandingSpec(gsd_m=0.02, top_k=3)  # evaluate-landing's default footprint, 3 sites
-    print("\n| dataset | split | images | identical top-3 sites and refusals | network calls needed / all | "
-          "cautious map s/image needed / all |\n|---|---|---|---|---|---|")
+    modes = ("all", "needed", "sites")
+    print("\n| dataset | split | images | identical to all: needed, sites | network calls all / needed / sites | "
+          "s/image (cautious map + site search) all / needed / sites |\n|---|---|---|---|---|---|")
     for name in ("semantic_drone", "aeroscapes"):
         reader = create_reader(name, data / name)
         for split in ("val", "test"):
-            same = n = calls_n = calls_a = 0
-            t_n = t_a = 0.0
+            n = 0
+            same = dict.fromkeys(modes, 0)
+            calls = dict.fromkeys(modes, 0)
+            secs = dict.fromkeys(modes, 0.0)
             for sample in reader.samples(split)[:limit]:
                 rgb = read_image(sample.image_path)
                 got = {}
-                for mode in ("all", "needed"):
+                for mode in modes:
                     c0, t = pred.network_calls, time.perf_counter()
-                    _, m = pred.predict_with_cautious(rgb, zooms=(1.0, 2.0), needed=(
-                        (lambda x: landable_mask(x, spec)) if mode == "needed" else None))
-                    dt, dc = time.perf_counter() - t, pred.network_calls - c0
-                    sel = select_sites(m, spec)
+                    _, m, sel = cautious_predictor(pred, (1.0, 2.0), spec, mode)(rgb)
+                    sel = sel if sel is not None else select_sites(m, spec)
+                    secs[mode] += time.perf_counter() - t
+                    calls[mode] += pred.network_calls - c0
                     got[mode] = ([st.to_dict() for st in sel.sites], sel.refusal)
-                    if mode == "all":
-                        t_a, calls_a = t_a + dt, calls_a + dc
-                    else:
-                        t_n, calls_n = t_n + dt, calls_n + dc
                 n += 1
-                same += got["all"] == got["needed"]
-            print(f"| {name} | {split} | {n} | {same}/{n} | {calls_n} / {calls_a} | {t_n / n:.3f} / {t_a / n:.3f} |",
-                  flush=True)
+                for mode in modes:
+                    same[mode] += got[mode] == got["all"]
+                if got["sites"] != got["all"]:
+                    print(f"DIFFERENT: {name} {split} {sample.image_path}", flush=True)
+            print(f"| {name} | {split} | {n} | {same['needed']}/{n}, {same['sites']}/{n} | "
+                  f"{calls['all']} / {calls['needed']} / {calls['sites']} | "
+                  + " / ".join(f"{secs[m] / n:.3f}" for m in modes) + " |", flush=True)
 
 
 def main() -> None:
@@ -173,7 +194,11 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None, help="inference threads (default: the backend's)")
     ap.add_argument("--no-startup", action="store_true")
     ap.add_argument("--zoom-tiles-check", action="store_true",
-                    help="only compare --zoom-tiles needed with all on the landing benchmark's val/test images")
+                    help="only compare --zoom-tiles sites and needed with all on the landing benchmark's val/test "
+                         "images")
+    ap.add_argument("--zoom-tiles", default="sites", choices=("sites", "needed", "all"),
+                    help="--zoom-tiles of the --sites rows (default sites, as safeland map)")
+    ap.add_argument("--configs", default="no,yes", help="which --sites rows: no, yes or no,yes")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--stages", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--limit", type=int, default=None, help="with --zoom-tiles-check: first N images per split")
@@ -201,25 +226,28 @@ def main() -> None:
         size_text, b, sites, folder = args.one.split(",", 3)
         jobs = [(str(f), f.stem) for f in sorted(Path(folder).glob(f"*_{size_text}.jpg"))]
         out = Path(folder) / f"out_{size_text}_{b}_{sites}"
-        print(json.dumps(run_config(jobs, b, sites == "1", args.threads, out)))
+        print(json.dumps(run_config(jobs, b, sites == "1", args.threads, out, args.zoom_tiles)))
         return
     print("\n| photo | backend | --sites | photos/s | wall ms/photo | read ms | predict ms | network ms | "
-          "write ms | network share |\n|---|---|---|---|---|---|---|---|---|---|")
+          "write ms | network share | network calls/photo |\n|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for size_text in args.sizes.split(","):
             size = tuple(int(v) for v in size_text.split("x"))
             make_photos(src, args.photos, size, tmp)
             for b in backends:
-                for sites in (False, True):
+                for sites in [c == "yes" for c in args.configs.split(",")]:
                     # each configuration in a fresh process: no thread pools of an earlier backend left spinning
                     cmd = [sys.executable, __file__, "--one", f"{size_text},{b},{int(sites)},{tmp}", "--data", args.data]
                     if args.threads:
                         cmd += ["--threads", str(args.threads)]
+                    cmd += ["--zoom-tiles", args.zoom_tiles]
                     r = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.splitlines()[-1])
                     print(f"| {size_text} | {b} | {'yes' if sites else 'no'} | {r['photos_s']:.2f} | {r['wall']:.0f} | "
                           f"{r['read']:.0f} | {r['predict']:.0f} | {r['network']:.0f} | {r['write']:.0f} | "
-                          f"{r['share']:.0%} |", flush=True)
+                          f"{r['share']:.0%} | {r['calls']:.1f} |", flush=True)
+        if "yes" not in args.configs.split(","):
+            return
         print("\n| landing stages, one 1500x1000 photo, one after the other | " +
               " | ".join(backends) + " |\n|---|" + "---|" * len(backends))
         path = make_photos(src, 1, (1500, 1000), tmp)[0][0]
@@ -228,7 +256,8 @@ def main() -> None:
                                           check=True, capture_output=True, text=True).stdout.splitlines()[-1])
                 for b in backends]
         for k in rows[0]:
-            cells = " | ".join(f"{r[k]:.0%}" if k.startswith("landable") else f"{r[k]:.0f} ms" for r in rows)
+            cells = " | ".join(f"{r[k]:.0%}" if k.startswith("landable") else r[k] if isinstance(r[k], str)
+                               else f"{r[k]:.0f} ms" for r in rows)
             print(f"| {k} | {cells} |")
 
 

@@ -251,23 +251,32 @@ class Predictor:
 
         needed: optional `f(map_1x) -> bool (H, W)`, the pixels where the finer passes can change what the
             caller decides (landing: the pixels landable on the 1x map, `landing.landable_mask`: the merge
-            only lowers a map, so elsewhere it cannot make ground landable). Tiles of the finer passes whose
-            pixels miss it, grown by 3 px, are skipped, and outside it the merge keeps the 1x values. Every
-            needed pixel keeps exactly the value of the full computation (each tile covering it is run).
-            Only with 1 among `zooms`.
+            only lowers a map, so elsewhere it cannot make ground landable). Only the tiles of the finer
+            passes that those pixels, grown by 3 px, need are run (`CautiousPasses.require`); pixels no run
+            tile covers keep the 1x values. Every needed pixel keeps exactly the value of the full
+            computation. Only with 1 among `zooms`.
         """
         zs = check_zooms(zooms)
-        dfi = self._check_inputs(rgb, dfi)
-        first = self._predict_at(rgb, dfi, 1.0)
-        finer = [z for z in zs if z != 1.0]
-        mask = None
-        if needed is not None and 1.0 in zs and finer:
-            mask = np.asarray(needed(first), bool)
-            if mask.shape != first.shape:
-                raise SafelandError(f"needed must return a mask of the map's shape {first.shape}, got {mask.shape}")
-            mask = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0  # bilinear/rectified reads
-        maps = [first] + [self._predict_at(rgb, dfi, z, needed=mask, fill=first) for z in finer]
-        return first, merge_cautious(maps if 1.0 in zs else maps[1:])
+        if needed is None or 1.0 not in zs:
+            dfi = self._check_inputs(rgb, dfi)
+            maps = [self._predict_at(rgb, dfi, z) for z in zs]
+            first = maps[zs.index(1.0)] if 1.0 in zs else self._predict_at(rgb, dfi, 1.0)
+            return first, merge_cautious(maps)
+        passes = self.cautious_passes(rgb, dfi, zs)
+        mask = np.asarray(needed(passes.first), bool)
+        if mask.shape != passes.first.shape:
+            raise SafelandError(f"needed must return a mask of the map's shape {passes.first.shape}, got {mask.shape}")
+        passes.require(cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0)  # bilinear/rectified reads
+        return passes.first, passes.merged()
+
+    def cautious_passes(self, rgb: np.ndarray, dfi: np.ndarray | None = None,
+                        zooms: tuple[float, ...] = LANDING_ZOOMS) -> "CautiousPasses":
+        """The 1x map of a photo, with the finer passes of `zooms` run tile by tile when asked
+        (`CautiousPasses`; `safeland.landing.select_sites_cautious` asks only where the sites are)."""
+        zs = check_zooms(zooms)
+        if 1.0 not in zs:
+            raise SafelandError(f"cautious passes run on top of the 1x map: zooms must include 1, got {zooms!r}")
+        return CautiousPasses(self, rgb, self._check_inputs(rgb, dfi), [z for z in zs if z != 1.0])
 
     def predict_zooms(self, rgb: np.ndarray, dfi: np.ndarray | None = None,
                       zooms: tuple[float, ...] = LANDING_ZOOMS) -> list[SafetyMap]:
@@ -275,13 +284,9 @@ class Predictor:
         dfi = self._check_inputs(rgb, dfi)
         return [self._predict_at(rgb, dfi, z) for z in check_zooms(zooms)]
 
-    def _predict_at(self, rgb: np.ndarray, dfi: np.ndarray | None, zoom: float, needed: np.ndarray | None = None,
-                    fill: SafetyMap | None = None) -> SafetyMap:
-        """The map at one zoom; with `needed` (bool (H, W)) only the tiles that touch it run and the pixels
-        outside it take `fill`'s values."""
+    def _working_input(self, rgb: np.ndarray, dfi: np.ndarray | None, zoom: float):
+        """The network's input at one zoom: (x (3, h, w) float32, dfi (3, h, w) or None)."""
         h0, w0 = rgb.shape[:2]
-        if needed is not None and not needed.any():
-            return fill
         h, w = self._working_size(h0, w0, zoom)
         if (h, w) != (h0, w0):
             interp = cv2.INTER_AREA if h < h0 else cv2.INTER_LINEAR
@@ -291,22 +296,22 @@ class Predictor:
             img, d = rgb, dfi
         x = (img.astype(np.float32) / 255.0).transpose(2, 0, 1)
         dx = np.clip(d, 0, 1).transpose(2, 0, 1).astype(np.float32) if d is not None else None
-        work_needed = None
-        if needed is not None:  # working pixels read by a needed photo pixel's resize, grown by 2 px
-            work_needed = needed if (h, w) == (h0, w0) else \
-                cv2.resize(needed.astype(np.uint8), (w, h), interpolation=cv2.INTER_AREA) > 0
-            work_needed = cv2.dilate(work_needed.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
-        score, ranks, conf = self._run_tiled(x, dx, work_needed)
-        if (h, w) != (h0, w0):
+        return x, dx
+
+    def _to_map(self, score, ranks, conf, shape: tuple[int, int]) -> SafetyMap:
+        """Working-resolution maps back at the photo's size (bilinear score/confidence, nearest ranks)."""
+        h0, w0 = shape
+        if score.shape != (h0, w0):
             score = cv2.resize(score, (w0, h0), interpolation=cv2.INTER_LINEAR)
             conf = cv2.resize(conf, (w0, h0), interpolation=cv2.INTER_LINEAR)
             ranks = cv2.resize(ranks.astype(np.uint8), (w0, h0), interpolation=cv2.INTER_NEAREST)
-        if needed is not None:
-            score = np.where(needed, score, fill.score)
-            conf = np.where(needed, conf, fill.confidence)
-            ranks = np.where(needed, ranks, fill.ranks)
         return SafetyMap(score=np.clip(score, 0, 1).astype(np.float32), ranks=ranks.astype(np.uint8),
                          confidence=np.clip(conf, 0, 1).astype(np.float32), levels=self.levels)
+
+    def _predict_at(self, rgb: np.ndarray, dfi: np.ndarray | None, zoom: float) -> SafetyMap:
+        """The map at one zoom."""
+        x, dx = self._working_input(rgb, dfi, zoom)
+        return self._to_map(*self._run_tiled(x, dx), rgb.shape[:2])
 
     def _run_one(self, x: np.ndarray, d: np.ndarray | None):
         """x (3,h,w) -> maps (h,w), padding to a multiple of 32 around the call."""
@@ -321,37 +326,153 @@ class Predictor:
         return (np.asarray(score, np.float32)[:h, :w], np.asarray(ranks)[:h, :w].astype(np.int64),
                 np.asarray(conf, np.float32)[:h, :w])
 
-    def _run_tiled(self, x: np.ndarray, d: np.ndarray | None, needed: np.ndarray | None = None):
-        """Maps of a working image; with `needed` (bool (h, w)) tiles that do not touch it are skipped (their
-        pixels are left at 0)."""
-        h, w = x.shape[1:]
+    def _tile_grid(self, h: int, w: int) -> list[tuple[int, int, tuple[slice, slice]]]:
+        """(row index, column index, slices) of the tiles of an (h, w) working image, in row-major order
+        (one tile when the image fits)."""
         t = self.tile_px
         if h <= t and w <= t:
-            return self._run_one(x, d)
+            return [(0, 0, (slice(0, h), slice(0, w)))]
         th, tw = min(t, h), min(t, w)
+        ys, xs = _tile_starts(h, th, self.overlap_px), _tile_starts(w, tw, self.overlap_px)
+        return [(yi, xi, (slice(y0, y0 + th), slice(x0, x0 + tw))) for yi, y0 in enumerate(ys)
+                for xi, x0 in enumerate(xs)]
+
+    def _run_tiled(self, x: np.ndarray, d: np.ndarray | None, cache: dict | None = None):
+        """Maps of a working image, its tiles blended. With `cache` ({(row, col): tile outputs}), only the
+        cached tiles are blended (the caller runs the ones it needs); their pixels are left at 0 where no
+        cached tile covers them. The blend adds the tiles in row-major order either way, so a pixel whose
+        covering tiles are all cached gets exactly the value of the full computation."""
+        h, w = x.shape[1:]
+        grid = self._tile_grid(h, w)
+        if len(grid) == 1 and cache is None:
+            return self._run_one(x, d)
+        th, tw = grid[0][2][0].stop, grid[0][2][1].stop
+        n_y, n_x = grid[-1][0] + 1, grid[-1][1] + 1
         score = np.zeros((h, w), np.float32)
         conf = np.zeros((h, w), np.float32)
         weight = np.zeros((h, w), np.float32)
         best_w = np.full((h, w), -1.0, np.float32)
         ranks = np.zeros((h, w), np.int64)
-        ys, xs = _tile_starts(h, th, self.overlap_px), _tile_starts(w, tw, self.overlap_px)
-        for yi, y0 in enumerate(ys):
-            for xi, x0 in enumerate(xs):
-                sl = (slice(y0, y0 + th), slice(x0, x0 + tw))
-                if needed is not None and not needed[sl].any():
-                    continue
+        for yi, xi, sl in grid:
+            if cache is None:
                 s, r, c = self._run_one(x[:, sl[0], sl[1]], None if d is None else d[:, sl[0], sl[1]])
-                wy = _ramp(th, self.overlap_px, yi == 0, yi == len(ys) - 1)
-                wx = _ramp(tw, self.overlap_px, xi == 0, xi == len(xs) - 1)
-                wt = wy[:, None] * wx[None, :]
-                score[sl] += wt * s
-                conf[sl] += wt * c
-                weight[sl] += wt
-                take = wt > best_w[sl]
-                ranks[sl] = np.where(take, r, ranks[sl])
-                best_w[sl] = np.where(take, wt, best_w[sl])
-        safe_w = np.maximum(weight, 1e-12)  # 0 only where every tile was skipped
+            elif (yi, xi) in cache:
+                s, r, c = cache[(yi, xi)]
+            else:
+                continue
+            if len(grid) == 1:
+                return s, r, c
+            wy = _ramp(th, self.overlap_px, yi == 0, yi == n_y - 1)
+            wx = _ramp(tw, self.overlap_px, xi == 0, xi == n_x - 1)
+            wt = wy[:, None] * wx[None, :]
+            score[sl] += wt * s
+            conf[sl] += wt * c
+            weight[sl] += wt
+            take = wt > best_w[sl]
+            ranks[sl] = np.where(take, r, ranks[sl])
+            best_w[sl] = np.where(take, wt, best_w[sl])
+        safe_w = np.maximum(weight, 1e-12)  # 0 only where no tile ran
         return score / safe_w, ranks, conf / safe_w
+
+
+class CautiousPasses:
+    """The 1x map of one photo and its finer passes (`zooms` other than 1), run tile by tile on demand.
+
+    `require(region)` runs the finer passes' tiles (each at most once) that the photo pixels of `region`
+    need; `merged()` is then the cautious merge (`merge_cautious`) of the 1x map and every finer pass on
+    the pixels in `exact`, and the 1x map elsewhere. A pixel is in `exact` when every working pixel its
+    value is read from (bilinear resize back to the photo) lies only in tiles that have run, so there it
+    equals the full `Predictor.predict_cautious` bit for bit; elsewhere the merge is the 1x map, which is
+    never more cautious than the full merge (it only lowers a map). `tiles_run` / `tiles_total` count the
+    finer passes' tiles.
+    """
+
+    def __init__(self, predictor: Predictor, rgb: np.ndarray, dfi: np.ndarray | None, finer: list[float]):
+        self.predictor = predictor
+        self.shape = rgb.shape[:2]
+        self.first = predictor._predict_at(rgb, dfi, 1.0)
+        self._passes = []
+        for z in finer:
+            x, dx = predictor._working_input(rgb, dfi, z)
+            self._passes.append({"x": x, "d": dx, "grid": predictor._tile_grid(*x.shape[1:]), "cache": {}})
+        self.exact = np.zeros(self.shape, bool) if finer else np.ones(self.shape, bool)
+        self._merged: SafetyMap | None = self.first if not finer else None
+
+    @property
+    def tiles_total(self) -> int:
+        return sum(len(p["grid"]) for p in self._passes)
+
+    @property
+    def tiles_run(self) -> int:
+        return sum(len(p["cache"]) for p in self._passes)
+
+    def require(self, region: np.ndarray) -> int:
+        """Run the tiles the pixels of `region` (bool (H, W)) need; return how many new tiles ran."""
+        region = np.asarray(region, bool)
+        if region.shape != self.shape:
+            raise SafelandError(f"the region must have the photo's shape {self.shape}, got {region.shape}")
+        region = region & ~self.exact
+        if not region.any():
+            return 0
+        ran = 0
+        h0, w0 = self.shape
+        for p in self._passes:
+            h, w = p["x"].shape[1:]
+            # working pixels a needed photo pixel's bilinear resize reads, grown by 2 px
+            work = region if (h, w) == (h0, w0) else \
+                cv2.resize(region.astype(np.uint8) * 255, (w, h), interpolation=cv2.INTER_AREA) > 0
+            work = cv2.dilate(work.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+            ran += self._run_tiles(p, [(yi, xi) for yi, xi, sl in p["grid"] if work[sl].any()])
+        if ran:
+            self._update_exact()
+        if (region & ~self.exact).any():  # not expected; never leave a required pixel inexact
+            ran += sum(self._run_tiles(p, [(yi, xi) for yi, xi, _ in p["grid"]]) for p in self._passes)
+            self._update_exact()
+        if ran:
+            self._merged = None
+        return ran
+
+    def _run_tiles(self, p: dict, tiles: list[tuple[int, int]]) -> int:
+        ran = 0
+        for yi, xi, sl in p["grid"]:
+            if (yi, xi) in tiles and (yi, xi) not in p["cache"]:
+                d = p["d"]
+                p["cache"][(yi, xi)] = self.predictor._run_one(p["x"][:, sl[0], sl[1]],
+                                                               None if d is None else d[:, sl[0], sl[1]])
+                ran += 1
+        return ran
+
+    def _update_exact(self) -> None:
+        h0, w0 = self.shape
+        exact = np.ones(self.shape, bool)
+        for p in self._passes:
+            h, w = p["x"].shape[1:]
+            missing = np.zeros((h, w), np.uint8)  # working pixels some tile not yet run covers
+            for yi, xi, sl in p["grid"]:
+                if (yi, xi) not in p["cache"]:
+                    missing[sl] = 1
+            # a photo pixel reads working pixels within 1 px of its nearest one: grow the gaps by 2
+            missing = cv2.dilate(missing, np.ones((5, 5), np.uint8))
+            if (h, w) != (h0, w0):
+                missing = cv2.resize(missing, (w0, h0), interpolation=cv2.INTER_NEAREST)
+            exact &= missing == 0
+        self.exact = exact
+
+    def merged(self) -> SafetyMap:
+        """The cautious merge where `exact`, the 1x map elsewhere (cached until more tiles run)."""
+        if self._merged is None:
+            first = self.first
+            maps = [first]
+            for p in self._passes:
+                if not p["cache"]:
+                    continue
+                m = self.predictor._to_map(*self.predictor._run_tiled(p["x"], p["d"], p["cache"]), self.shape)
+                maps.append(SafetyMap(score=np.where(self.exact, m.score, first.score),
+                                      ranks=np.where(self.exact, m.ranks, first.ranks),
+                                      confidence=np.where(self.exact, m.confidence, first.confidence),
+                                      levels=m.levels))
+            self._merged = merge_cautious(maps) if len(maps) > 1 else first
+        return self._merged
 
 
 def default_backend() -> str:

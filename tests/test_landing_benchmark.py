@@ -137,11 +137,27 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
             return p
 
         def predict_with_cautious(self, rgb, dfi=None, zooms=(1, 2), needed=None):
-            # the CLI's default: merge of the 1x and 2x passes, the 2x one only where the 1x map is landable
+            # --zoom-tiles needed: merge of the 1x and 2x passes, the 2x one only where the 1x map is landable
             zoom_calls.append(zooms)
             m = predict(rgb)
             assert needed is not None and needed(m).dtype == bool
             return m, m
+
+        def cautious_passes(self, rgb, dfi=None, zooms=(1, 2)):
+            # the CLI's default (--zoom-tiles sites): the finer passes where the chosen sites read the map
+            zoom_calls.append(zooms)
+            return FakePasses(predict(rgb))
+
+    class FakePasses:  # a 2x pass that changes nothing, already run everywhere
+        def __init__(self, m):
+            self.first, self.shape, self.exact = m, m.shape, np.ones(m.shape, bool)
+            self.tiles_run = self.tiles_total = 0
+
+        def merged(self):
+            return self.first
+
+        def require(self, region):
+            return 0
 
     zoom_calls = []
 
@@ -157,9 +173,14 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
     assert doc["dataset"] == "synthetic" and len(doc["per_image"]) == 5
     assert doc["zooms"] == [1.0, 2.0] and zoom_calls == [(1.0, 2.0)] * 5
     assert "oracle" in capsys.readouterr().out
+    # --zoom-tiles needed goes through predict_with_cautious, with the same figures
+    out2 = tmp_path / "landing_needed.json"
+    assert main(["evaluate-landing", "--model", "fake", "--dataset", "synthetic", "--root", str(tmp_path),
+                 "--footprint-px", "20", "--json", str(out2), "--no-progress", "--zoom-tiles", "needed"]) == 0
+    assert json.loads(out2.read_text())["model"] == doc["model"] and len(zoom_calls) == 10
     # --zooms 1 is the single pass (predict); a bad list is one clear error.
     assert main(["evaluate-landing", "--dataset", "x", "--root", str(tmp_path), "--footprint-px", "20",
-                 "--zooms", "1", "--no-progress"]) == 0 and len(zoom_calls) == 5
+                 "--zooms", "1", "--no-progress"]) == 0 and len(zoom_calls) == 10
     capsys.readouterr()
     assert main(["evaluate-landing", "--dataset", "x", "--root", str(tmp_path), "--zooms", "1,x"]) == 2
     assert "--zooms" in capsys.readouterr().err

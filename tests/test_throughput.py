@@ -3,6 +3,7 @@ landing passes that run only where they can change the sites."""
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -207,6 +208,146 @@ def test_finer_pass_skips_tiles_without_landable_pixels_and_keeps_the_sites():
     pred.network_calls = 0
     pred.predict(rgb)
     assert one_x == pred.network_calls
+
+
+# --------------------------------------------------------------------- finer passes, the sites' tiles only
+def _sites(sel):
+    return [s.to_dict() for s in sel.sites], sel.refusal
+
+
+def _blob_photo(seed: int, h: int = 96, w: int = 160) -> np.ndarray:
+    """Bright (landable) ground with dark blobs of a few photo px (visible at 2x, blurred away at 1x) and a
+    few large dark patches."""
+    rng = np.random.default_rng(seed)
+    rgb = np.full((h, w, 3), 230, np.uint8)
+    rgb[..., 0] = rng.integers(215, 256, (h, w), dtype=np.uint8)
+    for _ in range(int(rng.integers(3, 12))):  # small obstacles
+        y, x, r = int(rng.integers(0, h)), int(rng.integers(0, w)), int(rng.integers(1, 4))
+        rgb[max(0, y - r):y + r + 1, max(0, x - r):x + r + 1, 0] = 0
+    for _ in range(int(rng.integers(0, 3))):  # large unlandable patches
+        y, x = int(rng.integers(0, h - 20)), int(rng.integers(0, w - 30))
+        rgb[y:y + int(rng.integers(10, 40)), x:x + int(rng.integers(10, 50)), 0] //= 4
+    return rgb
+
+
+def _small_tile_predictor():
+    from safeland.inference import Predictor
+
+    # 1x: 48x80 working image in 6 tiles; 2x: the photo's 96x160 in 28 tiles of 32 px
+    return Predictor(_context_runner, resize_short_px=48, tile_px=32, overlap_px=8)
+
+
+def test_site_tiles_give_the_sites_of_the_full_cautious_map_on_synthetic_maps():
+    from safeland.inference import merge_cautious
+    from safeland.landing import LandingSpec, select_sites, select_sites_cautious
+
+    pred = _small_tile_predictor()
+    specs = [LandingSpec(footprint_px=10, mode="threshold", min_rank=4, min_confidence=0.0, top_k=3),
+             LandingSpec(footprint_px=14, mode="threshold", min_rank=3, min_confidence=0.0, top_k=2),
+             LandingSpec(footprint_px=8, mode="emergency", min_confidence=0.0, top_k=4),
+             LandingSpec(footprint_px=90, mode="threshold", min_rank=4, min_confidence=0.0, top_k=3)]  # refused
+    saved = refused = 0
+    for seed in range(12):
+        rgb = _blob_photo(seed)
+        full = merge_cautious(pred.predict_zooms(rgb, zooms=(1, 2)))
+        for spec in specs:
+            pred.network_calls = 0
+            res = select_sites_cautious(pred.cautious_passes(rgb, zooms=(1, 2)), spec)
+            want = select_sites(full, spec)
+            assert _sites(res.selection) == _sites(want), (seed, spec)
+            assert res.tiles_total == 28 and pred.network_calls == 6 + res.tiles_run
+            # everywhere the sites read, the map equals the full merge bit for bit; elsewhere it is the 1x map
+            for name in ("score", "ranks", "confidence"):
+                got, ref, one = (getattr(m, name) for m in (res.map, full, res.first))
+                np.testing.assert_array_equal(got[res.exact], ref[res.exact])
+                np.testing.assert_array_equal(got[~res.exact], one[~res.exact])
+            saved += res.tiles_run < res.tiles_total
+            if want.refusal is not None:
+                refused += 1
+                assert res.selection.landable_fraction == want.landable_fraction
+                assert res.selection.largest_safe_radius_px == want.largest_safe_radius_px
+    assert saved >= 24 and refused >= 6  # the test holds cheap answers and refusals
+
+
+def test_site_tiles_choose_again_when_the_finer_pass_lowers_the_best_1x_site():
+    from safeland.inference import merge_cautious
+    from safeland.landing import LandingSpec, select_sites, select_sites_cautious
+
+    pred = _small_tile_predictor()
+    rgb = np.full((96, 160, 3), 230, np.uint8)
+    rgb[46:51, 78:83, 0] = 0  # a 5 px obstacle under the nadir point, where the 1x map lands
+    spec = LandingSpec(footprint_px=10, mode="threshold", min_rank=4, min_confidence=0.0, top_k=1)
+    one = pred.predict(rgb)
+    full = merge_cautious(pred.predict_zooms(rgb, zooms=(1, 2)))
+    on_1x, on_full = select_sites(one, spec).best, select_sites(full, spec).best
+    assert on_1x is not None and on_full is not None
+    assert math.dist(on_1x.center_px, (80, 48)) < 3 < math.dist(on_full.center_px, on_1x.center_px)
+    res = select_sites_cautious(pred.cautious_passes(rgb), spec)
+    assert res.rounds >= 2 and _sites(res.selection) == _sites(select_sites(full, spec))
+    assert res.tiles_run < res.tiles_total
+    # stopped after the first round (not proven exact), it would still land on the obstacle
+    first = select_sites_cautious(pred.cautious_passes(rgb), spec, max_rounds=1)
+    assert first.selection.best.center_px == on_1x.center_px
+
+
+def test_site_tiles_run_fewer_tiles_than_needed_and_all_on_a_small_landable_area():
+    from safeland.inference import merge_cautious
+    from safeland.landing import LandingSpec, landable_mask, select_sites, select_sites_cautious
+
+    pred = _small_tile_predictor()
+    rgb = np.full((96, 160, 3), 230, np.uint8)
+    rgb[..., 0] = 40   # unlandable ...
+    rgb[20:70, 10:80, 0] = 230  # ... but for a 70 x 50 px field
+    spec = LandingSpec(footprint_px=10, mode="threshold", min_rank=4, min_confidence=0.0, top_k=1)
+    calls = {}
+    for mode in ("all", "needed", "sites"):
+        pred.network_calls = 0
+        if mode == "sites":
+            res = select_sites_cautious(pred.cautious_passes(rgb), spec)
+            sel = res.selection
+        else:
+            _, m = pred.predict_with_cautious(rgb, needed=(lambda x: landable_mask(x, spec)) if mode == "needed"
+                                              else None)
+            sel = select_sites(m, spec)
+        calls[mode] = pred.network_calls
+        if mode == "all":
+            want = _sites(sel)
+        assert sel.sites and _sites(sel) == want, mode
+    assert calls["sites"] < calls["needed"] < calls["all"] == 6 + 28
+    full = merge_cautious(pred.predict_zooms(rgb, zooms=(1, 2)))
+    assert _sites(select_sites(full, spec)) == want
+
+
+def test_site_tiles_keep_pitched_cameras_on_the_landable_tiles():
+    from safeland.inference import merge_cautious
+    from safeland.landing import LandingSpec, select_sites, select_sites_cautious
+    from safeland.types import Camera
+
+    pred = _small_tile_predictor()
+    rgb = _blob_photo(5)
+    cam = Camera.from_fov(160, 96, hfov_deg=60, altitude_m=10, pitch_deg=20)
+    spec = LandingSpec(camera=cam, footprint_m=0.6, margin_m=0.1, mode="threshold", min_rank=4,
+                       min_confidence=0.0, top_k=2)
+    res = select_sites_cautious(pred.cautious_passes(rgb), spec)
+    full = merge_cautious(pred.predict_zooms(rgb, zooms=(1, 2)))
+    assert res.rounds == 1 and _sites(res.selection) == _sites(select_sites(full, spec))
+
+
+def test_map_cli_zoom_tiles_modes_write_the_same_sites(tiny_ckpt, tmp_path):
+    import json
+
+    photo = tmp_path / "p.png"
+    Image.fromarray(_blob_photo(1, 128, 192)).save(photo)
+    docs = {}
+    for mode in ("all", "needed", "sites"):
+        out = tmp_path / mode
+        assert main(["map", str(photo), "--out", str(out), "--model", str(tiny_ckpt), "--backend", "torch",
+                     "--no-progress", "--sites", "--footprint-px", "12", "--mode", "threshold", "--min-rank", "0",
+                     "--min-confidence", "0",
+                     "--zoom-tiles", mode]) == 0
+        doc = json.loads((out / "p_sites.json").read_text())
+        docs[mode] = doc["sites"], doc["refusal"]
+    assert docs["all"][0] and docs["needed"] == docs["all"] == docs["sites"]
 
 
 # ------------------------------------------------------------------------------------------------ CLI

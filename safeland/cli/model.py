@@ -268,10 +268,11 @@ def handle_map(args: argparse.Namespace) -> int:
                            up=up_from_pitch(getattr(args, "pitch_deg", 0.0) or 0.0))
         return rgb, dfi
 
-    def after(rgb, site_map, stem):
+    def after(rgb, chosen, stem):
         from safeland.cli.sites import handle_sites
 
-        handle_sites(args, rgb, site_map, out, stem)
+        site_map, selection = chosen
+        handle_sites(args, rgb, site_map, out, stem, selection)
 
     jobs = [(p, s) for p, s in zip(args.images, stems) if s not in windowed]
     if windowed:

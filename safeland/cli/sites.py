@@ -54,32 +54,60 @@ def add_site_arguments(parser: argparse.ArgumentParser) -> None:
                    help="send the best site as a MAVLink LANDING_TARGET (needs safeland[mavlink])")
 
 
+ZOOM_TILES = ("sites", "needed", "all")
+
+
 def add_zoom_tiles_argument(parser) -> None:
-    """`--zoom-tiles needed|all` (map --sites, evaluate-landing): where the finer --zooms passes run."""
-    parser.add_argument("--zoom-tiles", choices=("needed", "all"), default="needed",
-                        help="needed (default): the finer --zooms passes run only on tiles holding pixels that "
-                             "are landable on the 1x map (the only ones they can change; same sites); all: "
-                             "everywhere, as before")
+    """`--zoom-tiles sites|needed|all` (map --sites, evaluate-landing): where the finer --zooms passes run."""
+    parser.add_argument("--zoom-tiles", choices=ZOOM_TILES, default="sites",
+                        help="sites (default): the finer --zooms passes run only on the tiles the chosen sites "
+                             "read, re-choosing until they lie there (same sites as all); needed: on every tile "
+                             "holding a pixel landable on the 1x map; all: everywhere, as before. See "
+                             "docs/landing.md")
 
 
-def cautious_predictor(predictor, zooms, spec, zoom_tiles: str = "needed"):
-    """`f(rgb, dfi=None) -> (1x map, map the sites are chosen on)` for these --zooms and --zoom-tiles."""
-    from safeland.landing import landable_mask
+def cautious_predictor(predictor, zooms, spec, zoom_tiles: str = "sites"):
+    """`f(rgb, dfi=None) -> (1x map, map the sites are chosen on, their SiteSelection or None)` for these
+    --zooms and --zoom-tiles. `spec`: the LandingSpec, or `f((H, W)) -> LandingSpec` when it depends on the
+    photo's size (the camera). The selection is made here with --zoom-tiles sites only (it decides which
+    tiles run); otherwise the caller selects on the map."""
+    from safeland.landing import landable_mask, select_sites_cautious
 
+    spec_for = spec if callable(spec) else (lambda shape: spec)
     if zooms == (1.0,):
         def one(rgb, dfi=None):
             m = predictor.predict(rgb, dfi)
-            return m, m
+            return m, m, None
         return one
-    needed = (lambda m: landable_mask(m, spec)) if zoom_tiles == "needed" else None
-    return lambda rgb, dfi=None: predictor.predict_with_cautious(rgb, dfi, zooms, needed=needed)
+    if zoom_tiles == "sites" and 1.0 in zooms:
+        def by_sites(rgb, dfi=None):
+            res = select_sites_cautious(predictor.cautious_passes(rgb, dfi, zooms), spec_for(rgb.shape[:2]))
+            return res.first, res.map, res.selection
+        return by_sites
+    needed = (lambda m: landable_mask(m, spec_for(m.shape))) if zoom_tiles != "all" else None
+
+    def by_tiles(rgb, dfi=None):
+        return (*predictor.predict_with_cautious(rgb, dfi, zooms, needed=needed), None)
+    return by_tiles
 
 
 def site_map_predictor(args, predictor):
-    """`map --sites`: the cautious predictor for the options (the rule comes from the LandingSpec; the camera
-    only scales the footprint, which the landable mask does not depend on)."""
+    """`map --sites`: `f(rgb, dfi) -> (1x map, (map the sites are chosen on, SiteSelection or None))` for the
+    options (`cautious_predictor`; `handle_sites` selects when the selection is None)."""
     zooms = parse_zooms(args.zooms)
-    return cautious_predictor(predictor, zooms, spec_for_rule(args), getattr(args, "zoom_tiles", "needed"))
+    zoom_tiles = getattr(args, "zoom_tiles", "sites")
+
+    def spec_for(shape):
+        if zoom_tiles != "sites":  # the landable mask reads the rule only, not the footprint or camera
+            return spec_for_rule(args)
+        return spec_from_args(args, camera_from_args(args, shape[1], shape[0]))
+
+    both = cautious_predictor(predictor, zooms, spec_for, zoom_tiles)
+
+    def predict(rgb, dfi=None):
+        first, site_map, selection = both(rgb, dfi)
+        return first, (site_map, selection)
+    return predict
 
 
 def spec_for_rule(args):
@@ -159,11 +187,12 @@ def check_site_arguments(args, width_px: int, height_px: int) -> None:
             raise missing_extra("pymavlink", "mavlink")
 
 
-def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str) -> None:
+def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str, selection=None) -> None:
     """Choose sites for one image and write `<stem>_sites.json` and `<stem>_sites.png` in `out_dir`.
 
-    Does nothing unless `args.sites`. Sends the best site over MAVLink when `args.mavlink` is set (a refusal
-    sends nothing). Raises SafelandError for inconsistent options.
+    Does nothing unless `args.sites`. `selection`: the sites already chosen on `safety_map` with these
+    options (`site_map_predictor`), else they are chosen here. Sends the best site over MAVLink when
+    `args.mavlink` is set (a refusal sends nothing). Raises SafelandError for inconsistent options.
     """
     if not getattr(args, "sites", False):
         return
@@ -173,7 +202,8 @@ def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str) ->
 
     mh, mw = safety_map.shape
     camera = camera_from_args(args, mw, mh)
-    selection = select_sites(safety_map, spec_from_args(args, camera))
+    if selection is None:
+        selection = select_sites(safety_map, spec_from_args(args, camera))
     mavlink = None
     if args.mavlink:
         from safeland.mavlink import send_landing_target

@@ -2,16 +2,18 @@
 
 Stable API: `LandingSpec` (footprint, margin, ground scale or camera, rule; checked once), `select_sites`
 (SafetyMap + LandingSpec -> `SiteSelection` of ranked `safeland.types.LandingSite`s or a refusal),
-`sites_document` (the sites JSON) and `evaluate_landing` (the landing-safety benchmark). See docs/landing.md.
+`select_sites_cautious` (the sites on the cautious map, its finer passes run only where they
+decide the sites), `sites_document` (the sites JSON) and `evaluate_landing` (the landing-safety benchmark). See docs/landing.md.
 """
 
+from safeland.landing.cautious import CautiousSelection, select_sites_cautious
 from safeland.landing.report import sites_document
 from safeland.landing.selection import SiteSelection, landable_mask, select_sites
 from safeland.landing.spec import (DEFAULT_FOOTPRINT_M, DEFAULT_MARGIN_M, DEFAULT_WEIGHTS, MODES,
                                    LandingSpec)
 
 __all__ = ["DEFAULT_FOOTPRINT_M", "DEFAULT_MARGIN_M", "DEFAULT_WEIGHTS", "MODES", "LandingSpec", "SiteSelection",
-           "landable_mask",
+           "landable_mask", "CautiousSelection", "select_sites_cautious",
            "select_sites", "sites_document", "evaluate_landing", "judge_site"]
 
 

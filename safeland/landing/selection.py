@@ -27,6 +27,7 @@ How it works (see docs/landing.md):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from typing import Callable
@@ -151,8 +152,17 @@ def disc_offsets(radius_px: float) -> tuple[np.ndarray, np.ndarray]:
 def disc_mask(shape: tuple[int, int], center_px: tuple[float, float], radius_px: float) -> np.ndarray:
     """bool (H, W): pixel centres within `radius_px` of `center_px` (x, y)."""
     h, w = shape
-    ys, xs = np.ogrid[:h, :w]
-    return (xs - center_px[0]) ** 2 + (ys - center_px[1]) ** 2 <= radius_px * radius_px + 1e-9
+    out = np.zeros((h, w), bool)
+    cx, cy = float(center_px[0]), float(center_px[1])
+    if not (math.isfinite(cx) and math.isfinite(cy) and math.isfinite(radius_px)):
+        return out
+    reach = max(float(radius_px), 0.0) + 1.0  # the test below decides; this only bounds the box
+    y0, y1 = max(0, int(math.floor(cy - reach))), min(h, int(math.ceil(cy + reach)) + 1)
+    x0, x1 = max(0, int(math.floor(cx - reach))), min(w, int(math.ceil(cx + reach)) + 1)
+    if y0 < y1 and x0 < x1:
+        ys, xs = np.ogrid[y0:y1, x0:x1]
+        out[y0:y1, x0:x1] = (xs - cx) ** 2 + (ys - cy) ** 2 <= radius_px * radius_px + 1e-9
+    return out
 
 
 def _mean_in_disc(values: np.ndarray, radius_px: float) -> np.ndarray:
@@ -216,6 +226,20 @@ class _Landable:
     rule: str                       # e.g. "rank >= safe and confidence >= 0.5"
 
 
+@functools.lru_cache(maxsize=4)
+def _nadir_terms(h: int, w: int, nx: float, ny: float) -> tuple[np.ndarray, np.ndarray]:
+    """(distance of each raster pixel from the nadir point, the nadir term 1 - distance / largest distance)
+    (read-only; a survey's photos share them, so they are computed once per size)."""
+    ys, xs = np.mgrid[:h, :w]
+    dist = np.hypot(xs - nx, ys - ny)
+    corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], dtype=np.float64)
+    d_ref = max(float(np.hypot(corners[:, 0] - nx, corners[:, 1] - ny).max()), 1e-9)
+    nadir_term = 1.0 - np.clip(dist / d_ref, 0.0, 1.0)
+    dist.flags.writeable = False
+    nadir_term.flags.writeable = False
+    return dist, nadir_term
+
+
 def _pick(raster: _Raster, clear: np.ndarray, radius_px: float, weights: dict[str, float], top_k: int,
           accept: Callable[[int, int], bool]) -> list[_Candidate]:
     """Feasible centres scored and thinned by NMS; `accept(x, y)` re-checks each one in the image.
@@ -228,18 +252,15 @@ def _pick(raster: _Raster, clear: np.ndarray, radius_px: float, weights: dict[st
     h, w = clear.shape
     clear_term = np.clip((clear - radius_px) / radius_px, 0.0, 1.0)
     safety_term = _mean_in_disc(raster.score, radius_px)
-    ys, xs = np.mgrid[:h, :w]
-    nx, ny = raster.nadir_xy
-    dist = np.hypot(xs - nx, ys - ny)
-    corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], dtype=np.float64)
-    d_ref = max(float(np.hypot(corners[:, 0] - nx, corners[:, 1] - ny).max()), 1e-9)
-    nadir_term = 1.0 - np.clip(dist / d_ref, 0.0, 1.0)
+    dist, nadir_term = _nadir_terms(h, w, *raster.nadir_xy)
     total = (weights["clearance"] * clear_term + weights["safety"] * safety_term
              + weights["nadir"] * nadir_term).astype(np.float64)
-    tier = np.zeros((h, w), np.int8)
     if raster.core is not None:
         tier = (clearance_px(raster.core) < radius_px).astype(np.int8)
-    key = np.where(feasible, total - 2.0 * tier, -np.inf)
+        key = np.where(feasible, total - 2.0 * tier, -np.inf)
+    else:  # no tiering: the key is the total (total - 0.0 is total, bit for bit)
+        tier = None
+        key = np.where(feasible, total, -np.inf)
 
     picked: list[_Candidate] = []
     failures = 0
@@ -257,7 +278,7 @@ def _pick(raster: _Raster, clear: np.ndarray, radius_px: float, weights: dict[st
         if ok:
             key[y0:y1, x0:x1][d2 < sup * sup] = -np.inf
             picked.append(_Candidate(x=x, y=y, clearance=float(clear[y, x]), total=float(total[y, x]),
-                                     tier=int(tier[y, x]), clear_term=float(clear_term[y, x]),
+                                     tier=int(tier[y, x]) if tier is not None else 0, clear_term=float(clear_term[y, x]),
                                      safety_term=float(safety_term[y, x]), nadir_term=float(nadir_term[y, x]),
                                      dist=float(dist[y, x])))
         else:

@@ -1,0 +1,127 @@
+"""Landing sites on the cautious map with the finer passes run only where they decide the sites.
+
+    from safeland.landing import LandingSpec, select_sites_cautious
+    res = select_sites_cautious(predictor.cautious_passes(rgb, zooms=(1, 2)), spec)
+    res.selection          # == select_sites(predictor.predict_cautious(rgb, (1, 2)), spec): same sites, same refusal
+    res.map                # the map they were chosen on: the full merge wherever the sites read it
+    res.tiles_run, res.tiles_total, res.rounds
+
+Why the answer equals selection on the full cautious merge F (the 1x map merged with the whole 2x pass).
+`CautiousPasses` gives a map C that equals F bit for bit on the pixels in `exact` and is the 1x map
+elsewhere, so C >= F everywhere (the merge only lowers rank, score and confidence). On the nadir path of
+`select_sites` every term of a centre p's sort key can then only drop from C to F:
+- landable(F) is a subset of landable(C), so clearance_F(p) <= clearance_C(p) and fewer centres are feasible;
+- the clearance term is increasing in the clearance; the safety term is a mean of scores (non-negative
+  weights), so it can only drop; the nadir term does not read the map; emergency tiering can only go up.
+So key_F(p) <= key_C(p) for every p. A site's key and every number reported about it read only the pixels
+of its *dependency disc*: the pixel centres within max(r, d) of its centre, d = its clearance + 0.5 = the
+distance to the nearest non-landable pixel centre (or the image border) on C; on F that nearest one is no
+farther, so it lies in the disc too. (The safety term and the footprint statistics read the footprint
+disc, radius r; the clearance term reads up to 2r + 0.5, the reported clearance up to d; the emergency
+tier up to r + 0.5.) If every selected site's disc lies in `exact`, its key is the same on C and F, and the
+greedy NMS of `select_sites` picks the same sites on F: at each step the site chosen on C has the highest
+key there, every other unsuppressed centre has key_F <= key_C <= that key, and one before it in row-major
+order with an equal key_F would have had key_C >= it and been chosen first; suppression depends only on
+the chosen centres. If C runs out of feasible centres, so does F. A refusal reads the whole landable mask
+(largest safe disc), so it is only accepted once every landable pixel of C is exact, when
+landable(C) = landable(F).
+
+The loop: select on C (at first the 1x map alone), grow `exact` over the selected sites' dependency discs
+(or, for a refusal, over the landable pixels), and repeat until that asks for nothing new. While the
+sites' keys are not settled it grows `exact` only over the discs their keys read (radius max(r, min(d,
+2r + 0.5)) + 1): the 1x map's clearances are often several times those of the full merge, and a whole
+tile becomes exact at once, so the reported clearance usually needs no further tile. It ends: every
+round runs at least one new tile, and with every tile run C = F.
+
+Not covered by the argument, and so not exact in this sense: the selection's whole-map summaries
+`landable_fraction` and `largest_safe_radius_*` (of a selection with sites) describe C, and are upper
+bounds of F's. Pitched cameras (the rectified ground raster reads resampled pixels) take the landable-tiles
+rule instead (`--zoom-tiles needed`), which is exact for them too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from safeland.landing import geometry as geo
+from safeland.landing.selection import SiteSelection, landable_mask, select_sites
+from safeland.landing.spec import LandingSpec, is_pitched
+from safeland.types import SafetyMap
+
+# pixels of the rectified path's bilinear ground raster read up to 1.5 px beside a landable one
+_GROW = np.ones((7, 7), np.uint8)
+
+
+@dataclass
+class CautiousSelection:
+    """`select_sites_cautious`'s answer: the selection, the map it was made on and what it cost."""
+
+    selection: SiteSelection
+    map: SafetyMap        # the full cautious merge on `exact` (every pixel the sites read), the 1x map elsewhere
+    first: SafetyMap      # the 1x map
+    exact: np.ndarray     # bool (H, W)
+    tiles_run: int        # finer-pass tiles run
+    tiles_total: int      # finer-pass tiles of the full computation
+    rounds: int           # select_sites calls
+
+
+def selects_in_image(spec: LandingSpec, shape: tuple[int, int]) -> bool:
+    """True when `select_sites` runs on the map itself (nadir camera, a plain scale or pixels), not on a
+    rectified ground raster."""
+    cam = geo.camera_for_shape(spec.camera, shape) if spec.camera is not None else None
+    return not is_pitched(cam)
+
+
+def dependency_region(selection: SiteSelection, shape: tuple[int, int], key_only: bool = False) -> np.ndarray:
+    """bool (H, W): the pixels the selected sites' keys and reported numbers read on the in-image path (see
+    the module docstring): for each site the pixel centres within max(radius, clearance + 0.5) + 1 px of its
+    centre (1 px spare). key_only: only what the sort key reads (the clearance capped at 2 radii)."""
+    h, w = shape
+    region = np.zeros(shape, bool)
+    for s in selection.sites:
+        cx, cy = s.center_px
+        d = float(s.clearance_px) + 0.5
+        if key_only:
+            d = min(d, 2.0 * float(s.radius_px) + 0.5)
+        rad = max(float(s.radius_px), d) + 1.0
+        y0, y1 = max(0, int(math.floor(cy - rad))), min(h, int(math.ceil(cy + rad)) + 1)
+        x0, x1 = max(0, int(math.floor(cx - rad))), min(w, int(math.ceil(cx + rad)) + 1)
+        ys, xs = np.ogrid[y0:y1, x0:x1]
+        region[y0:y1, x0:x1] |= (xs - cx) ** 2 + (ys - cy) ** 2 <= rad * rad
+    return region
+
+
+def select_sites_cautious(passes, spec: LandingSpec, max_rounds: int | None = None) -> CautiousSelection:
+    """`select_sites` on the cautious merge of `passes` (`Predictor.cautious_passes`), with the finer passes
+    run only on the tiles the chosen sites (or a refusal) read. The sites and the refusal equal those of
+    `select_sites(predictor.predict_cautious(rgb, zooms), spec)` (module docstring).
+
+    max_rounds: stop after this many selections even if not proven exact (tests only; None = until exact).
+    """
+    shape = passes.shape
+    rounds = 0
+    if not selects_in_image(spec, shape):
+        passes.require(cv2.dilate(landable_mask(passes.first, spec).astype(np.uint8), _GROW) > 0)
+    while True:
+        current = passes.merged()
+        selection = select_sites(current, spec)
+        rounds += 1
+        if not selects_in_image(spec, shape):
+            break
+        if selection.sites:
+            region = dependency_region(selection, shape)
+        else:  # a refusal's numbers (largest safe disc, landable share) read the whole landable mask
+            region = landable_mask(current, spec)
+        if not (region & ~passes.exact).any() or (max_rounds is not None and rounds >= max_rounds):
+            break
+        if selection.sites:  # settle where the sites are before their (farther-reaching) reported clearance
+            key_region = dependency_region(selection, shape, key_only=True)
+            if (key_region & ~passes.exact).any():
+                region = key_region
+        passes.require(region)
+    return CautiousSelection(selection=selection, map=current, first=passes.first, exact=passes.exact,
+                             tiles_run=passes.tiles_run, tiles_total=passes.tiles_total, rounds=rounds)
