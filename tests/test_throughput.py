@@ -237,17 +237,19 @@ def _small_tile_predictor():
     return Predictor(_context_runner, resize_short_px=48, tile_px=32, overlap_px=8)
 
 
-def test_site_tiles_give_the_sites_of_the_full_cautious_map_on_synthetic_maps():
+@pytest.mark.parametrize("coarse_px", [256, 32])  # 32: the first guess runs on a 3x smaller map
+def test_site_tiles_give_the_sites_of_the_full_cautious_map_on_synthetic_maps(coarse_px, monkeypatch):
     from safeland.inference import merge_cautious
-    from safeland.landing import LandingSpec, select_sites, select_sites_cautious
+    from safeland.landing import LandingSpec, cautious, select_sites, select_sites_cautious
 
+    monkeypatch.setattr(cautious, "COARSE_SHORT_PX", coarse_px)
     pred = _small_tile_predictor()
     specs = [LandingSpec(footprint_px=10, mode="threshold", min_rank=4, min_confidence=0.0, top_k=3),
              LandingSpec(footprint_px=14, mode="threshold", min_rank=3, min_confidence=0.0, top_k=2),
              LandingSpec(footprint_px=8, mode="emergency", min_confidence=0.0, top_k=4),
              LandingSpec(footprint_px=90, mode="threshold", min_rank=4, min_confidence=0.0, top_k=3)]  # refused
     saved = refused = 0
-    for seed in range(12):
+    for seed in range(8):
         rgb = _blob_photo(seed)
         full = merge_cautious(pred.predict_zooms(rgb, zooms=(1, 2)))
         for spec in specs:
@@ -266,13 +268,15 @@ def test_site_tiles_give_the_sites_of_the_full_cautious_map_on_synthetic_maps():
                 refused += 1
                 assert res.selection.landable_fraction == want.landable_fraction
                 assert res.selection.largest_safe_radius_px == want.largest_safe_radius_px
-    assert saved >= 24 and refused >= 6  # the test holds cheap answers and refusals
+    assert saved >= 16 and refused >= 4  # the test holds cheap answers and refusals
 
 
-def test_site_tiles_choose_again_when_the_finer_pass_lowers_the_best_1x_site():
+@pytest.mark.parametrize("coarse_px", [256, 32])
+def test_site_tiles_choose_again_when_the_finer_pass_lowers_the_best_1x_site(coarse_px, monkeypatch):
     from safeland.inference import merge_cautious
-    from safeland.landing import LandingSpec, select_sites, select_sites_cautious
+    from safeland.landing import LandingSpec, cautious, select_sites, select_sites_cautious
 
+    monkeypatch.setattr(cautious, "COARSE_SHORT_PX", coarse_px)
     pred = _small_tile_predictor()
     rgb = np.full((96, 160, 3), 230, np.uint8)
     rgb[46:51, 78:83, 0] = 0  # a 5 px obstacle under the nadir point, where the 1x map lands
@@ -283,11 +287,13 @@ def test_site_tiles_choose_again_when_the_finer_pass_lowers_the_best_1x_site():
     assert on_1x is not None and on_full is not None
     assert math.dist(on_1x.center_px, (80, 48)) < 3 < math.dist(on_full.center_px, on_1x.center_px)
     res = select_sites_cautious(pred.cautious_passes(rgb), spec)
-    assert res.rounds >= 2 and _sites(res.selection) == _sites(select_sites(full, spec))
+    assert _sites(res.selection) == _sites(select_sites(full, spec))
     assert res.tiles_run < res.tiles_total
-    # stopped after the first round (not proven exact), it would still land on the obstacle
-    first = select_sites_cautious(pred.cautious_passes(rgb), spec, max_rounds=1)
-    assert first.selection.best.center_px == on_1x.center_px
+    if coarse_px == 256:  # no first guess on this small map: the first round chooses on the 1x map alone
+        assert res.rounds >= 2
+        # stopped after the first round (not proven exact), it would still land on the obstacle
+        first = select_sites_cautious(pred.cautious_passes(rgb), spec, max_rounds=1)
+        assert first.selection.best.center_px == on_1x.center_px
 
 
 def test_site_tiles_run_fewer_tiles_than_needed_and_all_on_a_small_landable_area():

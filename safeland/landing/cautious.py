@@ -26,7 +26,8 @@ the chosen centres. If C runs out of feasible centres, so does F. A refusal read
 (largest safe disc), so it is only accepted once every landable pixel of C is exact, when
 landable(C) = landable(F).
 
-The loop: select on C (at first the 1x map alone), grow `exact` over the selected sites' dependency discs
+The loop: select on C (at first the 1x map with the tiles of a cheap guess run: the sites of the 1x map
+shrunk to a 256 px short side; a guess only decides which tiles run first), grow `exact` over the selected sites' dependency discs
 (or, for a refusal, over the landable pixels), and repeat until that asks for nothing new. While the
 sites' keys are not settled it grows `exact` only over the discs their keys read (radius max(r, min(d,
 2r + 0.5)) + 1): the 1x map's clearances are often several times those of the full merge, and a whole
@@ -106,6 +107,10 @@ def select_sites_cautious(passes, spec: LandingSpec, max_rounds: int | None = No
     rounds = 0
     if not selects_in_image(spec, shape):
         passes.require(cv2.dilate(landable_mask(passes.first, spec).astype(np.uint8), _GROW) > 0)
+    else:
+        guess = _coarse_guess(passes.first, spec)
+        if guess is not None:
+            passes.require(guess)
     while True:
         current = passes.merged()
         selection = select_sites(current, spec)
@@ -125,3 +130,38 @@ def select_sites_cautious(passes, spec: LandingSpec, max_rounds: int | None = No
         passes.require(region)
     return CautiousSelection(selection=selection, map=current, first=passes.first, exact=passes.exact,
                              tiles_run=passes.tiles_run, tiles_total=passes.tiles_total, rounds=rounds)
+
+
+COARSE_SHORT_PX = 256  # the first guess of where the sites are is made on the 1x map shrunk to this short side
+
+
+def _coarse_guess(first: SafetyMap, spec: LandingSpec) -> np.ndarray | None:
+    """Where the sites probably are, cheaply: the sites of the 1x map shrunk (landable = every pixel under
+    a coarse one landable), their keys' discs scaled back and grown by a coarse pixel. Only a guess of
+    which tiles to run first (the loop proves the answer); None when the map is small already."""
+    from dataclasses import replace
+
+    h, w = first.shape
+    f = min(h, w) // COARSE_SHORT_PX
+    if f < 2:
+        return None
+    hs, ws = h // f, w // f
+    land = cv2.resize(landable_mask(first, spec).astype(np.uint8) * 255, (ws, hs), interpolation=cv2.INTER_AREA)
+    small = SafetyMap(score=cv2.resize(np.asarray(first.score, np.float32), (ws, hs), interpolation=cv2.INTER_AREA),
+                      ranks=np.where(land == 255, 4, 0).astype(np.uint8), confidence=None, levels=5)
+    scaled = {"footprint_px": spec.footprint_px / f} if spec.footprint_px is not None else \
+        {"gsd_m": spec.gsd_m * f} if spec.gsd_m is not None else {}  # a camera is rescaled by select_sites
+    coarse = select_sites(small, replace(spec, mode="threshold", min_rank=4, min_confidence=0.0, **scaled))
+    if not coarse.sites:
+        return None
+    sx, sy = w / ws, h / hs
+    region = np.zeros(first.shape, bool)
+    for site in coarse.sites:
+        cx, cy = (site.center_px[0] + 0.5) * sx - 0.5, (site.center_px[1] + 0.5) * sy - 0.5
+        r = float(site.radius_px) * sx
+        rad = max(r, min((float(site.clearance_px) + 0.5) * sx, 2.0 * r + 0.5)) + 2.0 * max(sx, sy)
+        y0, y1 = max(0, int(cy - rad)), min(h, int(cy + rad) + 2)
+        x0, x1 = max(0, int(cx - rad)), min(w, int(cx + rad) + 2)
+        ys, xs = np.ogrid[y0:y1, x0:x1]
+        region[y0:y1, x0:x1] |= (xs - cx) ** 2 + (ys - cy) ** 2 <= rad * rad
+    return region
