@@ -137,7 +137,7 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
             return p
 
         def predict_with_cautious(self, rgb, dfi=None, zooms=(1, 2), needed=None):
-            # the CLI's default: merge of the 1x and 2x passes, the 2x one only where the 1x map is landable
+            # --zoom-tiles needed: merge of the 1x and 2x passes, the 2x one only where the 1x map is landable
             zoom_calls.append(zooms)
             m = predict(rgb)
             assert needed is not None and needed(m).dtype == bool
@@ -151,6 +151,22 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
         def for_ground_scale(self, factor):
             scales.append(factor)
             return self
+
+        def cautious_passes(self, rgb, dfi=None, zooms=(1, 2)):
+            # the CLI's default (--zoom-tiles sites): the finer passes where the chosen sites read the map
+            zoom_calls.append(zooms)
+            return FakePasses(predict(rgb))
+
+    class FakePasses:  # a 2x pass that changes nothing, already run everywhere
+        def __init__(self, m):
+            self.first, self.shape, self.exact = m, m.shape, np.ones(m.shape, bool)
+            self.tiles_run = self.tiles_total = 0
+
+        def merged(self):
+            return self.first
+
+        def require(self, region):
+            return 0
 
     zoom_calls, checks, scales = [], [], []
 
@@ -178,9 +194,14 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
     assert main(["evaluate-landing", "--dataset", "x", "--root", str(tmp_path), "--max-disagreement", "0.3",
                  "--check-views", "flip,mirror"]) == 2
     assert "--check-views" in capsys.readouterr().err
+    # --zoom-tiles needed goes through predict_with_cautious, with the same figures
+    out2 = tmp_path / "landing_needed.json"
+    assert main(["evaluate-landing", "--model", "fake", "--dataset", "synthetic", "--root", str(tmp_path),
+                 "--footprint-px", "20", "--json", str(out2), "--no-progress", "--zoom-tiles", "needed"]) == 0
+    assert json.loads(out2.read_text())["model"] == doc["model"] and len(zoom_calls) == 10
     # --zooms 1 is the single pass (predict); a bad list is one clear error.
     assert main(["evaluate-landing", "--dataset", "x", "--root", str(tmp_path), "--footprint-px", "20",
-                 "--zooms", "1", "--no-progress"]) == 0 and len(zoom_calls) == 5
+                 "--zooms", "1", "--no-progress"]) == 0 and len(zoom_calls) == 10
     capsys.readouterr()
     assert main(["evaluate-landing", "--dataset", "x", "--root", str(tmp_path), "--zooms", "1,x"]) == 2
     assert "--zooms" in capsys.readouterr().err
