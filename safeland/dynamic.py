@@ -168,7 +168,8 @@ class DynamicSafety:
     Args:
         gsd_m: ground metres per map pixel (nadir map; the forecaster works in metres through it).
         frame_step: frame-id difference between successive updates (the forecaster's 2.5 fps sample).
-        forecaster: a `LiveForecaster` (default: the shipped seq2seq ensemble with its scene memory), or
+        forecaster: a `LiveForecaster` (default: the shipped forecaster by class, `load_class_forecaster()`: the
+            seq2seq ensemble and the shipped per-class networks, with its scene memory), or
             "current" for no forecast: each agent is a disc at its current position (the static-snapshot
             baseline).
         radius_m: the agents' body radius, metres.
@@ -183,9 +184,10 @@ class DynamicSafety:
         if not (np.isfinite(radius_m) and radius_m > 0):
             raise SafelandError(f"dynamic map: radius_m must be a positive number of metres, got {radius_m}")
         if forecaster is None:
+            from safeland.forecast.classes import load_class_forecaster
             from safeland.forecast.live import LiveForecaster
 
-            forecaster = LiveForecaster(gsd_m=gsd_m, frame_step=frame_step)
+            forecaster = LiveForecaster(load_class_forecaster(), gsd_m=gsd_m, frame_step=frame_step)
         unit = getattr(forecaster, "gsd_m", None)
         if unit is not None and not np.isclose(unit, gsd_m, rtol=1e-6):
             raise SafelandError(f"dynamic map: the forecaster takes positions at {unit} m per unit but the map has "
@@ -196,10 +198,11 @@ class DynamicSafety:
         self.z = float(z)
         self.falloff_px = None if falloff_m is None else falloff_m / self.gsd_m
 
-    def observe(self, frame: int, ids, centres_px, motion: CameraMotion | None = None) -> Forecast:
+    def observe(self, frame: int, ids, centres_px, motion: CameraMotion | None = None, classes=None) -> Forecast:
         """Feed the agents seen at `frame` (ids (N,), centres (N, 2) in map pixels) to the forecaster and return
         their forecasts, without drawing a map (call it on every sample; `update` where a map is wanted).
-        `motion`: the frame's camera motion (None: a static camera)."""
+        `motion`: the frame's camera motion (None: a static camera). `classes`: (N,) the agents' detector class
+        names, for a forecaster by class (None: unknown, the default forecaster)."""
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         centres = np.asarray(centres_px, dtype=np.float64).reshape(-1, 2)
         if isinstance(self.forecaster, str):
@@ -207,10 +210,11 @@ class DynamicSafety:
                 raise SafelandError(f"dynamic map: forecaster {self.forecaster!r} is unknown; use a LiveForecaster "
                                     "or 'current'")
             return Forecast(mean=np.zeros((len(ids), 0, 2)), sigma=None)
+        kw = {} if classes is None else {"classes": list(classes)}
         if motion is None:
-            return self.forecaster.update(frame, ids, centres)
+            return self.forecaster.update(frame, ids, centres, **kw)
         return self.forecaster.update(frame, ids, centres, H_ref_to_cur=motion.H_ref_to_cur,
-                                      reference_index=motion.reference_index)
+                                      reference_index=motion.reference_index, **kw)
 
     def update(self, frame: int, static: SafetyMap, ids, centres_px,
                motion: CameraMotion | None = None) -> DynamicUpdate:

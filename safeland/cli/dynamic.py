@@ -38,7 +38,14 @@ def register(subparsers) -> None:
     p.add_argument("--backend", default="torch", choices=("torch", "onnx"), help="static model runtime")
     add_rank_threshold_argument(p)
     p.add_argument("--forecaster", default="seq2seq", choices=("seq2seq", "current"),
-                   help="seq2seq: the shipped forecaster with its scene memory; current: agents where they stand")
+                   help="seq2seq: the shipped forecaster by class with its scene memory; current: agents where they "
+                        "stand")
+    p.add_argument("--agent-class", default="person", choices=("person", "two_wheeler", "vehicle", "large_vehicle"),
+                   help="the detector class of the file's tracks (MOT files carry none): picks their forecaster "
+                        "(default person)")
+    p.add_argument("--class-forecaster", action="append", default=[], metavar="CLASS=CHECKPOINT",
+                   help="forecast agents of this detector class with this forecaster checkpoint ('default' = the "
+                        "default network); repeatable")
     p.add_argument("--radius-m", type=NON_NEGATIVE, default=0.5, help="agents' body radius, metres (default 0.5)")
     p.add_argument("--z", type=POSITIVE, default=2.0, help="corridor half-width in forecast sigmas (default 2)")
     p.add_argument("--falloff-m", type=NON_NEGATIVE, default=None, help="moderately-safe band outside the corridors, m")
@@ -120,8 +127,15 @@ def handler(args: argparse.Namespace) -> int:
     # sample, the static map made at the written samples (no smoothing), full-resolution maps, sites chosen here.
     from safeland.video import FORECAST_FPS, VideoSafety
 
+    from safeland.detect import CLASSES
+    from safeland.forecast.classes import parse_class_forecasters
+
+    by_class = parse_class_forecasters(args.class_forecaster)
+    if by_class and args.forecaster != "seq2seq":
+        raise SafelandError("--class-forecaster goes with --forecaster seq2seq")
+    agent_class = CLASSES.index(args.agent_class)
     vs = VideoSafety(gsd_m=gsd_m, fps=FORECAST_FPS, detector=None, predictor=predictor,
-                     forecaster=None if args.forecaster == "seq2seq" else "current", static_every=args.every,
+                     forecaster=args.forecaster, class_forecasters=by_class or None, static_every=args.every,
                      smoothing=0.0, map_px=max(width, height), radius_m={"person": args.radius_m}, z=args.z,
                      falloff_m=args.falloff_m, zooms=parse_zooms(args.zooms) if args.sites else (1.0,),
                      choose_site=False, static_camera=args.static_camera)
@@ -133,7 +147,8 @@ def handler(args: argparse.Namespace) -> int:
         boxes = tracks.boxes_xyxy[rows]
         n = len(boxes)
         res = vs.update(rgb, tracks=Tracks(boxes, tracks.ids[rows].astype(np.int64), np.ones(n),
-                                           np.full(n, -1, np.int64), np.arange(n)), refresh_static=f in decisions)
+                                           np.full(n, agent_class, np.int64), np.arange(n)),
+                        refresh_static=f in decisions)
         if f not in decisions:
             continue
         fc = res.forecasts

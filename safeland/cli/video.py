@@ -39,7 +39,11 @@ def register(subparsers) -> None:
     p.add_argument("--det-conf", type=number(0, 1, lo_open=True), default=None, help="detector confidence threshold (default: its own)")
     p.add_argument("--slice-px", type=number(64, 4096, integer=True), default=None, help="also detect in native slices of this size (slow)")
     p.add_argument("--forecaster", default="seq2seq", choices=("seq2seq", "current", "none"),
-                   help="seq2seq: shipped forecaster; current: agents where they stand; none: agents not drawn")
+                   help="seq2seq: shipped forecaster by class; current: agents where they stand; none: agents not drawn")
+    p.add_argument("--class-forecaster", action="append", default=[], metavar="CLASS=CHECKPOINT",
+                   help="with --forecaster seq2seq: forecast agents of this detector class (person, two_wheeler, "
+                        "vehicle, large_vehicle) with this forecaster checkpoint ('default' = the default network); "
+                        "repeatable")
     p.add_argument("--tracker", default="bytetrack", help="tracker (see safeland track)")
     p.add_argument("--map-px", type=number(32, 8192, integer=True), default=640, help="long side of the working maps, pixels (default 640)")
     p.add_argument("--smoothing", type=FRACTION, default=0.5,
@@ -124,8 +128,14 @@ def handler(args: argparse.Namespace) -> int:
     gsd = _ground_scale(args, width, height)
     check_site_arguments(args, width, height)
     camera = camera_from_args(args, width, height) if args.mavlink else None
+    from safeland.forecast.classes import parse_class_forecasters
+
+    by_class = parse_class_forecasters(args.class_forecaster)
+    if by_class and args.forecaster != "seq2seq":
+        raise SafelandError("--class-forecaster goes with --forecaster seq2seq")
     vs = VideoSafety(gsd_m=gsd, fps=fps, detector=args.detector, predictor=args.model, backend=args.backend,
-                     forecaster=args.forecaster, tracker=args.tracker, static_every=args.static_every,
+                     forecaster=args.forecaster, class_forecasters=by_class or None, tracker=args.tracker,
+                     static_every=args.static_every,
                      smoothing=args.smoothing, hysteresis=not args.no_hysteresis, landing=_landing(args),
                      map_px=args.map_px, det_conf=args.det_conf, slice_px=args.slice_px,
                      zooms=parse_zooms(args.zooms), threads=args.threads)

@@ -381,7 +381,7 @@ def sdd_video_dirs(root: str | os.PathLike, videos: str | tuple[str, ...] | list
 def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, scene: str | None = None,
                  split: str = "test", frame_step: int | None = None, stride: int = 1,
                  m_per_px: float | None = None, labels: tuple[str, ...] | None = None, neighbours: int = 0,
-                 neighbour_history: int = 1) -> dict:
+                 neighbour_history: int = 1, phases: int = 1) -> dict:
     """Windows of a dataset selection, plus units.
 
     Args:
@@ -393,15 +393,19 @@ def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, sce
         neighbours: if > 0, also the states of up to this many other agents at each window's last observed
             frame ("neighbours", see `neighbour_states`; for the social seq2seq model), each with
             `neighbour_history` past displacements.
+        phases: SDD only: read each video at this many 2.5 fps sampling phases (frame id % 12 = 0, 1, ...),
+            each phase a recording of its own (more windows of the same tracks, e.g. for a class with few
+            validation tracks; 1 = the evaluation protocol).
 
     Returns:
         {"windows": float64 (N, obs+pred, 2) in data units, "m_per_unit": float (N,) metres per unit per
          window (NaN where unknown), "unit": "m"|"px", "sources": [files], "recording": int (N,) index of each
          window's file in "sources", "last_frame": int (N,) frame id of its last observed sample,
-         "frame_steps": [frame-id step of each source]}, and "neighbours" float64
+         "frame_steps": [frame-id step of each source]}, "labels" (N,) each window's class (SDD) where
+        the format has classes, and "neighbours" float64
         (N, neighbours, 2 + 2 * neighbour_history) in data units when asked for.
     """
-    wins, scales, sources, nbrs = [], [], [], []
+    wins, scales, sources, nbrs, labs = [], [], [], [], []
     if dataset == "eth_ucy":
         if scene is None:
             raise SafelandError("--scene is required for --dataset eth_ucy (eth, hotel, univ, zara1, zara2)")
@@ -414,8 +418,11 @@ def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, sce
         scale_file = root / "estimated_scales.yaml"
         table = read_sdd_scales(scale_file) if scale_file.is_file() else {}
         unit = "px"
-        tsets = [read_sdd(root / v / "annotations.txt", m_per_px=table.get(v),
-                          subsample=frame_step or SDD_SUBSAMPLE, labels=labels) for v in vids]
+        sub = frame_step or SDD_SUBSAMPLE
+        if not 1 <= int(phases) <= sub:
+            raise SafelandError(f"phases must be 1..{sub} (the sampling phases of a {sub}-frame step), got {phases}")
+        tsets = [read_sdd(root / v / "annotations.txt", m_per_px=table.get(v), subsample=sub, labels=labels,
+                          phase=ph) for v in vids for ph in range(int(phases))]
     elif dataset == "mot":
         p = Path(root)
         if p.is_dir():
@@ -435,11 +442,14 @@ def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, sce
         sources.append(ts.source)
         recording.append(np.full(len(rows), i, dtype=np.int64))
         last_frames.append(ts.frame[last])
+        labs.append(None if ts.label is None else ts.label[last])
     w = np.concatenate(wins) if wins else np.zeros((0, obs + pred, 2))
     out = {"windows": w, "m_per_unit": np.concatenate(scales), "unit": unit, "sources": sources,
            "recording": np.concatenate(recording) if recording else np.zeros(0, np.int64),
            "last_frame": np.concatenate(last_frames).astype(np.int64) if last_frames else np.zeros(0, np.int64),
            "frame_steps": [int(ts.frame_step) for ts in tsets]}
+    if labs and all(lab is not None for lab in labs):
+        out["labels"] = np.concatenate(labs)
     if neighbours > 0:
         out["neighbours"] = np.concatenate(nbrs) if nbrs else np.zeros((0, neighbours, neighbour_width(neighbour_history)))
     return out

@@ -29,7 +29,7 @@ def make_predictor(model: str, pred_len: int):
 
 def evaluate_windows(predictor, wins: np.ndarray, obs: int, gsd_m: np.ndarray | None = None,
                      neighbours: np.ndarray | None = None, scene_memory: dict | None = None,
-                     timeline: dict | None = None) -> dict:
+                     timeline: dict | None = None, classes=None) -> dict:
     """ADE/FDE of `predictor` on windows float (N, obs + pred, 2) in data units.
 
     Args:
@@ -41,6 +41,8 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, gsd_m: np.ndarray | 
             with the errors made on its earlier agents, replayed in time order (`safeland.forecast.memory`).
         timeline: with scene_memory, when each window was observed: the "recording", "last_frame" and
             "frame_steps" entries of `load_windows`.
+        classes: (N,) each window's class name (`load_windows`' "labels"), for a forecaster by class
+            (`safeland.forecast.classes.ClassForecaster`); other forecasters ignore it.
 
     Returns:
         {"n", "ade", "fde"} in data units, plus "ade_m", "fde_m" where scales are known; where the predictor
@@ -61,7 +63,8 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, gsd_m: np.ndarray | 
         if not known:
             raise SafelandError("the seq2seq model works in metres and this data has no metres-per-pixel "
                                 "scale: pass gsd_m (or use `model` cv)")
-        fc = predictor.predict(wins[:, :obs], gsd_m=scales, pred_len=pred_len, neighbours=neighbours)
+        by_class = {"classes": classes} if hasattr(predictor, "by_class") else {}
+        fc = predictor.predict(wins[:, :obs], gsd_m=scales, pred_len=pred_len, neighbours=neighbours, **by_class)
     else:
         fc = predictor.predict(wins[:, :obs])
     mean, choice = fc.mean[:, :pred_len], None
@@ -125,9 +128,9 @@ def with_scene_memory(pred: np.ndarray, wins: np.ndarray, obs: int, scales: np.n
 def evaluate_predictor(predictor, dataset: str, root: str | os.PathLike, obs: int = 8, pred: int = 12,
                        scene_memory: dict | None = None, scene: str | None = None, split: str = "test",
                        frame_step: int | None = None, gsd_m: float | None = None,
-                       labels: tuple[str, ...] | None = None) -> tuple[dict, dict]:
+                       labels: tuple[str, ...] | None = None, phases: int = 1) -> tuple[dict, dict]:
     """Windows of a selection (scene, split, frame_step, gsd_m = metres per pixel of MOT data, labels: as
-    `load_windows`), with the neighbour states a social model needs, and the predictor's ADE/FDE on them (with
+    `load_windows`; phases: SDD sampling phases, as `load_windows`), with the neighbour states a social model needs, and the predictor's ADE/FDE on them (with
     `scene_memory` settings: corrected by a scene memory, see `evaluate_windows`).
 
     Returns:
@@ -136,9 +139,9 @@ def evaluate_predictor(predictor, dataset: str, root: str | os.PathLike, obs: in
     k = int(getattr(predictor, "neighbours", 0))
     d = load_windows(dataset, root, obs, pred, neighbours=k,
                      neighbour_history=int(getattr(predictor, "neighbour_history", 1)), scene=scene, split=split,
-                     frame_step=frame_step, m_per_px=gsd_m, labels=labels)
+                     frame_step=frame_step, m_per_px=gsd_m, labels=labels, phases=phases)
     return evaluate_windows(predictor, d["windows"], obs, d["m_per_unit"], d.get("neighbours"),
-                            scene_memory=scene_memory, timeline=d), d
+                            scene_memory=scene_memory, timeline=d, classes=d.get("labels")), d
 
 
 def evaluate(dataset: str, root: str | os.PathLike, model: str = "cv", obs: int = 8, pred: int = 12,

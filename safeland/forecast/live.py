@@ -38,6 +38,8 @@ class LiveForecaster:
     Args:
         predictor: a forecaster with `predict`, or the path of a seq2seq checkpoint (default: the shipped seq2seq
             ensemble); the seq2seq model gets `gsd_m` and the neighbours, others (constant velocity) only the tracks.
+            A forecaster by class (`safeland.forecast.classes.ClassForecaster`) also gets each track's class
+            name (`update(..., classes=...)`).
         memory: True = a `SceneMemory` with its defaults, a `SceneMemory` to use, or None = no memory.
         gsd_m: metres per unit of the positions given (1.0 = metres).
         frame_step: frame-id difference between successive calls (one sample; 0.4 s at the models' 2.5 fps).
@@ -64,11 +66,13 @@ class LiveForecaster:
         self._pending: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]] = []
 
     def update(self, frame: int, ids, xy, H_ref_to_cur: np.ndarray | None = None,
-               reference_index: int = 0) -> Forecast:
+               reference_index: int = 0, classes=None) -> Forecast:
         """The tracks seen at `frame` (ids (N,), positions (N, 2)) -> their forecasts, rows in the same order.
 
         With `H_ref_to_cur` (3, 3), `xy` are current-image positions and the forecasts come back in the current
-        image; `reference_index` names the reference frame (a new one clears what was kept in the old)."""
+        image; `reference_index` names the reference frame (a new one clears what was kept in the old).
+        `classes`: (N,) the tracks' class names (the detector's), for a forecaster by class; None = unknown
+        (the default forecaster for every track)."""
         if reference_index != self.reference_index:
             if self.reference_index is not None:
                 self._restart()
@@ -78,7 +82,7 @@ class LiveForecaster:
             if H.shape != (3, 3) or not np.isfinite(H).all() or abs(np.linalg.det(H)) < 1e-12:
                 raise SafelandError(f"live forecaster: H_ref_to_cur must be an invertible 3x3 homography, got {H}")
             fc = self.update(frame, ids, map_points(np.linalg.inv(H), np.asarray(xy, np.float64).reshape(-1, 2)),
-                             reference_index=reference_index)
+                             reference_index=reference_index, classes=classes)
             mean = map_points(H, fc.mean.reshape(-1, 2)).reshape(fc.mean.shape)
             return Forecast(mean=mean, sigma=fc.sigma)  # sigma stays in reference-frame units
         frame = int(frame)
@@ -98,9 +102,12 @@ class LiveForecaster:
             return Forecast(mean=np.zeros((0, self.pred_len, 2)), sigma=None)
         hist = [self._history(int(i), frame) for i in ids]
         obs = np.stack([extrapolate_history(h, self.obs_len) for h in hist])
+        if classes is not None and len(classes) != len(ids):
+            raise SafelandError(f"live forecaster: frame {frame} has {len(ids)} tracks but {len(classes)} class names")
         if getattr(self.predictor, "name", "") == "seq2seq":
             nb = self._neighbours(frame, ids) if self.predictor.neighbours > 0 else None
-            fc = self.predictor.predict(obs, gsd_m=self.gsd_m, neighbours=nb)
+            by_class = {"classes": classes} if hasattr(self.predictor, "by_class") else {}
+            fc = self.predictor.predict(obs, gsd_m=self.gsd_m, neighbours=nb, **by_class)
         else:
             fc = self.predictor.predict(obs)
         if self.memory is None:

@@ -26,12 +26,14 @@ Config keys (see configs/forecast.yaml):
         "ratio" = lowest mean over the data sections (eth_ucy, sdd) of ADE / constant-velocity ADE, so each
         dataset counts the same. init_from: a single forecaster's checkpoint (a run's model.pt) whose
         weights start the run (fine-tuning); its model section must match; an ensemble (e.g. "shipped", the
-        shipped weights) is refused.
+        shipped weights) needs init_member, the index of the member to start from (refused without it).
     data.eth_ucy: {root, scene, exclude_scene}: scene "all" = every scene's train/val portion (files
         de-duplicated by name), or one scene name = that scene's leave-one-out train/val splits (test scene
         unseen); exclude_scene (optional, with one scene) = also leave out a second scene's recordings.
-    data.sdd: {root, train, val, phases, labels}: train/val = SDD split names or video lists; phases = how
-        many 2.5 fps sampling phases of each training video to use (1..12; validation always uses phase 0).
+    data.sdd: {root, train, val, phases, val_phases, labels}: train/val = SDD split names or video lists;
+        phases = how many 2.5 fps sampling phases of each training video to use (1..12); val_phases = the same
+        for the validation videos (default 1: phase 0 alone; more for a class with few validation tracks);
+        labels = the SDD classes to keep (default all).
 Relative paths are resolved against the current folder. All windows are converted to metres.
 """
 
@@ -56,7 +58,7 @@ FORECAST_DEFAULTS = {
     "train": {"epochs": 20, "batch_size": 128, "lr": 2e-3, "teacher_forcing": 0.1, "rotate": True, "mirror": False,
               "speed_scale": None, "obs_noise_m": 0.0,
               "seed": 0, "threads": 1, "max_minutes": 30.0, "grad_clip": 1.0, "weight_decay": 0.0, "loss": "mse",
-              "init_from": None, "select": "ade"},
+              "init_from": None, "init_member": None, "select": "ade"},
 }
 SECTIONS = ("task", "out_dir", "obs", "pred", "model", "train", "data")
 
@@ -105,6 +107,7 @@ SETTING_RANGES = {
     "train.seed": (0, 2 ** 32 - 1, True, False), "train.threads": (1, None, True, False),
     "train.max_minutes": ((0,), None, False, False), "train.grad_clip": ((0,), None, False, False),
     "train.weight_decay": (0, None, False, False), "train.obs_noise_m": (0, None, False, False),
+    "train.init_member": (0, None, True, True),
 }
 
 
@@ -160,7 +163,10 @@ def build_windows(cfg: dict) -> dict:
         phases = int(d.get("phases", 1))
         if not 1 <= phases <= fdata.SDD_SUBSAMPLE:
             raise SafelandError(f"data.sdd.phases must be 1..{fdata.SDD_SUBSAMPLE}, got {phases}")
-        for split, dest, nph in (("train", tr, phases), ("val", va, 1)):
+        val_phases = int(d.get("val_phases", 1))
+        if not 1 <= val_phases <= fdata.SDD_SUBSAMPLE:
+            raise SafelandError(f"data.sdd.val_phases must be 1..{fdata.SDD_SUBSAMPLE}, got {val_phases}")
+        for split, dest, nph in (("train", tr, phases), ("val", va, val_phases)):
             n = 0
             for v in fdata.sdd_video_dirs(root, d.get(split, split)):
                 if v not in scales:
@@ -200,17 +206,26 @@ def make_loss(name: str):
     raise SafelandError(f"train.loss must be 'mse' or 'l2', got {name!r}")
 
 
-def init_weights(model, spec: str, model_cfg: dict) -> None:
-    """Start from a checkpoint's weights (`train.init_from`: a path or "shipped")."""
-    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS, ENSEMBLE_NAME, forecast_extra, model_config
+def init_weights(model, spec: str, model_cfg: dict, member: int | None = None) -> None:
+    """Start from a checkpoint's weights (`train.init_from`: a path or "shipped"); from an ensemble, the weights
+    of its member number `member` (`train.init_member`)."""
+    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS, ENSEMBLE_NAME, MODEL_NAME, forecast_extra, model_config
     from safeland.models.checkpoint import load_weights, read_checkpoint
 
     path = DEFAULT_WEIGHTS if str(spec) == "shipped" else Path(spec)
     ck = read_checkpoint(path)
     forecast_extra(ck)
     if ck["spec"]["name"] == ENSEMBLE_NAME:
-        raise SafelandError(f"train.init_from {path}: is an ensemble of {ck['spec']['kwargs']['n_members']} "
-                            "networks; fine-tune from one member's model.pt")
+        n = int(ck["spec"]["kwargs"]["n_members"])
+        if member is None or not 0 <= int(member) < n:
+            raise SafelandError(f"train.init_from {path}: is an ensemble of {n} networks; set train.init_member "
+                                f"to the member to start from (0..{n - 1}), or fine-tune from one member's model.pt")
+        prefix = f"members.{int(member)}."
+        ck = {**ck, "spec": {"name": MODEL_NAME,
+                             "kwargs": ck["spec"]["kwargs"]["member"]},
+              "state_dict": {k[len(prefix):]: v for k, v in ck["state_dict"].items() if k.startswith(prefix)}}
+    elif member is not None:
+        raise SafelandError(f"train.init_member {member}: {path} holds one network, not an ensemble; drop it")
     have = model_config(ck)
     want = {k: model_cfg.get(k) for k in have}
     if {k: v for k, v in have.items() if k != "dropout"} != {k: v for k, v in want.items() if k != "dropout"}:
@@ -349,7 +364,7 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
 
     model = build_model(cfg["model"])
     if tcfg.get("init_from") and not resume:  # on resume, last.pt already holds the fine-tuned weights
-        init_weights(model, tcfg["init_from"], cfg["model"])
+        init_weights(model, tcfg["init_from"], cfg["model"], tcfg.get("init_member"))
     opt = torch.optim.Adam(model.parameters(), lr=float(tcfg["lr"]), weight_decay=float(tcfg["weight_decay"]))
     epochs = int(tcfg["epochs"])
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(epochs, 1), eta_min=float(tcfg["lr"]) * 0.05)

@@ -99,8 +99,11 @@ class VideoSafety:
         predictor: the static safety model: a `safeland.inference.Predictor`, a model path, "default", or None
             (all ground safe: only the agents decide).
         backend: "torch" or "onnx", for a detector or predictor given by path.
-        forecaster: "seq2seq" (the shipped forecaster with its scene memory), "current" (each agent a disc
-            where it stands), "none" (agents not drawn: the static map alone), or a `LiveForecaster`.
+        forecaster: "seq2seq" (the shipped forecaster by class with its scene memory: each track forecast by
+            the network of its detector class, `safeland.forecast.classes`), "current" (each agent a disc where
+            it stands), "none" (agents not drawn: the static map alone), or a `LiveForecaster`.
+        class_forecasters: with "seq2seq", detector class -> forecaster checkpoint (None = the default network
+            for that class), replacing or adding to the shipped per-class forecasters.
         tracker: a `safeland.track.TRACKERS` key.
         static_every: run the static model every N frames (carried through the homography in between).
         smoothing: weight of the past in the static map's exponential average, [0, 1) (0: none).
@@ -122,7 +125,7 @@ class VideoSafety:
                  radius_m: dict | None = None, z: float = 2.0, falloff_m: float | None = None,
                  det_conf: float | None = None, slice_px: int | None = None, zooms=(1.0,),
                  threads: int | None = None, switch_margin: float = 0.1, switch_frames: int = 5,
-                 choose_site: bool = True, static_camera: bool = False):
+                 choose_site: bool = True, static_camera: bool = False, class_forecasters: dict | None = None):
         self.gsd_m = _check_positive("gsd_m", gsd_m)
         self.fps = _check_positive("fps", fps)
         if not (isinstance(map_px, (int, np.integer)) and 64 <= map_px <= 8192):
@@ -136,10 +139,17 @@ class VideoSafety:
         self.draw_agents = forecaster != "none"
         if isinstance(forecaster, str) and forecaster not in ("seq2seq", "current", "none"):
             raise SafelandError(f"forecaster must be 'seq2seq', 'current', 'none' or a LiveForecaster, got {forecaster!r}")
+        if class_forecasters and forecaster != "seq2seq":
+            raise SafelandError("class_forecasters go with forecaster='seq2seq' (the forecaster by class)")
+        if forecaster == "seq2seq":
+            from safeland.forecast.classes import load_class_forecaster
+            from safeland.forecast.live import LiveForecaster
+
+            forecaster = LiveForecaster(load_class_forecaster(by_class=class_forecasters), gsd_m=self.gsd_m,
+                                        frame_step=self.step)
         # "none" builds the light "current" forecaster (never used: nothing is drawn), not the seq2seq model
         self.dynamic = DynamicSafety(gsd_m=self.gsd_m, frame_step=self.step, z=z,
-                                     forecaster={"seq2seq": None, "none": "current"}.get(forecaster, forecaster)
-                                     if isinstance(forecaster, str) else forecaster)
+                                     forecaster="current" if forecaster == "none" else forecaster)
         self.z, self.falloff_m = float(z), falloff_m
         self.radius_m = dict(DEFAULT_RADIUS_M if radius_m is None else radius_m)
         for name, r in self.radius_m.items():
@@ -251,13 +261,17 @@ class VideoSafety:
 
     # ------------------------------------------------------------------------------------------- stages
     def _class_names(self, dets, tracks: Tracks) -> list[str]:
+        """Each track's detector class name: its detection's, else its class id's (a track without one: person)."""
+        from safeland.detect import CLASSES
+
         names = dets.data.get("class_name") if hasattr(dets, "data") else None
+        classes = self.detector.classes if self.detector is not None else CLASSES
         out = []
         for d, c in zip(tracks.det_index, tracks.class_ids):
             if names is not None and len(names) > int(d):
                 out.append(str(names[int(d)]))
-            elif self.detector is not None and 0 <= int(c) < len(self.detector.classes):
-                out.append(self.detector.classes[int(c)])
+            elif 0 <= int(c) < len(classes):
+                out.append(classes[int(c)])
             else:
                 out.append("person")
         return out
@@ -276,7 +290,7 @@ class VideoSafety:
             horizon = int(self.dynamic.forecaster.pred_len)
             if k % self.step == 0:
                 with _one_torch_thread():
-                    fc = self.dynamic.observe(k, ids, centres, motion=motion)
+                    fc = self.dynamic.observe(k, ids, centres, motion=motion, classes=names)
                 to_ref = np.linalg.inv(motion.H_ref_to_cur)
                 sig = _sigma_rows(fc.sigma, len(ids), horizon)
                 alive = set(ids.tolist())
