@@ -188,14 +188,17 @@ def _select_patches(g: np.ndarray, mask: np.ndarray | None, patch: int, grid: tu
     return np.asarray(out, dtype=np.int64).reshape(-1, 2)
 
 
-def _subpixel(res: np.ndarray, r: int, c: int) -> tuple[float, float]:
-    """Parabola-fit offset (dx, dy) of a correlation peak at (r, c), each in (-0.5, 0.5)."""
+def _subpixel_offsets(nbh: np.ndarray) -> np.ndarray:
+    """Parabola-fit offsets (dx, dy), each in [-0.5, 0.5], of correlation peaks (all away from the result's
+    edges), in float32 as the results are: nbh float32 (N, 5) = (left, peak, right, up, down) -> float64 (N, 2).
+    One vectorised call per pyramid level instead of one per patch."""
     def off(m1, z, p1):
         den = m1 - 2 * z + p1
-        return 0.0 if den >= 0 else float(np.clip(0.5 * (m1 - p1) / den, -0.5, 0.5))
-    dx = off(res[r, c - 1], res[r, c], res[r, c + 1]) if 0 < c < res.shape[1] - 1 else 0.0
-    dy = off(res[r - 1, c], res[r, c], res[r + 1, c]) if 0 < r < res.shape[0] - 1 else 0.0
-    return dx, dy
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(den >= 0, 0.0, np.clip(0.5 * (m1 - p1) / den, -0.5, 0.5)).astype(np.float64)
+
+    left, peak, right, up, down = nbh.T
+    return np.stack([off(left, peak, right), off(up, peak, down)], axis=1)
 
 
 def _ncc_level(ga: np.ndarray, gb_w: np.ndarray, centres: np.ndarray, patch: int, radius: int,
@@ -206,7 +209,7 @@ def _ncc_level(ga: np.ndarray, gb_w: np.ndarray, centres: np.ndarray, patch: int
     """
     h, w = ga.shape
     half = patch // 2
-    src, off = [], []
+    src, off, nbh = [], [], []
     for x, y in centres:
         tpl = ga[y - half:y - half + patch, x - half:x - half + patch]
         x0, y0 = x - half - radius, y - half - radius
@@ -220,10 +223,14 @@ def _ncc_level(ga: np.ndarray, gb_w: np.ndarray, centres: np.ndarray, patch: int
         _, peak, _, (pc, pr) = cv2.minMaxLoc(res)
         if not (peak >= min_ncc) or pc in (0, res.shape[1] - 1) or pr in (0, res.shape[0] - 1):
             continue  # weak, or on the window edge (the true peak may lie outside the search range)
-        dx, dy = _subpixel(res, pr, pc)
+        # the peak is inside the result (checked above): its row and column neighbours, for the sub-pixel fit
+        nbh.append((res[pr, pc - 1], res[pr, pc], res[pr, pc + 1], res[pr - 1, pc], res[pr + 1, pc]))
         src.append((x, y))
-        off.append((cx0 + pc + dx + half - x, cy0 + pr + dy + half - y))
-    return np.asarray(src, dtype=np.float64).reshape(-1, 2), np.asarray(off, dtype=np.float64).reshape(-1, 2)
+        off.append((cx0 + pc + half - x, cy0 + pr + half - y))
+    off = np.asarray(off, dtype=np.float64).reshape(-1, 2)
+    if len(off):
+        off += _subpixel_offsets(np.asarray(nbh, dtype=np.float32))
+    return np.asarray(src, dtype=np.float64).reshape(-1, 2), off
 
 
 def _fit(src: np.ndarray, dst: np.ndarray, thr: float, similarity: bool = False):

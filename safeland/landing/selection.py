@@ -27,6 +27,7 @@ How it works (see docs/landing.md):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from typing import Callable
@@ -216,6 +217,20 @@ class _Landable:
     rule: str                       # e.g. "rank >= safe and confidence >= 0.5"
 
 
+@functools.lru_cache(maxsize=4)
+def _nadir_terms(h: int, w: int, nx: float, ny: float) -> tuple[np.ndarray, np.ndarray]:
+    """(distance of each pixel from the nadir point, the nadir preference term 1 - distance / farthest corner),
+    float64 (h, w), read-only: the same for every frame of a video, so kept (a few ms per 640x360 map)."""
+    ys, xs = np.mgrid[:h, :w]
+    dist = np.hypot(xs - nx, ys - ny)
+    corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], dtype=np.float64)
+    d_ref = max(float(np.hypot(corners[:, 0] - nx, corners[:, 1] - ny).max()), 1e-9)
+    nadir_term = 1.0 - np.clip(dist / d_ref, 0.0, 1.0)
+    dist.setflags(write=False)
+    nadir_term.setflags(write=False)
+    return dist, nadir_term
+
+
 def _pick(raster: _Raster, clear: np.ndarray, radius_px: float, weights: dict[str, float], top_k: int,
           accept: Callable[[int, int], bool]) -> list[_Candidate]:
     """Feasible centres scored and thinned by NMS; `accept(x, y)` re-checks each one in the image.
@@ -228,12 +243,7 @@ def _pick(raster: _Raster, clear: np.ndarray, radius_px: float, weights: dict[st
     h, w = clear.shape
     clear_term = np.clip((clear - radius_px) / radius_px, 0.0, 1.0)
     safety_term = _mean_in_disc(raster.score, radius_px)
-    ys, xs = np.mgrid[:h, :w]
-    nx, ny = raster.nadir_xy
-    dist = np.hypot(xs - nx, ys - ny)
-    corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], dtype=np.float64)
-    d_ref = max(float(np.hypot(corners[:, 0] - nx, corners[:, 1] - ny).max()), 1e-9)
-    nadir_term = 1.0 - np.clip(dist / d_ref, 0.0, 1.0)
+    dist, nadir_term = _nadir_terms(h, w, float(raster.nadir_xy[0]), float(raster.nadir_xy[1]))
     total = (weights["clearance"] * clear_term + weights["safety"] * safety_term
              + weights["nadir"] * nadir_term).astype(np.float64)
     tier = np.zeros((h, w), np.int8)

@@ -117,6 +117,9 @@ class VideoSafety:
         det_conf, slice_px: detector confidence threshold and slice size (None = whole frame only).
         zooms: working-resolution factors of the static map (`Predictor.predict_cautious`); (1,) = one pass.
         threads: torch / onnxruntime threads for models loaded here.
+        overlap: run the static model, on the frames its schedule refreshes, in a worker thread while the
+            detector and the ego-motion run (the same maps; `timings_ms["static"]` is then what is left to wait
+            for). False: one stage after the other.
     """
 
     def __init__(self, gsd_m: float, fps: float, *, detector="default", predictor="default", backend: str = "torch",
@@ -125,7 +128,8 @@ class VideoSafety:
                  radius_m: dict | None = None, z: float = 2.0, falloff_m: float | None = None,
                  det_conf: float | None = None, slice_px: int | None = None, zooms=(1.0,),
                  threads: int | None = None, switch_margin: float = 0.1, switch_frames: int = 5,
-                 choose_site: bool = True, static_camera: bool = False, class_forecasters: dict | None = None):
+                 choose_site: bool = True, static_camera: bool = False, class_forecasters: dict | None = None,
+                 overlap: bool = True):
         self.gsd_m = _check_positive("gsd_m", gsd_m)
         self.fps = _check_positive("fps", fps)
         if not (isinstance(map_px, (int, np.integer)) and 64 <= map_px <= 8192):
@@ -161,6 +165,8 @@ class VideoSafety:
         self.choose_site = bool(choose_site)
         self.static = StaticMapCarrier(every=static_every, smoothing=smoothing)
         self.keeper = SiteKeeper(hysteresis=hysteresis, switch_margin=switch_margin, switch_frames=switch_frames)
+        self.overlap = bool(overlap)
+        self._worker = None  # the thread the static model runs in (made on first use)
         self.index = -1
         self._shape: tuple[int, int] | None = None
         self._forecast_ref: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # id -> (mean, sigma) reference px
@@ -212,6 +218,15 @@ class VideoSafety:
             ms[stage] = ms.get(stage, 0.0) + 1000.0 * (now - clock)
             clock = now
 
+        # The static model needs only the frame: on the frames its schedule refreshes, start it now so that it
+        # runs while the detector and the ego-motion do (both release the GIL in onnxruntime / OpenCV).
+        early = None
+        if self.overlap and self.predictor is not None and self.static.due(k):
+            if self._worker is None:
+                from concurrent.futures import ThreadPoolExecutor
+
+                self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="safeland-static")
+            early = self._worker.submit(self._static_map, rgb, grid)
         if tracks is not None:
             dets = sv.Detections(xyxy=np.asarray(tracks.boxes_xyxy, np.float32).reshape(-1, 4)) if len(tracks) \
                 else sv.Detections.empty()
@@ -240,8 +255,9 @@ class VideoSafety:
         lap("forecast")
         H_ref_map = S @ motion.H_ref_to_cur @ np.linalg.inv(S)
         refreshed = refresh_static or self.static.needs_refresh(motion)
+        new = None if early is None else early.result()  # due frames always refresh (needs_refresh)
         if refreshed:
-            static = self.static.refresh(self._static_map(rgb, grid), motion, H_ref_map)
+            static = self.static.refresh(new if new is not None else self._static_map(rgb, grid), motion, H_ref_map)
         else:
             static = self.static.carry(motion, H_ref_map, grid)
         lap("static")

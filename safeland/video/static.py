@@ -48,6 +48,12 @@ class StaticMapCarrier:
         self.every, self.smoothing = int(every), float(smoothing)
         self._kept: _Kept | None = None
 
+    def due(self, frame_index: int) -> bool:
+        """Whether the schedule alone refreshes this frame (no map yet, or `every` frames since the last refresh):
+        known before the frame's camera motion is (`needs_refresh` also refreshes on a lost reference)."""
+        k = self._kept
+        return k is None or frame_index - k.frame_index >= self.every
+
     def needs_refresh(self, motion: CameraMotion) -> bool:
         """Whether the model must run on this frame: every N frames, and whenever the map cannot be carried
         (no map yet, or the camera lost its reference since the last refresh)."""
@@ -77,12 +83,14 @@ class StaticMapCarrier:
 
     def carry(self, motion: CameraMotion, H_ref_to_cur: np.ndarray, shape: tuple[int, int]) -> SafetyMap:
         """The last refreshed map carried into this frame (call only when `needs_refresh` is False)."""
-        k = self._carried(motion, H_ref_to_cur, shape)
+        k = self._carried(motion, H_ref_to_cur, shape, with_level=False)
         if k is None:
             raise SafelandError("the static map cannot be carried into this frame; refresh it first")
         return SafetyMap(score=k.score, ranks=k.ranks, confidence=k.confidence, levels=5)
 
-    def _carried(self, motion: CameraMotion, H_ref_to_cur: np.ndarray, shape) -> _Kept | None:
+    def _carried(self, motion: CameraMotion, H_ref_to_cur: np.ndarray, shape, with_level: bool = True) -> _Kept | None:
+        """The kept map warped into this frame; `with_level=False` skips the rank level (only a refresh's
+        smoothing reads it), one warp of four."""
         k = self._kept
         if k is None or k.reference_index != motion.reference_index:
             return None
@@ -93,7 +101,7 @@ class StaticMapCarrier:
         score = warp_map(k.score, H, shape, nodata=nan)
         unknown = ~np.isfinite(score)
         return _Kept(score=np.where(unknown, 0.0, score).astype(np.float32),
-                     level=warp_map(k.level, H, shape, nodata=nan),
+                     level=warp_map(k.level, H, shape, nodata=nan) if with_level else None,
                      ranks=warp_map(k.ranks, H, shape, nodata=IGNORE),
                      confidence=np.nan_to_num(warp_map(k.confidence, H, shape, nodata=0.0), nan=0.0).astype(np.float32),
                      H_ref_to_frame=H_ref_to_cur, reference_index=k.reference_index, frame_index=k.frame_index)
