@@ -13,7 +13,8 @@ import numpy as np
 from safeland.egomotion.geometry import _check_h, _check_mask, _scale_homography, _to_gray, _to_scaled, map_points
 from safeland.errors import SafelandError
 
-__all__ = ["METHODS", "DEFAULT_METHOD", "HomographyInfo", "EstimatorConfig", "estimate_homography"]
+__all__ = ["METHODS", "DEFAULT_METHOD", "HomographyInfo", "EstimatorConfig", "PreparedFrame", "estimate_homography",
+           "prepare_frame"]
 
 METHODS = ("ncc", "orb", "sift", "hybrid")
 DEFAULT_METHOD = "hybrid"
@@ -102,19 +103,78 @@ class EstimatorConfig:
     seed: int = 0
 
 
-def _resize_inputs(ga, gb, ma, mb, cfg):
-    h, w = ga.shape
+def _resize_one(g, m, cfg):
+    """A gray frame and its mask at the working resolution, and the factors (sx, sy) actually applied."""
+    h, w = g.shape
     s = min(1.0, cfg.work_width_px / float(w))
     sx = sy = 1.0
     if s < 1.0:
         size = (max(1, round(w * s)), max(1, round(h * s)))
         sx, sy = size[0] / float(w), size[1] / float(h)  # the factors actually applied (rounded sizes)
-        ga = cv2.resize(ga, size, interpolation=cv2.INTER_AREA)
-        gb = cv2.resize(gb, size, interpolation=cv2.INTER_AREA)
+        g = cv2.resize(g, size, interpolation=cv2.INTER_AREA)
         # A mask pixel that is partly masked stays masked (area > 0): movers must not leak in.
-        ma = None if ma is None else cv2.resize(ma.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0
-        mb = None if mb is None else cv2.resize(mb.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0
+        m = None if m is None else cv2.resize(m.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0
+    return g, m, sx, sy
+
+
+def _resize_inputs(ga, gb, ma, mb, cfg):
+    ga, ma, sx, sy = _resize_one(ga, ma, cfg)
+    gb, mb, _, _ = _resize_one(gb, mb, cfg)
     return ga, gb, ma, mb, sx, sy
+
+
+def _pyramid(g, m, levels: int):
+    """The NCC pyramid of a working-resolution frame (level 0 = itself, each next pyrDown) and its mask's."""
+    imgs, masks = [g], [m]
+    for _ in range(1, levels):
+        imgs.append(cv2.pyrDown(imgs[-1]))
+        prev = masks[-1]
+        # float so that a partly masked pixel stays masked (uint8 averaging would round it away)
+        masks.append(None if prev is None else cv2.resize(prev.astype(np.float32),
+                                                          (imgs[-1].shape[1], imgs[-1].shape[0]),
+                                                          interpolation=cv2.INTER_AREA) > 0)
+    return imgs, masks
+
+
+def _level_centres(pyr, masks, cfg) -> list[np.ndarray]:
+    """Frame A's patch centres per pyramid level (textured, away from its movers)."""
+    out = []
+    for lev, (A, q) in enumerate(zip(pyr, masks)):
+        # Coarser levels only need to bring the next level within its +-search_px: half the patches.
+        grid = cfg.grid if lev == 0 else (max(3, cfg.grid[0] // 2), max(2, cfg.grid[1] // 2))
+        # Coarse patches span a large area: tolerate a little of a mover in them (20 %) rather than lose
+        # the level to a large mask; the finest level, which fixes the accuracy, uses none.
+        out.append(_select_patches(A, q, cfg.patch_px, grid, cfg.min_texture, margin=0,
+                                   max_masked_frac=0.0 if lev == 0 else 0.2))
+    return out
+
+
+@dataclass
+class PreparedFrame:
+    """Frame A's share of an NCC estimate, which needs nothing of frame B: its working-resolution pyramid, its
+    mask's, and its patch centres per level (`prepare_frame`). Made ahead of time, e.g. in a worker thread while
+    B's detections are computed, it gives the same estimate as without it."""
+
+    gray: np.ndarray           # the (H, W) uint8 frame it was made from (`estimate_homography` checks identity)
+    mask: np.ndarray | None    # and its mask
+    config: EstimatorConfig
+    pyramid: list
+    masks: list
+    centres: list
+    sx: float
+    sy: float
+
+
+def prepare_frame(gray: np.ndarray, mask: np.ndarray | None = None,
+                  config: EstimatorConfig | None = None) -> PreparedFrame:
+    """`PreparedFrame` of a gray frame (H, W) uint8 and its bool mask (True = exclude) as frame A."""
+    cfg = config or EstimatorConfig()
+    g = _to_gray(gray, "frame_a")
+    m = _check_mask(mask, g.shape, "mask")
+    s, sm, sx, sy = _resize_one(g, m, cfg)
+    pyr, masks = _pyramid(s, sm, cfg.levels)
+    return PreparedFrame(gray=gray, mask=mask, config=cfg, pyramid=pyr, masks=masks,
+                         centres=_level_centres(pyr, masks, cfg), sx=sx, sy=sy)
 
 
 def _sane(H: np.ndarray, shape: tuple[int, int], max_scale: float) -> str:
@@ -250,18 +310,15 @@ def _fit(src: np.ndarray, dst: np.ndarray, thr: float, similarity: bool = False)
     return H / H[2, 2], inl.ravel().astype(bool)
 
 
-def _ncc_estimate(ga, gb, ma, mb, prior_s, cfg):
-    """Patch-NCC pyramid on working-resolution images. Returns (H_s, src, dst, n_matches, reason)."""
-    pa, pb = [ga], [gb]
-    qa, qb = [ma], [mb]
-    for _ in range(1, cfg.levels):
-        pa.append(cv2.pyrDown(pa[-1]))
-        pb.append(cv2.pyrDown(pb[-1]))
-        for q in (qa, qb):
-            m = q[-1]
-            # float so that a partly masked pixel stays masked (uint8 averaging would round it away)
-            q.append(None if m is None else cv2.resize(m.astype(np.float32), (pa[-1].shape[1], pa[-1].shape[0]),
-                                                       interpolation=cv2.INTER_AREA) > 0)
+def _ncc_estimate(ga, gb, ma, mb, prior_s, cfg, prepared: PreparedFrame | None = None):
+    """Patch-NCC pyramid on working-resolution images (frame A's share from `prepared` when given). Returns
+    (H_s, src, dst, n_matches, reason)."""
+    if prepared is None:
+        pa, qa = _pyramid(ga, ma, cfg.levels)
+        centres_a = _level_centres(pa, qa, cfg)
+    else:
+        pa, qa, centres_a = prepared.pyramid, prepared.masks, prepared.centres
+    pb, qb = _pyramid(gb, mb, cfg.levels)
     # Coarsest level first. Without a prior the coarsest search must span the largest expected motion.
     H = np.eye(3) if prior_s is None else prior_s.copy()
     src = dst = np.zeros((0, 2))
@@ -281,12 +338,7 @@ def _ncc_estimate(ga, gb, ma, mb, prior_s, cfg):
         # rotation/scale no longer decorrelate the patches: B_w(x) = B(H x).
         Bw = cv2.warpPerspective(B, Hl, (A.shape[1], A.shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                  borderMode=cv2.BORDER_REFLECT)
-        # Coarser levels only need to bring the next level within its +-search_px: half the patches.
-        grid = cfg.grid if lev == 0 else (max(3, cfg.grid[0] // 2), max(2, cfg.grid[1] // 2))
-        # Coarse patches span a large area: tolerate a little of a mover in them (20 %) rather than lose
-        # the level to a large mask; the finest level, which fixes the accuracy, uses none.
-        centres = _select_patches(A, qa[lev], cfg.patch_px, grid, cfg.min_texture, margin=0,
-                                  max_masked_frac=0.0 if lev == 0 else 0.2)
+        centres = centres_a[lev]
         if len(centres) < 4:
             if lev > 0:
                 continue  # try the finer level, which has more room between masked areas
@@ -350,15 +402,16 @@ def _feature_estimate(ga, gb, ma, mb, method, cfg):
 def estimate_homography(frame_a: np.ndarray, frame_b: np.ndarray, mask: np.ndarray | None = None,
                         method: str = DEFAULT_METHOD, prior: np.ndarray | None = None,
                         mask_b: np.ndarray | None = None,
-                        config: EstimatorConfig | None = None) -> tuple[np.ndarray, HomographyInfo]:
+                        config: EstimatorConfig | None = None,
+                        prepared_a: PreparedFrame | None = None) -> tuple[np.ndarray, HomographyInfo]:
     if method != "hybrid":
-        return _estimate(frame_a, frame_b, mask, method, prior, mask_b, config)
+        return _estimate(frame_a, frame_b, mask, method, prior, mask_b, config, prepared_a)
     t0 = time.perf_counter()
-    H, info = _estimate(frame_a, frame_b, mask, "ncc", prior, mask_b, config)
+    H, info = _estimate(frame_a, frame_b, mask, "ncc", prior, mask_b, config, prepared_a)
     if not info.reliable:
         Ho, info_o = _estimate(frame_a, frame_b, mask, "orb", None, mask_b, config)
         if info_o.reliable:
-            Hn, info_n = _estimate(frame_a, frame_b, mask, "ncc", Ho, mask_b, config)
+            Hn, info_n = _estimate(frame_a, frame_b, mask, "ncc", Ho, mask_b, config, prepared_a)
             H, info = (Hn, info_n) if info_n.reliable else (Ho, info_o)
         elif info_o.n_inliers > info.n_inliers:
             H, info = Ho, info_o
@@ -371,7 +424,8 @@ def estimate_homography(frame_a: np.ndarray, frame_b: np.ndarray, mask: np.ndarr
 def _estimate(frame_a: np.ndarray, frame_b: np.ndarray, mask: np.ndarray | None = None,
               method: str = DEFAULT_METHOD, prior: np.ndarray | None = None,
               mask_b: np.ndarray | None = None,
-              config: EstimatorConfig | None = None) -> tuple[np.ndarray, HomographyInfo]:
+              config: EstimatorConfig | None = None,
+              prepared_a: PreparedFrame | None = None) -> tuple[np.ndarray, HomographyInfo]:
     """Homography mapping pixels of frame_a into frame_b, from the static background.
 
     Args:
@@ -384,6 +438,8 @@ def _estimate(frame_a: np.ndarray, frame_b: np.ndarray, mask: np.ndarray | None 
             Ignored by the feature methods, whose matching is global.
         mask_b: optional (H, W) bool exclusion mask for frame_b (its movers).
         config: tuning; `EstimatorConfig()` by default.
+        prepared_a: `prepare_frame(frame_a, mask, config)` made beforehand (the NCC method then skips frame A's
+            share); ignored unless made from these very frame_a, mask and config objects.
 
     Returns:
         (H, info): H (3, 3) float64 with H[2, 2] = 1, mapping (x, y, 1) of frame_a to frame_b in input
@@ -407,10 +463,16 @@ def _estimate(frame_a: np.ndarray, frame_b: np.ndarray, mask: np.ndarray | None 
     pr = None if prior is None else _check_h(prior, "prior")
     info = HomographyInfo(method=method, used_prior=pr is not None and method in ("ncc", "hybrid"))
     cv2.setRNGSeed(cfg.seed)
-    sa, sb, sma, smb, sx, sy = _resize_inputs(ga, gb, ma, mb, cfg)
+    prep = prepared_a if (prepared_a is not None and method == "ncc" and prepared_a.gray is frame_a
+                          and prepared_a.mask is mask and prepared_a.config is cfg) else None
+    if prep is None:
+        sa, sb, sma, smb, sx, sy = _resize_inputs(ga, gb, ma, mb, cfg)
+    else:
+        sa, sma, sx, sy = prep.pyramid[0], prep.masks[0], prep.sx, prep.sy
+        sb, smb, _, _ = _resize_one(gb, mb, cfg)
     if method == "ncc":
         prior_s = None if pr is None else _to_scaled(pr, sx, sy)
-        Hs, src, dst, n, reason = _ncc_estimate(sa, sb, sma, smb, prior_s, cfg)
+        Hs, src, dst, n, reason = _ncc_estimate(sa, sb, sma, smb, prior_s, cfg, prep)
     else:
         Hs, src, dst, n, reason = _feature_estimate(sa, sb, sma, smb, method, cfg)
     info.n_matches = int(n)

@@ -9,7 +9,8 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from safeland.egomotion.estimate import DEFAULT_METHOD, METHODS, EstimatorConfig, HomographyInfo, estimate_homography
+from safeland.egomotion.estimate import (DEFAULT_METHOD, METHODS, EstimatorConfig, HomographyInfo, estimate_homography,
+                                        prepare_frame)
 from safeland.egomotion.geometry import _check_mask, _to_gray, boxes_to_mask
 from safeland.errors import SafelandError
 
@@ -83,10 +84,18 @@ class EgoMotion:
         self._prev: np.ndarray | None = None
         self._prev_mask: np.ndarray | None = None
         self._prior: np.ndarray | None = None
+        self._prepared = None
+
+    def prepare(self) -> None:
+        """Do the previous frame's share of the next estimate now (`estimate.prepare_frame`), e.g. in a worker
+        thread while the next frame's detector runs; `update` then uses it and gives the same motion. Call it
+        between updates, not during one."""
+        if self._prev is not None and self.method in ("ncc", "hybrid"):
+            self._prepared = prepare_frame(self._prev, self._prev_mask, self.config)
 
     def reset(self) -> None:
         """Forget all frames: the next `update` starts a new reference."""
-        self._prev = self._prev_mask = self._prior = None
+        self._prev = self._prev_mask = self._prior = self._prepared = None
         self.H_ref_to_cur = np.eye(3)
         self.frame_index = -1
         self.reference_index = 0
@@ -111,9 +120,12 @@ class EgoMotion:
         if gray.shape != self._prev.shape:
             raise SafelandError(f"frame {self.frame_index} is {gray.shape[1]}x{gray.shape[0]} but earlier frames "
                                 f"are {self._prev.shape[1]}x{self._prev.shape[0]}; call reset() between videos")
-        H, info = estimate_homography(self._prev, gray, self._prev_mask, self.method, self._prior, m, self.config)
+        prep, self._prepared = self._prepared, None
+        H, info = estimate_homography(self._prev, gray, self._prev_mask, self.method, self._prior, m, self.config,
+                                      prep)
         if not info.reliable and self._prior is not None:
-            H2, info2 = estimate_homography(self._prev, gray, self._prev_mask, self.method, None, m, self.config)
+            H2, info2 = estimate_homography(self._prev, gray, self._prev_mask, self.method, None, m, self.config,
+                                            prep)
             info2.time_s += info.time_s
             H, info = H2, info2
         if not info.reliable:

@@ -117,9 +117,10 @@ class VideoSafety:
         det_conf, slice_px: detector confidence threshold and slice size (None = whole frame only).
         zooms: working-resolution factors of the static map (`Predictor.predict_cautious`); (1,) = one pass.
         threads: torch / onnxruntime threads for models loaded here.
-        overlap: run the static model, on the frames its schedule refreshes, in a worker thread while the
-            detector and the ego-motion run (the same maps; `timings_ms["static"]` is then what is left to wait
-            for). False: one stage after the other.
+        overlap: run what needs no detections in worker threads while the detector runs: the static model on
+            the frames its schedule refreshes, and the previous frame's share of the ego-motion estimate
+            (`EgoMotion.prepare`). The same results; `timings_ms` then counts what is left to wait for in each
+            stage. False: one stage after the other.
     """
 
     def __init__(self, gsd_m: float, fps: float, *, detector="default", predictor="default", backend: str = "torch",
@@ -218,15 +219,19 @@ class VideoSafety:
             ms[stage] = ms.get(stage, 0.0) + 1000.0 * (now - clock)
             clock = now
 
-        # The static model needs only the frame: on the frames its schedule refreshes, start it now so that it
-        # runs while the detector and the ego-motion do (both release the GIL in onnxruntime / OpenCV).
-        early = None
-        if self.overlap and self.predictor is not None and self.static.due(k):
+        # Work that needs no detections starts now in worker threads, so that it runs while the detector does
+        # (onnxruntime and OpenCV release the GIL): the static model on the frames its schedule refreshes, and the
+        # previous frame's share of the ego-motion estimate. Same results as one stage after the other.
+        early = prepared = None
+        if self.overlap:
             if self._worker is None:
                 from concurrent.futures import ThreadPoolExecutor
 
-                self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="safeland-static")
-            early = self._worker.submit(self._static_map, rgb, grid)
+                self._worker = ThreadPoolExecutor(max_workers=2, thread_name_prefix="safeland-video")
+            if self.predictor is not None and self.static.due(k):
+                early = self._worker.submit(self._static_map, rgb, grid)
+            if self.ego is not None and tracks is None:
+                prepared = self._worker.submit(self.ego.prepare)
         if tracks is not None:
             dets = sv.Detections(xyxy=np.asarray(tracks.boxes_xyxy, np.float32).reshape(-1, 4)) if len(tracks) \
                 else sv.Detections.empty()
@@ -242,6 +247,8 @@ class VideoSafety:
             motion = CameraMotion(frame_index=k, H_prev_to_cur=np.eye(3), H_ref_to_cur=np.eye(3), reference_index=0,
                                   reliable=k > 0)
         else:
+            if prepared is not None:
+                prepared.result()
             motion = self.ego.update(rgb, mask=boxes_to_mask(boxes, (h, w), pad_px=4) if len(boxes) else None)
         lap("egomotion")
         if tracks is None:
