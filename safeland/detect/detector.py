@@ -151,7 +151,8 @@ class Detector:
         rh, rw = rgb.shape[:2]
         ph, pw = _ceil32(rh), _ceil32(rw)
         image = np.zeros((1, 3, ph, pw), np.float32)
-        image[0, :, :rh, :rw] = rgb.transpose(2, 0, 1).astype(np.float32) / 255.0
+        # straight into the padded input, no float copies of the frame (the same float32 division)
+        np.divide(rgb.transpose(2, 0, 1), np.float32(255.0), out=image[0, :, :rh, :rw], dtype=np.float32)
         peak_map, size, offset = self.runner(image)
         boxes, scores, cids = decode_numpy(peak_map, size, offset, conf=conf, max_det=self.max_det)
         boxes /= np.float32(rw / w)
