@@ -2,9 +2,8 @@
 # ensemble (forecast_seq2seq.pt) fine-tuned on the SDD training videos' Biker and Skater tracks only, every
 # sampling phase (12), rotations, mirror images and a speed scale. Settings chosen on the SDD validation
 # videos (all 12 phases, so that the few validation bikers give a few hundred windows); docs/forecast.md,
-# "Forecasts by class". Rebuild (from the project root, one core, a few minutes):
-#   nice -n 10 safeland train configs/forecast_biker.yaml
-#   safeland forecast-class runs/forecast/biker/model.pt --classes Biker,Skater --out safeland/weights/forecast_biker.pt
+# "Forecasts by class". Rebuild (from the project root, one core, about a minute):
+#   nice -n 10 safeland train configs/forecast_biker.yaml && cp runs/forecast/biker/model.pt safeland/weights/forecast_biker.pt
 task: forecast
 base: forecast.yaml
 out_dir: runs/forecast/biker
