@@ -92,6 +92,28 @@ def onnx_bytes(model, *, sample_hw: tuple[int, int] = (256, 256), metadata: dict
     return proto.SerializeToString()
 
 
+# onnxruntime's intra-op threads spin while they wait for work by default. On a small CPU that is shared (the
+# other stages of the video chain run beside the models, in worker threads too; other programs) the spinning
+# burns the cores those need: without it `VideoSafety.update` with the shipped detector used 117-121 ms of CPU per
+# frame instead of 216-219 and ran 1.4-2.2x as many frames per second (docs/video.md, "Speed"). Results do not
+# change. One setting for every safeland ONNX session (safety models and the detector).
+ORT_SPINNING = False
+
+
+def session_options(ort, threads: int | None = None):
+    """The onnxruntime session options of every safeland model: all graph optimisations, `threads` intra-op
+    threads (None = onnxruntime's default) and no spinning of idle threads (`ORT_SPINNING`)."""
+    opts = ort.SessionOptions()
+    if threads:
+        opts.intra_op_num_threads = int(threads)
+        opts.inter_op_num_threads = 1
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    if not ORT_SPINNING:
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
+    return opts
+
+
 class OnnxRunner:
     """Runs an exported safety model with onnxruntime on the CPU.
 
@@ -102,11 +124,7 @@ class OnnxRunner:
 
     def __init__(self, source: str | os.PathLike | bytes, threads: int | None = None):
         ort = _require_onnxruntime()
-        opts = ort.SessionOptions()
-        if threads:
-            opts.intra_op_num_threads = int(threads)
-            opts.inter_op_num_threads = 1
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        opts = session_options(ort, threads)
         if not isinstance(source, (bytes, bytearray)):
             p = Path(source)
             if not p.is_file():

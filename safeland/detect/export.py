@@ -58,11 +58,9 @@ class OnnxDetectorRunner:
             import onnxruntime as ort
         except ImportError:
             raise missing_extra("onnxruntime", "onnx") from None
-        opts = ort.SessionOptions()
-        if threads:
-            opts.intra_op_num_threads = int(threads)
-            opts.inter_op_num_threads = 1
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        from safeland.export import session_options
+
+        opts = session_options(ort, threads)
         label = "the in-memory export"
         if not isinstance(source, (bytes, bytearray)):
             label = str(source)
