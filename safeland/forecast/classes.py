@@ -60,7 +60,8 @@ class ClassForecaster:
             history as `default`).
 
     `predict(obs, gsd_m, neighbours=..., classes=...)` takes the arguments of `Seq2SeqPredictor.predict` and the
-    class name of every track (None = all default).
+    class name of every track (None = all default); each forecaster is called once, on its tracks. Its sigma is
+    (N, pred_len): each track's row from its forecaster (0 where that one has none), or None if none has any.
     """
 
     name = "seq2seq"  # takes gsd_m and neighbours as the seq2seq predictor does
@@ -104,8 +105,8 @@ class ClassForecaster:
             part = fc.predict(obs[rows], gsd_m=scale[rows], pred_len=pred_len, neighbours=nb)
             mean[rows] = part.mean
             if part.sigma is not None:
-                if sigma is None:
-                    sigma = np.full((n, steps), np.nan)
+                if sigma is None:  # rows of a forecaster without sigma get 0 (no widening), as VideoSafety does
+                    sigma = np.zeros((n, steps))
                 sigma[rows] = np.broadcast_to(part.sigma, (int(rows.sum()), steps))
         return Forecast(mean=mean, sigma=sigma)
 
