@@ -94,8 +94,9 @@ def onnx_bytes(model, *, sample_hw: tuple[int, int] = (256, 256), metadata: dict
 
 # onnxruntime's intra-op threads spin while they wait for work by default. On a small CPU that is shared (the
 # other stages of the video chain run beside the models, in worker threads too; other programs) the spinning
-# burns the cores those need: without it `VideoSafety.update` with the shipped detector used 117-121 ms of CPU per
-# frame instead of 216-219 and ran 1.4-2.2x as many frames per second (docs/video.md, "Speed"). Results do not
+# burns the cores those need: without it `VideoSafety.update` with the shipped detector used 115-135 ms of CPU per
+# frame instead of 200-230 and ran more frames per second in six of eight comparisons (docs/video.md, "Speed").
+# On an otherwise idle machine spinning can be faster (set this True before loading the models). Results do not
 # change. One setting for every safeland ONNX session (safety models and the detector).
 ORT_SPINNING = False
 
