@@ -163,3 +163,50 @@ def test_safeland_dynamic_forecasts_its_tracks_with_their_class_forecaster(fligh
     assert np.abs(runs["bike"] - runs["default"]).max() > 5.0
     assert _run(flight, tmp_path / "bad", "--class-forecaster", "bicycle=x.pt") == 2
     assert not (tmp_path / "bad").exists()
+
+
+def test_sdd_windows_by_sampling_phase_carry_their_class(tmp_path):
+    from safeland.forecast.data import load_windows
+
+    video = tmp_path / "sdd" / "little" / "video0"
+    video.mkdir(parents=True)
+    rows = []
+    for f in range(0, 12 * 24):  # two agents at 30 fps for 24 samples: a biker and a pedestrian
+        rows.append(f'1 {f} 10 {f + 10} 20 {f} 0 0 0 "Biker"')
+        rows.append(f'2 {f // 2} 50 {f // 2 + 10} 60 {f} 0 0 0 "Pedestrian"')
+    (video / "annotations.txt").write_text("\n".join(rows) + "\n")
+    one = load_windows("sdd", tmp_path / "sdd", 8, 12, scene="little")
+    two = load_windows("sdd", tmp_path / "sdd", 8, 12, scene="little", phases=2)
+    assert len(one["windows"]) == 2 * 5 and len(two["windows"]) > len(one["windows"])
+    assert sorted(set(two["labels"].tolist())) == ["Biker", "Pedestrian"] and len(two["labels"]) == len(two["windows"])
+    assert len(two["sources"]) == 2 and set(two["recording"].tolist()) == {0, 1}  # one recording per phase
+    with pytest.raises(SafelandError, match="phases must be 1..12"):
+        load_windows("sdd", tmp_path / "sdd", 8, 12, scene="little", phases=13)
+
+
+def test_safeland_video_forecasts_each_class_with_the_given_checkpoint(tmp_path, monkeypatch):
+    import json
+
+    from safeland.cli import main as cli
+    from safeland.detect import Detector
+    from test_detect import BlobRunner
+    from test_video import GSD, _flight, _write_video
+
+    video = _write_video(tmp_path / "flight.mp4", _flight(8))
+    monkeypatch.setattr(Detector, "load", classmethod(lambda cls, *a, **k: Detector(BlobRunner(), input_px=640)))
+    ckpt = str(_class_checkpoint(tmp_path / "walker.pt", push_m=0.3))
+    base = ["video", str(video), "--gsd-m", str(GSD), "--model", "none", "--fps", "5", "--no-progress"]
+    last = {}
+    for name, extra in (("default", []), ("person", ["--class-forecaster", f"person={ckpt}"]),
+                        ("bikes", ["--class-forecaster", f"two_wheeler={ckpt}"])):
+        assert cli(base + ["--out", str(tmp_path / name)] + extra) == 0
+        rec = json.loads((tmp_path / name / "frames.jsonl").read_text().splitlines()[-1])
+        assert rec["forecasts"] and {t["class"] for t in rec["tracks"]} == {"person"}
+        last[name] = np.array([f["mean_px"] for f in rec["forecasts"]])
+    # the walking agent is a person: a person checkpoint changes its forecast, a two-wheeler one does not
+    assert np.abs(last["person"] - last["default"]).max() > 5.0
+    np.testing.assert_allclose(last["bikes"], last["default"], atol=0.05)
+    assert cli(base + ["--out", str(tmp_path / "bad"), "--class-forecaster", "bicycle=x.pt"]) == 2
+    assert cli(base + ["--out", str(tmp_path / "bad"), "--forecaster", "current", "--class-forecaster",
+                       f"person={ckpt}"]) == 2
+    assert not (tmp_path / "bad").exists()

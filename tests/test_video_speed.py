@@ -64,3 +64,21 @@ def test_prepared_frame_gives_the_same_motion():
         assert a.reliable == b.reliable and (k == 0 or a.reliable)
         if k:
             assert a.info.n_inliers == b.info.n_inliers and a.info.n_inliers >= 12
+
+
+def test_vectorised_subpixel_fit_matches_the_per_patch_formula():
+    from safeland.egomotion.estimate import _subpixel_offsets
+
+    def one(m1, z, p1):  # the per-patch fit it replaced, in the correlation's float32
+        den = m1 - 2 * z + p1
+        return 0.0 if den >= 0 else float(np.clip(0.5 * (m1 - p1) / den, -0.5, 0.5))
+
+    rng = np.random.default_rng(0)
+    nbh = rng.uniform(-1, 1, (500, 5)).astype(np.float32)
+    nbh[:, 1] = nbh.max(axis=1) + rng.uniform(0, 0.1, 500).astype(np.float32)  # a peak in the middle
+    nbh[:10, 0] = nbh[:10, 1]  # flat sides and a saddle
+    nbh[10:20] = 0.5
+    got = _subpixel_offsets(nbh)
+    want = np.array([(one(a, b, c), one(d, b, e)) for a, b, c, d, e in nbh])
+    np.testing.assert_array_equal(got, want)
+    assert np.abs(got).max() <= 0.5 and (got[10:20] == 0).all()
