@@ -147,9 +147,19 @@ def handler(args: argparse.Namespace) -> int:
     total = source.count if args.max_frames is None else min(source.count or args.max_frames, args.max_frames)
     bar = tqdm(total=total, desc="video", unit="frame", disable=args.no_progress)
     t0 = time.perf_counter()
+    # Reading (decoding) the next frame and annotating and encoding the last one run in threads beside the chain
+    # (OpenCV releases the GIL); one frame each way in flight, so the outputs stay in order and whole.
+    from concurrent.futures import ThreadPoolExecutor
+
+    io_threads = ThreadPoolExecutor(max_workers=2, thread_name_prefix="safeland-video-io")
+    encoding = None
+
+    def encode(rgb, res) -> None:
+        writer.write(cv2.cvtColor(annotate(rgb, res), cv2.COLOR_RGB2BGR))
+
     try:
         with open(out / "frames.jsonl", "w", encoding="utf-8") as jsonl:
-            for rgb in source.frames():
+            for rgb in _read_ahead(source.frames(), io_threads):
                 if args.max_frames is not None and len(records) >= args.max_frames:
                     break
                 res = vs.update(rgb)
@@ -158,7 +168,9 @@ def handler(args: argparse.Namespace) -> int:
                     rec["mavlink"] = _send(args.mavlink, res, camera)
                 jsonl.write(json.dumps(rec) + "\n")  # whole lines only: the file stays valid if the run stops
                 jsonl.flush()
-                writer.write(cv2.cvtColor(annotate(rgb, res), cv2.COLOR_RGB2BGR))
+                if encoding is not None:
+                    encoding.result()
+                encoding = io_threads.submit(encode, rgb, res)
                 records.append(rec)
                 rows += mot_rows(res)
                 bar.update(1)
@@ -166,7 +178,12 @@ def handler(args: argparse.Namespace) -> int:
         interrupted = True
     finally:
         bar.close()
-        writer.release()
+        try:
+            if encoding is not None:
+                encoding.result()  # the last frame is in the MP4 before it is closed
+        finally:
+            io_threads.shutdown(wait=True, cancel_futures=True)
+            writer.release()
         wall = time.perf_counter() - t0
         r = np.array([row[:7] for row in rows], np.float64).reshape(-1, 7)
         write_mot(out / "tracks.txt", r[:, 0], r[:, 1], r[:, 2:6], r[:, 6])
@@ -179,6 +196,20 @@ def handler(args: argparse.Namespace) -> int:
     if not records:
         print("safeland video: no frame was processed", file=sys.stderr)
     return 0
+
+
+def _read_ahead(frames, pool):
+    """The frames of an iterator, each next one read in `pool` while the caller works on the current one; an
+    error reading a frame comes out where that frame would have."""
+    done = object()
+    it = iter(frames)
+    ahead = pool.submit(next, it, done)
+    while True:
+        frame = ahead.result()
+        if frame is done:
+            return
+        ahead = pool.submit(next, it, done)
+        yield frame
 
 
 def _send(endpoint: str, res, camera) -> dict:
