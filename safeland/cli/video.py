@@ -39,7 +39,11 @@ def register(subparsers) -> None:
     p.add_argument("--det-conf", type=number(0, 1, lo_open=True), default=None, help="detector confidence threshold (default: its own)")
     p.add_argument("--slice-px", type=number(64, 4096, integer=True), default=None, help="also detect in native slices of this size (slow)")
     p.add_argument("--forecaster", default="seq2seq", choices=("seq2seq", "current", "none"),
-                   help="seq2seq: shipped forecaster; current: agents where they stand; none: agents not drawn")
+                   help="seq2seq: shipped forecaster by class; current: agents where they stand; none: agents not drawn")
+    p.add_argument("--class-forecaster", action="append", default=[], metavar="CLASS=CHECKPOINT",
+                   help="with --forecaster seq2seq: forecast agents of this detector class (person, two_wheeler, "
+                        "vehicle, large_vehicle) with this forecaster checkpoint ('default' = the default network); "
+                        "repeatable")
     p.add_argument("--tracker", default="bytetrack", help="tracker (see safeland track)")
     p.add_argument("--map-px", type=number(32, 8192, integer=True), default=640, help="long side of the working maps, pixels (default 640)")
     p.add_argument("--smoothing", type=FRACTION, default=0.5,
@@ -124,8 +128,14 @@ def handler(args: argparse.Namespace) -> int:
     gsd = _ground_scale(args, width, height)
     check_site_arguments(args, width, height)
     camera = camera_from_args(args, width, height) if args.mavlink else None
+    from safeland.forecast.classes import parse_class_forecasters
+
+    by_class = parse_class_forecasters(args.class_forecaster)
+    if by_class and args.forecaster != "seq2seq":
+        raise SafelandError("--class-forecaster goes with --forecaster seq2seq")
     vs = VideoSafety(gsd_m=gsd, fps=fps, detector=args.detector, predictor=args.model, backend=args.backend,
-                     forecaster=args.forecaster, tracker=args.tracker, static_every=args.static_every,
+                     forecaster=args.forecaster, class_forecasters=by_class or None, tracker=args.tracker,
+                     static_every=args.static_every,
                      smoothing=args.smoothing, hysteresis=not args.no_hysteresis, landing=_landing(args),
                      map_px=args.map_px, det_conf=args.det_conf, slice_px=args.slice_px,
                      zooms=parse_zooms(args.zooms), threads=args.threads)
@@ -137,9 +147,19 @@ def handler(args: argparse.Namespace) -> int:
     total = source.count if args.max_frames is None else min(source.count or args.max_frames, args.max_frames)
     bar = tqdm(total=total, desc="video", unit="frame", disable=args.no_progress)
     t0 = time.perf_counter()
+    # Reading (decoding) the next frame and annotating and encoding the last one run in threads beside the chain
+    # (OpenCV releases the GIL); one frame each way in flight, so the outputs stay in order and whole.
+    from concurrent.futures import ThreadPoolExecutor
+
+    io_threads = ThreadPoolExecutor(max_workers=2, thread_name_prefix="safeland-video-io")
+    encoding = None
+
+    def encode(rgb, res) -> None:
+        writer.write(cv2.cvtColor(annotate(rgb, res), cv2.COLOR_RGB2BGR))
+
     try:
         with open(out / "frames.jsonl", "w", encoding="utf-8") as jsonl:
-            for rgb in source.frames():
+            for rgb in _read_ahead(source.frames(), io_threads):
                 if args.max_frames is not None and len(records) >= args.max_frames:
                     break
                 res = vs.update(rgb)
@@ -148,7 +168,9 @@ def handler(args: argparse.Namespace) -> int:
                     rec["mavlink"] = _send(args.mavlink, res, camera)
                 jsonl.write(json.dumps(rec) + "\n")  # whole lines only: the file stays valid if the run stops
                 jsonl.flush()
-                writer.write(cv2.cvtColor(annotate(rgb, res), cv2.COLOR_RGB2BGR))
+                if encoding is not None:
+                    encoding.result()
+                encoding = io_threads.submit(encode, rgb, res)
                 records.append(rec)
                 rows += mot_rows(res)
                 bar.update(1)
@@ -156,7 +178,12 @@ def handler(args: argparse.Namespace) -> int:
         interrupted = True
     finally:
         bar.close()
-        writer.release()
+        try:
+            if encoding is not None:
+                encoding.result()  # the last frame is in the MP4 before it is closed
+        finally:
+            io_threads.shutdown(wait=True, cancel_futures=True)
+            writer.release()
         wall = time.perf_counter() - t0
         r = np.array([row[:7] for row in rows], np.float64).reshape(-1, 7)
         write_mot(out / "tracks.txt", r[:, 0], r[:, 1], r[:, 2:6], r[:, 6])
@@ -169,6 +196,20 @@ def handler(args: argparse.Namespace) -> int:
     if not records:
         print("safeland video: no frame was processed", file=sys.stderr)
     return 0
+
+
+def _read_ahead(frames, pool):
+    """The frames of an iterator, each next one read in `pool` while the caller works on the current one; an
+    error reading a frame comes out where that frame would have."""
+    done = object()
+    it = iter(frames)
+    ahead = pool.submit(next, it, done)
+    while True:
+        frame = ahead.result()
+        if frame is done:
+            return
+        ahead = pool.submit(next, it, done)
+        yield frame
 
 
 def _send(endpoint: str, res, camera) -> dict:

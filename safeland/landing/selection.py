@@ -228,15 +228,15 @@ class _Landable:
 
 @functools.lru_cache(maxsize=4)
 def _nadir_terms(h: int, w: int, nx: float, ny: float) -> tuple[np.ndarray, np.ndarray]:
-    """(distance of each raster pixel from the nadir point, the nadir term 1 - distance / largest distance)
-    (read-only; a survey's photos share them, so they are computed once per size)."""
+    """(distance of each pixel from the nadir point, the nadir preference term 1 - distance / farthest corner),
+    float64 (h, w), read-only: the same for every frame of a video, so kept (a few ms per 640x360 map)."""
     ys, xs = np.mgrid[:h, :w]
     dist = np.hypot(xs - nx, ys - ny)
     corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], dtype=np.float64)
     d_ref = max(float(np.hypot(corners[:, 0] - nx, corners[:, 1] - ny).max()), 1e-9)
     nadir_term = 1.0 - np.clip(dist / d_ref, 0.0, 1.0)
-    dist.flags.writeable = False
-    nadir_term.flags.writeable = False
+    dist.setflags(write=False)
+    nadir_term.setflags(write=False)
     return dist, nadir_term
 
 
@@ -252,7 +252,7 @@ def _pick(raster: _Raster, clear: np.ndarray, radius_px: float, weights: dict[st
     h, w = clear.shape
     clear_term = np.clip((clear - radius_px) / radius_px, 0.0, 1.0)
     safety_term = _mean_in_disc(raster.score, radius_px)
-    dist, nadir_term = _nadir_terms(h, w, *raster.nadir_xy)
+    dist, nadir_term = _nadir_terms(h, w, float(raster.nadir_xy[0]), float(raster.nadir_xy[1]))
     total = (weights["clearance"] * clear_term + weights["safety"] * safety_term
              + weights["nadir"] * nadir_term).astype(np.float64)
     if raster.core is not None:
