@@ -54,6 +54,9 @@ def main() -> None:
     ap.add_argument("--limit", type=int, default=None, help="first N images of each split")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--datasets", default=",".join(DATASETS),
+                    help="which of the landing benchmark's datasets to choose on (e.g. semantic_drone alone for a "
+                         "model that must not see AeroScapes, the leave-one-dataset-out test)")
     args = ap.parse_args()
     views = tuple(v if v == "flip" else float(v) for v in args.views.split(","))
     thresholds = [None if t == "none" else float(t) for t in args.thresholds.split(",")]
@@ -64,7 +67,7 @@ def main() -> None:
     rows, t0 = [], time.time()
     for scale in (float(s) for s in args.scales.split(",")):
         pred = base.for_ground_scale(scale)
-        for ds in DATASETS:
+        for ds in args.datasets.split(","):
             reader = create_reader(ds, Path(args.data) / ds)
             samples = list(reader.samples(args.split))[: args.limit]
             cache: dict[str, tuple] = {}
