@@ -382,8 +382,10 @@ class Predictor:
             score = cv2.resize(score, (w0, h0), interpolation=cv2.INTER_LINEAR)
             conf = cv2.resize(conf, (w0, h0), interpolation=cv2.INTER_LINEAR)
             ranks = cv2.resize(ranks.astype(np.uint8), (w0, h0), interpolation=cv2.INTER_NEAREST)
-        return SafetyMap(score=np.clip(score, 0, 1).astype(np.float32), ranks=ranks.astype(np.uint8),
-                         confidence=np.clip(conf, 0, 1).astype(np.float32), levels=self.levels)
+        # clip makes the copies; astype(copy=False) only converts what is not float32 / uint8 already
+        return SafetyMap(score=np.clip(score, 0, 1).astype(np.float32, copy=False),
+                         ranks=ranks.astype(np.uint8, copy=False),
+                         confidence=np.clip(conf, 0, 1).astype(np.float32, copy=False), levels=self.levels)
 
     def _predict_at(self, rgb: np.ndarray, dfi: np.ndarray | None, zoom: float) -> SafetyMap:
         """The map at one zoom."""
@@ -446,8 +448,8 @@ class Predictor:
             conf[sl] += wt * c
             weight[sl] += wt
             take = wt > best_w[sl]
-            ranks[sl] = np.where(take, r, ranks[sl])
-            best_w[sl] = np.where(take, wt, best_w[sl])
+            np.copyto(ranks[sl], r, where=take)  # in place: as np.where(take, r, ranks[sl]), no new arrays
+            np.copyto(best_w[sl], wt, where=take)
         safe_w = np.maximum(weight, 1e-12)  # 0 only where no tile ran
         return score / safe_w, ranks, conf / safe_w
 
@@ -539,18 +541,27 @@ class CautiousPasses:
     def merged(self) -> SafetyMap:
         """The cautious merge where `exact`, the 1x map elsewhere (cached until more tiles run)."""
         if self._merged is None:
-            first = self.first
-            maps = [first]
+            merged = self.first
             for p in self._passes:
-                if not p["cache"]:
-                    continue
-                m = self.predictor._to_map(*self.predictor._run_tiled(p["x"], p["d"], p["cache"]), self.shape)
-                maps.append(SafetyMap(score=np.where(self.exact, m.score, first.score),
-                                      ranks=np.where(self.exact, m.ranks, first.ranks),
-                                      confidence=np.where(self.exact, m.confidence, first.confidence),
-                                      levels=m.levels))
-            self._merged = merge_cautious(maps) if len(maps) > 1 else first
+                if p["cache"]:
+                    m = self.predictor._to_map(*self.predictor._run_tiled(p["x"], p["d"], p["cache"]), self.shape)
+                    merged = _merge_where(merged, m, self.exact)
+            self._merged = merged
         return self._merged
+
+
+def _merge_where(base: SafetyMap, other: SafetyMap, where: np.ndarray) -> SafetyMap:
+    """`merge_cautious([base, other])` on the pixels `where`, `base` elsewhere, in one pass per array: bit for
+    bit `merge_cautious([base, SafetyMap(np.where(where, other, base)...)])` (the minimum of a value and
+    itself is the value), without building that map. Ranks: 255 (unknown) wins, else the lower rank."""
+    score = np.array(base.score, np.float32)
+    np.minimum(score, np.asarray(other.score, np.float32), out=score, where=where)
+    conf = np.array(base.confidence, np.float32)
+    np.minimum(conf, np.asarray(other.confidence, np.float32), out=conf, where=where)
+    # rank + 1 wraps 255 (unknown) to 0, so the minimum of the shifted ranks keeps it; - 1 wraps it back
+    lo = np.minimum(np.asarray(base.ranks, np.uint8) + np.uint8(1), np.asarray(other.ranks, np.uint8) + np.uint8(1))
+    ranks = np.where(where, lo - np.uint8(1), np.asarray(base.ranks, np.uint8))
+    return SafetyMap(score=score, ranks=ranks, confidence=conf, levels=base.levels)
 
 
 def default_backend() -> str:

@@ -257,7 +257,7 @@ def save_png(path: str | os.PathLike, array: np.ndarray, *, compress_level: int 
             array.ndim == 2 or (array.ndim == 3 and array.shape[2] == 3)):
         import cv2
 
-        bgr = array if array.ndim == 2 else np.ascontiguousarray(array[..., ::-1])
+        bgr = array if array.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(array), cv2.COLOR_RGB2BGR)
         ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, int(compress_level),
                                              cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB])
         if not ok:  # pragma: no cover - OpenCV refuses only impossible shapes

@@ -31,7 +31,10 @@ def rank_palette(ranks: np.ndarray, levels: int = 5) -> np.ndarray:
         lut[:3] = RANK_COLORS[[0, 2, 4]]
     else:
         raise ValueError(f"levels must be 3 or 5, got {levels}")
-    return lut[ranks.astype(np.uint8)]
+    ranks = ranks.astype(np.uint8)
+    if ranks.ndim == 2 and ranks.size:  # cv2.LUT: the same colours, ~4x faster than numpy's gather
+        return cv2.LUT(cv2.merge([ranks, ranks, ranks]), lut.reshape(256, 1, 3))
+    return lut[ranks]
 
 
 def score_gray(score: np.ndarray) -> np.ndarray:

@@ -339,6 +339,116 @@ def test_site_tiles_keep_pitched_cameras_on_the_landable_tiles():
     assert res.rounds == 1 and _sites(res.selection) == _sites(select_sites(full, spec))
 
 
+def _reference_merged(passes):
+    """What `CautiousPasses.merged` computed before it was fused: per finer pass, its blended cached tiles at
+    the photo's size, taken where `exact` and the 1x map elsewhere, all merged with `merge_cautious`."""
+    from safeland.inference import merge_cautious
+    from safeland.types import SafetyMap
+
+    first, maps = passes.first, [passes.first]
+    for p in passes._passes:
+        if p["cache"]:
+            m = passes.predictor._to_map(*passes.predictor._run_tiled(p["x"], p["d"], p["cache"]), passes.shape)
+            maps.append(SafetyMap(score=np.where(passes.exact, m.score, first.score),
+                                  ranks=np.where(passes.exact, m.ranks, first.ranks),
+                                  confidence=np.where(passes.exact, m.confidence, first.confidence),
+                                  levels=m.levels))
+    return merge_cautious(maps) if len(maps) > 1 else first
+
+
+@pytest.mark.parametrize("zooms", [(1, 2), (1, 1.5, 2)])
+def test_cautious_merge_equals_the_full_merge_round_by_round(zooms):
+    """The fused merge of `CautiousPasses` (one pass per array, in place) is the old where + merge_cautious
+    bit for bit after each of several partial rounds, and every exact pixel equals the full cautious map."""
+    from safeland.inference import merge_cautious
+
+    pred = _small_tile_predictor()
+    rgb = _blob_photo(11)
+    full = merge_cautious(pred.predict_zooms(rgb, zooms=zooms))
+    passes = pred.cautious_passes(rgb, zooms=zooms)
+    rng = np.random.default_rng(0)
+    rounds = 0
+    while not passes.exact.all():
+        region = np.zeros(passes.shape, bool)
+        y, x = int(rng.integers(0, passes.shape[0])), int(rng.integers(0, passes.shape[1]))
+        region[max(0, y - 6):y + 6, max(0, x - 9):x + 9] = True
+        if passes.require(region) == 0:
+            continue
+        rounds += 1
+        got, want = passes.merged(), _reference_merged(passes)
+        for name in ("score", "ranks", "confidence"):
+            a, b = getattr(got, name), getattr(want, name)
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), (name, rounds)
+            np.testing.assert_array_equal(a[passes.exact], getattr(full, name)[passes.exact])
+        assert 0 < passes.exact.mean()
+    assert rounds >= 3
+
+
+def test_fused_merge_keeps_unknown_ranks_and_the_lower_reading():
+    """`_merge_where` against merge_cautious on random maps with unknown (255) ranks on either side."""
+    from safeland.inference import _merge_where, merge_cautious
+    from safeland.types import SafetyMap
+
+    rng = np.random.default_rng(1)
+
+    def rand_map():
+        ranks = rng.integers(0, 5, (40, 50)).astype(np.uint8)
+        ranks[rng.random((40, 50)) < 0.2] = 255
+        return SafetyMap(score=rng.random((40, 50), dtype=np.float32), ranks=ranks,
+                         confidence=rng.random((40, 50), dtype=np.float32), levels=5)
+
+    a, b, where = rand_map(), rand_map(), rng.random((40, 50)) < 0.5
+    got = _merge_where(a, b, where)
+    want = merge_cautious([a, SafetyMap(score=np.where(where, b.score, a.score), ranks=np.where(where, b.ranks, a.ranks),
+                                        confidence=np.where(where, b.confidence, a.confidence), levels=5)])
+    for name in ("score", "ranks", "confidence"):
+        assert getattr(got, name).tobytes() == getattr(want, name).tobytes(), name
+    assert (got.ranks[where & ((a.ranks == 255) | (b.ranks == 255))] == 255).all()
+    assert (got.ranks[~where] == a.ranks[~where]).all()
+
+
+def test_partial_tile_blend_equals_the_full_blend_where_its_tiles_ran():
+    """`_run_tiled` with a cache of some tiles: every working pixel whose covering tiles all ran has the
+    full blend's value bit for bit (score, ranks, confidence); with every tile cached, the whole map."""
+    pred = _small_tile_predictor()
+    x = (_blob_photo(4).astype(np.float32) / 255.0).transpose(2, 0, 1)
+    grid = pred._tile_grid(*x.shape[1:])
+    full = pred._run_tiled(x, None)
+    cache_all = {(yi, xi): pred._run_one(x[:, sl[0], sl[1]], None) for yi, xi, sl in grid}
+    for a, b in zip(pred._run_tiled(x, None, cache_all), full):
+        assert a.tobytes() == b.tobytes()
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        keep = {k: v for k, v in cache_all.items() if rng.random() < 0.5}
+        missing = np.zeros(x.shape[1:], bool)
+        for yi, xi, sl in grid:
+            if (yi, xi) not in keep:
+                missing[sl] = True
+        covered = ~missing
+        for a, b in zip(pred._run_tiled(x, None, keep), full):
+            np.testing.assert_array_equal(a[covered], b[covered])
+
+
+def test_rank_colours_and_png_encode_of_views_match_the_plain_numpy_ones(tmp_path):
+    """The cv2.LUT rank colours equal the palette gathered by numpy for every value (2-D, 1-D, empty, 3
+    levels, int64 input); the fast PNG encoder writes a non-contiguous view's pixels unchanged."""
+    from safeland import viz
+    from safeland.io import write_png
+
+    for levels in (5, 3):
+        lut = np.tile(viz.IGNORE_COLOR, (256, 1))
+        lut[:levels] = viz.RANK_COLORS if levels == 5 else viz.RANK_COLORS[[0, 2, 4]]
+        img = np.arange(256 * 3, dtype=np.int64).reshape(48, 16) % 256
+        for ranks in (img, img[:, ::3], img.ravel(), np.zeros((0, 4), np.uint8)):
+            got = viz.rank_palette(ranks, levels=levels)
+            assert got.dtype == np.uint8 and got.shape == ranks.shape + (3,)
+            np.testing.assert_array_equal(got, lut[ranks.astype(np.uint8)])
+    rgb = np.random.default_rng(3).integers(0, 256, (30, 80, 3), dtype=np.uint8)
+    view = rgb[::2, 1::3]
+    write_png(tmp_path / "v.png", view, compress_level=1)
+    np.testing.assert_array_equal(np.asarray(Image.open(tmp_path / "v.png")), view)
+
+
 def test_map_cli_zoom_tiles_modes_write_the_same_sites(tiny_ckpt, tmp_path):
     import json
 

@@ -138,7 +138,7 @@ def clearance_px(mask: np.ndarray) -> np.ndarray:
     """
     padded = np.pad(mask.astype(np.uint8), 1)  # outside the picture is unseen ground: unsafe
     dt = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
-    return np.where(mask, dt - 0.5, -1.0).astype(np.float32)
+    return np.where(mask, dt - 0.5, -1.0).astype(np.float32, copy=False)  # float32 already: no copy
 
 
 def disc_offsets(radius_px: float) -> tuple[np.ndarray, np.ndarray]:
@@ -254,7 +254,7 @@ def _pick(raster: _Raster, clear: np.ndarray, radius_px: float, weights: dict[st
     safety_term = _mean_in_disc(raster.score, radius_px)
     dist, nadir_term = _nadir_terms(h, w, float(raster.nadir_xy[0]), float(raster.nadir_xy[1]))
     total = (weights["clearance"] * clear_term + weights["safety"] * safety_term
-             + weights["nadir"] * nadir_term).astype(np.float64)
+             + weights["nadir"] * nadir_term).astype(np.float64, copy=False)  # float64 already: no copy
     if raster.core is not None:
         tier = (clearance_px(raster.core) < radius_px).astype(np.int8)
         key = np.where(feasible, total - 2.0 * tier, -np.inf)
