@@ -553,7 +553,8 @@ class CautiousPasses:
 def _merge_where(base: SafetyMap, other: SafetyMap, where: np.ndarray) -> SafetyMap:
     """`merge_cautious([base, other])` on the pixels `where`, `base` elsewhere, in one pass per array: bit for
     bit `merge_cautious([base, SafetyMap(np.where(where, other, base)...)])` (the minimum of a value and
-    itself is the value), without building that map. Ranks: 255 (unknown) wins, else the lower rank."""
+    itself is the value), without building that map. Ranks: 255 (unknown) wins, else the lower rank. Both
+    maps as `_to_map` makes them (ranks and confidence set)."""
     score = np.array(base.score, np.float32)
     np.minimum(score, np.asarray(other.score, np.float32), out=score, where=where)
     conf = np.array(base.confidence, np.float32)
