@@ -149,7 +149,7 @@ def test_video_safety_forecasts_each_agent_with_its_class_forecaster():
                     class_forecasters={"two_wheeler": None})
 
 
-def test_safeland_dynamic_forecasts_its_tracks_with_their_class_forecaster(flight, tmp_path):
+def test_safeland_dynamic_forecasts_its_tracks_with_their_class_forecaster(flight, tmp_path):  # noqa: F811 (fixture)
 
     ckpt = str(_class_checkpoint(tmp_path / "bike.pt", push_m=0.3))
     runs = {}
