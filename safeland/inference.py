@@ -269,10 +269,7 @@ class Predictor:
             first = maps[zs.index(1.0)] if 1.0 in zs else self._predict_at(rgb, dfi, 1.0)
             return first, merge_cautious(maps)
         passes = self.cautious_passes(rgb, dfi, zs)
-        mask = np.asarray(needed(passes.first), bool)
-        if mask.shape != passes.first.shape:
-            raise SafelandError(f"needed must return a mask of the map's shape {passes.first.shape}, got {mask.shape}")
-        passes.require(cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0)  # bilinear/rectified reads
+        passes.require_needed(needed(passes.first))
         return passes.first, passes.merged()
 
     def cautious_passes(self, rgb: np.ndarray, dfi: np.ndarray | None = None,
@@ -339,10 +336,7 @@ class Predictor:
         if not finer:
             return first, checked
         passes = CautiousPasses(self, rgb, dfi, finer, first=first)
-        mask = np.ones(first.shape, bool) if needed is None else np.asarray(needed(checked), bool)
-        if mask.shape != first.shape:
-            raise SafelandError(f"needed must return a mask of the map's shape {first.shape}, got {mask.shape}")
-        passes.require(cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0)  # bilinear/rectified reads
+        passes.require_needed(np.ones(first.shape, bool) if needed is None else needed(checked))
         # passes.merged() is the 1x map wherever no finer tile ran; `checked` is never above the 1x map
         return first, merge_cautious([checked, passes.merged()])
 
@@ -511,6 +505,14 @@ class CautiousPasses:
         if ran:
             self._merged = None
         return ran
+
+    def require_needed(self, mask) -> int:
+        """`require` for a caller's `needed` mask (bool (H, W)), grown by 3 px first: the bilinear resize back to
+        the photo and the rectified ground raster read a little beyond each needed pixel."""
+        mask = np.asarray(mask, bool)
+        if mask.shape != self.shape:
+            raise SafelandError(f"needed must return a mask of the map's shape {self.shape}, got {mask.shape}")
+        return self.require(cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0)
 
     def _run_tiles(self, p: dict, tiles: list[tuple[int, int]]) -> int:
         ran = 0

@@ -133,7 +133,7 @@ def handler(args: argparse.Namespace) -> int:
     from safeland.detect import CLASSES
     from safeland.forecast.classes import parse_class_forecasters
 
-    by_class = parse_class_forecasters(args.class_forecaster)
+    by_class = parse_class_forecasters(args.class_forecaster, what="--class-forecaster")
     if by_class and args.forecaster != "seq2seq":
         raise SafelandError("--class-forecaster goes with --forecaster seq2seq")
     agent_class = CLASSES.index(args.agent_class)

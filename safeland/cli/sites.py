@@ -104,9 +104,8 @@ def cautious_predictor(predictor, zooms, spec, zoom_tiles: str = "sites", max_di
     from safeland.landing import landable_mask, select_sites_cautious
 
     spec_for = spec if callable(spec) else (lambda shape: spec)
+    needed = (lambda m: landable_mask(m, spec_for(m.shape))) if zoom_tiles != "all" else None
     if max_disagreement is not None:
-        needed = (lambda m: landable_mask(m, spec_for(m.shape))) if zoom_tiles != "all" else None
-
         def checked(rgb, dfi=None):
             return (*predictor.predict_checked(rgb, dfi, zooms, views=views, max_disagreement=max_disagreement,
                                                needed=needed), None)
@@ -121,7 +120,6 @@ def cautious_predictor(predictor, zooms, spec, zoom_tiles: str = "sites", max_di
             res = select_sites_cautious(predictor.cautious_passes(rgb, dfi, zooms), spec_for(rgb.shape[:2]))
             return res.first, res.map, res.selection
         return by_sites
-    needed = (lambda m: landable_mask(m, spec_for(m.shape))) if zoom_tiles != "all" else None
 
     def by_tiles(rgb, dfi=None):
         return (*predictor.predict_with_cautious(rgb, dfi, zooms, needed=needed), None)

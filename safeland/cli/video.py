@@ -130,7 +130,7 @@ def handler(args: argparse.Namespace) -> int:
     camera = camera_from_args(args, width, height) if args.mavlink else None
     from safeland.forecast.classes import parse_class_forecasters
 
-    by_class = parse_class_forecasters(args.class_forecaster)
+    by_class = parse_class_forecasters(args.class_forecaster, what="--class-forecaster")
     if by_class and args.forecaster != "seq2seq":
         raise SafelandError("--class-forecaster goes with --forecaster seq2seq")
     vs = VideoSafety(gsd_m=gsd, fps=fps, detector=args.detector, predictor=args.model, backend=args.backend,

@@ -136,7 +136,7 @@ def load_class_forecaster(default: str | os.PathLike | None = None,
     return ClassForecaster(load_predictor(default), {c: load_predictor(p) for c, p in paths.items()})
 
 
-def parse_class_forecasters(items: list[str] | None, what: str = "--class-forecaster") -> dict:
+def parse_class_forecasters(items: list[str] | None, what: str = "class forecaster") -> dict:
     """CLASS=PATH strings (PATH 'default' = the default forecaster for that class) -> {class: path or None}."""
     out = {}
     for item in items or []:
