@@ -76,6 +76,10 @@ DEFAULT_CONFIG: dict = {
         # Fine-tuning: start from this checkpoint's weights ("default" = the shipped model) instead of the
         # model's own initialisation. Its architecture must equal `model` (same name and kwargs shape).
         "init_from": None,
+        # With init_from: parameter-name prefixes that keep the model's own initialisation instead (e.g.
+        # ["rgb_encoder."]: a new ImageNet encoder under the shipped model's decoder and heads); only these
+        # parts may differ in shape from the checkpoint.
+        "init_keep": [],
     },
     "val": {"every_epochs": 1, "max_images": None},
 }

@@ -116,8 +116,13 @@ def validate(model, dataset, *, device, max_images: int | None = None, rank: int
 
 
 
-def init_weights(model, path, name: str) -> None:
-    """Load a checkpoint's weights into a freshly built `model` (fine-tuning); one-sentence errors."""
+def init_weights(model, path, name: str, keep: tuple[str, ...] = ()) -> None:
+    """Load a checkpoint's weights into a freshly built `model` (fine-tuning); one-sentence errors.
+
+    keep: parameter-name prefixes (`train.init_keep`) that keep the model's own initialisation: the
+    checkpoint's weights under them are not copied, and they may differ from the checkpoint's in shape or
+    depth (e.g. a Lite1 encoder under a Lite0 model's decoder). Every other weight must be in the checkpoint.
+    """
     from safeland.models.checkpoint import load_weights, read_checkpoint
 
     ckpt = read_checkpoint(path)
@@ -125,8 +130,16 @@ def init_weights(model, path, name: str) -> None:
     if spec_name != name:
         raise SafelandError(f"train.init_from {path}: holds a '{spec_name}' model but model.name is '{name}'; "
                             "fine-tune with the same architecture")
+    if keep:
+        own = model.state_dict()
+        if not any(k.startswith(keep) for k in own):
+            raise SafelandError(f"train.init_keep {list(keep)} matches no weight name of {name}")
+        state = {k: v for k, v in ckpt["state_dict"].items() if not k.startswith(keep)}
+        state.update({k: v for k, v in own.items() if k.startswith(keep)})
+        ckpt = {**ckpt, "state_dict": state}
     load_weights(model, ckpt, f"train.init_from {path}: its weights do not fit model.kwargs (copy "
-                              "them from that checkpoint's config)")
+                              "them from that checkpoint's config" + (", or add the differing part to "
+                              "train.init_keep)" if keep else ")"))
 
 
 def _process_group():
@@ -140,6 +153,15 @@ def _process_group():
         dist.init_process_group(backend=backend)
     device = torch.device(f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu")
     return rank, world, local_rank, device
+
+
+def name_prefixes(tc: dict, key: str) -> tuple[str, ...]:
+    """`train.<key>` as a tuple of parameter-name prefixes (a list of strings in the config)."""
+    value = tc.get(key) or []
+    if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+        raise SafelandError(f"train.{key} must be a list of parameter-name prefixes, e.g. [rgb_encoder.]; "
+                            f"got {value!r}")
+    return tuple(value)
 
 
 def _freeze(model, prefixes: tuple[str, ...], name: str) -> None:
@@ -199,7 +221,7 @@ class Run:
         cfg, tc = self.cfg, self.tc
         self.model = create_model(cfg["model"]["name"], **(cfg["model"].get("kwargs") or {})).to(self.device)
         if tc.get("init_from") and not resume:  # on resume, last.pt already holds the fine-tuned weights
-            init_weights(self.model, tc["init_from"], cfg["model"]["name"])
+            init_weights(self.model, tc["init_from"], cfg["model"]["name"], name_prefixes(tc, "init_keep"))
         self.loss_fn = create_loss(self.model.output_kind, **(cfg["loss"].get("kwargs") or {}))
         self.with_dfi = self.model.input_mode != "rgb"
         self.detect = cfg["task"] == "detect"
@@ -220,7 +242,7 @@ class Run:
         import torch
 
         tc = self.tc
-        frozen = tuple(tc.get("freeze") or ())
+        frozen = name_prefixes(tc, "freeze")
         if frozen:
             _freeze(self.model, frozen, self.cfg["model"]["name"])
         self.params = [p for p in self.model.parameters() if p.requires_grad]

@@ -210,3 +210,31 @@ def test_fine_tune_starts_from_the_given_checkpoint(data_root, tmp_path):
     with pytest.raises(SafelandError, match="no such checkpoint"):
         train(load_config(_write(tiny_config(data_root, tmp_path / "m", init_from=str(tmp_path / "nope.pt")),
                                  tmp_path / "m.yaml")), quiet=True)
+
+
+def test_init_keep_puts_a_new_encoder_under_the_checkpoints_decoder(tmp_path):
+    # train.init_keep: a Lite1 encoder (21 blocks) under a Lite0 model's decoder and heads (same skip widths)
+    from safeland.models import create_model, save_checkpoint
+    from safeland.train_loop import init_weights, name_prefixes
+
+    kw = dict(mode="rgb", pretrained=False, head_stride=8)
+    torch.manual_seed(0)
+    source = create_model("or-slznet", rgb_encoder="lite0", **kw)
+    save_checkpoint(tmp_path / "lite0.pt", source)
+    torch.manual_seed(1)
+    target = create_model("or-slznet", rgb_encoder="lite1", **kw)
+    own = {k: v.clone() for k, v in target.state_dict().items()}
+    with pytest.raises(SafelandError, match="do not fit model.kwargs.*init_keep"):  # the encoders still differ
+        init_weights(create_model("or-slznet", rgb_encoder="lite1", **kw), tmp_path / "lite0.pt", "or-slznet",
+                     ("heads.",))
+    init_weights(target, tmp_path / "lite0.pt", "or-slznet", ("rgb_encoder.",))
+    src = source.state_dict()
+    for k, v in target.state_dict().items():
+        expected = own[k] if k.startswith("rgb_encoder.") else src[k]
+        assert torch.equal(v, expected), k
+    assert any(not torch.equal(own[k], src[k]) for k in src if not k.startswith("rgb_encoder."))
+    with pytest.raises(SafelandError, match="matches no weight name"):
+        init_weights(target, tmp_path / "lite0.pt", "or-slznet", ("encoder_typo.",))
+    with pytest.raises(SafelandError, match="train.init_keep must be a list"):
+        name_prefixes({"init_keep": "rgb_encoder."}, "init_keep")
+    assert name_prefixes({}, "freeze") == ()
