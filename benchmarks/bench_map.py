@@ -17,6 +17,9 @@ otherwise). Prints:
    the writer threads), all in ms; network share = network time / wall time;
 3. with --sites, one photo's landing stages run one after the other: 1x pass, 2x pass (all tiles / needed
    tiles / the sites' tiles with the site search rounds), merge, site search, sites document and picture.
+The header also gives this host's speed for the network alone: the shipped model on one 512x512 tile, median
+of 10 runs with one and two threads (figures of other machines scale roughly with it; the issue's goals were set
+on a host where this was about 37 ms with two threads).
 Stage times of threads overlap, so read + predict + write exceeds the wall time per photo on 2 cores.
 With --zoom-tiles-check it only compares `--zoom-tiles sites` and `needed` with `all` on the landing
 benchmark's val and test images (top-3 sites and refusals; network calls; time).
@@ -67,6 +70,22 @@ def startup_s(backend: str, cache: str | None, repeat: int = 3) -> float:
         subprocess.run([sys.executable, "-c", code], env=env, check=True, cwd=ROOT)
         times.append(time.perf_counter() - t)
     return float(np.median(times))
+
+
+def tile_ms(backend: str, threads: int, repeat: int = 10) -> float:
+    """Median wall ms of the shipped model on one 512x512 tile (the host's network speed)."""
+    from safeland.inference import Predictor
+
+    predictor = Predictor.load("default", backend=backend, threads=threads)
+    x = np.random.default_rng(0).random((3, 512, 512), dtype=np.float32)
+    for _ in range(2):
+        predictor._run_one(x, None)
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        predictor._run_one(x, None)
+        times.append(time.perf_counter() - t)
+    return 1000 * float(np.median(times))
 
 
 def run_config(jobs, backend: str, sites: bool, threads: int | None, out: Path, zoom_tiles: str = "sites") -> dict:
@@ -202,11 +221,22 @@ def main() -> None:
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--stages", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--limit", type=int, default=None, help="with --zoom-tiles-check: first N images per split")
+    ap.add_argument("--tile", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.tile:  # a child process: the host's network speed
+        b, threads = args.tile.split(",")
+        print(json.dumps(tile_ms(b, int(threads))))
+        return
     if not args.one:
         print(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average "
               f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}, {os.cpu_count()} CPUs")
     backends = args.backends.split(",")
+    if not args.one and not args.stages:
+        for b in backends:
+            ms = [json.loads(subprocess.run([sys.executable, __file__, "--tile", f"{b},{n}"], check=True,
+                                            capture_output=True, text=True).stdout.splitlines()[-1]) for n in (1, 2)]
+            print(f"# host: the shipped model on one 512x512 tile with {b}: {ms[0]:.0f} ms (1 thread), "
+                  f"{ms[1]:.0f} ms (2 threads)")
     if args.zoom_tiles_check:
         zoom_tiles_check(Path(args.data), backends[0], args.threads, args.limit)
         return
