@@ -89,15 +89,14 @@ def tile_ms(backend: str, threads: int, repeat: int = 10) -> float:
 
 
 def run_config(jobs, backend: str, sites: bool, threads: int | None, out: Path, zoom_tiles: str = "sites") -> dict:
-    from safeland.cli.sites import cautious_predictor
     from safeland.inference import Predictor
-    from safeland.landing import LandingSpec, select_sites, sites_document
+    from safeland.landing import LandingSpec, landing_map_predictor, select_sites, sites_document
     from safeland.mapping import StageTimes, map_photos
     from safeland.viz import draw_sites
 
     pred = Predictor.load("default", backend=backend, threads=threads)
     spec = LandingSpec(gsd_m=0.02, top_k=3)
-    both = cautious_predictor(pred, (1.0, 2.0), spec, zoom_tiles) if sites else None
+    both = landing_map_predictor(pred, (1.0, 2.0), spec, zoom_tiles) if sites else None
 
     def predict(rgb, dfi):  # as `safeland map --sites` (safeland.cli.sites.site_map_predictor)
         first, site_map, selection = both(rgb, dfi)
@@ -166,11 +165,10 @@ def zoom_tiles_check(data: Path, backend: str, threads: int | None, limit: int |
     """`--zoom-tiles sites` and `needed` against `all` on the landing benchmark's val and test images: the
     top-3 sites (every field of `LandingSite.to_dict`) and refusals must be identical; prints the network
     calls (1x + 2x tiles) and the time of each."""
-    from safeland.cli.sites import cautious_predictor
     from safeland.datasets import create_reader
     from safeland.inference import Predictor
     from safeland.io import read_image
-    from safeland.landing import LandingSpec, select_sites
+    from safeland.landing import LandingSpec, landing_map_predictor, select_sites
 
     pred = Predictor.load("default", backend=backend, threads=threads)
     spec = LandingSpec(gsd_m=0.02, top_k=3)  # evaluate-landing's default footprint, 3 sites
@@ -189,7 +187,7 @@ def zoom_tiles_check(data: Path, backend: str, threads: int | None, limit: int |
                 got = {}
                 for mode in modes:
                     c0, t = pred.network_calls, time.perf_counter()
-                    _, m, sel = cautious_predictor(pred, (1.0, 2.0), spec, mode)(rgb)
+                    _, m, sel = landing_map_predictor(pred, (1.0, 2.0), spec, mode)(rgb)
                     sel = sel if sel is not None else select_sites(m, spec)
                     secs[mode] += time.perf_counter() - t
                     calls[mode] += pred.network_calls - c0

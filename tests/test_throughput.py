@@ -324,6 +324,24 @@ def test_site_tiles_run_fewer_tiles_than_needed_and_all_on_a_small_landable_area
     assert _sites(select_sites(full, spec)) == want
 
 
+def test_landing_map_predictor_gives_the_sites_of_every_zoom_tiles_mode():
+    from safeland.landing import ZOOM_TILES, LandingSpec, landing_map_predictor, select_sites
+
+    pred = _small_tile_predictor()
+    rgb = np.full((96, 160, 3), 230, np.uint8)
+    rgb[..., 0] = 40
+    rgb[20:70, 10:80, 0] = 230
+    spec = LandingSpec(footprint_px=10, mode="threshold", min_rank=4, min_confidence=0.0, top_k=1)
+    got = {}
+    for mode in ZOOM_TILES:
+        first, m, sel = landing_map_predictor(pred, (1.0, 2.0), spec, mode)(rgb)
+        assert (sel is not None) == (mode == "sites") and first.shape == m.shape == rgb.shape[:2]
+        got[mode] = _sites(sel if sel is not None else select_sites(m, spec))
+    assert got["sites"] and got["sites"] == got["needed"] == got["all"]
+    with pytest.raises(SafelandError, match="zoom_tiles must be one of sites, needed, all"):
+        landing_map_predictor(pred, (1.0, 2.0), spec, "some")
+
+
 def test_site_tiles_keep_pitched_cameras_on_the_landable_tiles():
     from safeland.inference import merge_cautious
     from safeland.landing import LandingSpec, select_sites, select_sites_cautious

@@ -104,7 +104,8 @@ def handler(args) -> int:
     label_map = args.label_map or getattr(reader, "default_label_map", None)
     if label_map is None:
         raise SafelandError(f"--dataset {args.dataset}: the masks need a label map; pass --label-map NAME|FILE")
-    from safeland.cli.sites import cautious_predictor, parse_views, parse_zooms
+    from safeland.cli.sites import parse_views, parse_zooms
+    from safeland.landing import landing_map_predictor
 
     zooms = parse_zooms(args.zooms)
     views = parse_views(args.check_views)
@@ -115,7 +116,7 @@ def handler(args) -> int:
     if zooms == (1.0,) and args.max_disagreement is None:
         predict = predictor.predict
     elif 1.0 in zooms:
-        both = cautious_predictor(predictor, zooms, spec, args.zoom_tiles, args.max_disagreement, views)
+        both = landing_map_predictor(predictor, zooms, spec, args.zoom_tiles, args.max_disagreement, views)
         predict = lambda rgb: both(rgb)[1]  # noqa: E731
     else:
         predict = lambda rgb: predictor.predict_cautious(rgb, zooms=zooms)  # noqa: E731

@@ -15,6 +15,7 @@ import numpy as np
 
 from safeland.cli.numbers import COUNT, FOV_DEG, FRACTION, NON_NEGATIVE, PITCH_DEG, POSITIVE, RANK
 from safeland.errors import SafelandError
+from safeland.landing.cautious import ZOOM_TILES
 
 def add_site_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the landing-site options to a parser (`--sites` switches them on)."""
@@ -55,9 +56,6 @@ def add_site_arguments(parser: argparse.ArgumentParser) -> None:
                    help="send the best site as a MAVLink LANDING_TARGET (needs safeland[mavlink])")
 
 
-ZOOM_TILES = ("sites", "needed", "all")
-
-
 def add_zoom_tiles_argument(parser) -> None:
     """`--zoom-tiles sites|needed|all` (map --sites, evaluate-landing): where the finer --zooms passes run."""
     parser.add_argument("--zoom-tiles", choices=ZOOM_TILES, default="sites",
@@ -93,42 +91,11 @@ def parse_views(text: str) -> tuple:
     return check_views(views)
 
 
-def cautious_predictor(predictor, zooms, spec, zoom_tiles: str = "sites", max_disagreement: float | None = None,
-                       views: tuple = ()):
-    """`f(rgb, dfi=None) -> (1x map, map the sites are chosen on, their SiteSelection or None)` for these
-    --zooms and --zoom-tiles. `spec`: the LandingSpec, or `f((H, W)) -> LandingSpec` when it depends on the
-    photo's size (the camera). The selection is made here with --zoom-tiles sites only (it decides which
-    tiles run); otherwise the caller selects on the map. With `max_disagreement`, the disagreement refusal of
-    `Predictor.predict_checked`; its finer passes run on the `needed` tiles under --zoom-tiles sites (the
-    refusal changes the 1x map the site loop would start from, so the two are not combined)."""
-    from safeland.landing import landable_mask, select_sites_cautious
-
-    spec_for = spec if callable(spec) else (lambda shape: spec)
-    needed = (lambda m: landable_mask(m, spec_for(m.shape))) if zoom_tiles != "all" else None
-    if max_disagreement is not None:
-        def checked(rgb, dfi=None):
-            return (*predictor.predict_checked(rgb, dfi, zooms, views=views, max_disagreement=max_disagreement,
-                                               needed=needed), None)
-        return checked
-    if zooms == (1.0,):
-        def one(rgb, dfi=None):
-            m = predictor.predict(rgb, dfi)
-            return m, m, None
-        return one
-    if zoom_tiles == "sites" and 1.0 in zooms:
-        def by_sites(rgb, dfi=None):
-            res = select_sites_cautious(predictor.cautious_passes(rgb, dfi, zooms), spec_for(rgb.shape[:2]))
-            return res.first, res.map, res.selection
-        return by_sites
-
-    def by_tiles(rgb, dfi=None):
-        return (*predictor.predict_with_cautious(rgb, dfi, zooms, needed=needed), None)
-    return by_tiles
-
-
 def site_map_predictor(args, predictor):
     """`map --sites`: `f(rgb, dfi) -> (1x map, (map the sites are chosen on, SiteSelection or None))` for the
-    options (`cautious_predictor`; `handle_sites` selects when the selection is None)."""
+    options (`safeland.landing.landing_map_predictor`; `handle_sites` selects when the selection is None)."""
+    from safeland.landing import landing_map_predictor
+
     zooms = parse_zooms(args.zooms)
     zoom_tiles = getattr(args, "zoom_tiles", "sites")
 
@@ -137,7 +104,7 @@ def site_map_predictor(args, predictor):
             return spec_for_rule(args)
         return spec_from_args(args, camera_from_args(args, shape[1], shape[0]))
 
-    both = cautious_predictor(predictor, zooms, spec_for, zoom_tiles, args.max_disagreement,
+    both = landing_map_predictor(predictor, zooms, spec_for, zoom_tiles, args.max_disagreement,
                               parse_views(args.check_views))
 
     def predict(rgb, dfi=None):

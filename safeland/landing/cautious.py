@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from safeland.errors import SafelandError
 from safeland.landing import geometry as geo
 from safeland.landing.selection import SiteSelection, landable_mask, select_sites
 from safeland.landing.spec import LandingSpec, is_pitched
@@ -165,3 +166,48 @@ def _coarse_guess(first: SafetyMap, spec: LandingSpec) -> np.ndarray | None:
         ys, xs = np.ogrid[y0:y1, x0:x1]
         region[y0:y1, x0:x1] |= (xs - cx) ** 2 + (ys - cy) ** 2 <= rad * rad
     return region
+
+
+# How the finer passes of a landing map are run: only on the tiles the chosen sites read ("sites", exact: the
+# module docstring), on every tile holding a pixel landable on the 1x map ("needed"), or everywhere ("all").
+ZOOM_TILES = ("sites", "needed", "all")
+
+
+def landing_map_predictor(predictor, zooms, spec, zoom_tiles: str = "sites", max_disagreement: float | None = None,
+                          views: tuple = ()):
+    """`f(rgb, dfi=None) -> (1x map, map the sites are chosen on, their SiteSelection or None)`: the maps a
+    landing decision is made on, as `safeland map --sites` and `evaluate-landing` make them.
+
+    Args:
+        predictor: a `safeland.inference.Predictor`.
+        zooms: working-resolution factors of the cautious merge (`Predictor.predict_cautious`).
+        spec: the LandingSpec, or `f((H, W)) -> LandingSpec` when it depends on the photo's size (the camera).
+        zoom_tiles: where the finer passes run (`ZOOM_TILES`). The selection is made here with "sites" only
+            (it decides which tiles run); otherwise it is None and the caller selects on the map.
+        max_disagreement, views: the disagreement refusal of `Predictor.predict_checked`; its finer passes
+            run on the "needed" tiles under "sites" (the refusal changes the 1x map the site loop would start
+            from, so the two are not combined).
+    """
+    if zoom_tiles not in ZOOM_TILES:
+        raise SafelandError(f"zoom_tiles must be one of {', '.join(ZOOM_TILES)}; got {zoom_tiles!r}")
+    spec_for = spec if callable(spec) else (lambda shape: spec)
+    needed = (lambda m: landable_mask(m, spec_for(m.shape))) if zoom_tiles != "all" else None
+    if max_disagreement is not None:
+        def checked(rgb, dfi=None):
+            return (*predictor.predict_checked(rgb, dfi, zooms, views=views, max_disagreement=max_disagreement,
+                                               needed=needed), None)
+        return checked
+    if zooms == (1.0,):
+        def one(rgb, dfi=None):
+            m = predictor.predict(rgb, dfi)
+            return m, m, None
+        return one
+    if zoom_tiles == "sites" and 1.0 in zooms:
+        def by_sites(rgb, dfi=None):
+            res = select_sites_cautious(predictor.cautious_passes(rgb, dfi, zooms), spec_for(rgb.shape[:2]))
+            return res.first, res.map, res.selection
+        return by_sites
+
+    def by_tiles(rgb, dfi=None):
+        return (*predictor.predict_with_cautious(rgb, dfi, zooms, needed=needed), None)
+    return by_tiles
