@@ -17,6 +17,7 @@ from safeland.cli.numbers import COUNT, FOV_DEG, FRACTION, NON_NEGATIVE, PITCH_D
 from safeland.errors import SafelandError
 from safeland.landing.cautious import ZOOM_TILES
 
+
 def add_site_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the landing-site options to a parser (`--sites` switches them on)."""
     from safeland.landing.spec import DEFAULT_FOOTPRINT_M, DEFAULT_MARGIN_M
@@ -105,7 +106,7 @@ def site_map_predictor(args, predictor):
         return spec_from_args(args, camera_from_args(args, shape[1], shape[0]))
 
     both = landing_map_predictor(predictor, zooms, spec_for, zoom_tiles, args.max_disagreement,
-                              parse_views(args.check_views))
+                                 parse_views(args.check_views))
 
     def predict(rgb, dfi=None):
         first, site_map, selection = both(rgb, dfi)
