@@ -72,6 +72,12 @@ def startup_s(backend: str, cache: str | None, repeat: int = 3) -> float:
     return float(np.median(times))
 
 
+def run_child(*argv: str) -> dict:
+    """This script run in a fresh process with `argv`; the JSON of its last line (its figures)."""
+    proc = subprocess.run([sys.executable, __file__, *argv], check=True, capture_output=True, text=True)
+    return json.loads(proc.stdout.splitlines()[-1])
+
+
 def tile_ms(backend: str, threads: int, repeat: int = 10) -> float:
     """Median wall ms of the shipped model on one 512x512 tile (the host's network speed)."""
     from safeland.inference import Predictor
@@ -231,8 +237,7 @@ def main() -> None:
     backends = args.backends.split(",")
     if not args.one and not args.stages:
         for b in backends:
-            ms = [json.loads(subprocess.run([sys.executable, __file__, "--tile", f"{b},{n}"], check=True,
-                                            capture_output=True, text=True).stdout.splitlines()[-1]) for n in (1, 2)]
+            ms = [run_child("--tile", f"{b},{n}") for n in (1, 2)]
             print(f"# host: the shipped model on one 512x512 tile with {b}: {ms[0]:.0f} ms (1 thread), "
                   f"{ms[1]:.0f} ms (2 threads)")
     if args.zoom_tiles_check:
@@ -256,6 +261,7 @@ def main() -> None:
         out = Path(folder) / f"out_{size_text}_{b}_{sites}"
         print(json.dumps(run_config(jobs, b, sites == "1", args.threads, out, args.zoom_tiles)))
         return
+    threads = ["--threads", str(args.threads)] if args.threads else []
     print("\n| photo | backend | --sites | photos/s | wall ms/photo | read ms | predict ms | network ms | "
           "write ms | network share | network calls/photo |\n|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
@@ -266,11 +272,8 @@ def main() -> None:
             for b in backends:
                 for sites in [c == "yes" for c in args.configs.split(",")]:
                     # each configuration in a fresh process: no thread pools of an earlier backend left spinning
-                    cmd = [sys.executable, __file__, "--one", f"{size_text},{b},{int(sites)},{tmp}", "--data", args.data]
-                    if args.threads:
-                        cmd += ["--threads", str(args.threads)]
-                    cmd += ["--zoom-tiles", args.zoom_tiles]
-                    r = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.splitlines()[-1])
+                    r = run_child("--one", f"{size_text},{b},{int(sites)},{tmp}", "--data", args.data, *threads,
+                                  "--zoom-tiles", args.zoom_tiles)
                     print(f"| {size_text} | {b} | {'yes' if sites else 'no'} | {r['photos_s']:.2f} | {r['wall']:.0f} | "
                           f"{r['read']:.0f} | {r['predict']:.0f} | {r['network']:.0f} | {r['write']:.0f} | "
                           f"{r['share']:.0%} | {r['calls']:.1f} |", flush=True)
@@ -279,10 +282,7 @@ def main() -> None:
         print("\n| landing stages, one 1500x1000 photo, one after the other | " +
               " | ".join(backends) + " |\n|---|" + "---|" * len(backends))
         path = make_photos(src, 1, (1500, 1000), tmp)[0][0]
-        rows = [json.loads(subprocess.run([sys.executable, __file__, "--stages", f"{b},{path}", "--data", args.data]
-                                          + (["--threads", str(args.threads)] if args.threads else []),
-                                          check=True, capture_output=True, text=True).stdout.splitlines()[-1])
-                for b in backends]
+        rows = [run_child("--stages", f"{b},{path}", "--data", args.data, *threads) for b in backends]
         for k in rows[0]:
             cells = " | ".join(f"{r[k]:.0%}" if k.startswith("landable") else r[k] if isinstance(r[k], str)
                                else f"{r[k]:.0f} ms" for r in rows)

@@ -54,9 +54,6 @@ from safeland.landing.selection import SiteSelection, landable_mask, select_site
 from safeland.landing.spec import LandingSpec, is_pitched
 from safeland.types import SafetyMap
 
-# pixels of the rectified path's bilinear ground raster read up to 1.5 px beside a landable one
-_GROW = np.ones((7, 7), np.uint8)
-
 
 @dataclass
 class CautiousSelection:
@@ -107,7 +104,7 @@ def select_sites_cautious(passes, spec: LandingSpec, max_rounds: int | None = No
     shape = passes.shape
     rounds = 0
     if not selects_in_image(spec, shape):
-        passes.require(cv2.dilate(landable_mask(passes.first, spec).astype(np.uint8), _GROW) > 0)
+        passes.require_needed(landable_mask(passes.first, spec))  # grown by the pixels the raster reads
     else:
         guess = _coarse_guess(passes.first, spec)
         if guess is not None:
