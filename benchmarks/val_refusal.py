@@ -1,17 +1,18 @@
 """Choose the disagreement threshold of the refusal on unfamiliar ground (docs/landing.md) on validation.
 
     python benchmarks/val_refusal.py [--model default] [--split val] [--scales 1,0.5,0.25] \
-        [--thresholds none,1,0.5,0.35,0.25,0.15] [--min-confidences 0.5] [--views flip,0.5] [--json OUT]
+        [--thresholds none,1,0.5,0.35,0.25,0.15] [--min-confidences 0.5] [--views flip,0.5|none] \
+        [--members M2[,M3...]] [--json OUT]
 
 For every image of the landing benchmark's datasets (Semantic Drone, AeroScapes) and every ground scale, the
-model's maps are computed once (the 1x map, the `--views`, the 2x pass of the default cautious map), then
-`safeland.landing.evaluate_landing` runs on the landing map of each threshold (`none` = today's cautious map,
-no check; T = `Predictor.predict_checked(max_disagreement=T)`, which `safeland evaluate-landing
---max-disagreement T` runs), each landing rule's `--min-confidences` (the ordinal head's own confidence,
-`LandingSpec.min_confidence`), and both evaluation label maps (Table 4.1 and -train). Prints one row per
-(threshold, min confidence, dataset, scale, label map): unsafe landings / landings, availability. The pair
-is then chosen as the one with the highest mean availability among those with no unsafe landing on every
-validation row; test is run once with the CLI.
+model's maps are computed once (the 1x map, the `--views`, the 1x maps of the ensemble `--members`, the 2x
+pass of the default cautious map), then `safeland.landing.evaluate_landing` runs on the landing map of each
+threshold (`none` = today's cautious map, no check; T = `Predictor.predict_checked(max_disagreement=T)`,
+which `safeland evaluate-landing --max-disagreement T [--check-models M2,...]` runs), each landing rule's
+`--min-confidences` (the ordinal head's own confidence, `LandingSpec.min_confidence`), and both evaluation
+label maps (Table 4.1 and -train). Prints one row per (threshold, min confidence, dataset, scale, label map):
+unsafe landings / landings, availability. The pair is then chosen as the one with the highest mean
+availability among those with no unsafe landing on every validation row; test is run once with the CLI.
 """
 
 from __future__ import annotations
@@ -50,7 +51,9 @@ def main() -> None:
     ap.add_argument("--scales", default="1,0.5,0.25")
     ap.add_argument("--thresholds", default="none,1,0.5,0.35,0.25,0.15")
     ap.add_argument("--min-confidences", default="0.5")
-    ap.add_argument("--views", default="flip,0.5")
+    ap.add_argument("--views", default="flip,0.5", help="flip and/or working-resolution factors, or none")
+    ap.add_argument("--members", default="", metavar="M[,M...]",
+                    help="other models of an ensemble whose 1x maps join the views (evaluate-landing --check-models)")
     ap.add_argument("--limit", type=int, default=None, help="first N images of each split")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", default=None)
@@ -58,15 +61,17 @@ def main() -> None:
                     help="which of the landing benchmark's datasets to choose on (e.g. semantic_drone alone for a "
                          "model that must not see AeroScapes, the leave-one-dataset-out test)")
     args = ap.parse_args()
-    views = tuple(v if v == "flip" else float(v) for v in args.views.split(","))
+    views = () if args.views == "none" else tuple(v if v == "flip" else float(v) for v in args.views.split(","))
     thresholds = [None if t == "none" else float(t) for t in args.thresholds.split(",")]
     base = Predictor.load(args.model, threads=args.threads)
+    members = [Predictor.load(m, threads=args.threads) for m in args.members.split(",") if m]
     confidences = [float(c) for c in args.min_confidences.split(",")]
     # the benchmark's default footprint: 1.5 m disc at 0.02 m/px
     specs = {c: LandingSpec(gsd_m=0.02, top_k=1, min_confidence=c) for c in confidences}
     rows, t0 = [], time.time()
     for scale in (float(s) for s in args.scales.split(",")):
         pred = base.for_ground_scale(scale)
+        scaled_members = tuple(m.for_ground_scale(scale) for m in members)
         for ds in args.datasets.split(","):
             reader = create_reader(ds, Path(args.data) / ds)
             samples = list(reader.samples(args.split))[: args.limit]
@@ -76,7 +81,9 @@ def main() -> None:
                 key = hashlib.md5(rgb.tobytes()).hexdigest()
                 if key not in cache:  # 1x map, views, 2x pass: everything the thresholds need, once
                     one = pred.predict(rgb)
-                    cache[key] = (one, pred.predict_views(rgb, views=views), pred.predict_zooms(rgb, zooms=(2.0,)))
+                    others = (pred.predict_views(rgb, views=views) if views else []) + \
+                        pred.predict_members(rgb, members=scaled_members)
+                    cache[key] = (one, others, pred.predict_zooms(rgb, zooms=(2.0,)))
                 return cache[key]
 
             for t, c, lm in [(t, c, lm) for t in thresholds for c in confidences for lm in ("", "-train")]:
@@ -106,7 +113,8 @@ def main() -> None:
     print("(threshold, min confidence) with no unsafe landing on every row:", safe)
     print("chosen (highest mean availability among them):", best)
     if args.json:
-        Path(args.json).write_text(json.dumps({"split": args.split, "views": list(views), "rows": rows,
+        Path(args.json).write_text(json.dumps({"split": args.split, "views": list(views),
+                                               "members": [m for m in args.members.split(",") if m], "rows": rows,
                                                "safe_pairs": safe, "chosen": best}, indent=1))
 
 

@@ -307,9 +307,10 @@ class Predictor:
 
     def predict_checked(self, rgb: np.ndarray, dfi: np.ndarray | None = None, zooms: tuple = LANDING_ZOOMS,
                         views: tuple = CHECK_VIEWS, max_disagreement: float = 0.25,
-                        needed=None) -> tuple[SafetyMap, SafetyMap]:
+                        needed=None, members: tuple = ()) -> tuple[SafetyMap, SafetyMap]:
         """(`predict` map, the map to land on): `predict_with_cautious` over `zooms`, where in addition every
-        pixel on which the 1x map and its `views` disagree by more than `max_disagreement` becomes unknown.
+        pixel on which the 1x map, its `views` and the maps of the ensemble `members` disagree by more than
+        `max_disagreement` becomes unknown.
 
         The views (default: the mirrored photo and half the working resolution) show the same ground, so
         a model that knows the ground should give them the same score, and where it has not learnt the
@@ -320,16 +321,21 @@ class Predictor:
         which every landing rule counts as unsafe. The views are also merged into the landing map with
         `merge_cautious`. Costs 1 + 0.25 passes more than `predict_with_cautious` with the default views.
 
+        `members` are other models of the same kind trained independently (another seed: an ensemble);
+        where this model has not learnt the ground, independently trained models tend to err differently,
+        while on familiar ground they agree. Their 1x maps join the views (in the spread and the merge).
+
         Args:
             rgb, dfi, zooms, needed: as `predict_with_cautious` (`needed` sees the checked 1x map); the
                 checked 1x map is always part of the landing map, whether or not `zooms` lists 1.
-            views: see `predict_views`; () = no check.
+            views: see `predict_views`; () = none.
             max_disagreement: the largest score spread, in [0, 1], at which a pixel may still be landed on.
+            members: other `Predictor`s, each seeing the photo as it does (same ground scale); () = none.
         """
         t = check_max_disagreement(max_disagreement)
         dfi = self._check_inputs(rgb, dfi)
         first = self._predict_at(rgb, dfi, 1.0)
-        others = self.predict_views(rgb, dfi, views) if views else []
+        others = (self.predict_views(rgb, dfi, views) if views else []) + self.predict_members(rgb, dfi, members)
         spread = disagreement([first] + others)
         checked = refuse_where(merge_cautious([first] + others), spread > t)
         finer = [z for z in check_zooms(zooms) if z != 1.0]
@@ -339,6 +345,17 @@ class Predictor:
         passes.require_needed(np.ones(first.shape, bool) if needed is None else needed(checked))
         # passes.merged() is the 1x map wherever no finer tile ran; `checked` is never above the 1x map
         return first, merge_cautious([checked, passes.merged()])
+
+    def predict_members(self, rgb: np.ndarray, dfi: np.ndarray | None = None, members: tuple = ()) -> list[SafetyMap]:
+        """The 1x maps of the ensemble `members` (other `Predictor`s) for a photo, checked to be comparable
+        with this model's (same number of ranks)."""
+        out = []
+        for m in members:
+            if not isinstance(m, Predictor) or m.levels != self.levels:
+                got = f"{m.levels} ranks" if isinstance(m, Predictor) else type(m).__name__
+                raise SafelandError(f"ensemble members must be Predictors of {self.levels}-rank models; got {got}")
+            out.append(m.predict(rgb, dfi if m.input_mode != "rgb" else None))
+        return out
 
     def for_ground_scale(self, factor: float) -> "Predictor":
         """This predictor for photos at `factor` x the ground resolution of the ones it was trained on.
@@ -354,6 +371,12 @@ class Predictor:
         if self.resize_short_px is not None:
             clone.resize_short_px = max(MULTIPLE, int(round(self.resize_short_px * f)))
         return clone
+
+    def working_image(self, rgb: np.ndarray, zoom: float = 1.0) -> np.ndarray:
+        """The network's RGB input for a photo: (3, h, w) float32 in [0, 1] at the working resolution (not
+        padded)."""
+        self._check_inputs(rgb, None if self.input_mode == "rgb" else np.zeros(rgb.shape, np.float32))
+        return self._working_input(rgb, None, zoom)[0]
 
     def _working_input(self, rgb: np.ndarray, dfi: np.ndarray | None, zoom: float):
         """The network's input at one zoom: (x (3, h, w) float32, dfi (3, h, w) or None)."""

@@ -4,6 +4,7 @@ import importlib
 import importlib.util
 from pathlib import Path
 
+import numpy as np
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -107,3 +108,33 @@ def test_val_refusal_replays_predict_checked_from_cached_maps(tmp_path):
     assert (val_refusal.landing_map(*parts, 0.00002).ranks == 255).any()
     np.testing.assert_array_equal(val_refusal.landing_map(*parts, None).ranks,
                                   pred.predict_with_cautious(rgb, zooms=(1, 2))[1].ranks)
+    # an ensemble member's 1x map joins the views (--members), as evaluate-landing --check-models runs it
+    import torch
+
+    from safeland.models import create_model, save_checkpoint
+    from tiny import TINY_OR_SLZNET
+
+    torch.manual_seed(1)
+    member = Predictor.load(save_checkpoint(tmp_path / "m.pt", create_model("or-slznet", mode="rgb", **TINY_OR_SLZNET),
+                                            config={"data": {"resize_short_px": 64}}))
+    from safeland.inference import disagreement
+
+    with_member = (parts[0], parts[1] + pred.predict_members(rgb, members=(member,)), parts[2])
+    t = float(np.median(disagreement([parts[0], with_member[1][-1]])))
+    want = pred.predict_checked(rgb, zooms=(1, 2), views=("flip", 0.5), max_disagreement=t, members=(member,))[1]
+    got = val_refusal.landing_map(*with_member, t)
+    np.testing.assert_array_equal(got.ranks, want.ranks)
+    assert (got.ranks == 255).sum() > (val_refusal.landing_map(*parts, t).ranks == 255).sum()
+
+
+def test_ood_features_auroc_and_scores():
+    """benchmarks/ood_features.py: the AUROC is 1 for separated scores, 0.5 for identical ones, and both
+    density scores rank a far-off feature above the training cloud."""
+    ood = _load("ood_features")
+    assert ood.auroc(np.array([0.0, 1.0]), np.array([2.0, 3.0])) == 1.0
+    assert ood.auroc(np.array([1.0, 2.0]), np.array([1.0, 2.0])) == 0.5
+    rng = np.random.default_rng(0)
+    train = rng.normal(0, 1, (500, 8)) + 5.0
+    near, far = train[:50] + rng.normal(0, 0.1, (50, 8)), -train[:50]
+    for score in (ood.gaussian_score(train, 0.05), ood.nearest_score(train, 1)):
+        assert ood.auroc(score(near), score(far)) > 0.99

@@ -248,9 +248,34 @@ def test_map_cli_with_sites(tiny_ckpt, tmp_path):
 
     schema = json.loads((Path(__file__).resolve().parents[1] / "safeland" / "schemas" / "sites-v1.json").read_text())
     jsonschema.validate(doc, schema)
+    # --check-models: an independently initialised member joins the check (the map of predict_checked with it)
+    import torch
+
+    from safeland.models import create_model, save_checkpoint
+    from tiny import TINY_OR_SLZNET
+
+    torch.manual_seed(1)
+    member = save_checkpoint(tmp_path / "member.pt", create_model("or-slznet", mode="rgb", **TINY_OR_SLZNET),
+                             config={"data": {"resize_short_px": 64}})
+    from safeland.inference import disagreement
+
+    second = Predictor.load(member)
+    t = f"{float(np.median(disagreement([pred.predict(rgb), second.predict(rgb)]))):.6f}"  # refuses about half
+    assert main(["map", str(a), "--out", str(tmp_path / "o5"), "--model", str(tiny_ckpt), "--sites",
+                 "--footprint-px", "8", "--mode", "threshold", "--min-rank", "0", "--min-confidence", "0",
+                 "--max-disagreement", t, "--check-views", "none", "--check-models", str(member)]) == 0
+    _, checked = pred.predict_checked(rgb, views=(), max_disagreement=float(t), members=(second,))
+    assert (checked.ranks == 255).any() and (checked.ranks != 255).any()
+    expected = select_sites(checked, LandingSpec(footprint_px=8, mode="threshold", min_rank=0, min_confidence=0))
+    doc = json.loads((tmp_path / "o5" / "b_sites.json").read_text())
+    assert (doc["sites"][0]["center_px"] if doc["sites"] else None) == \
+        (list(expected.best.center_px) if expected.best else None)
+    assert doc["disagreement_check"] == {"max_disagreement": float(t), "views": [], "models": [str(member)]}
+    jsonschema.validate(doc, schema)
     # every site option is checked before the first map is made, so a bad one writes nothing either
     for bad_options in (["--footprint-m", "-1"], ["--footprint-px", "8", "--check-views", "up"], ["--altitude-m", "40"], ["--footprint-px", "8", "--top-k", "0"],
                         ["--footprint-px", "8", "--mavlink", "udpout:127.0.0.1:14550"],
+                        ["--footprint-px", "8", "--check-models", str(tiny_ckpt)],
                         ["--gsd-m", "0.05", "--altitude-m", "20", "--mavlink", "nonsense"]):
         assert main(["map", str(a), "--out", str(tmp_path / "o3"), "--model", str(tiny_ckpt), "--sites",
                      *bad_options]) == 2, bad_options

@@ -239,6 +239,35 @@ def test_flip_view_agrees_with_a_ground_reading_model_and_refuses_a_position_rea
         position.predict_views(rgb, views=("mirror",))
 
 
+def test_ensemble_members_join_the_disagreement_check():
+    """Members' 1x maps join the spread and the merge: a member that reads the ground as this model does
+    refuses nothing, one that reads it otherwise refuses exactly where the two differ by more than T."""
+    from safeland.inference import disagreement, merge_cautious
+    from safeland.types import IGNORE
+
+    rgb = np.random.default_rng(4).integers(0, 256, (64, 128, 3), dtype=np.uint8)
+    ground = Predictor(_pointwise_runner([]), resize_short_px=None)
+    twin = Predictor(_pointwise_runner([]), resize_short_px=None)
+    calls = []
+    position = Predictor(_position_runner(calls), resize_short_px=None)
+    plain, agreed = ground.predict_checked(rgb, zooms=(1,), views=(), max_disagreement=0.0, members=(twin,))
+    np.testing.assert_array_equal(agreed.ranks, plain.ranks)
+    _, checked = ground.predict_checked(rgb, zooms=(1,), views=(), max_disagreement=0.25, members=(position,))
+    assert len(calls) == 1  # the member ran once, on the photo itself
+    other = position.predict(rgb)
+    refused = disagreement([plain, other]) > 0.25
+    assert refused.any() and not refused.all()
+    np.testing.assert_array_equal(checked.ranks == IGNORE, refused)
+    merged = merge_cautious([plain, other])
+    np.testing.assert_array_equal(checked.ranks[~refused], merged.ranks[~refused])
+    np.testing.assert_allclose(checked.score[~refused], merged.score[~refused])
+    with pytest.raises(SafelandError, match="ensemble members"):
+        ground.predict_checked(rgb, zooms=(1,), views=(), members=("model.pt",))
+    three = Predictor(_pointwise_runner([]), resize_short_px=None, levels=3)
+    with pytest.raises(SafelandError, match="5-rank"):
+        ground.predict_checked(rgb, zooms=(1,), views=(), members=(three,))
+
+
 def test_coarser_view_and_ground_scale_change_the_working_resolution():
     calls = []
     pred = Predictor(_pointwise_runner(calls), resize_short_px=64)

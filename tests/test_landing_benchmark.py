@@ -134,6 +134,7 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
         def load(cls, model, backend="torch", device="cpu", threads=None, **kw):
             p = cls()
             p.predict = predict
+            p.name = model
             return p
 
         def predict_with_cautious(self, rgb, dfi=None, zooms=(1, 2), needed=None):
@@ -143,8 +144,9 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
             assert needed is not None and needed(m).dtype == bool
             return m, m
 
-        def predict_checked(self, rgb, dfi=None, zooms=(1, 2), views=(), max_disagreement=0.25, needed=None):
-            checks.append((zooms, views, max_disagreement))
+        def predict_checked(self, rgb, dfi=None, zooms=(1, 2), views=(), max_disagreement=0.25, needed=None,
+                            members=()):
+            checks.append((zooms, views, max_disagreement, tuple(m.name for m in members)))
             m = predict(rgb)
             return m, m
 
@@ -189,8 +191,20 @@ def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
                  "--footprint-px", "20", "--json", str(out), "--overwrite", "--no-progress",
                  "--max-disagreement", "0.3", "--check-views", "flip"]) == 0
     doc = json.loads(out.read_text())
-    assert checks == [((1.0, 2.0), ("flip",), 0.3)] * 5
+    assert checks == [((1.0, 2.0), ("flip",), 0.3, ())] * 5
     assert doc["disagreement_check"] == {"max_disagreement": 0.3, "views": ["flip"]}
+    # --check-models: the ensemble members join the check, each seeing the photos at the --ground-scale
+    checks.clear()
+    scales.clear()
+    assert main(["evaluate-landing", "--model", "fake", "--dataset", "synthetic", "--root", str(tmp_path),
+                 "--footprint-px", "20", "--json", str(out), "--overwrite", "--no-progress",
+                 "--max-disagreement", "0.3", "--check-views", "none", "--check-models", "m2,m3"]) == 0
+    assert checks == [((1.0, 2.0), (), 0.3, ("m2", "m3"))] * 5 and scales == [1.0] * 3
+    assert json.loads(out.read_text())["disagreement_check"] == {"max_disagreement": 0.3, "views": [],
+                                                                 "models": ["m2", "m3"]}
+    assert main(["evaluate-landing", "--model", "fake", "--dataset", "synthetic", "--root", str(tmp_path),
+                 "--footprint-px", "20", "--json", str(tmp_path / "no.json"), "--check-models", "m2"]) == 2
+    assert "--max-disagreement" in capsys.readouterr().err and not (tmp_path / "no.json").exists()
     assert main(["evaluate-landing", "--dataset", "x", "--root", str(tmp_path), "--max-disagreement", "0.3",
                  "--check-views", "flip,mirror"]) == 2
     assert "--check-views" in capsys.readouterr().err

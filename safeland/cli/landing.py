@@ -104,7 +104,7 @@ def handler(args) -> int:
     label_map = args.label_map or getattr(reader, "default_label_map", None)
     if label_map is None:
         raise SafelandError(f"--dataset {args.dataset}: the masks need a label map; pass --label-map NAME|FILE")
-    from safeland.cli.sites import parse_views, parse_zooms
+    from safeland.cli.sites import check_members, disagreement_record, parse_views, parse_zooms
     from safeland.landing import landing_map_predictor
 
     zooms = parse_zooms(args.zooms)
@@ -116,17 +116,16 @@ def handler(args) -> int:
     if zooms == (1.0,) and args.max_disagreement is None:
         predict = predictor.predict
     elif 1.0 in zooms:
-        both = landing_map_predictor(predictor, zooms, spec, args.zoom_tiles, args.max_disagreement, views)
+        both = landing_map_predictor(predictor, zooms, spec, args.zoom_tiles, args.max_disagreement, views,
+                                     check_members(args, args.ground_scale))
         predict = lambda rgb: both(rgb)[1]  # noqa: E731
     else:
         predict = lambda rgb: predictor.predict_cautious(rgb, zooms=zooms)  # noqa: E731
     result = evaluate_landing(predict, samples, spec, label_map, progress=not args.no_progress,
                               per_image=args.json is not None, ground_scale=args.ground_scale)
     # "model" already holds the model policy's figures, so the checkpoint goes under "model_path".
-    check = None if args.max_disagreement is None else {"max_disagreement": args.max_disagreement,
-                                                        "views": list(views)}
     result = {"dataset": args.dataset, "split": args.split, "model_path": str(args.model), "zooms": list(zooms),
-              "disagreement_check": check, **result}
+              "disagreement_check": disagreement_record(args), **result}
     print(_table(result))
     if args.json:
         from safeland.io import write_json

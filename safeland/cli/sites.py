@@ -74,13 +74,44 @@ def add_check_arguments(parser) -> None:
                              "(0..1, one rank = 0.25): the model does not know that ground (off by default)")
     parser.add_argument("--check-views", default="flip,0.5", metavar="V[,V...]",
                         help="views compared by --max-disagreement: flip (the mirrored photo) and/or working-"
-                             "resolution factors such as 0.5")
+                             "resolution factors such as 0.5, or none")
+    parser.add_argument("--check-models", default=None, metavar="M[,M...]",
+                        help="other models (checkpoints of the same kind, trained independently: an ensemble) "
+                             "whose maps --max-disagreement also compares")
+
+
+def check_model_names(args) -> list[str]:
+    """--check-models as a list of paths."""
+    return [m.strip() for m in str(getattr(args, "check_models", None) or "").split(",") if m.strip()]
+
+
+def disagreement_record(args) -> dict | None:
+    """What the sites JSON and evaluate-landing record of the disagreement check (None when it is off)."""
+    if getattr(args, "max_disagreement", None) is None:
+        return None
+    models = check_model_names(args)
+    return {"max_disagreement": float(args.max_disagreement), "views": list(parse_views(args.check_views)),
+            **({"models": models} if models else {})}
+
+
+def check_members(args, ground_scale: float = 1.0) -> tuple:
+    """The ensemble members of --check-models: loaded like --model, seeing photos at `ground_scale`."""
+    from safeland.inference import Predictor
+
+    paths = check_model_names(args)
+    if paths and args.max_disagreement is None:
+        raise SafelandError("--check-models adds models to the disagreement check: give --max-disagreement T too")
+    return tuple(Predictor.load(p, backend=getattr(args, "backend", "torch"), threads=getattr(args, "threads", None),
+                                rank_threshold=getattr(args, "rank_threshold", None)).for_ground_scale(ground_scale)
+                 for p in paths)
 
 
 def parse_views(text: str) -> tuple:
-    """--check-views "flip,0.5" -> ("flip", 0.5)."""
+    """--check-views "flip,0.5" -> ("flip", 0.5); "none" -> ()."""
     from safeland.inference import check_views
 
+    if str(text).strip() == "none":
+        return ()
     views = []
     for t in str(text).split(","):
         t = t.strip()
@@ -106,7 +137,7 @@ def site_map_predictor(args, predictor):
         return spec_from_args(args, camera_from_args(args, shape[1], shape[0]))
 
     both = landing_map_predictor(predictor, zooms, spec_for, zoom_tiles, args.max_disagreement,
-                                 parse_views(args.check_views))
+                                 parse_views(args.check_views), check_members(args))
 
     def predict(rgb, dfi=None):
         first, site_map, selection = both(rgb, dfi)
@@ -220,11 +251,8 @@ def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str, se
             mavlink = {"endpoint": args.mavlink, "sent": True,
                        "landing_target": {k: (round(v, 6) if isinstance(v, float) else v) for k, v in fields.items()}}
     zooms = parse_zooms(args.zooms) if getattr(args, "zooms", None) else None
-    check = None
-    if getattr(args, "max_disagreement", None) is not None:
-        check = {"max_disagreement": float(args.max_disagreement), "views": list(parse_views(args.check_views))}
     doc = sites_document(selection, (mh, mw), camera, source=str(stem), zooms=zooms, mavlink=mavlink,
-                         disagreement_check=check)
+                         disagreement_check=disagreement_record(args))
     out_dir = Path(out_dir)
     write_json(out_dir / f"{stem}_sites.json", doc)
     from safeland.mapping import COMPRESS_LEVEL  # the fast encode of every picture `map` writes

@@ -171,7 +171,7 @@ ZOOM_TILES = ("sites", "needed", "all")
 
 
 def landing_map_predictor(predictor, zooms, spec, zoom_tiles: str = "sites", max_disagreement: float | None = None,
-                          views: tuple = ()):
+                          views: tuple = (), members: tuple = ()):
     """`f(rgb, dfi=None) -> (1x map, map the sites are chosen on, their SiteSelection or None)`: the maps a
     landing decision is made on, as `safeland map --sites` and `evaluate-landing` make them.
 
@@ -181,10 +181,13 @@ def landing_map_predictor(predictor, zooms, spec, zoom_tiles: str = "sites", max
         spec: the LandingSpec, or `f((H, W)) -> LandingSpec` when it depends on the photo's size (the camera).
         zoom_tiles: where the finer passes run (`ZOOM_TILES`). The selection is made here with "sites" only
             (it decides which tiles run); otherwise it is None and the caller selects on the map.
-        max_disagreement, views: the disagreement refusal of `Predictor.predict_checked`; its finer passes
+        max_disagreement, views, members: the disagreement refusal of `Predictor.predict_checked` (members:
+            the other models of an ensemble); its finer passes
             run on the "needed" tiles under "sites" (the refusal changes the 1x map the site loop would start
             from, so the two are not combined).
     """
+    if members and max_disagreement is None:
+        raise SafelandError("ensemble members are compared by the disagreement check: give max_disagreement too")
     if zoom_tiles not in ZOOM_TILES:
         raise SafelandError(f"zoom_tiles must be one of {', '.join(ZOOM_TILES)}; got {zoom_tiles!r}")
     spec_for = spec if callable(spec) else (lambda shape: spec)
@@ -192,7 +195,7 @@ def landing_map_predictor(predictor, zooms, spec, zoom_tiles: str = "sites", max
     if max_disagreement is not None:
         def checked(rgb, dfi=None):
             return (*predictor.predict_checked(rgb, dfi, zooms, views=views, max_disagreement=max_disagreement,
-                                               needed=needed), None)
+                                               needed=needed, members=members), None)
         return checked
     if zooms == (1.0,):
         def one(rgb, dfi=None):
