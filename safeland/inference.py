@@ -192,7 +192,7 @@ class Predictor:
                    rank_threshold=float(meta.get("rank_threshold", 0.5)))
 
     # ----------------------------------------------------------------------------------------- predict
-    def _check_inputs(self, rgb, dfi):
+    def _check_rgb(self, rgb) -> None:
         if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             got = f"{rgb.dtype} {rgb.shape}" if isinstance(rgb, np.ndarray) else type(rgb).__name__
             raise SafelandError(f"predict expects an RGB uint8 (H, W, 3) image, got {got}; "
@@ -200,6 +200,9 @@ class Predictor:
         if min(rgb.shape[:2]) < MIN_IMAGE_PX:
             raise SafelandError(f"the image is too small ({rgb.shape[1]}x{rgb.shape[0]} px); need at least "
                                 f"{MIN_IMAGE_PX}x{MIN_IMAGE_PX}")
+
+    def _check_inputs(self, rgb, dfi):
+        self._check_rgb(rgb)
         if self.input_mode != "rgb":
             if dfi is None:
                 raise SafelandError(f"this {self.input_mode}-mode model needs a DFI input "
@@ -375,7 +378,7 @@ class Predictor:
     def working_image(self, rgb: np.ndarray, zoom: float = 1.0) -> np.ndarray:
         """The network's RGB input for a photo: (3, h, w) float32 in [0, 1] at the working resolution (not
         padded)."""
-        self._check_inputs(rgb, None if self.input_mode == "rgb" else np.zeros(rgb.shape, np.float32))
+        self._check_rgb(rgb)
         return self._working_input(rgb, None, zoom)[0]
 
     def _working_input(self, rgb: np.ndarray, dfi: np.ndarray | None, zoom: float):

@@ -303,3 +303,22 @@ def test_predict_checked_with_zooms_matches_the_cautious_map_where_views_agree(t
     _, full = p.predict_checked(rgb, zooms=(1, 2), max_disagreement=0.1)
     _, fast = p.predict_checked(rgb, zooms=(1, 2), max_disagreement=0.1, needed=lambda m: landable_mask(m, spec))
     np.testing.assert_array_equal(landable_mask(full, spec), landable_mask(fast, spec))
+
+
+def test_working_image_is_what_the_network_sees():
+    """`working_image`: the photo at the working resolution, (3, h, w) in [0, 1], as the runner gets it
+    (before padding)."""
+    seen = []
+
+    def run(image, dfi=None):
+        seen.append(image[0].copy())
+        h, w = image.shape[2:]
+        return np.zeros((h, w), np.float32), np.zeros((h, w), np.int64), np.ones((h, w), np.float32)
+    pred = Predictor(run, resize_short_px=64)
+    rgb = np.random.default_rng(7).integers(0, 256, (128, 192, 3), dtype=np.uint8)
+    x = pred.working_image(rgb)
+    assert x.shape == (3, 64, 96) and x.dtype == np.float32 and 0.0 <= x.min() and x.max() <= 1.0
+    pred.predict(rgb)
+    np.testing.assert_array_equal(seen[0], x)
+    with pytest.raises(SafelandError, match="too small"):
+        pred.working_image(rgb[:4, :4])

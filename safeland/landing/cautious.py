@@ -182,9 +182,8 @@ def landing_map_predictor(predictor, zooms, spec, zoom_tiles: str = "sites", max
         zoom_tiles: where the finer passes run (`ZOOM_TILES`). The selection is made here with "sites" only
             (it decides which tiles run); otherwise it is None and the caller selects on the map.
         max_disagreement, views, members: the disagreement refusal of `Predictor.predict_checked` (members:
-            the other models of an ensemble); its finer passes
-            run on the "needed" tiles under "sites" (the refusal changes the 1x map the site loop would start
-            from, so the two are not combined).
+            the other models of an ensemble); its finer passes run on the "needed" tiles under "sites" (the
+            refusal changes the 1x map the site loop would start from, so the two are not combined).
     """
     if members and max_disagreement is None:
         raise SafelandError("ensemble members are compared by the disagreement check: give max_disagreement too")
