@@ -77,7 +77,8 @@ def add_check_arguments(parser) -> None:
                              "resolution factors such as 0.5, or none")
     parser.add_argument("--check-models", default=None, metavar="M[,M...]",
                         help="other models (checkpoints of the same kind, trained independently: an ensemble) "
-                             "whose maps --max-disagreement also compares")
+                             "whose maps --max-disagreement also compares and merges cautiously (--max-disagreement "
+                             "1 --check-views none: the merge of the models alone)")
 
 
 def check_model_names(args) -> list[str]:
@@ -100,7 +101,8 @@ def check_members(args, ground_scale: float = 1.0) -> tuple:
 
     paths = check_model_names(args)
     if paths and args.max_disagreement is None:
-        raise SafelandError("--check-models adds models to the disagreement check: give --max-disagreement T too")
+        raise SafelandError("--check-models adds models to the disagreement check: give --max-disagreement T too "
+                            "(1 merges their maps cautiously without refusing on the spread)")
     return tuple(Predictor.load(p, backend=getattr(args, "backend", "torch"), threads=getattr(args, "threads", None),
                                 rank_threshold=getattr(args, "rank_threshold", None)).for_ground_scale(ground_scale)
                  for p in paths)
