@@ -65,12 +65,14 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     pred = Predictor.load(args.model, threads=args.threads)
     net = load_model(args.model).float().eval()
+    norm = net.normalization["image"]  # what the model's forward does to its input first
+    mean, std = (torch.tensor(norm[k]).view(1, 3, 1, 1) for k in ("mean", "std"))
 
     def features(rgb):
         x = pred.working_image(rgb)
         x = torch.from_numpy(np.pad(x, ((0, 0), (0, -x.shape[1] % 32), (0, -x.shape[2] % 32)), mode="reflect")[None])
         with torch.inference_mode():
-            *_, f16, f32 = net.rgb_encoder(net._prepare(x, None)[0])
+            *_, f16, f32 = net.rgb_encoder((x - mean) / std)
         both = {"s32": f32[0], "cat": torch.cat([F.avg_pool2d(f16, 2), f32], dim=1)[0]}
         return {k: v.reshape(v.shape[0], -1).T.numpy() for k, v in both.items()}
 

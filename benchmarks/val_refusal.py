@@ -64,7 +64,8 @@ def main() -> None:
     views = () if args.views == "none" else tuple(v if v == "flip" else float(v) for v in args.views.split(","))
     thresholds = [None if t == "none" else float(t) for t in args.thresholds.split(",")]
     base = Predictor.load(args.model, threads=args.threads)
-    members = [Predictor.load(m, threads=args.threads) for m in args.members.split(",") if m]
+    member_paths = [m for m in args.members.split(",") if m]
+    members = [Predictor.load(m, threads=args.threads) for m in member_paths]
     confidences = [float(c) for c in args.min_confidences.split(",")]
     # the benchmark's default footprint: 1.5 m disc at 0.02 m/px
     specs = {c: LandingSpec(gsd_m=0.02, top_k=1, min_confidence=c) for c in confidences}
@@ -114,7 +115,7 @@ def main() -> None:
     print("chosen (highest mean availability among them):", best)
     if args.json:
         Path(args.json).write_text(json.dumps({"split": args.split, "views": list(views),
-                                               "members": [m for m in args.members.split(",") if m], "rows": rows,
+                                               "members": member_paths, "rows": rows,
                                                "safe_pairs": safe, "chosen": best}, indent=1))
 
 

@@ -109,14 +109,7 @@ def test_val_refusal_replays_predict_checked_from_cached_maps(tmp_path):
     np.testing.assert_array_equal(val_refusal.landing_map(*parts, None).ranks,
                                   pred.predict_with_cautious(rgb, zooms=(1, 2))[1].ranks)
     # an ensemble member's 1x map joins the views (--members), as evaluate-landing --check-models runs it
-    import torch
-
-    from safeland.models import create_model, save_checkpoint
-    from tiny import TINY_OR_SLZNET
-
-    torch.manual_seed(1)
-    member = Predictor.load(save_checkpoint(tmp_path / "m.pt", create_model("or-slznet", mode="rgb", **TINY_OR_SLZNET),
-                                            config={"data": {"resize_short_px": 64}}))
+    member = Predictor.load(write_tiny_checkpoint(tmp_path / "m.pt", resize_short_px=64, seed=1))
     from safeland.inference import disagreement
 
     with_member = (parts[0], parts[1] + pred.predict_members(rgb, members=(member,)), parts[2])

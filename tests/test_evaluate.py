@@ -249,14 +249,7 @@ def test_map_cli_with_sites(tiny_ckpt, tmp_path):
     schema = json.loads((Path(__file__).resolve().parents[1] / "safeland" / "schemas" / "sites-v1.json").read_text())
     jsonschema.validate(doc, schema)
     # --check-models: an independently initialised member joins the check (the map of predict_checked with it)
-    import torch
-
-    from safeland.models import create_model, save_checkpoint
-    from tiny import TINY_OR_SLZNET
-
-    torch.manual_seed(1)
-    member = save_checkpoint(tmp_path / "member.pt", create_model("or-slznet", mode="rgb", **TINY_OR_SLZNET),
-                             config={"data": {"resize_short_px": 64}})
+    member = write_tiny_checkpoint(tmp_path / "member.pt", resize_short_px=64, seed=1)
     from safeland.inference import disagreement
 
     second = Predictor.load(member)

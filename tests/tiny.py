@@ -11,9 +11,10 @@ TINY_OR_SLZNET = dict(rgb_encoder="plain", pretrained=False, dfi_widths=(8, 8, 1
                       decoder_channels=(16, 8, 8), mid_channels=8, head_channels=4)
 
 
-def write_tiny_checkpoint(path: Path, resize_short_px: int) -> Path:
-    """Save a seeded, untrained rgb-mode tiny OR-SLZNet whose Predictor works at `resize_short_px`."""
-    torch.manual_seed(0)
+def write_tiny_checkpoint(path: Path, resize_short_px: int, seed: int = 0) -> Path:
+    """Save a seeded, untrained rgb-mode tiny OR-SLZNet whose Predictor works at `resize_short_px` (another
+    `seed`: another, independently initialised model, e.g. an ensemble member)."""
+    torch.manual_seed(seed)
     save_checkpoint(path, create_model("or-slznet", mode="rgb", **TINY_OR_SLZNET),
                     config={"data": {"resize_short_px": resize_short_px}})
     return path
