@@ -8,7 +8,7 @@ Photos are real Semantic Drone images (1500x1000; the 4000x3000 ones are the sam
 cv2.INTER_CUBIC, saved as JPEG quality 90 like a camera's), mapped with the shipped model through
 `safeland.mapping.map_photos`, the code behind `safeland map`, with the default outputs (ranks, overlay, npz)
 and with `--sites` (1.5 m disc at 0.02 m/px, `--zooms 1,2`, `--zoom-tiles sites` unless --zoom-tiles says
-otherwise). Prints:
+otherwise), the pictures as JPEG unless `--pictures png`. Prints:
 
 1. start-up: a fresh interpreter until the model is ready (CLI parser built + `Predictor.load`), cache warm,
    and once with an empty cache (the ONNX export);
@@ -94,7 +94,8 @@ def tile_ms(backend: str, threads: int, repeat: int = 10) -> float:
     return 1000 * float(np.median(times))
 
 
-def run_config(jobs, backend: str, sites: bool, threads: int | None, out: Path, zoom_tiles: str = "sites") -> dict:
+def run_config(jobs, backend: str, sites: bool, threads: int | None, out: Path, zoom_tiles: str = "sites",
+               pictures: str = "jpg") -> dict:
     from safeland.inference import Predictor
     from safeland.landing import LandingSpec, landing_map_predictor, select_sites, sites_document
     from safeland.mapping import StageTimes, map_photos
@@ -109,14 +110,14 @@ def run_config(jobs, backend: str, sites: bool, threads: int | None, out: Path, 
         return first, (site_map, selection)
 
     def after(rgb, chosen, stem):
-        from safeland.io import write_json, write_png
+        from safeland.io import write_json, write_picture
 
         site_map, sel = chosen
         sel = sel if sel is not None else select_sites(site_map, spec)
         write_json(out / f"{stem}_sites.json", sites_document(sel, site_map.shape, None, source=stem, zooms=(1, 2)))
-        write_png(out / f"{stem}_sites.png", draw_sites(rgb, site_map, sel), compress_level=1)
+        write_picture(out / f"{stem}_sites.{pictures}", draw_sites(rgb, site_map, sel), pictures, compress_level=1)
 
-    kw = {"predict": predict, "after": after} if sites else {}
+    kw = {"predict": predict, "after": after, "pictures": pictures} if sites else {"pictures": pictures}
     map_photos(pred, jobs[:1], out, **kw)  # warm-up
     pred.network_s, pred.network_calls = 0.0, 0
     times = StageTimes()
@@ -222,6 +223,8 @@ def main() -> None:
     ap.add_argument("--zoom-tiles", default="sites", choices=("sites", "needed", "all"),
                     help="--zoom-tiles of the --sites rows (default sites, as safeland map)")
     ap.add_argument("--configs", default="no,yes", help="which --sites rows: no, yes or no,yes")
+    ap.add_argument("--pictures", default="jpg", choices=("jpg", "png"),
+                    help="format of the pictures (overlay, sites picture), as safeland map --pictures")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--stages", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--limit", type=int, default=None, help="with --zoom-tiles-check: first N images per split")
@@ -259,7 +262,7 @@ def main() -> None:
         size_text, b, sites, folder = args.one.split(",", 3)
         jobs = [(str(f), f.stem) for f in sorted(Path(folder).glob(f"*_{size_text}.jpg"))]
         out = Path(folder) / f"out_{size_text}_{b}_{sites}"
-        print(json.dumps(run_config(jobs, b, sites == "1", args.threads, out, args.zoom_tiles)))
+        print(json.dumps(run_config(jobs, b, sites == "1", args.threads, out, args.zoom_tiles, args.pictures)))
         return
     threads = ["--threads", str(args.threads)] if args.threads else []
     print("\n| photo | backend | --sites | photos/s | wall ms/photo | read ms | predict ms | network ms | "
@@ -273,7 +276,7 @@ def main() -> None:
                 for sites in [c == "yes" for c in args.configs.split(",")]:
                     # each configuration in a fresh process: no thread pools of an earlier backend left spinning
                     r = run_child("--one", f"{size_text},{b},{int(sites)},{tmp}", "--data", args.data, *threads,
-                                  "--zoom-tiles", args.zoom_tiles)
+                                  "--zoom-tiles", args.zoom_tiles, "--pictures", args.pictures)
                     print(f"| {size_text} | {b} | {'yes' if sites else 'no'} | {r['photos_s']:.2f} | {r['wall']:.0f} | "
                           f"{r['read']:.0f} | {r['predict']:.0f} | {r['network']:.0f} | {r['write']:.0f} | "
                           f"{r['share']:.0%} | {r['calls']:.1f} |", flush=True)

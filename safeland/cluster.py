@@ -21,7 +21,8 @@ import threading
 from pathlib import Path, PurePosixPath
 
 from safeland.errors import SafelandError, missing_extra
-from safeland.mapping import DEFAULT_SAVE, check_save
+from safeland.io import check_picture_format
+from safeland.mapping import DEFAULT_SAVE, PICTURE_FORMAT, check_save
 
 _PREDICTORS: dict[tuple, object] = {}  # per worker process: the loaded model for each set of arguments
 _LOCK = threading.Lock()
@@ -67,21 +68,22 @@ def _read_source(source: str, stem: str):
         return read_image(local), None
 
 
-def map_batch(jobs: list[tuple[str, str]], out_dir: str, key: tuple, save: tuple[str, ...], writers: int = 2) -> dict:
+def map_batch(jobs: list[tuple[str, str]], out_dir: str, key: tuple, save: tuple[str, ...], writers: int = 2,
+              pictures: str = PICTURE_FORMAT) -> dict:
     """One Dask task: map (source, stem) pairs into `out_dir` on this worker; returns files and timings."""
     from safeland.mapping import map_photos, output_paths
 
     pred = _predictor(key)
     before = pred.network_s
-    times = map_photos(pred, jobs, out_dir, save, read=_read_source, writers=writers)
-    files = [str(p) for _, stem in jobs for p in output_paths(out_dir, stem, save)]
+    times = map_photos(pred, jobs, out_dir, save, pictures=pictures, read=_read_source, writers=writers)
+    files = [str(p) for _, stem in jobs for p in output_paths(out_dir, stem, save, pictures)]
     return {"files": files, "n": times.n, "wall_s": times.wall_s, "network_s": pred.network_s - before}
 
 
 def map_on_dask(sources, out_dir: str | os.PathLike, *, address: str | None = None, client=None,
-                model: str = "default", backend: str = "auto", save=DEFAULT_SAVE, tile_px: int = 512,
-                threads: int | None = 1, rank_threshold: float | None = None, batch_size: int = 4,
-                writers: int = 2) -> list[str]:
+                model: str = "default", backend: str = "auto", save=DEFAULT_SAVE, pictures: str = PICTURE_FORMAT,
+                tile_px: int = 512, threads: int | None = 1, rank_threshold: float | None = None,
+                batch_size: int = 4, writers: int = 2) -> list[str]:
     """Map photos on a Dask cluster; the same files as `safeland map` (see the module docstring).
 
     Args:
@@ -90,7 +92,7 @@ def map_on_dask(sources, out_dir: str | os.PathLike, *, address: str | None = No
         address: "local:N" starts a local cluster of N single-threaded worker processes for this call;
             "tcp://HOST:PORT" joins a running scheduler. Or pass a `distributed.Client` as `client`.
         model, backend, tile_px, rank_threshold: as `Predictor.load`; threads: inference threads per worker.
-        save: outputs per photo (`safeland.mapping.check_save`).
+        save: outputs per photo (`safeland.mapping.check_save`); pictures: their format, "jpg" or "png".
         batch_size: photos per task (each task overlaps its reads, inference and writes).
 
     Returns:
@@ -105,6 +107,7 @@ def map_on_dask(sources, out_dir: str | os.PathLike, *, address: str | None = No
     except ImportError:
         raise missing_extra("distributed", "cluster") from None
     save = check_save(save)
+    check_picture_format(pictures)
     sources = [str(s) for s in sources]
     if not sources:
         raise SafelandError("sources is empty; pass at least one photo path or URI")
@@ -140,7 +143,7 @@ def map_on_dask(sources, out_dir: str | os.PathLike, *, address: str | None = No
                                     " start one (dask scheduler) or use local:N") from None
     try:
         Path(out_dir).mkdir(parents=True, exist_ok=True)  # only once the cluster answers
-        futures = [client.submit(map_batch, b, out_dir, key, save, writers, pure=False) for b in batches]
+        futures = [client.submit(map_batch, b, out_dir, key, save, writers, pictures, pure=False) for b in batches]
         results = client.gather(futures)
     finally:
         if own_client is not None:

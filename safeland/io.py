@@ -271,6 +271,45 @@ def save_png(path: str | os.PathLike, array: np.ndarray, *, compress_level: int 
     img.save(path, format="PNG", compress_level=int(compress_level))
 
 
+# Pictures (overlays, sites pictures, heat maps) are for looking at; the exact ranks and scores are in the ranks
+# PNG and the .npz. JPEG at quality 90 encodes a 1500x1000 picture in ~9 ms of CPU against ~126 ms for a PNG at
+# zlib level 1 (docs/throughput.md); "png" keeps them lossless.
+PICTURE_FORMATS = ("jpg", "png")
+JPEG_QUALITY = 90
+
+
+def check_picture_format(fmt) -> str:
+    """A picture format among `PICTURE_FORMATS`."""
+    if fmt not in PICTURE_FORMATS:
+        raise SafelandError(f"the picture format must be one of {', '.join(PICTURE_FORMATS)}, got {fmt!r}")
+    return fmt
+
+
+def save_picture(path: str | os.PathLike, array: np.ndarray, fmt: str = "jpg", *, compress_level: int = 6) -> None:
+    """Write a uint8 gray (H, W) or RGB (H, W, 3) picture in place as JPEG (quality `JPEG_QUALITY`) or PNG (for a
+    path from `atomic_paths`; else use `write_picture`)."""
+    if check_picture_format(fmt) == "png":
+        save_png(path, array, compress_level=compress_level)
+        return
+    import cv2
+
+    array = np.asarray(array)
+    if array.dtype != np.uint8 or not (array.ndim == 2 or (array.ndim == 3 and array.shape[2] == 3)):
+        raise ValueError(f"a JPEG picture must be uint8 gray or RGB, got {array.dtype} {array.shape}")
+    bgr = array if array.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(array), cv2.COLOR_RGB2BGR)
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    if not ok:  # pragma: no cover - OpenCV refuses only impossible shapes
+        raise ValueError(f"cannot encode a {array.shape} array as JPEG")
+    Path(path).write_bytes(buf.tobytes())
+
+
+def write_picture(path: str | os.PathLike, array: np.ndarray, fmt: str = "jpg", *, compress_level: int = 6) -> Path:
+    """`save_picture` atomically."""
+    with atomic_path(path) as tmp:
+        save_picture(tmp, array, fmt, compress_level=compress_level)
+    return Path(path)
+
+
 def save_npz(path: str | os.PathLike, compress_level: int | None = None, **arrays: np.ndarray) -> None:
     """Write a compressed .npz in place (`compress_level` 1..9 = zlib level; None = numpy's default, 6; for a
     path from `atomic_paths`, else use `write_npz`)."""

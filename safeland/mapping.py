@@ -15,8 +15,10 @@ What each output keeps (docs/throughput.md):
 - `ranks`   `<stem>_ranks.png`: indexed (palette) PNG, the pixel values are the ranks 0..4 (255 unknown),
             shown in the rank colours: exact.
 - `score`   `<stem>_score.png`: 8-bit gray, score rounded to 1/255.
-- `heat`    `<stem>_heat.png`: RGB heat map of the score (a picture).
-- `overlay` `<stem>_overlay.png`: rank colours blended on the photo (a picture).
+- `heat`    `<stem>_heat.jpg`: RGB heat map of the score (a picture).
+- `overlay` `<stem>_overlay.jpg`: rank colours blended on the photo (a picture).
+The pictures (heat, overlay, and `--sites`' sites picture) are JPEG by default (`pictures="jpg"`, quality
+`safeland.io.JPEG_QUALITY`; ~14x faster to encode than a PNG) or lossless PNG (`pictures="png"`).
 - `npz`     `<stem>.npz`: `ranks` uint8 (exact), `score` and `confidence` float16 (absolute error <= 2.5e-4
             on [0, 1]; float32 with `npz_dtype=np.float32`).
 """
@@ -35,10 +37,11 @@ from typing import Callable, Iterable, Iterator
 
 from safeland.errors import SafelandError
 
-# name -> file suffix, in the order they are written
-OUTPUTS = {"ranks": "_ranks.png", "score": "_score.png", "heat": "_heat.png", "overlay": "_overlay.png",
-           "npz": ".npz"}
+# name -> file suffix, in the order they are written; the pictures' suffixes end in their format's extension
+OUTPUTS = {"ranks": "_ranks.png", "score": "_score.png", "heat": "_heat", "overlay": "_overlay", "npz": ".npz"}
+PICTURES = ("heat", "overlay")
 DEFAULT_SAVE = ("ranks", "overlay", "npz")
+PICTURE_FORMAT = "jpg"  # of the pictures (safeland.io.PICTURE_FORMATS)
 # zlib level of the PNGs and the .npz: level 1 is ~3x faster than the default 6 for ~10-25% larger files.
 COMPRESS_LEVEL = 1
 
@@ -55,26 +58,35 @@ def check_save(save) -> tuple[str, ...]:
     return tuple(n for n in OUTPUTS if n in names)
 
 
-def output_paths(out_dir: str | os.PathLike, stem: str, save=DEFAULT_SAVE) -> list[Path]:
+def output_suffix(name: str, pictures: str = PICTURE_FORMAT) -> str:
+    """The file suffix of output `name` (a picture's ends in `pictures`' extension)."""
+    from safeland.io import check_picture_format
+
+    return OUTPUTS[name] + (f".{check_picture_format(pictures)}" if name in PICTURES else "")
+
+
+def output_paths(out_dir: str | os.PathLike, stem: str, save=DEFAULT_SAVE, pictures: str = PICTURE_FORMAT) -> list[Path]:
     """The files `write_map_outputs` writes for one photo."""
-    return [Path(out_dir) / f"{stem}{OUTPUTS[n]}" for n in check_save(save)]
+    return [Path(out_dir) / f"{stem}{output_suffix(n, pictures)}" for n in check_save(save)]
 
 
 def write_map_outputs(out_dir: str | os.PathLike, stem: str, rgb, smap, save=DEFAULT_SAVE, *,
-                      npz_dtype="float16", compress_level: int = COMPRESS_LEVEL) -> list[Path]:
+                      pictures: str = PICTURE_FORMAT, npz_dtype="float16",
+                      compress_level: int = COMPRESS_LEVEL) -> list[Path]:
     """Encode and write the chosen outputs of one safety map, as one set: the files are renamed into place
     together at the end (`safeland.io.atomic_paths`), so a killed run leaves each photo's outputs complete or
     absent.
 
-    rgb: the photo (uint8 (H, W, 3)) for the overlay; smap: its `SafetyMap`; npz_dtype: of score/confidence.
+    rgb: the photo (uint8 (H, W, 3)) for the overlay; smap: its `SafetyMap`; pictures: "jpg" or "png" (heat,
+    overlay); npz_dtype: of score/confidence.
     """
     import numpy as np
 
     from safeland import viz
-    from safeland.io import atomic_paths, save_npz, save_png
+    from safeland.io import atomic_paths, save_npz, save_picture, save_png
 
     save = check_save(save)
-    dests = [Path(out_dir) / f"{stem}{OUTPUTS[name]}" for name in save]
+    dests = output_paths(out_dir, stem, save, pictures)
     with atomic_paths(dests) as tmps:
         for name, path in zip(save, tmps):
             if name == "ranks":
@@ -83,10 +95,10 @@ def write_map_outputs(out_dir: str | os.PathLike, stem: str, rgb, smap, save=DEF
             elif name == "score":
                 save_png(path, viz.score_gray(smap.score)[..., 0], compress_level=compress_level)
             elif name == "heat":
-                save_png(path, viz.score_heat(smap.score), compress_level=compress_level)
+                save_picture(path, viz.score_heat(smap.score), pictures, compress_level=compress_level)
             elif name == "overlay":
                 colour = viz.rank_palette(smap.ranks, levels=smap.levels)
-                save_png(path, viz.overlay(rgb, colour, alpha=0.5), compress_level=compress_level)
+                save_picture(path, viz.overlay(rgb, colour, alpha=0.5), pictures, compress_level=compress_level)
             else:
                 arrays = {"ranks": np.asarray(smap.ranks, np.uint8), "score": np.asarray(smap.score, npz_dtype)}
                 if smap.confidence is not None:
@@ -207,7 +219,8 @@ def overlapped(items: Iterable, read: Callable, compute: Callable, write: Callab
         times.wall_s = time.perf_counter() - start
 
 
-def map_photos(predictor, jobs, out_dir: str | os.PathLike, save=DEFAULT_SAVE, *, read: Callable | None = None,
+def map_photos(predictor, jobs, out_dir: str | os.PathLike, save=DEFAULT_SAVE, *, pictures: str = PICTURE_FORMAT,
+               read: Callable | None = None,
                predict: Callable | None = None, after: Callable | None = None, writers: int = 2,
                on_result: Callable | None = None, times: StageTimes | None = None) -> StageTimes:
     """Map photos into `out_dir` with reading, inference and writing overlapped (see `overlapped`).
@@ -216,6 +229,7 @@ def map_photos(predictor, jobs, out_dir: str | os.PathLike, save=DEFAULT_SAVE, *
         predictor: a `safeland.inference.Predictor`.
         jobs: (path, stem) pairs; outputs are named after the stem.
         save: output names (`check_save`).
+        pictures: format of the pictures, "jpg" or "png".
         read: `f(path, stem) -> (rgb, dfi)`; default `safeland.io.read_image` and no DFI.
         predict: `f(rgb, dfi) -> (map written, map for `after`)`; default `(predictor.predict(rgb, dfi), None)`.
         after: `f(rgb, second map, stem)` run in the writer threads after the outputs (e.g. landing sites).
@@ -231,7 +245,7 @@ def map_photos(predictor, jobs, out_dir: str | os.PathLike, save=DEFAULT_SAVE, *
     predict = predict or (lambda rgb, dfi: (predictor.predict(rgb, dfi), None))
 
     def write(job, data, maps):
-        write_map_outputs(out_dir, job[1], data[0], maps[0], save)
+        write_map_outputs(out_dir, job[1], data[0], maps[0], save, pictures=pictures)
         if after is not None:
             after(data[0], maps[1], job[1])
 
@@ -290,7 +304,8 @@ def read_large_photo(path: str | os.PathLike):
 
 
 def map_in_windows(predictor, rgb, out_dir: str | os.PathLike, stem: str, save=DEFAULT_SAVE, *,
-                   window_px: int = WINDOW_PX, overlap_px: int | None = None, preview_px: int = PREVIEW_PX,
+                   pictures: str = PICTURE_FORMAT, window_px: int = WINDOW_PX, overlap_px: int | None = None,
+                   preview_px: int = PREVIEW_PX,
                    npz_dtype="float16", compress_level: int = COMPRESS_LEVEL) -> list[Path]:
     """Map a large photo (an orthophoto) window by window with memory bounded by the window, not the photo.
 
@@ -307,9 +322,10 @@ def map_in_windows(predictor, rgb, out_dir: str | os.PathLike, stem: str, save=D
     import numpy as np
 
     from safeland import viz
-    from safeland.io import atomic_path, write_png
+    from safeland.io import atomic_path, check_picture_format, write_picture, write_png
 
     save = check_save(save)
+    check_picture_format(pictures)
     overlap_px = min(WINDOW_OVERLAP_PX, window_px // 4) if overlap_px is None else overlap_px
     if predictor.input_mode != "rgb":
         raise SafelandError(f"windowed mapping runs rgb-mode models only; this one is {predictor.input_mode}")
@@ -344,7 +360,7 @@ def map_in_windows(predictor, rgb, out_dir: str | os.PathLike, stem: str, save=D
                     small_ranks[py0:py1, px0:px1] = cv2.resize(m.ranks[keep], size, interpolation=cv2.INTER_NEAREST)
                     photo[py0:py1, px0:px1] = cv2.resize(window[keep], size, interpolation=cv2.INTER_AREA)
         for name in save:
-            path = out_dir / f"{stem}{OUTPUTS[name]}"
+            path = out_dir / f"{stem}{output_suffix(name, pictures)}"
             if name == "ranks":
                 write_png(path, ranks, palette=_level_palette(predictor.levels), compress_level=compress_level)
             elif name == "npz":
@@ -356,13 +372,12 @@ def map_in_windows(predictor, rgb, out_dir: str | os.PathLike, stem: str, save=D
                         with zf.open(f"{key}.npy", "w", force_zip64=True) as fh:
                             fmt.write_array(fh, arr, allow_pickle=False)
             else:
-                if name == "overlay":
-                    picture = viz.overlay(photo, viz.rank_palette(small_ranks, levels=predictor.levels), 0.5)
-                elif name == "score":
-                    picture = viz.score_gray(small_score)[..., 0]
+                if name == "score":
+                    write_png(path, viz.score_gray(small_score)[..., 0], compress_level=compress_level)
                 else:
-                    picture = viz.score_heat(small_score)
-                write_png(path, picture, compress_level=compress_level)
+                    picture = viz.overlay(photo, viz.rank_palette(small_ranks, levels=predictor.levels), 0.5) \
+                        if name == "overlay" else viz.score_heat(small_score)
+                    write_picture(path, picture, pictures, compress_level=compress_level)
             written.append(path)
         del ranks, score, conf  # close the memory maps before their folder goes
     return written

@@ -80,7 +80,7 @@ def test_map_writes_each_image_set_whole(tmp_path, monkeypatch, capsys):
     out = tmp_path / "out"
     assert main(["map", *imgs, "--out", str(out), "--save", "all"]) == 2
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["a.npz", "a_heat.png", "a_overlay.png", "a_ranks.png", "a_score.png"], names
+    assert names == ["a.npz", "a_heat.jpg", "a_overlay.jpg", "a_ranks.png", "a_score.png"], names
 
 
 def test_training_run_folder_loses_a_killed_runs_temporary_checkpoint(tmp_path):

@@ -184,7 +184,7 @@ def test_map_cli_outputs_overwrite_and_bad_image(tiny_ckpt, tmp_path, capsys):
     Image.fromarray(np.random.default_rng(1).integers(0, 256, (75, 130, 3), dtype=np.uint8)).save(a)
     out = tmp_path / "out"
     assert main(["map", str(a), "--out", str(out), "--model", str(tiny_ckpt), "--save", "all"]) == 0
-    for suffix in ("_ranks.png", "_score.png", "_heat.png", "_overlay.png"):
+    for suffix in ("_ranks.png", "_score.png", "_heat.jpg", "_overlay.jpg"):
         im = np.asarray(Image.open(out / f"a{suffix}"))
         assert im.shape[:2] == (75, 130)
     z = np.load(out / "a.npz")
@@ -214,6 +214,7 @@ def test_map_cli_with_sites(tiny_ckpt, tmp_path):
                "--footprint-px", "8", "--mode", "threshold", "--min-rank", "0", "--min-confidence", "0"])
     assert rc == 0
     doc = json.loads((tmp_path / "o" / "b_sites.json").read_text())
+    assert Image.open(tmp_path / "o" / "b_sites.jpg").size == (96, 64)  # the sites picture, in --pictures' format
     # Sites are chosen on the cautious merge of the 1x and 2x maps; the written map is the 1x pass.
     from safeland.inference import merge_cautious
     from safeland.landing import LandingSpec, select_sites

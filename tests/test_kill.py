@@ -25,7 +25,7 @@ KILLS = {"map": 0, "map_rounds": 0, "train": 0, "train_rounds": 0, "temp_files_c
 # kill rounds per command (SAFELAND_KILL_ROUNDS overrides both; docs/reliability.md quotes a longer run)
 MAP_ROUNDS = int(os.environ.get("SAFELAND_KILL_ROUNDS", "6"))
 TRAIN_ROUNDS = int(os.environ.get("SAFELAND_KILL_ROUNDS", "4"))
-MAP_SET = ("_ranks.png", "_score.png", "_heat.png", "_overlay.png", ".npz")
+MAP_SET = ("_ranks.png", "_score.png", "_heat.jpg", "_overlay.jpg", ".npz")
 
 
 def _run_to_end(args) -> None:

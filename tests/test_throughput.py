@@ -95,11 +95,12 @@ def _map(h=60, w=90, seed=0):
 
 def test_outputs_keep_what_the_docs_say(tmp_path):
     from safeland import viz
-    from safeland.mapping import OUTPUTS, check_save, write_map_outputs
+    from safeland.mapping import check_save, write_map_outputs
+    from safeland.types import SafetyMap
 
     smap, rgb = _map(), np.full((60, 90, 3), 100, np.uint8)
-    written = write_map_outputs(tmp_path, "a", rgb, smap, "all")
-    assert [p.name for p in written] == [f"a{s}" for s in OUTPUTS.values()]
+    written = write_map_outputs(tmp_path, "a", rgb, smap, "all", pictures="png")
+    assert [p.name for p in written] == ["a_ranks.png", "a_score.png", "a_heat.png", "a_overlay.png", "a.npz"]
     ranks_png = Image.open(tmp_path / "a_ranks.png")
     assert ranks_png.mode == "P"
     np.testing.assert_array_equal(np.asarray(ranks_png), smap.ranks)  # the values are the ranks
@@ -113,6 +114,19 @@ def test_outputs_keep_what_the_docs_say(tmp_path):
     np.testing.assert_array_equal(np.asarray(Image.open(tmp_path / "a_overlay.png")), overlay)
     gray = np.asarray(Image.open(tmp_path / "a_score.png"))
     assert np.abs(gray / 255.0 - smap.score).max() <= 0.5 / 255 + 1e-6
+    # the default pictures are JPEG and the data outputs are unchanged
+    jpg = write_map_outputs(tmp_path / "j", "a", rgb, smap, "all")
+    assert [p.name for p in jpg] == ["a_ranks.png", "a_score.png", "a_heat.jpg", "a_overlay.jpg", "a.npz"]
+    assert Image.open(tmp_path / "j" / "a_overlay.jpg").format == "JPEG"
+    for name in ("a_ranks.png", "a_score.png"):
+        assert (tmp_path / "j" / name).read_bytes() == (tmp_path / name).read_bytes()
+    # on a map with regions (not per-pixel noise) the JPEG overlay is the picture within a few grey levels
+    blocky = SafetyMap.from_ranks(np.kron(np.arange(6, dtype=np.uint8).reshape(2, 3) % 5, np.ones((30, 30), np.uint8)))
+    write_map_outputs(tmp_path / "b", "a", rgb, blocky, "overlay")
+    exact = viz.overlay(rgb, viz.rank_palette(blocky.ranks), alpha=0.5).astype(np.int16)
+    assert np.abs(np.asarray(Image.open(tmp_path / "b" / "a_overlay.jpg"), np.int16) - exact).mean() < 2
+    with pytest.raises(SafelandError, match="picture format must be one of jpg, png"):
+        write_map_outputs(tmp_path / "k", "a", rgb, smap, pictures="gif")
     assert check_save("npz, ranks") == ("ranks", "npz")
     for bad in ("ranks,ranks", "nonsense", ""):
         with pytest.raises(SafelandError, match="save must name each output once"):
@@ -494,11 +508,13 @@ def test_map_cli_default_outputs_summary_and_save_option(tiny_ckpt, tmp_path, ca
     out = tmp_path / "out"
     assert main(["map", *paths, "--out", str(out), "--model", str(tiny_ckpt), "--no-progress"]) == 0
     assert sorted(f.name for f in out.iterdir()) == sorted(f"p{i}{s}" for i in range(3)
-                                                           for s in ("_ranks.png", "_overlay.png", ".npz"))
+                                                           for s in ("_ranks.png", "_overlay.jpg", ".npz"))
     assert "photos/s" in capsys.readouterr().out
     assert main(["map", paths[0], "--out", str(tmp_path / "o2"), "--model", str(tiny_ckpt), "--save", "heat,score",
                  "--backend", "torch"]) == 0
-    assert sorted(f.name for f in (tmp_path / "o2").iterdir()) == ["p0_heat.png", "p0_score.png"]
+    assert sorted(f.name for f in (tmp_path / "o2").iterdir()) == ["p0_heat.jpg", "p0_score.png"]
+    assert main(["map", paths[0], "--out", str(tmp_path / "o4"), "--model", str(tiny_ckpt), "--pictures", "png"]) == 0
+    assert sorted(f.name for f in (tmp_path / "o4").iterdir()) == ["p0.npz", "p0_overlay.png", "p0_ranks.png"]
     assert main(["map", paths[0], "--out", str(tmp_path / "o3"), "--model", str(tiny_ckpt), "--save", "ranks,pdf"]) == 2
     assert "--save must name each output once" in capsys.readouterr().err and not (tmp_path / "o3").exists()
 
@@ -516,8 +532,8 @@ def test_windows_tile_the_photo_and_each_keeps_its_own_prediction(tmp_path):
     pred = Predictor(_context_runner, resize_short_px=32, tile_px=64, overlap_px=16)
     rgb = np.random.default_rng(5).integers(0, 256, (150, 230, 3), dtype=np.uint8)
     written = map_in_windows(pred, rgb, tmp_path, "ortho", "all", window_px=64, overlap_px=16, preview_px=100)
-    assert [p.name for p in written] == ["ortho_ranks.png", "ortho_score.png", "ortho_heat.png",
-                                         "ortho_overlay.png", "ortho.npz"]
+    assert [p.name for p in written] == ["ortho_ranks.png", "ortho_score.png", "ortho_heat.jpg",
+                                         "ortho_overlay.jpg", "ortho.npz"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # the memory maps are gone
     z = np.load(tmp_path / "ortho.npz")
     assert z["ranks"].shape == (150, 230) and z["score"].dtype == np.float16
@@ -526,7 +542,7 @@ def test_windows_tile_the_photo_and_each_keeps_its_own_prediction(tmp_path):
     x0, x1, kx0, kx1 = window_bounds(230, 64, 16)[2]
     alone = pred.predict(np.ascontiguousarray(rgb[y0:y1, x0:x1]))
     np.testing.assert_array_equal(z["ranks"][ky0:ky1, kx0:kx1], alone.ranks[ky0 - y0:ky1 - y0, kx0 - x0:kx1 - x0])
-    assert Image.open(tmp_path / "ortho_overlay.png").size == (100, 65)  # shrunk to preview_px
+    assert Image.open(tmp_path / "ortho_overlay.jpg").size == (100, 65)  # shrunk to preview_px
 
 
 def test_map_cli_windows_large_photos_and_refuses_sites_on_them(tiny_ckpt, tmp_path, capsys):

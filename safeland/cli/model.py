@@ -11,7 +11,8 @@ from pathlib import Path
 
 from safeland.errors import SafelandError
 from safeland.cli.numbers import COUNT, FRACTION, NON_NEGATIVE_INT, POSITIVE, PROBABILITY, number
-from safeland.mapping import DEFAULT_SAVE, LARGE_PHOTO_PX, OUTPUTS, WINDOW_PX
+from safeland.io import PICTURE_FORMATS
+from safeland.mapping import DEFAULT_SAVE, LARGE_PHOTO_PX, OUTPUTS, PICTURE_FORMAT, WINDOW_PX
 
 DEPTH_EXTS = (".npy", ".npz", ".png", ".exr", ".tif", ".tiff")
 
@@ -80,7 +81,7 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser("map", help="safety maps for photos (ranks, overlay, npz, score, heat)",
                               description="Write, per image, the outputs named by --save (default "
-                                          "<stem>_ranks.png, <stem>_overlay.png and <stem>.npz). Photos are "
+                                          "<stem>_ranks.png, <stem>_overlay.jpg and <stem>.npz). Photos are "
                                           "decoded, mapped and written in parallel (docs/throughput.md).")
     p.add_argument("images", nargs="+", help="photos (any size), or folders of photos")
     p.add_argument("--out", required=True, help="output folder")
@@ -90,7 +91,11 @@ def register(subparsers) -> None:
     p.add_argument("--save", default=",".join(DEFAULT_SAVE), metavar="NAME[,NAME...]",
                    help=f"outputs per image among {', '.join(OUTPUTS)} or all (default {','.join(DEFAULT_SAVE)}): "
                         "ranks = indexed PNG whose values are the ranks, npz = ranks uint8 + score and confidence "
-                        "float16, score = 8-bit gray, heat and overlay = pictures")
+                        "float16, score = 8-bit gray, heat and overlay = pictures (--pictures)")
+    p.add_argument("--pictures", default=PICTURE_FORMAT, choices=PICTURE_FORMATS,
+                   help=f"format of the pictures (overlay, heat, --sites' sites picture; default {PICTURE_FORMAT}: "
+                        "JPEG quality 90, ~14x faster to encode; png = lossless); ranks, score and npz keep the "
+                        "exact values")
     p.add_argument("--depth", default=None, metavar="DIR",
                    help="folder of depth maps <stem>.npy/.png/... (needed by dfi/fusion models)")
     p.add_argument("--tile-px", type=number(128, integer=True, multiple_of=32), default=512,
@@ -232,9 +237,9 @@ def handle_map(args: argparse.Namespace) -> int:
     if windowed and sites:
         raise SafelandError(f"--sites needs whole photos, but {sorted(windowed)[0]} is mapped in windows (above "
                             f"{LARGE_PHOTO_PX // 1_000_000} MP or --window-px); map it without --sites")
-    site_suffixes = ("_sites.json", "_sites.png") if sites else ()
+    site_suffixes = ("_sites.json", f"_sites.{args.pictures}") if sites else ()
     if not args.overwrite:
-        refuse_existing([f for s in stems for f in output_paths(out, s, save)] +
+        refuse_existing([f for s in stems for f in output_paths(out, s, save, args.pictures)] +
                         [out / f"{s}{suf}" for s in stems for suf in site_suffixes], out)
     depth_dir = Path(args.depth) if args.depth else None
     if depth_dir is not None and not depth_dir.is_dir():
@@ -276,7 +281,7 @@ def handle_map(args: argparse.Namespace) -> int:
         from safeland.cli.sites import handle_sites
 
         site_map, selection = chosen
-        handle_sites(args, rgb, site_map, out, stem, selection)
+        handle_sites(args, rgb, site_map, out, stem, selection, pictures=args.pictures)
 
     jobs = [(p, s) for p, s in zip(args.images, stems) if s not in windowed]
     if windowed:
@@ -285,7 +290,8 @@ def handle_map(args: argparse.Namespace) -> int:
         for path, stem in zip(args.images, stems):
             if stem in windowed:
                 window = args.window_px or WINDOW_PX
-                map_in_windows(predictor, read_large_photo(path), out, stem, save, window_px=window)
+                map_in_windows(predictor, read_large_photo(path), out, stem, save, pictures=args.pictures,
+                               window_px=window)
                 print(f"{path}: mapped in windows of {window} px -> {out}/{stem}_*")
     bar = tqdm(total=len(jobs), desc="map", unit="photo", disable=args.no_progress or len(jobs) < 2)
 
@@ -296,7 +302,7 @@ def handle_map(args: argparse.Namespace) -> int:
                   " ".join(f"{c:.0%}" for c in counts) + f" -> {out}/{stem}_*", file=sys.stdout)
 
     predictor.network_s = 0.0  # the summary's network share is that of these photos
-    times = map_photos(predictor, jobs, out, save, read=read, predict=predict_sites, after=after if sites else None,
+    times = map_photos(predictor, jobs, out, save, pictures=args.pictures, read=read, predict=predict_sites, after=after if sites else None,
                        writers=1 if getattr(args, "mavlink", None) else args.writers,  # targets in photo order
                        on_result=report)
     bar.close()
@@ -334,12 +340,13 @@ def _map_on_cluster(args: argparse.Namespace, out: Path, save) -> int:
     local = [s[len("file://"):] if s.startswith("file://") else s for s in args.images]
     check_images([s for s in local if "://" not in s])  # remote URIs are checked by the workers that read them
     if not args.overwrite:
-        refuse_existing([f for s in args.images for f in output_paths(out, source_stem(s), save)], out)
+        refuse_existing([f for s in args.images for f in output_paths(out, source_stem(s), save, args.pictures)],
+                        out)
     import time
 
     t = time.perf_counter()
     files = map_on_dask(args.images, out, address=args.cluster, model=args.model, backend=args.backend,
-                        save=save, tile_px=args.tile_px, threads=args.threads or 1,
+                        save=save, pictures=args.pictures, tile_px=args.tile_px, threads=args.threads or 1,
                         rank_threshold=args.rank_threshold, writers=args.writers)
     wall = time.perf_counter() - t
     print(f"mapped {len(args.images)} photo(s) on {args.cluster} in {wall:.2f} s "

@@ -24,7 +24,8 @@ def add_site_arguments(parser: argparse.ArgumentParser) -> None:
 
     g = parser.add_argument_group("landing sites (with --sites)")
     g.add_argument("--sites", action="store_true",
-                   help="choose landing sites: writes <stem>_sites.json and <stem>_sites.png")
+                   help="choose landing sites: writes <stem>_sites.json and the picture <stem>_sites.jpg (map; .png with "
+                        "--pictures png, and in dynamic)")
     g.add_argument("--footprint-m", type=POSITIVE, default=None, metavar="D",
                    help=f"aircraft diameter on the ground in metres, rotor tip to tip (default {DEFAULT_FOOTPRINT_M} "
                         "when a ground scale is known); --margin-m is added on every side")
@@ -225,8 +226,10 @@ def check_site_arguments(args, width_px: int, height_px: int) -> None:
             raise missing_extra("pymavlink", "mavlink")
 
 
-def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str, selection=None) -> None:
-    """Choose sites for one image and write `<stem>_sites.json` and `<stem>_sites.png` in `out_dir`.
+def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str, selection=None,
+                 pictures: str = "png") -> None:
+    """Choose sites for one image and write `<stem>_sites.json` and the picture `<stem>_sites.<pictures>` ("jpg"
+    or "png") in `out_dir`.
 
     Does nothing unless `args.sites`. `selection`: the sites already chosen on `safety_map` with these
     options (`site_map_predictor`), else they are chosen here. Sends the best site over MAVLink when
@@ -234,7 +237,7 @@ def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str, se
     """
     if not getattr(args, "sites", False):
         return
-    from safeland.io import write_json, write_png
+    from safeland.io import write_json, write_picture
     from safeland.landing import select_sites, sites_document
     from safeland.viz import draw_sites
 
@@ -259,5 +262,5 @@ def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str, se
     write_json(out_dir / f"{stem}_sites.json", doc)
     from safeland.mapping import COMPRESS_LEVEL  # the fast encode of every picture `map` writes
 
-    write_png(out_dir / f"{stem}_sites.png", draw_sites(image_rgb, safety_map, selection),
-              compress_level=COMPRESS_LEVEL)
+    write_picture(out_dir / f"{stem}_sites.{pictures}", draw_sites(image_rgb, safety_map, selection), pictures,
+                  compress_level=COMPRESS_LEVEL)
