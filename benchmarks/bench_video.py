@@ -22,6 +22,7 @@ docs/tracking.md) or a detector checkpoint.
 
     python benchmarks/bench_video.py [--root ../shared/data/aeroscapes] [--fps 5] [--gsd-m 0.03]
     python benchmarks/bench_video.py --speed --detector PATH.pt --backend onnx --sequences 001101
+    python benchmarks/bench_video.py --detector safeland/weights/detector.pt --detect-every 2   # detector every 2nd frame
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from safeland.egomotion import map_points, warp_map  # noqa: E402
 from safeland.io import read_image, read_label_image  # noqa: E402
 from safeland.labels import get_label_map, to_scores  # noqa: E402
 from safeland.types import IGNORE  # noqa: E402
-from safeland.video import STAGES, VideoSafety  # noqa: E402
+from safeland.video import STAGES, VideoSafety, auto_detect_every  # noqa: E402
 
 AGENT_IDS = (1, 2, 3)  # AeroScapes person, bike, car
 CONFIGS = {
@@ -181,7 +182,11 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", default=",".join(CONFIGS), help="comma-separated configurations")
     ap.add_argument("--speed", action="store_true", help="time the dynamic configuration only, by stage")
     ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--detect-every", default="auto", metavar="N",
+                    help="run the detector on every N-th frame, carrying tracks in between (VideoSafety detect_every; "
+                         "default auto, as safeland video: every frame at 5 fps, every 2nd at 25 fps)")
     args = ap.parse_args(argv)
+    args.detect_every = args.detect_every if args.detect_every == "auto" else int(args.detect_every)
     root = Path(args.root)
     if not (root / "images").is_dir():
         print(f"bench_video: {root} has no images/ folder; pass --root (AeroScapes, see ../shared/data/README.md)")
@@ -199,17 +204,20 @@ def main(argv=None) -> int:
     label_map = get_label_map("aeroscapes")
     landing = dict(footprint_m=args.footprint_m, margin_m=args.margin_m, mode="nominal")
     configs = ["dynamic"] if args.speed else args.configs.split(",")
+    every = auto_detect_every(args.fps) if args.detect_every == "auto" else args.detect_every
     described = ", ".join(f"{k} ({len(v)} frames, {ROLE.get(k, '?')})" for k, v in seqs.items())
     print(f"AeroScapes {described}; "
           f"{args.fps:g} fps assumed, {args.gsd_m} m/px, footprint {args.footprint_m} m + {args.margin_m} m margin, "
-          f"static map every {args.static_every} frames, detections: {args.detector}, backend {args.backend}")
+          f"static map every {args.static_every} frames, detections: {args.detector} (detector every {every} "
+          f"frame(s), --detect-every {args.detect_every}), backend {args.backend}")
     rows = []
     for name in configs:
         total = defaultdict(float)
         mse, wmse, per_seq, stage_ms, walls = [], [], [], defaultdict(list), []
         for seq, frames in seqs.items():
             vs = VideoSafety(gsd_m=args.gsd_m, fps=args.fps, detector=detector, predictor=predictor,
-                             static_every=args.static_every, landing=landing, **CONFIGS[name])
+                             static_every=args.static_every, landing=landing, detect_every=args.detect_every,
+                             **CONFIGS[name])
             run = run_sequence(vs, frames, args.detector)
             j, s = judge(run, args, label_map), stability(run, args.fps)
             for k in ("judged", "sites", "intruded"):

@@ -310,3 +310,82 @@ def test_a_detection_the_tracker_has_not_confirmed_is_drawn_where_it_stands():
     x1, y1, x2, y2 = _agent_box(0)
     assert res.map.ranks[(y1 + y2) // 2, (x1 + x2) // 2] == 0
     np.testing.assert_allclose(res.forecasts.untracked_px, [[(x1 + x2) / 2, (y1 + y2) / 2]], atol=1)
+
+
+class _CountingBlobRunner(BlobRunner):
+    """The stand-in detector network, counting its calls."""
+
+    calls = 0
+
+    def __call__(self, image):
+        self.calls += 1
+        return super().__call__(image)
+
+
+def test_detect_every_runs_the_detector_on_every_nth_frame_and_carries_the_track_between():
+    frames = _flight(24)
+    runs = {}
+    for n in (1, 3):
+        runner = _CountingBlobRunner()
+        vs = VideoSafety(GSD, FPS, detector=Detector(runner, input_px=640), predictor=None, forecaster="current",
+                         landing=LANDING, detect_every=n)
+        runs[n] = ([vs.update(f) for f in frames], runner.calls)
+    every, _ = runs[1]
+    res, calls = runs[3]
+    assert [r.detected for r in res] == [k % 3 == 0 for k in range(24)] and calls == 8
+    assert all(r.detected for r in every)
+    # one track throughout, with the same id as when every frame is detected
+    assert {int(i) for r in res for i in r.tracks.ids} == {int(i) for r in every for i in r.tracks.ids} == {1}
+    # between detections the agent is carried with the camera and its own velocity: where it really is (the camera
+    # alone would leave it 3 px per frame behind: it walks 3 px per frame right across the image)
+    carried = [(k, r) for k, r in enumerate(res) if not r.detected and len(r.tracks) and k > 6]
+    assert len(carried) >= 8
+    for k, r in carried:
+        np.testing.assert_allclose(r.tracks.boxes_xyxy[0], _agent_box(k), atol=1.5)
+        assert len(r.detections) == 1 and r.timings_ms["detect"] < 5.0
+    # ... so the map keeps the agent's disc where it is
+    k, r = carried[-1]
+    x1, y1, x2, y2 = _agent_box(k)
+    g = r.map_scale
+    assert r.map.ranks[int((y1 + y2) / 2 * g), int((x1 + x2) / 2 * g)] == 0
+
+
+def test_detect_every_still_detects_forecaster_samples_and_frames_with_unreliable_motion():
+    frames = _flight(12)
+    frames[5] = np.zeros_like(frames[5])  # a blank frame: no camera motion can be estimated into it
+    vs = VideoSafety(GSD, FPS, detector=Detector(_CountingBlobRunner(), input_px=640), predictor=None,
+                     forecaster=_cv_forecaster(), landing=LANDING, detect_every=4)
+    res = [vs.update(f) for f in frames]
+    assert not res[5].motion.reliable and res[5].detected
+    # the forecaster samples every 2nd frame (2.5 of 5 fps): those are all detected, and the odd frames carried
+    # unless the motion into them (or out of the blank frame) is unreliable
+    for k, r in enumerate(res):
+        assert r.detected == (k % 2 == 0 or not r.motion.reliable), k
+    with pytest.raises(SafelandError, match="detect_every must be an integer >= 1"):
+        VideoSafety(GSD, FPS, detector=None, predictor=None, detect_every=0)
+
+
+def test_video_command_detect_every_records_which_frames_were_detected(tmp_path, monkeypatch):
+    jsonschema = pytest.importorskip("jsonschema")
+    video = _write_video(tmp_path / "flight.mp4", _flight(6))
+    monkeypatch.setattr(Detector, "load", classmethod(lambda cls, *a, **k: Detector(BlobRunner(), input_px=640)))
+    out = tmp_path / "out"
+    assert cli(["video", str(video), "--out", str(out), "--gsd-m", str(GSD), "--model", "none", "--forecaster",
+                "current", "--footprint-m", "1.5", "--no-progress", "--detect-every", "2"]) == 0
+    schema = json.loads((Path(__file__).resolve().parents[1] / "safeland/schemas/video-frames-v1.json").read_text())
+    records = [json.loads(x) for x in (out / "frames.jsonl").read_text().splitlines()]
+    for rec in records:
+        jsonschema.validate(rec, schema)
+    assert [r["detected"] for r in records] == [True, False] * 3
+    assert "the detector ran on 3 of the frames" in (out / "report.md").read_text()
+    assert cli(["video", str(video), "--out", str(tmp_path / "o2"), "--gsd-m", str(GSD), "--detect-every", "0"]) == 2  # argparse refuses it: nothing written
+    assert not (tmp_path / "o2").exists()
+
+
+def test_detect_every_auto_keeps_at_least_12_5_detections_a_second():
+    from safeland.video import auto_detect_every
+
+    assert [auto_detect_every(f) for f in (5, 12.5, 24, 25, 29.97, 30, 50, 60)] == [1, 1, 1, 2, 2, 2, 4, 4]
+    assert VideoSafety(GSD, 25.0, detector=None, predictor=None).detect_every == 2
+    assert VideoSafety(GSD, FPS, detector=None, predictor=None).detect_every == 1
+    assert VideoSafety(GSD, 25.0, detector=None, predictor=None, detect_every=1).detect_every == 1

@@ -32,6 +32,10 @@ def register(subparsers) -> None:
                    help="frames per second of INPUT (default: the video's own; needed for a folder of frames)")
     p.add_argument("--static-every", type=COUNT, default=10, metavar="N",
                    help="run the static safety model every N frames, carrying its map in between (default 10)")
+    p.add_argument("--detect-every", type=_detect_every, default="auto", metavar="N",
+                   help="run the detector every N frames, carrying detections and tracks in between with the camera "
+                        "motion and each track's velocity; auto (default): at least 12.5 detections a second, i.e. "
+                        "every 2nd frame of 25-30 fps video, every frame below 25 fps; 1 = every frame (docs/video.md)")
     p.add_argument("--model", default="default",
                    help="static safety model: default, a checkpoint, an exported .onnx, or 'none' (all ground safe)")
     p.add_argument("--detector", default="default", help="detector: default, a checkpoint or an exported .onnx")
@@ -62,6 +66,11 @@ def register(subparsers) -> None:
                            "rate; 1,2 as map --sites costs about 4x the static stage)")
     p.set_defaults(zooms="1")
     p.set_defaults(func=handler)
+
+
+def _detect_every(text: str):
+    """--detect-every: 'auto' or a whole number of frames >= 1."""
+    return text if text == "auto" else COUNT(text)
 
 
 def _landing(args) -> dict:
@@ -135,7 +144,7 @@ def handler(args: argparse.Namespace) -> int:
         raise SafelandError("--class-forecaster goes with --forecaster seq2seq")
     vs = VideoSafety(gsd_m=gsd, fps=fps, detector=args.detector, predictor=args.model, backend=args.backend,
                      forecaster=args.forecaster, class_forecasters=by_class or None, tracker=args.tracker,
-                     static_every=args.static_every,
+                     static_every=args.static_every, detect_every=args.detect_every,
                      smoothing=args.smoothing, hysteresis=not args.no_hysteresis, landing=_landing(args),
                      map_px=args.map_px, det_conf=args.det_conf, slice_px=args.slice_px,
                      zooms=parse_zooms(args.zooms), threads=args.threads)

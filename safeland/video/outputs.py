@@ -46,7 +46,7 @@ def frame_record(res: FrameResult, source: str = "") -> dict:
             "motion": {"reliable": bool(m.reliable), "reference_index": int(m.reference_index),
                        "H_prev_to_cur": _r(m.H_prev_to_cur, 6)},
             "detections": dets, "tracks": tracks, "forecasts": forecasts,
-            "static_refreshed": bool(res.static_refreshed),
+            "static_refreshed": bool(res.static_refreshed), "detected": bool(res.detected),
             "site": site, "refusal": res.refusal, "switched": bool(res.switched), "site_event": res.site_event,
             "timings_ms": {k: _r(res.timings_ms.get(k, 0.0), 2) for k in STAGES}}
 
@@ -69,7 +69,8 @@ def summary(records: list[dict], fps: float, wall_s: float) -> dict:
             "availability": with_site / n if n else 0.0, "site_switches": switches,
             "switches_per_min": switches / minutes if minutes else None,
             "fps_end_to_end": n / wall_s if wall_s > 0 else None, "stage_ms": stages,
-            "max_agents": max((len(r["tracks"]) for r in records), default=0)}
+            "max_agents": max((len(r["tracks"]) for r in records), default=0),
+            "detected": sum(bool(r.get("detected", True)) for r in records)}
 
 
 def write_report(out_dir: Path, records: list[dict], fps: float, wall_s: float, source: str,
@@ -111,7 +112,7 @@ def write_report(out_dir: Path, records: list[dict], fps: float, wall_s: float, 
              + (" - interrupted before the end" if interrupted else ""),
              f"- a site at {s['with_site']} frames ({100 * s['availability']:.1f} %); {s['site_switches']} site "
              f"switch(es)" + (f", {s['switches_per_min']:.1f} per minute" if s["switches_per_min"] is not None else ""),
-             f"- at most {s['max_agents']} tracked agents in a frame",
+             f"- at most {s['max_agents']} tracked agents in a frame; the detector ran on {s['detected']} of the frames",
              f"- {s['fps_end_to_end'] or 0:.2f} frames per second end to end (wall clock, with reading and writing)",
              "- mean ms per frame by stage: " + ", ".join(f"{k} {v:.1f}" for k, v in s["stage_ms"].items())]
     if refusals:

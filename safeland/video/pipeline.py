@@ -31,10 +31,15 @@ from safeland.egomotion import CameraMotion, EgoMotion, boxes_to_mask, map_point
 from safeland.errors import SafelandError
 from safeland.track import MultiObjectTracker, Tracks
 from safeland.types import LandingSite, SafetyMap
+from safeland.video.carry import DetectionCarrier
 from safeland.video.sites import SiteDecision, SiteKeeper, choose_sites
 from safeland.video.static import StaticMapCarrier
 
 FORECAST_FPS = 2.5  # the forecasters' sample rate
+# detect_every="auto" runs the detector at this rate or faster: every 2nd frame of 25-30 fps video, every frame
+# below 25 fps. On the MOT15 TUD sequences (25 fps) every 2nd frame cost ByteTrack about 1 MOTA point
+# (benchmarks/detect_every_tracking.py, docs/video.md) and gave the chain about 1.5x the frames per second.
+AUTO_DETECTION_HZ = 12.5
 STAGES = ("detect", "egomotion", "track", "forecast", "static", "dynamic", "sites")
 # Body radius per detector class, metres: what a corridor is drawn around (a person, a bike, a car, a bus).
 DEFAULT_RADIUS_M = {"person": 0.5, "two_wheeler": 1.0, "vehicle": 2.5, "large_vehicle": 4.0}
@@ -76,6 +81,7 @@ class FrameResult:
     site_score: float  # mean safety score in the site's footprint (NaN without a site)
     timings_ms: dict[str, float]
     map_scale: float  # map-grid pixels per frame pixel
+    detected: bool = True  # the detector ran on this frame (False: detections and tracks carried, `detect_every`)
 
     def to_frame_px(self, xy) -> np.ndarray:
         """Map-grid (x, y) -> frame (x, y) pixels (pixel centres)."""
@@ -117,6 +123,11 @@ class VideoSafety:
         det_conf, slice_px: detector confidence threshold and slice size (None = whole frame only).
         zooms: working-resolution factors of the static map (`Predictor.predict_cautious`); (1,) = one pass.
         threads: torch / onnxruntime threads for models loaded here.
+        detect_every: run the detector on every N-th frame only, carrying detections and tracks through the
+            frames in between (`safeland.video.carry`); 1 = every frame; "auto" (default) = the largest N that
+            keeps `AUTO_DETECTION_HZ` detections a second (`auto_detect_every`). The tracker then steps on
+            detection frames only. Frames the forecaster samples, frames with unreliable camera motion and the
+            first frame of a camera reference are always detected.
         overlap: run what needs no detections in worker threads while the detector runs: the static model on
             the frames its schedule refreshes, and the previous frame's share of the ego-motion estimate
             (`EgoMotion.prepare`). The same results; `timings_ms` then counts what is left to wait for in each
@@ -130,7 +141,7 @@ class VideoSafety:
                  det_conf: float | None = None, slice_px: int | None = None, zooms=(1.0,),
                  threads: int | None = None, switch_margin: float = 0.1, switch_frames: int = 5,
                  choose_site: bool = True, static_camera: bool = False, class_forecasters: dict | None = None,
-                 overlap: bool = True):
+                 detect_every: int | str = "auto", overlap: bool = True):
         self.gsd_m = _check_positive("gsd_m", gsd_m)
         self.fps = _check_positive("fps", fps)
         if not (isinstance(map_px, (int, np.integer)) and 64 <= map_px <= 8192):
@@ -160,8 +171,15 @@ class VideoSafety:
         for name, r in self.radius_m.items():
             _check_positive(f"radius_m[{name!r}]", r)
         self.landing = dict(DEFAULT_LANDING if landing is None else landing)
+        if detect_every == "auto":
+            detect_every = auto_detect_every(self.fps)
+        if isinstance(detect_every, bool) or not (isinstance(detect_every, (int, np.integer)) and detect_every >= 1):
+            raise SafelandError(f"detect_every must be an integer >= 1 frames or 'auto', got {detect_every!r}")
+        self.detect_every = int(detect_every)
+        self.carrier = DetectionCarrier()
         self.tracker_name = tracker
-        self.tracker = MultiObjectTracker(tracker, frame_rate=max(1, int(round(self.fps))))
+        # the tracker steps on detection frames: its frame rate (which sets how long a lost track is kept) is theirs
+        self.tracker = MultiObjectTracker(tracker, frame_rate=max(1, int(round(self.fps / self.detect_every))))
         self.ego = None if static_camera else EgoMotion()
         self.choose_site = bool(choose_site)
         self.static = StaticMapCarrier(every=static_every, smoothing=smoothing)
@@ -172,6 +190,7 @@ class VideoSafety:
         self._shape: tuple[int, int] | None = None
         self._forecast_ref: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # id -> (mean, sigma) reference px
         self._forecast_reference = None
+        self._last_boxes = np.zeros((0, 4))  # the previous frame's detection boxes
 
     # ------------------------------------------------------------------------------------------- geometry
     def _grid(self, h: int, w: int) -> tuple[tuple[int, int], float, np.ndarray]:
@@ -232,16 +251,21 @@ class VideoSafety:
                 early = self._worker.submit(self._static_map, rgb, grid)
             if self.ego is not None and tracks is None:
                 prepared = self._worker.submit(self.ego.prepare)
+        detecting = tracks is None and detections is None
+        if detecting and self.detector is None:
+            raise SafelandError("VideoSafety was built without a detector; pass detections= to update")
+        skip = detecting and self._may_skip_detection(k)
         if tracks is not None:
             dets = sv.Detections(xyxy=np.asarray(tracks.boxes_xyxy, np.float32).reshape(-1, 4)) if len(tracks) \
                 else sv.Detections.empty()
+        elif skip:
+            dets = None  # carried once the camera motion is known
         elif detections is None:
-            if self.detector is None:
-                raise SafelandError("VideoSafety was built without a detector; pass detections= to update")
             dets = self.detector.detect(rgb, conf=self.det_conf, slice_px=self.slice_px)
         else:
             dets = detections if len(detections) else sv.Detections.empty()
-        boxes = np.asarray(dets.xyxy, np.float64).reshape(-1, 4)
+        # a frame without detection masks the previous frame's boxes out of the ego-motion estimate
+        boxes = self._last_boxes if skip else np.asarray(dets.xyxy, np.float64).reshape(-1, 4)
         lap("detect")
         if self.ego is None:
             motion = CameraMotion(frame_index=k, H_prev_to_cur=np.eye(3), H_ref_to_cur=np.eye(3), reference_index=0,
@@ -251,11 +275,23 @@ class VideoSafety:
                 prepared.result()
             motion = self.ego.update(rgb, mask=boxes_to_mask(boxes, (h, w), pad_px=4) if len(boxes) else None)
         lap("egomotion")
-        if tracks is None:
+        if skip and not motion.reliable:  # nothing can be carried into this frame: detect after all
+            skip = False
+            dets = self.detector.detect(rgb, conf=self.det_conf, slice_px=self.slice_px)
+            lap("detect")
+        if skip:
+            self.carrier.advance(motion)
+            dets, tracks = self.carrier.carried(k, motion)
+        elif tracks is None:
+            boxes = np.asarray(dets.xyxy, np.float64).reshape(-1, 4)
             scores = None if dets.confidence is None else np.asarray(dets.confidence, np.float64)
             cids = None if dets.class_id is None else np.asarray(dets.class_id, np.int64)
-            tracks = self.tracker.update(boxes, scores, cids,
-                                         homography=motion.H_prev_to_cur if motion.reliable else None)
+            # the camera motion since the tracker's last step (one frame unless frames skipped the detector)
+            since = motion.H_prev_to_cur @ self.carrier.H_since if self.detect_every > 1 else motion.H_prev_to_cur
+            tracks = self.tracker.update(boxes, scores, cids, homography=since if motion.reliable else None)
+            if self.detect_every > 1:
+                self.carrier.detected(k, dets, tracks, motion)
+        self._last_boxes = np.asarray(dets.xyxy, np.float64).reshape(-1, 4)
         lap("track")
         forecasts = self._forecast(k, tracks, motion, self._class_names(dets, tracks))
         self._add_untracked(forecasts, dets, tracks)
@@ -280,9 +316,20 @@ class VideoSafety:
                            static_map=static, static_refreshed=refreshed, site=decision.site,
                            refusal=decision.refusal, switched=decision.switched, site_event=decision.event,
                            site_score=decision.score,
-                           timings_ms=ms, map_scale=scale)
+                           timings_ms=ms, map_scale=scale, detected=not skip)
 
     # ------------------------------------------------------------------------------------------- stages
+    def _may_skip_detection(self, k: int) -> bool:
+        """Whether frame `k` may carry the last detections instead of running the detector (`detect_every`):
+        fewer than N frames since the last detection, in the same camera reference, and not a frame the
+        forecaster samples (forecasts start from detections). Unreliable motion is checked once it is known."""
+        c = self.carrier
+        if self.detect_every == 1 or not c.can_carry() or k - c.frame >= self.detect_every:
+            return False
+        if self.draw_agents and not isinstance(self.dynamic.forecaster, str) and k % self.step == 0:
+            return False
+        return self.ego is None or self.ego.reference_index == c.reference
+
     def _class_names(self, dets, tracks: Tracks) -> list[str]:
         """Each track's detector class name: its detection's, else its class id's (a track without one: person)."""
         from safeland.detect import CLASSES
@@ -391,6 +438,12 @@ class VideoSafety:
             out = apply_dynamic(out, pos[rows], mean[rows], sigma[rows], radius_px=r / map_gsd, z=self.z,
                                 falloff_px=falloff)
         return out
+
+
+def auto_detect_every(fps: float) -> int:
+    """The detector's frame interval for `detect_every="auto"`: the largest N with fps / N >= `AUTO_DETECTION_HZ`
+    (1 below that rate): 25 or 30 fps -> 2, 50 or 60 fps -> 4, 5 fps -> 1."""
+    return max(1, int(float(fps) / AUTO_DETECTION_HZ + 1e-9))
 
 
 @contextlib.contextmanager
