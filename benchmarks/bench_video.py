@@ -204,7 +204,8 @@ def main(argv=None) -> int:
     label_map = get_label_map("aeroscapes")
     landing = dict(footprint_m=args.footprint_m, margin_m=args.margin_m, mode="nominal")
     configs = ["dynamic"] if args.speed else args.configs.split(",")
-    every = auto_detect_every(args.fps) if args.detect_every == "auto" else args.detect_every
+    every = 1 if args.detector == "gt" else auto_detect_every(args.fps) if args.detect_every == "auto" \
+        else args.detect_every  # given detections are never skipped
     described = ", ".join(f"{k} ({len(v)} frames, {ROLE.get(k, '?')})" for k, v in seqs.items())
     print(f"AeroScapes {described}; "
           f"{args.fps:g} fps assumed, {args.gsd_m} m/px, footprint {args.footprint_m} m + {args.margin_m} m margin, "

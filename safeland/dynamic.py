@@ -110,6 +110,14 @@ def corridors(shape: tuple[int, int], positions_px, paths_px=None, sigma_px=None
     return inside.astype(bool), path.astype(bool) & inside.astype(bool)
 
 
+def _distance(mask: np.ndarray) -> np.ndarray:
+    """Exact Euclidean distance of each True pixel to the nearest False one, float32, the same bits on every call.
+    OpenCV's precise transform is exact up to its last bit, which varies with its thread split; a squared distance
+    is an integer, so rounding it and taking numpy's correctly rounded square root removes that."""
+    d = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return np.sqrt(np.rint(np.square(d)))
+
+
 def dynamic_score(shape: tuple[int, int], positions_px, paths_px=None, sigma_px=None, radius_px: float = 10.0,
                   z: float = 2.0, falloff_px: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The agents' own safety map and rank cap (see the module docstring).
@@ -125,21 +133,28 @@ def dynamic_score(shape: tuple[int, int], positions_px, paths_px=None, sigma_px=
     h, w = int(shape[0]), int(shape[1])
     score = np.ones((h, w), np.float32)
     cap = np.full((h, w), 4, np.uint8)
-    inside, path = corridors(shape, positions_px, paths_px, sigma_px, radius_px, z)
-    if not inside.any():
+    inside_full, path_full = corridors(shape, positions_px, paths_px, sigma_px, radius_px, z)
+    rows, cols = np.flatnonzero(inside_full.any(axis=1)), np.flatnonzero(inside_full.any(axis=0))
+    if not len(rows):
         return score, cap
-    to_edge = cv2.distanceTransform(inside.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    outside = cv2.distanceTransform((~inside).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    # Only pixels within the falloff of a corridor differ from (1, 4): work in the corridors' bounding box grown by
+    # the falloff and a pixel. The distances there are those of the whole map: every corridor and path pixel lies
+    # in the box, and the nearest non-corridor pixel of a corridor pixel is never beyond the box's first ring.
+    m = int(np.ceil(falloff)) + 1
+    win = (slice(max(0, rows[0] - m), min(h, rows[-1] + m + 1)), slice(max(0, cols[0] - m), min(w, cols[-1] + m + 1)))
+    inside, path = inside_full[win], path_full[win]
+    to_edge, outside = _distance(inside), _distance(~inside)
     if path.any():
-        to_path = cv2.distanceTransform((~path).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        to_path = _distance(~path)
     else:  # every path point lies outside the map: the corridor's depth stands in for the path
-        to_path = np.zeros((h, w), np.float32)
+        to_path = np.zeros(inside.shape, np.float32)
     frac = to_path / np.maximum(to_path + to_edge, 1e-6)
-    score[inside] = EDGE_SCORE * frac[inside]
+    s, c = score[win], cap[win]  # views: written in place
+    s[inside] = EDGE_SCORE * frac[inside]
     band = ~inside & (outside < falloff)
-    score[~inside] = np.minimum(1.0, EDGE_SCORE + (1 - EDGE_SCORE) * outside[~inside] / falloff)
-    cap[inside] = CORRIDOR_RANK
-    cap[band] = FALLOFF_RANK
+    s[~inside] = np.minimum(1.0, EDGE_SCORE + (1 - EDGE_SCORE) * outside[~inside] / falloff)
+    c[inside] = CORRIDOR_RANK
+    c[band] = FALLOFF_RANK
     return score, cap
 
 

@@ -131,3 +131,21 @@ def test_ood_features_auroc_and_scores():
     near, far = train[:50] + rng.normal(0, 0.1, (50, 8)), -train[:50]
     for score in (ood.gaussian_score(train, 0.05), ood.nearest_score(train, 1)):
         assert ood.auroc(score(near), score(far)) > 0.99
+
+
+def test_detect_every_tracking_reproduces_the_plain_tracker_and_carries_between_detections(shared_data):
+    """docs/video.md's table: through VideoSafety with the detector on every frame the TUD-Campus scores are those
+    of the plain ByteTrack run (docs/tracking.md); on every 2nd frame the detector runs half as often and the
+    carried tracks keep most of the score."""
+    import pytest
+
+    base = shared_data / "tracking" / "mot15_tud"
+    if not base.is_dir():
+        pytest.skip(f"{base} not found")
+    mod = _load("detect_every_tracking")
+    seq, det = base / "TUD-Campus", base / "sort_frcnn_dets" / "TUD-Campus" / "det" / "det.txt"
+    every1, calls1, n = mod.run(seq, det, 1, "bytetrack")
+    every2, calls2, _ = mod.run(seq, det, 2, "bytetrack")
+    assert (calls1, calls2) == (n, (n + 1) // 2)
+    assert round(100 * every1["MOTA"], 1) == 57.9 and round(100 * every1["IDF1"], 1) == 60.3
+    assert every2["MOTA"] > every1["MOTA"] - 0.03 and every2["recall"] > every1["recall"] - 0.03

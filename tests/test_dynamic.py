@@ -267,3 +267,36 @@ def test_cli_dynamic_refuses_bad_input_and_keeps_outputs(flight, tmp_path, capsy
     assert main(["dynamic", "--tracks", str(flight["root"] / "tracks.txt"), "--images", str(frames), "--out",
                  str(tmp_path / "bad"), "--model", "none", "--gsd-m", "0.09"]) == 2
     assert "000016.png" in capsys.readouterr().err and not (tmp_path / "bad").exists()
+
+
+def test_dynamic_score_in_the_corridors_box_equals_the_whole_map_computation_and_repeats_exactly():
+    """dynamic_score works in the corridors' bounding box (grown by the falloff) with exact distances: the same map
+    as the module docstring's formulas over the whole map with scipy's exact distance transform, bit for bit on
+    every call (OpenCV's transform alone varies in its last bit with its thread split)."""
+    from scipy import ndimage
+
+    from safeland.dynamic import CORRIDOR_RANK, EDGE_SCORE, FALLOFF_RANK
+
+    rng = np.random.default_rng(3)
+    for i in range(60):
+        h, w = int(rng.integers(40, 300)), int(rng.integers(40, 500))
+        n, steps = int(rng.integers(1, 5)), int(rng.integers(0, 10))
+        pos = rng.uniform(-30, [w + 30, h + 30], (n, 2))
+        paths = pos[:, None] + np.cumsum(rng.normal(0, 8, (n, steps, 2)), axis=1)
+        sigma = np.abs(rng.normal(0, 3, (n, steps)))
+        radius, falloff = float(rng.uniform(2, 25)), (None if i % 2 else float(rng.uniform(2, 50)))
+        score, cap = dynamic_score((h, w), pos, paths, sigma, radius, 2.0, falloff)
+        again = dynamic_score((h, w), pos, paths, sigma, radius, 2.0, falloff)
+        assert np.array_equal(score, again[0]) and np.array_equal(cap, again[1])
+        inside, path = corridors((h, w), pos, paths, sigma, radius, 2.0)
+        f = 2 * radius if falloff is None else falloff
+        to_edge, outside = ndimage.distance_transform_edt(inside), ndimage.distance_transform_edt(~inside)
+        to_path = ndimage.distance_transform_edt(~path) if path.any() else np.zeros((h, w))
+        ref = np.minimum(1.0, EDGE_SCORE + (1 - EDGE_SCORE) * outside / f)
+        ref[inside] = (EDGE_SCORE * to_path / np.maximum(to_path + to_edge, 1e-6))[inside]
+        ref_cap = np.where(inside, CORRIDOR_RANK, np.where(outside < f, FALLOFF_RANK, 4))
+        if inside.any():
+            np.testing.assert_allclose(score, ref, atol=2e-6)
+            assert np.array_equal(cap, ref_cap)
+        else:
+            assert (score == 1).all() and (cap == 4).all()

@@ -389,3 +389,24 @@ def test_detect_every_auto_keeps_at_least_12_5_detections_a_second():
     assert VideoSafety(GSD, 25.0, detector=None, predictor=None).detect_every == 2
     assert VideoSafety(GSD, FPS, detector=None, predictor=None).detect_every == 1
     assert VideoSafety(GSD, 25.0, detector=None, predictor=None, detect_every=1).detect_every == 1
+
+
+class _FaintBlobRunner(BlobRunner):
+    """The stand-in detector with the shipped CenterNet's score range: peaks of 0.45 (the trackers' own start
+    threshold is 0.7)."""
+
+    def __call__(self, image):
+        peaks, size, offset = super().__call__(image)
+        return peaks * 0.5, size, offset
+
+
+@pytest.mark.parametrize("tracker", ["bytetrack", "sort", "ocsort"])  # botsort: see safeland.track.registry
+def test_agents_with_the_detectors_scores_are_tracked(tracker):
+    from safeland.track.registry import detector_thresholds
+
+    assert set(detector_thresholds(tracker, 0.3).values()) == {0.3}
+    vs = VideoSafety(GSD, FPS, detector=Detector(_FaintBlobRunner(), input_px=640, conf=0.3), predictor=None,
+                     forecaster="current", tracker=tracker, landing=LANDING)
+    res = [vs.update(f) for f in _flight(8)]
+    assert all(len(r.detections) == 1 and r.detections.confidence[0] < 0.5 for r in res)
+    assert {int(i) for r in res[3:] for i in r.tracks.ids} == {1}  # confirmed after a few frames, one id

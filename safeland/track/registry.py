@@ -44,6 +44,23 @@ TRACKERS: dict[str, Callable[..., Any]] = {
 }
 
 
+# The trackers' score thresholds (to start a track; to split detections into the first and second association)
+# default to 0.6-0.7, set for YOLOX-like scores. The shipped CenterNet detector returns boxes from 0.3 and its peaks
+# seldom pass 0.6 (AeroScapes people: 0.3-0.6), so with those defaults no agent was ever tracked from its
+# detections. `detector_thresholds` puts them at the detector's own operating threshold: every box the detector
+# returns may start a track, which the tracker confirms only after consecutive matches. (BoT-SORT also weighs its
+# association by the score, and with scores below 0.5 it still confirmed no track in tests/test_video.py.)
+SCORE_THRESHOLDS = {"sort": ("track_activation_threshold",),
+                    "bytetrack": ("track_activation_threshold", "high_conf_det_threshold"),
+                    "ocsort": ("high_conf_det_threshold",),
+                    "botsort": ("track_activation_threshold", "high_conf_det_threshold")}
+
+
+def detector_thresholds(name: str, conf: float) -> dict[str, float]:
+    """Constructor arguments that set tracker `name`'s score thresholds to a detector's threshold `conf`."""
+    return {key: float(conf) for key in SCORE_THRESHOLDS.get(str(name).lower(), ())}
+
+
 def create_tracker(name: str, **kwargs: Any):
     """Build one of the `trackers` package's trackers by name.
 

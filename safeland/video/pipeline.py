@@ -30,6 +30,7 @@ from safeland.dynamic import DynamicSafety, apply_dynamic
 from safeland.egomotion import CameraMotion, EgoMotion, boxes_to_mask, map_points
 from safeland.errors import SafelandError
 from safeland.track import MultiObjectTracker, Tracks
+from safeland.track.registry import detector_thresholds
 from safeland.types import LandingSite, SafetyMap
 from safeland.video.carry import DetectionCarrier
 from safeland.video.sites import SiteDecision, SiteKeeper, choose_sites
@@ -110,7 +111,8 @@ class VideoSafety:
             it stands), "none" (agents not drawn: the static map alone), or a `LiveForecaster`.
         class_forecasters: with "seq2seq", detector class -> forecaster checkpoint (None = the default network
             for that class), replacing or adding to the shipped per-class forecasters.
-        tracker: a `safeland.track.TRACKERS` key.
+        tracker: a `safeland.track.TRACKERS` key. With a detector, its score thresholds are the detector's
+            (`safeland.track.registry.detector_thresholds`).
         static_every: run the static model every N frames (carried through the homography in between).
         smoothing: weight of the past in the static map's exponential average, [0, 1) (0: none).
         hysteresis: keep the site while acceptable (False: the best site of every frame).
@@ -179,7 +181,10 @@ class VideoSafety:
         self.carrier = DetectionCarrier()
         self.tracker_name = tracker
         # the tracker steps on detection frames: its frame rate (which sets how long a lost track is kept) is theirs
-        self.tracker = MultiObjectTracker(tracker, frame_rate=max(1, int(round(self.fps / self.detect_every))))
+        conf = det_conf if det_conf is not None else getattr(self.detector, "conf", None)
+        thresholds = {} if conf is None else detector_thresholds(tracker, conf)
+        self.tracker = MultiObjectTracker(tracker, frame_rate=max(1, int(round(self.fps / self.detect_every))),
+                                          **thresholds)
         self.ego = None if static_camera else EgoMotion()
         self.choose_site = bool(choose_site)
         self.static = StaticMapCarrier(every=static_every, smoothing=smoothing)
