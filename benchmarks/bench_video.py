@@ -81,11 +81,17 @@ def gt_detections(mask: np.ndarray):
 
 
 def run_sequence(vs: VideoSafety, frames, detector: str) -> list[dict]:
+    """Each frame through `VideoSafety` (frames read beforehand): `update` with the labelled regions as
+    detections, or `run` with a detector (the next frame's detection overlapping, as `safeland video` does)."""
+    data = [(read_image(i), read_label_image(m)) for i, m in frames]
+    if detector == "gt":
+        results = (vs.update(rgb, detections=gt_detections(mask)) for rgb, mask in data)
+    else:
+        results = (res for _, res in vs.run(rgb for rgb, _ in data))
     out = []
-    for img_path, mask_path in frames:
-        rgb, mask = read_image(img_path), read_label_image(mask_path)
+    for (_, mask) in data:
         t0, c0 = time.perf_counter(), time.process_time()
-        res = vs.update(rgb, detections=gt_detections(mask) if detector == "gt" else None)
+        res = next(results)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         out.append({"res": res, "mask": mask, "wall_s": wall, "cpu_s": cpu})
     return out

@@ -5,6 +5,7 @@ frame's share of the ego-motion run in worker threads while the detector runs (`
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from safeland.detect import Detector
 from safeland.egomotion import EgoMotion, boxes_to_mask
@@ -82,3 +83,48 @@ def test_vectorised_subpixel_fit_matches_the_per_patch_formula():
     want = np.array([(one(a, b, c), one(d, b, e)) for a, b, c, d, e in nbh])
     np.testing.assert_array_equal(got, want)
     assert np.abs(got).max() <= 0.5 and (got[10:20] == 0).all()
+
+
+class _CountingRunner(BlobRunner):
+    """The stand-in detector, counting its calls and those made in VideoSafety's worker threads."""
+
+    calls = in_workers = 0
+
+    def __call__(self, image):
+        import threading
+
+        self.calls += 1
+        self.in_workers += threading.current_thread().name.startswith("safeland-video")
+        return super().__call__(image)
+
+
+def test_run_detects_the_next_frame_ahead_with_the_same_results_and_keeps_errors_in_order():
+    frames = _flight(14)
+    for every in (1, 3):
+        runs = []
+        for ahead in (False, True):
+            runner = _CountingRunner()
+            vs = VideoSafety(GSD, 5.0, detector=Detector(runner, input_px=640), predictor=_SlowStatic(),
+                             forecaster=_cv_forecaster(), landing=LANDING, static_every=4, detect_every=every)
+            out = [r for _, r in vs.run(frames)] if ahead else [vs.update(f) for f in frames]
+            runs.append((out, runner.calls, runner.in_workers))
+        (plain, n_plain, w_plain), (fast, n_fast, w_fast) = runs
+        assert n_plain == n_fast  # no detection wasted: only the frames the schedule detects are detected ahead
+        assert w_plain == 0 and w_fast == n_fast - 1  # every detection but the first frame's ran ahead
+        for a, b in zip(plain, fast):
+            assert a.detected == b.detected
+            np.testing.assert_array_equal(a.tracks.boxes_xyxy, b.tracks.boxes_xyxy)
+            np.testing.assert_array_equal(a.map.ranks, b.map.ranks)
+            np.testing.assert_array_equal(a.map.score, b.map.score)
+            assert (a.site is None) == (b.site is None) and (a.site is None or a.site.center_px == b.site.center_px)
+
+    def broken():  # the fourth frame cannot be read
+        yield from frames[:3]
+        raise OSError("frame 4 is unreadable")
+
+    vs = VideoSafety(GSD, 5.0, detector=Detector(BlobRunner(), input_px=640), predictor=None, forecaster="current")
+    done = []
+    with pytest.raises(OSError, match="frame 4"):
+        for _, r in vs.run(broken()):
+            done.append(r.index)
+    assert done == [0, 1, 2]

@@ -105,6 +105,7 @@ def annotate(rgb, res):
 
 
 def handler(args: argparse.Namespace) -> int:
+    import itertools
     import json
     import time
 
@@ -168,10 +169,10 @@ def handler(args: argparse.Namespace) -> int:
 
     try:
         with open(out / "frames.jsonl", "w", encoding="utf-8") as jsonl:
-            for rgb in _read_ahead(source.frames(), io_threads):
-                if args.max_frames is not None and len(records) >= args.max_frames:
-                    break
-                res = vs.update(rgb)
+            frames = _read_ahead(source.frames(), io_threads)
+            if args.max_frames is not None:
+                frames = itertools.islice(frames, args.max_frames)
+            for rgb, res in vs.run(frames):  # the next frame's detection overlaps this one's later stages
                 rec = frame_record(res, source=str(args.input))
                 if camera is not None and res.site is not None:
                     rec["mavlink"] = _send(args.mavlink, res, camera)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import time
 from dataclasses import dataclass, field
+from typing import Iterator
 
 import cv2
 import numpy as np
@@ -196,6 +197,7 @@ class VideoSafety:
         self._forecast_ref: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # id -> (mean, sigma) reference px
         self._forecast_reference = None
         self._last_boxes = np.zeros((0, 4))  # the previous frame's detection boxes
+        self._ahead = None  # (next frame, future of its detections) started by `update(..., next_frame=...)`
 
     # ------------------------------------------------------------------------------------------- geometry
     def _grid(self, h: int, w: int) -> tuple[tuple[int, int], float, np.ndarray]:
@@ -208,7 +210,7 @@ class VideoSafety:
 
     # ------------------------------------------------------------------------------------------- update
     def update(self, frame_rgb: np.ndarray, t: float | None = None, detections=None,
-               tracks: Tracks | None = None, refresh_static: bool = False) -> FrameResult:
+               tracks: Tracks | None = None, refresh_static: bool = False, next_frame=None) -> FrameResult:
         """Advance one frame.
 
         Args:
@@ -218,6 +220,9 @@ class VideoSafety:
                 detector run elsewhere).
             tracks: `Tracks` to use instead of detecting and tracking (a tracker's output, e.g. a MOT file).
             refresh_static: run the static model on this frame whatever the schedule.
+            next_frame: the video's next frame, when the caller has it already (`run` does). With `overlap`, its
+                detection then starts in a worker thread as soon as this frame's is done, and runs while this
+                frame's later stages do; the next `update` uses it if it is given that same array. Same results.
         """
         import supervision as sv
 
@@ -226,6 +231,8 @@ class VideoSafety:
             raise SafelandError(f"frame {self.index + 1}: expected a uint8 RGB (H, W, 3) frame of at least 32x32 "
                                 f"pixels, got {rgb.dtype} {rgb.shape}")
         h, w = rgb.shape[:2]
+        ahead, self._ahead = self._ahead, None
+        prefetched = ahead[1] if ahead is not None and ahead[0] is frame_rgb else None
         if self._shape is not None and (h, w) != self._shape:
             raise SafelandError(f"frame {self.index + 1} is {w}x{h} but earlier frames are "
                                 f"{self._shape[1]}x{self._shape[0]}; a video has one frame size")
@@ -251,7 +258,7 @@ class VideoSafety:
             if self._worker is None:
                 from concurrent.futures import ThreadPoolExecutor
 
-                self._worker = ThreadPoolExecutor(max_workers=2, thread_name_prefix="safeland-video")
+                self._worker = ThreadPoolExecutor(max_workers=3, thread_name_prefix="safeland-video")
             if self.predictor is not None and self.static.due(k):
                 early = self._worker.submit(self._static_map, rgb, grid)
             if self.ego is not None and tracks is None:
@@ -259,18 +266,21 @@ class VideoSafety:
         detecting = tracks is None and detections is None
         if detecting and self.detector is None:
             raise SafelandError("VideoSafety was built without a detector; pass detections= to update")
-        skip = detecting and self._may_skip_detection(k)
+        skip = detecting and prefetched is None and self._may_skip_detection(k)
         if tracks is not None:
             dets = sv.Detections(xyxy=np.asarray(tracks.boxes_xyxy, np.float32).reshape(-1, 4)) if len(tracks) \
                 else sv.Detections.empty()
         elif skip:
             dets = None  # carried once the camera motion is known
         elif detections is None:
-            dets = self.detector.detect(rgb, conf=self.det_conf, slice_px=self.slice_px)
+            dets = prefetched.result() if prefetched is not None else self._detect(rgb)
         else:
             dets = detections if len(detections) else sv.Detections.empty()
         # a frame without detection masks the previous frame's boxes out of the ego-motion estimate
         boxes = self._last_boxes if skip else np.asarray(dets.xyxy, np.float64).reshape(-1, 4)
+        if next_frame is not None and detecting and self.overlap and \
+                self._detection_scheduled(k + 1, self.carrier.frame if skip else k):
+            self._ahead = (next_frame, self._worker.submit(self._detect, np.asarray(next_frame)))
         lap("detect")
         if self.ego is None:
             motion = CameraMotion(frame_index=k, H_prev_to_cur=np.eye(3), H_ref_to_cur=np.eye(3), reference_index=0,
@@ -282,7 +292,7 @@ class VideoSafety:
         lap("egomotion")
         if skip and not motion.reliable:  # nothing can be carried into this frame: detect after all
             skip = False
-            dets = self.detector.detect(rgb, conf=self.det_conf, slice_px=self.slice_px)
+            dets = self._detect(rgb)
             lap("detect")
         if skip:
             self.carrier.advance(motion)
@@ -323,15 +333,39 @@ class VideoSafety:
                            site_score=decision.score,
                            timings_ms=ms, map_scale=scale, detected=not skip)
 
+    def run(self, frames) -> Iterator[tuple[np.ndarray, FrameResult]]:
+        """`update` over a video's frames (any iterable of uint8 RGB arrays), yielding (frame, result) in order.
+        One frame is read ahead, so that its detection runs while the current frame's later stages do
+        (`update(..., next_frame=...)`). An error reading a frame comes out after the frames before it."""
+        it = iter(frames)
+        current = next(it, None)
+        while current is not None:
+            try:
+                following = next(it, None)
+            except BaseException:
+                yield current, self.update(current)
+                raise
+            yield current, self.update(current, next_frame=following)
+            current = following
+
     # ------------------------------------------------------------------------------------------- stages
+    def _detect(self, rgb: np.ndarray):
+        return self.detector.detect(rgb, conf=self.det_conf, slice_px=self.slice_px)
+
+    def _detection_scheduled(self, k: int, last: int | None) -> bool:
+        """Whether the `detect_every` schedule detects frame `k` when the last detection frame is `last`: every
+        frame with N = 1; else N frames after the last one, and the frames the forecaster samples (forecasts
+        start from detections)."""
+        if self.detect_every == 1 or last is None or k - last >= self.detect_every:
+            return True
+        return self.draw_agents and not isinstance(self.dynamic.forecaster, str) and k % self.step == 0
+
     def _may_skip_detection(self, k: int) -> bool:
-        """Whether frame `k` may carry the last detections instead of running the detector (`detect_every`):
-        fewer than N frames since the last detection, in the same camera reference, and not a frame the
-        forecaster samples (forecasts start from detections). Unreliable motion is checked once it is known."""
+        """Whether frame `k` may carry the last detections instead of running the detector: the schedule does
+        not detect it and the camera keeps the last detection frame's reference (unreliable motion into this
+        frame is checked once it is known)."""
         c = self.carrier
-        if self.detect_every == 1 or not c.can_carry() or k - c.frame >= self.detect_every:
-            return False
-        if self.draw_agents and not isinstance(self.dynamic.forecaster, str) and k % self.step == 0:
+        if self._detection_scheduled(k, c.frame if c.can_carry() else None):
             return False
         return self.ego is None or self.ego.reference_index == c.reference
 
