@@ -40,7 +40,7 @@ from safeland.video.static import StaticMapCarrier
 FORECAST_FPS = 2.5  # the forecasters' sample rate
 # detect_every="auto" runs the detector at this rate or faster: every 2nd frame of 25-30 fps video, every frame
 # below 25 fps. On the MOT15 TUD sequences (25 fps) every 2nd frame cost ByteTrack about 1 MOTA point
-# (benchmarks/detect_every_tracking.py, docs/video.md) and gave the chain about 1.5x the frames per second.
+# (benchmarks/detect_every_tracking.py, docs/video.md) and gave the chain 1.2-1.5x the frames per second.
 AUTO_DETECTION_HZ = 12.5
 STAGES = ("detect", "egomotion", "track", "forecast", "static", "dynamic", "sites")
 # Body radius per detector class, metres: what a corridor is drawn around (a person, a bike, a car, a bus).
@@ -83,7 +83,7 @@ class FrameResult:
     site_score: float  # mean safety score in the site's footprint (NaN without a site)
     timings_ms: dict[str, float]
     map_scale: float  # map-grid pixels per frame pixel
-    detected: bool = True  # the detector ran on this frame (False: detections and tracks carried, `detect_every`)
+    detected: bool = True  # this frame's own detections were used (the detector's or given ones); False: carried
 
     def to_frame_px(self, xy) -> np.ndarray:
         """Map-grid (x, y) -> frame (x, y) pixels (pixel centres)."""
@@ -181,9 +181,9 @@ class VideoSafety:
         self.detect_every = int(detect_every)
         self.carrier = DetectionCarrier()
         self.tracker_name = tracker
-        # the tracker steps on detection frames: its frame rate (which sets how long a lost track is kept) is theirs
         conf = det_conf if det_conf is not None else getattr(self.detector, "conf", None)
         thresholds = {} if conf is None else detector_thresholds(tracker, conf)
+        # the tracker steps on detection frames: its frame rate (which sets how long a lost track is kept) is theirs
         self.tracker = MultiObjectTracker(tracker, frame_rate=max(1, int(round(self.fps / self.detect_every))),
                                           **thresholds)
         self.ego = None if static_camera else EgoMotion()
