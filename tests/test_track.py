@@ -621,3 +621,18 @@ def test_cli_track_eval_refuses_negative_result_ids(tmp_path, capsys):
     assert main(["track-eval", "--gt", str(gt), "--res", str(res)]) == 2
     err = capsys.readouterr().err
     assert "res.txt:2: track id -3 is negative" in err and "Traceback" not in err
+
+
+def test_track_cli_start_score_lets_a_low_scoring_detector_start_tracks(tmp_path, capsys):
+    """det.txt of a detector scoring 0.45 (as `safeland detect`'s shipped detector does): ByteTrack's own start
+    threshold (0.7) makes no track of it; `--start-score 0.3` (the detector's threshold) tracks the agent."""
+    det = tmp_path / "det.txt"
+    det.write_text("".join(f"{f},-1,{10 + 3 * f},20,20,20,0.45,-1,-1,-1\n" for f in range(1, 11)))
+    assert main(["track", "--dets", str(det), "--out", str(tmp_path / "default.txt"), "--no-progress"]) == 0
+    assert (tmp_path / "default.txt").read_text().strip() == ""
+    assert main(["track", "--dets", str(det), "--out", str(tmp_path / "res.txt"), "--no-progress",
+                 "--start-score", "0.3"]) == 0
+    res = read_mot(tmp_path / "res.txt")
+    assert len(res) >= 8 and set(res.ids.tolist()) == {1}
+    assert main(["track", "--dets", str(det), "--out", str(tmp_path / "bad.txt"), "--start-score", "2"]) == 2
+    assert not (tmp_path / "bad.txt").exists()

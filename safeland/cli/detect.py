@@ -123,7 +123,8 @@ def _detect(args: argparse.Namespace) -> int:
             with atomic_path(out / "det.txt") as tmp:
                 tmp.write_text("", encoding="utf-8")
     summary = ", ".join(f"{int(n)} {name}" for name, n in zip(detector.classes, counts) if n) or "no objects"
-    print(f"{len(frames)} image(s): {summary} -> {out}/" + (" (det.txt for safeland track --dets)" if is_video else ""))
+    print(f"{len(frames)} image(s): {summary} -> {out}/" +
+          (f" (det.txt for safeland track --dets {out}/det.txt --start-score {detector.conf:g})" if is_video else ""))
     return 0
 
 

@@ -38,6 +38,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="consecutive matched frames before a track gets an id (trackers' minimum_consecutive_frames)")
     p.add_argument("--iou", type=number(0, 1, lo_open=True), default=None,
                    help="association IoU threshold (minimum_iou_threshold; BoT-SORT: first association)")
+    p.add_argument("--start-score", type=number(0, 1), default=None, metavar="S",
+                   help="score from which a detection may start a track, and the split into the first and second "
+                        "association (the trackers' track_activation_threshold and high_conf_det_threshold; default "
+                        "the tracker's own, 0.7 for ByteTrack). For det.txt of safeland detect pass the detector's "
+                        "threshold (0.3 for the shipped one): with 0.7 its detections start no track")
     p.add_argument("--box-source", choices=("detection", "state"), default="detection",
                    help="write the matched detection's box (default) or the Kalman state after the update")
     add_no_progress_argument(p)
@@ -109,6 +114,10 @@ def _track(args: argparse.Namespace) -> int:
     if args.iou is not None:
         key = "minimum_iou_threshold_first_assoc" if args.tracker.lower() == "botsort" else "minimum_iou_threshold"
         kw[key] = args.iou
+    if args.start_score is not None:
+        from safeland.track.registry import detector_thresholds
+
+        kw.update(detector_thresholds(args.tracker, args.start_score))
     frames = None
     homs = None
     if args.images:
