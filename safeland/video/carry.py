@@ -60,8 +60,10 @@ class DetectionCarrier:
         import supervision as sv
 
         dets, tracks = self._dets, self._tracks
-        boxes = np.array([warp_box_xyxy(self.H_since, b)[:4] for b in np.asarray(dets.xyxy, np.float64)]) \
-            if len(dets) else np.zeros((0, 4))
+        last = np.asarray(dets.xyxy, np.float64).reshape(-1, 4)
+        boxes = np.array([warp_box_xyxy(self.H_since, b)[:4] for b in last]) if len(dets) else np.zeros((0, 4))
+        beyond = ~np.isfinite(boxes).all(axis=1)  # mapped beyond the horizon of the homography: left where it was
+        boxes[beyond] = last[beyond]
         track_boxes = boxes[tracks.det_index].copy() if len(tracks) else np.zeros((0, 4))
         for row, i in enumerate(tracks.ids):
             seen = self._seen.get(int(i), [])
