@@ -117,7 +117,7 @@ def run_config(jobs, backend: str, sites: bool, threads: int | None, out: Path, 
         write_json(out / f"{stem}_sites.json", sites_document(sel, site_map.shape, None, source=stem, zooms=(1, 2)))
         write_picture(out / f"{stem}_sites.{pictures}", draw_sites(rgb, site_map, sel), pictures, compress_level=1)
 
-    kw = {"predict": predict, "after": after, "pictures": pictures} if sites else {"pictures": pictures}
+    kw = {"pictures": pictures, **({"predict": predict, "after": after} if sites else {})}
     map_photos(pred, jobs[:1], out, **kw)  # warm-up
     pred.network_s, pred.network_calls = 0.0, 0
     times = StageTimes()

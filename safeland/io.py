@@ -257,12 +257,8 @@ def save_png(path: str | os.PathLike, array: np.ndarray, *, compress_level: int 
             array.ndim == 2 or (array.ndim == 3 and array.shape[2] == 3)):
         import cv2
 
-        bgr = array if array.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(array), cv2.COLOR_RGB2BGR)
-        ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, int(compress_level),
-                                             cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB])
-        if not ok:  # pragma: no cover - OpenCV refuses only impossible shapes
-            raise ValueError(f"cannot encode a {array.shape} array as PNG")
-        Path(path).write_bytes(buf.tobytes())
+        _save_with_opencv(path, array, ".png", [cv2.IMWRITE_PNG_COMPRESSION, int(compress_level),
+                                                cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB])
         return
     img = Image.fromarray(array)
     if palette is not None:
@@ -296,10 +292,17 @@ def save_picture(path: str | os.PathLike, array: np.ndarray, fmt: str = "jpg", *
     array = np.asarray(array)
     if array.dtype != np.uint8 or not (array.ndim == 2 or (array.ndim == 3 and array.shape[2] == 3)):
         raise ValueError(f"a JPEG picture must be uint8 gray or RGB, got {array.dtype} {array.shape}")
+    _save_with_opencv(path, array, ".jpg", [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+
+
+def _save_with_opencv(path, array: np.ndarray, ext: str, params: list[int]) -> None:
+    """Encode a uint8 gray or RGB array with OpenCV (which wants BGR) and write the bytes to `path`."""
+    import cv2
+
     bgr = array if array.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(array), cv2.COLOR_RGB2BGR)
-    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    ok, buf = cv2.imencode(ext, bgr, params)
     if not ok:  # pragma: no cover - OpenCV refuses only impossible shapes
-        raise ValueError(f"cannot encode a {array.shape} array as JPEG")
+        raise ValueError(f"cannot encode a {array.shape} array as {ext}")
     Path(path).write_bytes(buf.tobytes())
 
 

@@ -34,10 +34,6 @@ class DetectionCarrier:
         self._tracks: Tracks | None = None
         self._seen: dict[int, list[tuple[int, np.ndarray]]] = {}  # id -> last two (frame, centre in reference px)
 
-    def can_carry(self) -> bool:
-        """Whether a detection frame has been recorded to carry from."""
-        return self.frame is not None
-
     def detected(self, k: int, dets, tracks: Tracks, motion: CameraMotion) -> None:
         """Record detection frame `k`: its detections, tracks and camera motion."""
         if motion.reference_index != self.reference:

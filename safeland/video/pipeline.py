@@ -301,11 +301,10 @@ class VideoSafety:
             boxes = np.asarray(dets.xyxy, np.float64).reshape(-1, 4)
             scores = None if dets.confidence is None else np.asarray(dets.confidence, np.float64)
             cids = None if dets.class_id is None else np.asarray(dets.class_id, np.int64)
-            # the camera motion since the tracker's last step (one frame unless frames skipped the detector)
-            since = motion.H_prev_to_cur @ self.carrier.H_since if self.detect_every > 1 else motion.H_prev_to_cur
+            # the camera motion since the tracker's last step (H_since is the identity unless frames were skipped)
+            since = motion.H_prev_to_cur @ self.carrier.H_since
             tracks = self.tracker.update(boxes, scores, cids, homography=since if motion.reliable else None)
-            if self.detect_every > 1:
-                self.carrier.detected(k, dets, tracks, motion)
+            self.carrier.detected(k, dets, tracks, motion)
         self._last_boxes = np.asarray(dets.xyxy, np.float64).reshape(-1, 4)
         lap("track")
         forecasts = self._forecast(k, tracks, motion, self._class_names(dets, tracks))
@@ -365,7 +364,7 @@ class VideoSafety:
         not detect it and the camera keeps the last detection frame's reference (unreliable motion into this
         frame is checked once it is known)."""
         c = self.carrier
-        if self._detection_scheduled(k, c.frame if c.can_carry() else None):
+        if self._detection_scheduled(k, c.frame):
             return False
         return self.ego is None or self.ego.reference_index == c.reference
 
