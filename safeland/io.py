@@ -268,8 +268,8 @@ def save_png(path: str | os.PathLike, array: np.ndarray, *, compress_level: int 
 
 
 # Pictures (overlays, sites pictures, heat maps) are for looking at; the exact ranks and scores are in the ranks
-# PNG and the .npz. JPEG at quality 90 encodes a 1500x1000 picture in ~9 ms of CPU against ~126 ms for a PNG at
-# zlib level 1 (docs/throughput.md); "png" keeps them lossless.
+# PNG and the .npz. JPEG at quality 90 encodes them much faster than a PNG at zlib level 1 (the writers' time per
+# photo in docs/throughput.md); "png" keeps them lossless.
 PICTURE_FORMATS = ("jpg", "png")
 JPEG_QUALITY = 90
 

@@ -18,7 +18,7 @@ What each output keeps (docs/throughput.md):
 - `heat`    `<stem>_heat.jpg`: RGB heat map of the score (a picture).
 - `overlay` `<stem>_overlay.jpg`: rank colours blended on the photo (a picture).
 The pictures (heat, overlay, and `--sites`' sites picture) are JPEG by default (`pictures="jpg"`, quality
-`safeland.io.JPEG_QUALITY`; ~14x faster to encode than a PNG) or lossless PNG (`pictures="png"`).
+`safeland.io.JPEG_QUALITY`; much faster to encode than a PNG) or lossless PNG (`pictures="png"`).
 - `npz`     `<stem>.npz`: `ranks` uint8 (exact), `score` and `confidence` float16 (absolute error <= 2.5e-4
             on [0, 1]; float32 with `npz_dtype=np.float32`).
 """

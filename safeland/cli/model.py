@@ -94,7 +94,7 @@ def register(subparsers) -> None:
                         "float16, score = 8-bit gray, heat and overlay = pictures (--pictures)")
     p.add_argument("--pictures", default=PICTURE_FORMAT, choices=PICTURE_FORMATS,
                    help=f"format of the pictures (overlay, heat, --sites' sites picture; default {PICTURE_FORMAT}: "
-                        "JPEG quality 90, ~14x faster to encode; png = lossless); ranks, score and npz keep the "
+                        "JPEG quality 90, much faster to encode; png = lossless); ranks, score and npz keep the "
                         "exact values")
     p.add_argument("--depth", default=None, metavar="DIR",
                    help="folder of depth maps <stem>.npy/.png/... (needed by dfi/fusion models)")
