@@ -1,4 +1,4 @@
-"""Cue benchmark: time of `safeland.cues.dfi` (normals + flatness + inclination) per depth map.
+"""Cue benchmark: time of `safeland.static.cues.dfi` (normals + flatness + inclination) per depth map.
 
 Goal: <= 30 ms for a 512x512 depth map. Inputs: a simulated 512x512 nadir depth map (safeland.sim) and,
 when ../shared/data is present, real Mid-Air disparity maps (1024x1024, decoded, and resized to 512x512).
@@ -21,7 +21,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from safeland import cues  # noqa: E402
+from safeland.static import cues  # noqa: E402
 
 
 def timed(fn, repeats: int) -> tuple[float, float]:

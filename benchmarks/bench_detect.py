@@ -37,7 +37,7 @@ def speed_child(args) -> dict:
     import torch
 
     torch.set_num_threads(args.threads)
-    from safeland.detect import Detector
+    from safeland.dynamic.detect import Detector
 
     frames = sorted((DATA / "aeroscapes" / "images").glob("*.jpg"))
     if frames:
@@ -62,7 +62,7 @@ def speed_child(args) -> dict:
 
 
 def model_facts(model: str) -> dict:
-    from safeland.detect.detector import DEFAULT_DETECTOR
+    from safeland.dynamic.detect.detector import DEFAULT_DETECTOR
     from safeland.models import load_model
 
     path = DEFAULT_DETECTOR if model == "default" else Path(model)
@@ -71,8 +71,9 @@ def model_facts(model: str) -> dict:
 
 
 def accuracy(args) -> dict:
-    from safeland.detect import Detector, shared_detection_samples
-    from safeland.detect.evaluate import EVAL_CONF, evaluate_detector
+    from safeland.dynamic.detect import Detector
+    from safeland.training.datasets.detection import shared_detection_samples
+    from safeland.dynamic.detect.evaluate import EVAL_CONF, evaluate_detector
 
     det = Detector.load(args.model, backend=args.backend, threads=args.threads, conf=EVAL_CONF)
     out = {}

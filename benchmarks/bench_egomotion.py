@@ -1,4 +1,4 @@
-"""Ego-motion benchmark: accuracy and speed of `safeland.egomotion` on real aerial frames.
+"""Ego-motion benchmark: accuracy and speed of `safeland.dynamic.egomotion` on real aerial frames.
 
 (a) corner error (px) on real AeroScapes (1280x720) and Semantic Drone (1500x1000) frames warped by known
     random homographies (`random_homography`: shift <= 10 % of the frame, rotation <= 10 deg, scale 0.9-1.1,
@@ -28,7 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from safeland import egomotion as em  # noqa: E402
+from safeland.dynamic import egomotion as em  # noqa: E402
 from safeland.io import read_image, read_label_image  # noqa: E402
 
 MOVER_IDS = (1, 2, 3)  # AeroScapes person, bike, car

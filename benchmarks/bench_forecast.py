@@ -10,7 +10,7 @@ weights (trained on the SDD train videos only) on the held-out SDD test videos. 
         [--model CKPT] [--scene-memory] [--json OUT]
 
 With --scene-memory the seq2seq forecasts of each recording are corrected by a scene memory with its default
-settings (`safeland.forecast.memory`, replayed in time order); constant velocity stays as it is.
+settings (`safeland.dynamic.forecast.memory`, replayed in time order); constant velocity stays as it is.
 """
 
 from __future__ import annotations
@@ -36,9 +36,9 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    from safeland.forecast.data import ETH_UCY_SCENES, SDD_SPLITS
-    from safeland.forecast.evaluate import evaluate_predictor, evaluate_windows, make_predictor
-    from safeland.forecast.seq2seq import load_predictor
+    from safeland.dynamic.forecast.data import ETH_UCY_SCENES, SDD_SPLITS
+    from safeland.dynamic.forecast.evaluate import evaluate_predictor, evaluate_windows, make_predictor
+    from safeland.dynamic.forecast.seq2seq import load_predictor
 
     traj = Path(args.data) / "trajectories"
     rows = []
@@ -97,7 +97,7 @@ def main() -> int:
             s2s.predict(obs[:n], **kw)
         print(f"seq2seq predict, {n} track(s): {1000 * (time.perf_counter() - t0) / reps:.1f} ms (CPU, 1 thread)")
     if args.scene_memory:  # a full memory (its default capacity) correcting one busy frame of 32 tracks
-        from safeland.forecast.memory import SceneMemory
+        from safeland.dynamic.forecast.memory import SceneMemory
 
         mem = SceneMemory()
         rng = np.random.default_rng(0)

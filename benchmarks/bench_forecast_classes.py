@@ -1,5 +1,5 @@
 """Forecasts per agent class on the held-out Stanford Drone videos: constant velocity, the shipped seq2seq
-forecaster (one network for every class) and the forecaster by class (`safeland.forecast.classes`: each window
+forecaster (one network for every class) and the forecaster by class (`safeland.dynamic.forecast.classes`: each window
 forecast by its class's network, as `VideoSafety` dispatches by the detector's class), each with and without the
 scene memory; ADE/FDE in metres, 8 -> 12 samples at 2.5 fps.
 
@@ -38,8 +38,8 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     from safeland.errors import SafelandError
-    from safeland.forecast.classes import detector_class, load_class_forecaster, parse_class_forecasters
-    from safeland.forecast.evaluate import evaluate_predictor, make_predictor
+    from safeland.dynamic.forecast.classes import detector_class, load_class_forecaster, parse_class_forecasters
+    from safeland.dynamic.forecast.evaluate import evaluate_predictor, make_predictor
 
     root = Path(args.data) / "trajectories" / "sdd"
     if not root.is_dir():

@@ -28,7 +28,7 @@ def child(args) -> dict:
     import torch
 
     torch.set_num_threads(args.threads)
-    from safeland.inference import Predictor
+    from safeland.static.predictor import Predictor
 
     rgb = np.random.default_rng(0).integers(0, 256, (512, 512, 3), dtype=np.uint8)
     out = {}

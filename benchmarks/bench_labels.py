@@ -78,7 +78,7 @@ def main() -> int:
     if icg.is_dir():
         import torch
 
-        from safeland.datasets import SafetyDataset, create_reader
+        from safeland.training.datasets import SafetyDataset, create_reader
         torch.set_num_threads(1)
         samples = create_reader("semantic_drone", icg).samples("train")[:8]
         ds = SafetyDataset(samples, "semantic_drone-train", resize_px=(512, 768))

@@ -40,7 +40,7 @@ def main() -> None:
     args = ap.parse_args()
     import torch
     torch.set_num_threads(1)
-    from safeland.datasets import create_reader
+    from safeland.training.datasets import create_reader
     from safeland.io import read_label_image
     from safeland.labels import to_ranks
     from safeland.landing import LandingSpec, select_sites

@@ -6,7 +6,7 @@
 
 Photos are real Semantic Drone images (1500x1000; the 4000x3000 ones are the same photos upscaled with
 cv2.INTER_CUBIC, saved as JPEG quality 90 like a camera's), mapped with the shipped model through
-`safeland.mapping.map_photos`, the code behind `safeland map`, with the default outputs (ranks, overlay, npz)
+`safeland.static.mapping.map_photos`, the code behind `safeland map`, with the default outputs (ranks, overlay, npz)
 and with `--sites` (1.5 m disc at 0.02 m/px, `--zooms 1,2`, `--zoom-tiles sites` unless --zoom-tiles says
 otherwise), the pictures as JPEG unless `--pictures png`. Prints:
 
@@ -59,7 +59,7 @@ def make_photos(src: Path, n: int, size: tuple[int, int], folder: Path) -> list[
 
 def startup_s(backend: str, cache: str | None, repeat: int = 3) -> float:
     """Median wall time of a fresh interpreter that builds the CLI parser and loads the model."""
-    code = ("from safeland.cli import build_parser; build_parser(); from safeland.inference import Predictor; "
+    code = ("from safeland.cli import build_parser; build_parser(); from safeland.static.predictor import Predictor; "
             f"Predictor.load('default', backend={backend!r})")
     env = dict(os.environ)
     if cache:
@@ -80,7 +80,7 @@ def run_child(*argv: str) -> dict:
 
 def tile_ms(backend: str, threads: int, repeat: int = 10) -> float:
     """Median wall ms of the shipped model on one 512x512 tile (the host's network speed)."""
-    from safeland.inference import Predictor
+    from safeland.static.predictor import Predictor
 
     predictor = Predictor.load("default", backend=backend, threads=threads)
     x = np.random.default_rng(0).random((3, 512, 512), dtype=np.float32)
@@ -96,10 +96,10 @@ def tile_ms(backend: str, threads: int, repeat: int = 10) -> float:
 
 def run_config(jobs, backend: str, sites: bool, threads: int | None, out: Path, zoom_tiles: str = "sites",
                pictures: str = "jpg") -> dict:
-    from safeland.inference import Predictor
+    from safeland.static.predictor import Predictor
     from safeland.landing import LandingSpec, landing_map_predictor, select_sites, sites_document
-    from safeland.mapping import StageTimes, map_photos
-    from safeland.viz import draw_sites
+    from safeland.static.mapping import StageTimes, map_photos
+    from safeland.landing.picture import draw_sites
 
     pred = Predictor.load("default", backend=backend, threads=threads)
     spec = LandingSpec(gsd_m=0.02, top_k=3)
@@ -129,10 +129,11 @@ def run_config(jobs, backend: str, sites: bool, threads: int | None, out: Path, 
 
 
 def landing_stages(path: str, backend: str, threads: int | None, repeat: int = 3) -> dict:
-    from safeland.inference import Predictor, merge_cautious
+    from safeland.static.predictor import Predictor
+    from safeland.static.merge import merge_cautious
     from safeland.io import read_image
     from safeland.landing import LandingSpec, landable_mask, select_sites, select_sites_cautious, sites_document
-    from safeland.viz import draw_sites
+    from safeland.landing.picture import draw_sites
 
     pred = Predictor.load("default", backend=backend, threads=threads)
     spec = LandingSpec(gsd_m=0.02, top_k=3)
@@ -172,8 +173,8 @@ def zoom_tiles_check(data: Path, backend: str, threads: int | None, limit: int |
     """`--zoom-tiles sites` and `needed` against `all` on the landing benchmark's val and test images: the
     top-3 sites (every field of `LandingSite.to_dict`) and refusals must be identical; prints the network
     calls (1x + 2x tiles) and the time of each."""
-    from safeland.datasets import create_reader
-    from safeland.inference import Predictor
+    from safeland.training.datasets import create_reader
+    from safeland.static.predictor import Predictor
     from safeland.io import read_image
     from safeland.landing import LandingSpec, landing_map_predictor, select_sites
 

@@ -11,7 +11,7 @@ Prints:
 5. CMC demonstrations: a synthetic crossing under a shaking camera, TUD-Campus moved by simulated
    camera shake, and a rendered drone flight (safeland.sim) tracked with estimated ego-motion;
 6. with --mot17: the MOT17 mini sequences (first 4-8 frames with images), moving-camera ones with
-   and without camera-motion compensation from safeland.egomotion.
+   and without camera-motion compensation from safeland.dynamic.egomotion.
 
     python benchmarks/bench_track.py [--tune] [--mot17] [--data ../shared/data]
 """
@@ -31,7 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from safeland.track import TRACKERS, evaluate_mot, read_mot, run_tracker_on_mot  # noqa: E402
+from safeland.dynamic.track import TRACKERS, evaluate_mot, read_mot, run_tracker_on_mot  # noqa: E402
 
 SEQS = ("TUD-Campus", "TUD-Stadtmitte")
 PUBLISHED_REF = {"TUD-Campus": (52.6, 55.8), "TUD-Stadtmitte": (56.4, 64.5)}
@@ -88,7 +88,7 @@ def _crossing_scene(n_frames: int = 40, seed: int = 0):
     up to 30 px, scale +-2 %. Returns per-frame (2, 4) xyxy boxes (0.5 px noise), the homographies and
     the ground truth as MotData.
     """
-    from safeland.track import MotData
+    from safeland.dynamic.track import MotData
 
     def sim(theta_deg, tx, ty, s, c=(320.0, 240.0)):
         t = np.radians(theta_deg)
@@ -131,7 +131,7 @@ def _synthetic() -> None:
 
 def _shaken(data_mot, cum: dict[int, np.ndarray]):
     """Boxes of a MotData as seen by a camera whose view at frame f is cum[f] @ (static view)."""
-    from safeland.track import MotData, warp_box_xyxy
+    from safeland.dynamic.track import MotData, warp_box_xyxy
 
     xyxy = data_mot.boxes_xyxy
     out = np.array([warp_box_xyxy(cum[int(f)], b) for f, b in zip(data_mot.frame, xyxy)])
@@ -165,9 +165,9 @@ def _tud_shaken(tud: Path) -> None:
 
 def _sim_flight() -> None:
     """Rendered drone flight (safeland.sim) with walking/driving agents: no CMC, estimated H, true H."""
-    from safeland.egomotion import EgoMotion, boxes_to_mask
+    from safeland.dynamic.egomotion import EgoMotion, boxes_to_mask
     from safeland.sim import simulate_sequence
-    from safeland.track import MotData
+    from safeland.dynamic.track import MotData
 
     fps = 5.0
     scen = simulate_sequence(seed=3, n_frames=30, fps=fps, size_px=(512, 384), altitude_m=30.0,
@@ -207,7 +207,7 @@ def _sim_flight() -> None:
 
 
 def _mot17(data: Path) -> None:
-    from safeland.egomotion import sequence_motion
+    from safeland.dynamic.egomotion import sequence_motion
     from safeland.io import numbered_images, read_image
 
     root = data / "tracking" / "mot17_mini" / "train"

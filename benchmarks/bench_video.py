@@ -1,4 +1,4 @@
-"""`safeland.video.VideoSafety` on the real AeroScapes sequences: intruded landings, map metrics, stability, speed.
+"""`safeland.dynamic.video.VideoSafety` on the real AeroScapes sequences: intruded landings, map metrics, stability, speed.
 
 AeroScapes (../shared/data/aeroscapes) has four drone video sequences, 1280x720, with people, bikes and cars
 labelled in every frame (mask ids 1, 2, 3). Each sequence is run through `VideoSafety` frame by frame; a
@@ -40,11 +40,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from safeland import metrics  # noqa: E402
-from safeland.egomotion import map_points, warp_map  # noqa: E402
+from safeland.dynamic.egomotion import map_points, warp_map  # noqa: E402
 from safeland.io import read_image, read_label_image  # noqa: E402
 from safeland.labels import get_label_map, to_scores  # noqa: E402
 from safeland.types import IGNORE  # noqa: E402
-from safeland.video import STAGES, VideoSafety, auto_detect_every  # noqa: E402
+from safeland.dynamic.video import STAGES, VideoSafety, auto_detect_every  # noqa: E402
 
 AGENT_IDS = (1, 2, 3)  # AeroScapes person, bike, car
 CONFIGS = {
@@ -69,7 +69,8 @@ def sequences(root: Path) -> dict[str, list[tuple[Path, Path]]]:
 def gt_detections(mask: np.ndarray):
     import supervision as sv
 
-    from safeland.detect import CLASSES, mask_boxes
+    from safeland.dynamic.detect import CLASSES
+    from safeland.training.datasets.detection import mask_boxes
 
     boxes, cids = mask_boxes(mask)
     if not len(boxes):
@@ -200,8 +201,8 @@ def main(argv=None) -> int:
     seqs = sequences(root)
     if args.sequences:
         seqs = {k: v for k, v in seqs.items() if k in args.sequences.split(",")}
-    from safeland.detect import Detector
-    from safeland.inference import Predictor
+    from safeland.dynamic.detect import Detector
+    from safeland.static.predictor import Predictor
 
     detector = None if args.detector == "gt" else Detector.load(args.detector, backend=args.backend,
                                                                  threads=args.threads)

@@ -29,7 +29,7 @@ NOMINAL_2SIGMA = 1.0 - np.exp(-2.0)
 
 def scores(err2: np.ndarray, sigma: np.ndarray) -> tuple[float, float]:
     """(mean NLL, share within 2 sigma) of squared 2-D errors err2 (N, T) under sigma (N, T), same units."""
-    from safeland.forecast.evaluate import gaussian_nll
+    from safeland.dynamic.forecast.evaluate import gaussian_nll
 
     return gaussian_nll(err2, sigma), float((np.sqrt(err2) < 2.0 * sigma).mean())
 
@@ -45,9 +45,9 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    from safeland.forecast import load_windows
-    from safeland.forecast.predictors import SIGMA_SPEED_EDGES_M_S, speed_bins
-    from safeland.forecast.seq2seq import load_predictor
+    from safeland.dynamic.forecast import load_windows
+    from safeland.dynamic.forecast.predictors import SIGMA_SPEED_EDGES_M_S, speed_bins
+    from safeland.dynamic.forecast.seq2seq import load_predictor
 
     p = load_predictor(args.model)
     if p.sigma_m_by_speed is None:
@@ -68,7 +68,7 @@ def main() -> int:
     bins = speed_bins(w_m[:, :p.obs_len], p.sigma_speed_edges_m)
     models = {"one sigma": np.broadcast_to(p.sigma_m, mean.shape[:2]), "by speed": p.sigma_m_by_speed[bins]}
     if args.scene_memory:
-        from safeland.forecast.evaluate import with_scene_memory
+        from safeland.dynamic.forecast.evaluate import with_scene_memory
 
         mean, _, memory_sigma = with_scene_memory(mean, w, p.obs_len, s, {}, d, models["by speed"] / s[:, None])
         models["memory's sigma"] = memory_sigma * s[:, None]

@@ -5,7 +5,7 @@ have tracking ground truth in every frame and public Faster R-CNN detections (..
 sequence goes through `VideoSafety` with a stand-in detector that returns the public detections of the frame
 it is called on (so only the frames the schedule detects see detections), the static-camera mode (no images
 needed), no static model and no site. The tracks of every frame (detected or carried) are scored against the
-ground truth with `safeland.track.evaluate_mot` (HOTA, MOTA, IDF1), for N = 1, 2, 3, ...
+ground truth with `safeland.dynamic.track.evaluate_mot` (HOTA, MOTA, IDF1), for N = 1, 2, 3, ...
 
     python benchmarks/detect_every_tracking.py [--every 1,2,3,4] [--data ../shared/data] [--tracker bytetrack]
 """
@@ -21,8 +21,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from safeland.track import MotData, evaluate_mot, read_mot  # noqa: E402
-from safeland.video import VideoSafety  # noqa: E402
+from safeland.dynamic.track import MotData, evaluate_mot, read_mot  # noqa: E402
+from safeland.dynamic.video import VideoSafety  # noqa: E402
 
 SEQS = ("TUD-Campus", "TUD-Stadtmitte")
 FPS = 25.0  # both TUD sequences (MOTChallenge's MOT15 seqinfo)
@@ -30,7 +30,7 @@ FRAME_HW = (480, 640)
 
 
 class FileDetector:
-    """A `safeland.detect.Detector` stand-in: the public detections of the frame `VideoSafety` is at."""
+    """A `safeland.dynamic.detect.Detector` stand-in: the public detections of the frame `VideoSafety` is at."""
 
     classes = ("person",)
 

@@ -9,7 +9,7 @@ The shared data have no imagery here, so the static map is "safe" everywhere; wh
 - none: agents ignored (the static map alone);
 - current: a disc (`--radius-m`, plus the falloff band) at each agent's current position, no forecast;
 - cv: corridors from constant velocity with per-step sigma calibrated on the SDD training videos;
-- seq2seq: corridors from the shipped forecaster with its online scene memory (`safeland.dynamic.DynamicSafety`'s
+- seq2seq: corridors from the shipped forecaster with its online scene memory (`safeland.dynamic.corridors.DynamicSafety`'s
   default).
 
 A landing is *intruded* when any agent (from the recorded ground truth, seen by the tracker yet or not) comes
@@ -36,10 +36,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from safeland import metrics  # noqa: E402
-from safeland.dynamic import DynamicSafety, dynamic_score  # noqa: E402
-from safeland.forecast import data as fdata  # noqa: E402
-from safeland.forecast.live import LiveForecaster  # noqa: E402
-from safeland.forecast.predictors import ConstantVelocity  # noqa: E402
+from safeland.dynamic.corridors import DynamicSafety, dynamic_score  # noqa: E402
+from safeland.dynamic.forecast import data as fdata  # noqa: E402
+from safeland.dynamic.forecast.live import LiveForecaster  # noqa: E402
+from safeland.dynamic.forecast.predictors import ConstantVelocity  # noqa: E402
 from safeland.landing import LandingSpec, select_sites  # noqa: E402
 from safeland.types import SafetyMap  # noqa: E402
 
@@ -55,11 +55,11 @@ def calibrated_cv(root: Path, obs: int, pred: int) -> ConstantVelocity:
     return cv
 
 
-def positions_by_sample(ts: fdata.TrackSet, m_per_px: float) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+def positions_by_sample(ts: fdata.TrackSet, gsd_m: float) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     out = {}
     for f in np.unique(ts.frame):
         sel = ts.frame == f
-        out[int(f)] = (ts.track[sel], ts.xy[sel] * m_per_px)
+        out[int(f)] = (ts.track[sel], ts.xy[sel] * gsd_m)
     return out
 
 
@@ -87,11 +87,11 @@ def true_dynamic_score(shape, ids, positions_cells, next_frames, samples, args) 
 
 def run_video(video: str, root: Path, args, cv_m: ConstantVelocity, rng: np.random.Generator) -> dict:
     scales = fdata.read_sdd_scales(root / "estimated_scales.yaml")
-    m_per_px = scales[video]
-    ts = fdata.read_sdd(root / video / "annotations.txt", m_per_px=m_per_px)
-    samples = positions_by_sample(ts, m_per_px)
+    gsd_m = scales[video]
+    ts = fdata.read_sdd(root / video / "annotations.txt", gsd_m=gsd_m)
+    samples = positions_by_sample(ts, gsd_m)
     frames = sorted(samples)
-    extent = ts.xy.max(0) * m_per_px + args.window_m / 2
+    extent = ts.xy.max(0) * gsd_m + args.window_m / 2
     w_cells, h_cells = (int(np.ceil(v / args.cell_m)) for v in extent)
     dyn = {m: DynamicSafety(gsd_m=args.cell_m, frame_step=ts.frame_step, radius_m=args.radius_m,
                             forecaster=make_forecaster(m, args.cell_m, ts.frame_step, cv_m)) for m in METHODS}

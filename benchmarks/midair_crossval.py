@@ -50,7 +50,7 @@ def main() -> int:
     ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"), help="shared data folder")
     args = ap.parse_args()
 
-    from safeland.evaluate import evaluate
+    from safeland.training.evaluate import evaluate
     from safeland.metrics import rank_metrics_from_confusion
 
     runs = Path(args.runs)

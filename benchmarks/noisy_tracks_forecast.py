@@ -34,11 +34,11 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    from safeland.forecast import ade_fde
-    from safeland.forecast.data import ETH_UCY_SCENES, load_windows
-    from safeland.forecast.evaluate import with_scene_memory
-    from safeland.forecast.predictors import ConstantVelocity
-    from safeland.forecast.seq2seq import load_predictor
+    from safeland.dynamic.forecast import ade_fde
+    from safeland.dynamic.forecast.data import ETH_UCY_SCENES, load_windows
+    from safeland.dynamic.forecast.evaluate import with_scene_memory
+    from safeland.dynamic.forecast.predictors import ConstantVelocity
+    from safeland.dynamic.forecast.seq2seq import load_predictor
 
     root = Path(args.data) / "trajectories" / "eth_ucy"
     noises = [float(x) for x in args.noise_m.split(",")]

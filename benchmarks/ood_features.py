@@ -49,8 +49,8 @@ def main() -> None:
     import torch
     import torch.nn.functional as F
 
-    from safeland.datasets import create_reader
-    from safeland.inference import Predictor
+    from safeland.training.datasets import create_reader
+    from safeland.static.predictor import Predictor
     from safeland.io import read_image
     from safeland.models import load_model
 

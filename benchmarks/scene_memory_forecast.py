@@ -1,6 +1,6 @@
 """Scene memory for ETH/UCY leave-one-out forecasts: does the scene's own past traffic correct the model?
 
-A drone hovering over a scene sees people walk through it for minutes. `safeland.forecast.memory.replay`
+A drone hovering over a scene sees people walk through it for minutes. `safeland.dynamic.forecast.memory.replay`
 corrects each forecast with the errors the forecaster made on earlier agents of the same recording that were
 near and moving alike, using only futures that had happened by the window's last observed frame. The memory's
 settings (radius_m, velocity_m_s, shrink) are scored on the leave-one-out validation files (mean over the five
@@ -30,7 +30,7 @@ OBS, PRED = 8, 12
 
 def recordings(predictor, root: Path, scene: str, split: str) -> list[dict]:
     """Each file of a leave-one-out split: its windows, last observed frames and the model's forecasts."""
-    from safeland.forecast.data import load_windows
+    from safeland.dynamic.forecast.data import load_windows
 
     d = load_windows("eth_ucy", root, OBS, PRED, scene=scene, split=split, neighbours=predictor.neighbours,
                      neighbour_history=predictor.neighbour_history)
@@ -46,7 +46,7 @@ def recordings(predictor, root: Path, scene: str, split: str) -> list[dict]:
 def memory_forecasts(recs: list[dict], setting: dict | None) -> list[np.ndarray]:
     """Each recording's forecasts replayed with a fresh scene memory of these settings ({} = the defaults,
     None = no memory: the model's own forecasts)."""
-    from safeland.forecast.memory import SceneMemory, replay
+    from safeland.dynamic.forecast.memory import SceneMemory, replay
 
     return [r["pred"] if setting is None else
             replay(r["windows"], r["pred"], r["last_frame"], r["frame_step"], SceneMemory(**setting)) for r in recs]
@@ -54,8 +54,8 @@ def memory_forecasts(recs: list[dict], setting: dict | None) -> list[np.ndarray]
 
 def ratios(recs: list[dict], preds: list[np.ndarray]) -> tuple[float, float]:
     """ADE and FDE of the given forecasts / those of constant velocity, over all windows of the recordings."""
-    from safeland.forecast import ade_fde
-    from safeland.forecast.predictors import ConstantVelocity
+    from safeland.dynamic.forecast import ade_fde
+    from safeland.dynamic.forecast.predictors import ConstantVelocity
 
     w = np.concatenate([r["windows"] for r in recs])
     ade, fde = ade_fde(np.concatenate(preds), w[:, OBS:])
@@ -81,8 +81,8 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    from safeland.forecast.data import ETH_UCY_SCENES
-    from safeland.forecast.seq2seq import load_predictor
+    from safeland.dynamic.forecast.data import ETH_UCY_SCENES
+    from safeland.dynamic.forecast.seq2seq import load_predictor
 
     root = Path(args.data) / "trajectories" / "eth_ucy"
     data = {}

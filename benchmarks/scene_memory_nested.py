@@ -67,10 +67,10 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    from safeland.forecast import ade_fde
-    from safeland.forecast.data import ETH_UCY_SCENES
-    from safeland.forecast.predictors import ConstantVelocity
-    from safeland.forecast.seq2seq import load_predictor
+    from safeland.dynamic.forecast import ade_fde
+    from safeland.dynamic.forecast.data import ETH_UCY_SCENES
+    from safeland.dynamic.forecast.predictors import ConstantVelocity
+    from safeland.dynamic.forecast.seq2seq import load_predictor
 
     eth_ucy, nested = (Path(args.data) / "trajectories" / "eth_ucy").resolve(), Path(args.nested)
     pairs = list(itertools.combinations(ETH_UCY_SCENES, 2))

@@ -29,8 +29,8 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    from safeland.forecast.seq2seq import load_predictor
-    from safeland.forecast.train import build_windows, val_scores
+    from safeland.dynamic.forecast.seq2seq import load_predictor
+    from safeland.training.forecast import build_windows, val_scores
 
     traj = Path(args.data) / "trajectories"
     predictors = [load_predictor(c) for c in args.checkpoints]
@@ -66,8 +66,8 @@ SPEED_BINS_M_S = (0.0, 0.3, 1.0, 1.6, np.inf)  # standing / slow, walking slowly
 
 def speed_breakdown(windows: np.ndarray, pred: np.ndarray, dt_s: float = 0.4) -> dict:
     """ADE of seq2seq and constant velocity per bin of the last observed speed (metres, 8 observed steps)."""
-    from safeland.forecast import ade_fde
-    from safeland.forecast.predictors import ConstantVelocity
+    from safeland.dynamic.forecast import ade_fde
+    from safeland.dynamic.forecast.predictors import ConstantVelocity
 
     obs, fut = windows[:, :8], windows[:, 8:]
     ade_s2s, _ = ade_fde(pred, fut)

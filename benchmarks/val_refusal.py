@@ -31,7 +31,7 @@ DATASETS = ("semantic_drone", "aeroscapes")
 def landing_map(one, others, fine, t):
     """The map `Predictor.predict_checked(max_disagreement=t)` lands on, from its parts computed once: the 1x
     map, the views' maps and the finer zooms' maps (t None = `predict_with_cautious`, no check)."""
-    from safeland.inference import disagreement, merge_cautious, refuse_where
+    from safeland.static.merge import disagreement, merge_cautious, refuse_where
 
     if t is None:
         return merge_cautious([one] + fine)
@@ -40,8 +40,8 @@ def landing_map(one, others, fine, t):
 
 
 def main() -> None:
-    from safeland.datasets import create_reader
-    from safeland.inference import Predictor
+    from safeland.training.datasets import create_reader
+    from safeland.static.predictor import Predictor
     from safeland.landing import LandingSpec, evaluate_landing
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -32,8 +32,8 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    from safeland.forecast.data import ETH_UCY_SCENES, load_windows
-    from safeland.forecast.seq2seq import load_predictor
+    from safeland.dynamic.forecast.data import ETH_UCY_SCENES, load_windows
+    from safeland.dynamic.forecast.seq2seq import load_predictor
 
     traj = Path(args.data) / "trajectories"
     sdd = load_windows("sdd", traj / "sdd", OBS, 12, scene="val", neighbours=8)

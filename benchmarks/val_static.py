@@ -1,6 +1,6 @@
 """Validation mIoU of a safety model on the three shared datasets (-train maps), per dataset and pooled.
 
-The same protocol as the test tables of docs/results.md (`safeland.evaluate`: the model's `Predictor`, maps at
+The same protocol as the test tables of docs/results.md (`safeland.training.evaluate`: the model's `Predictor`, maps at
 the images' own resolution, ignored pixels excluded), on the validation splits, plus the pooled confusion of
 the three: the figure used to choose models. Optionally with other ordinal decoding thresholds (`--thresholds
 0.75` or `--thresholds 0.5,0.5,0.5,0.75`: rank >= k where P(Y >= k) exceeds the k-th value), to measure
@@ -27,8 +27,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from safeland.evaluate import evaluate  # noqa: E402
-from safeland.inference import Predictor  # noqa: E402
+from safeland.training.evaluate import evaluate  # noqa: E402
+from safeland.static.predictor import Predictor  # noqa: E402
 from safeland.metrics import rank_metrics_from_confusion  # noqa: E402
 
 DATA = Path(os.environ.get("SAFELAND_DATA", ROOT.parent / "shared" / "data"))

@@ -3,7 +3,7 @@
 #   safeland train configs/finetune_hires.yaml --set train.init_from=runs/default/best.pt
 #   cp runs/finetune_hires/best_fp16.pt safeland/weights/default.pt   (the best validation epoch, float16)
 # Data: the shared AeroScapes, Semantic Drone and Mid-Air samples, split by sequence / id block / flight
-# (safeland.datasets "sequence" scheme), with the "-train" label maps that ignore catch-all classes.
+# (safeland.training.datasets "sequence" scheme), with the "-train" label maps that ignore catch-all classes.
 seed: 0
 out_dir: runs/default
 model:

@@ -17,6 +17,7 @@ import numpy as np
 
 from safeland import viz
 from safeland.io import atomic_path, ensure_out_dir, refuse_existing, write_png
+from safeland.landing.picture import draw_sites
 from safeland.landing.spec import DEFAULT_FOOTPRINT_M as FOOTPRINT_M
 from safeland.landing.spec import DEFAULT_MARGIN_M as MARGIN_M
 
@@ -25,8 +26,10 @@ N_OBSERVED, N_FUTURE = 20, 24  # frames of the simulated flight at 5 fps: seen, 
 
 
 def _static_part(out: Path, seed: int, model: str, lines: list[str]) -> None:
-    from safeland import cues, metrics
-    from safeland.inference import LANDING_ZOOMS, Predictor, merge_cautious
+    from safeland import metrics
+    from safeland.static import cues
+    from safeland.static.predictor import LANDING_ZOOMS, Predictor
+    from safeland.static.merge import merge_cautious
     from safeland.landing import LandingSpec, select_sites
     from safeland.landing.benchmark import judge_site
     from safeland.sim import render_scene
@@ -55,7 +58,7 @@ def _static_part(out: Path, seed: int, model: str, lines: list[str]) -> None:
     spec = LandingSpec(camera=cam)  # the default footprint and margin, nominal mode
     selection = select_sites(decision_map, spec)
     oracle = select_sites(SafetyMap.from_ranks(frame.ranks), spec)
-    sites_png = viz.draw_sites(frame.rgb, decision_map, selection)
+    sites_png = draw_sites(frame.rgb, decision_map, selection)
     write_png(out / "sites.png", sites_png)
     write_png(out / "panel.png", viz.panel(
         [frame.rgb, viz.rank_palette(frame.ranks), dfi, viz.rank_palette(pred.ranks), sites_png],
@@ -91,10 +94,10 @@ def _static_part(out: Path, seed: int, model: str, lines: list[str]) -> None:
 def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
     import supervision as sv
 
-    from safeland.egomotion import corner_error_px, map_points
-    from safeland.forecast.predictors import ConstantVelocity, ade_fde
+    from safeland.dynamic.egomotion import corner_error_px, map_points
+    from safeland.dynamic.forecast.predictors import ConstantVelocity, ade_fde
     from safeland.sim import simulate_sequence
-    from safeland.video import VideoSafety
+    from safeland.dynamic.video import VideoSafety
 
     # 20 observed frames; the simulator's next 24 (4.8 s) are the future the landing is judged against
     scen = simulate_sequence(seed=seed, n_frames=N_OBSERVED + N_FUTURE, fps=5.0, size_px=(512, 384), altitude_m=30.0)
@@ -167,7 +170,7 @@ def _dynamic_part(out: Path, seed: int, lines: list[str]) -> None:
 def _dynamic_landing(out: Path, scen, vs, result, lines: list[str]) -> None:
     """Sites at the flight's last observed frame on its exact static ranks, without and with the tracked agents'
     forecast corridors, each judged on where the simulator's agents really go during the next 4.8 s."""
-    from safeland.egomotion import map_points
+    from safeland.dynamic.egomotion import map_points
     from safeland.landing import LandingSpec, select_sites
     from safeland.types import SafetyMap
 
@@ -187,7 +190,7 @@ def _dynamic_landing(out: Path, scen, vs, result, lines: list[str]) -> None:
     reach_m = spec.footprint_m / 2 + BODY_RADIUS_M  # the aircraft itself meets the agent's body
     pictures, verdicts = [], []
     for name, sel in choices.items():
-        pictures.append(viz.draw_sites(frame.rgb, dyn_map if name == "dynamic map" else static, sel))
+        pictures.append(draw_sites(frame.rgb, dyn_map if name == "dynamic map" else static, sel))
         if sel.best is None:
             verdicts.append(f"- On the {name}: no site ({sel.refusal}).")
             continue
@@ -203,7 +206,7 @@ def _dynamic_landing(out: Path, scen, vs, result, lines: list[str]) -> None:
         "## Landing among moving agents",
         f"At the flight's last observed frame the {len(fc.ids)} tracked agents' forecasts (shipped seq2seq forecaster "
         "with its scene memory, fed the tracks through the estimated ego-motion) are drawn as corridors into the "
-        f"frame's exact static ranks (`safeland.dynamic`), and sites for the {FOOTPRINT_M} m aircraft are chosen "
+        f"frame's exact static ranks (`safeland.dynamic.corridors`), and sites for the {FOOTPRINT_M} m aircraft are chosen "
         "on both maps; each is judged against where the simulator's agents really go next.", "",
         *verdicts, "", "![dynamic](dynamic.png)", "",
     ]

@@ -18,6 +18,10 @@ from PIL import Image, UnidentifiedImageError
 
 from safeland.errors import SafelandError
 
+# Files shipped inside the package: the models with their cards, and the JSON schemas of the outputs.
+PACKAGE_DIR = Path(__file__).resolve().parent
+WEIGHTS_DIR = PACKAGE_DIR / "weights"
+SCHEMAS_DIR = PACKAGE_DIR / "schemas"
 
 # The largest image read whole: 64 megapixels (8000 x 8000), above the 48 MP of the largest drone cameras and
 # about 1.5 GB of working arrays in `safeland map`. A larger orthophoto is legitimate but must be cut into tiles

@@ -86,7 +86,8 @@ def test_map_writes_each_image_set_whole(tmp_path, monkeypatch, capsys):
 def test_training_run_folder_loses_a_killed_runs_temporary_checkpoint(tmp_path):
     import yaml
     from test_train import make_folder_dataset, tiny_config
-    from safeland.train import load_config, train
+    from safeland.training.config import load_config
+    from safeland.training.train import train
 
     out = tmp_path / "run"
     out.mkdir()

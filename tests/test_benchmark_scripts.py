@@ -94,7 +94,7 @@ def test_val_refusal_replays_predict_checked_from_cached_maps(tmp_path):
     sys.path.insert(0, str(ROOT / "tests"))
     from tiny import write_tiny_checkpoint
 
-    from safeland.inference import Predictor
+    from safeland.static.predictor import Predictor
 
     val_refusal = _load("val_refusal")
     pred = Predictor.load(write_tiny_checkpoint(tmp_path / "t.pt", resize_short_px=64))
@@ -110,7 +110,7 @@ def test_val_refusal_replays_predict_checked_from_cached_maps(tmp_path):
                                   pred.predict_with_cautious(rgb, zooms=(1, 2))[1].ranks)
     # an ensemble member's 1x map joins the views (--members), as evaluate-landing --check-models runs it
     member = Predictor.load(write_tiny_checkpoint(tmp_path / "m.pt", resize_short_px=64, seed=1))
-    from safeland.inference import disagreement
+    from safeland.static.merge import disagreement
 
     with_member = (parts[0], parts[1] + pred.predict_members(rgb, members=(member,)), parts[2])
     t = float(np.median(disagreement([parts[0], with_member[1][-1]])))

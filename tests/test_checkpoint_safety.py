@@ -136,10 +136,10 @@ def test_forecast_training_resume_and_init_from_refuse_the_payload(evil, tmp_pat
 
 
 def test_library_loaders_refuse_the_payload(evil):
-    from safeland.export import checkpoint_metadata
-    from safeland.forecast import load_predictor
-    from safeland.forecast.live import LiveForecaster
-    from safeland.inference import Predictor
+    from safeland.models.onnx import checkpoint_metadata
+    from safeland.dynamic.forecast import load_predictor
+    from safeland.dynamic.forecast.live import LiveForecaster
+    from safeland.static.predictor import Predictor
     from safeland.models import load_model
 
     bad_model, bad_forecast, marker = evil
@@ -159,7 +159,7 @@ def test_library_loaders_refuse_the_payload(evil):
 def test_shipped_checkpoints_load_safely():
     from safeland.io import read_torch_file
     from safeland.models.checkpoint import DEFAULT_WEIGHTS as MODEL
-    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS as FORECAST
+    from safeland.dynamic.forecast.seq2seq import DEFAULT_WEIGHTS as FORECAST
 
     for path in (MODEL, FORECAST):
         assert isinstance(read_torch_file(path, "reinstall safeland"), dict)

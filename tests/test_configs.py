@@ -12,8 +12,8 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 @pytest.mark.parametrize("path", sorted(CONFIGS.glob("forecast*.yaml")), ids=lambda p: p.name)
 def test_forecast_configs_load(path):
-    from safeland.forecast.seq2seq import build_model
-    from safeland.train import load_config
+    from safeland.models.seq2seq import build_model
+    from safeland.training.config import load_config
 
     cfg = load_config(path)  # the one loader: the config's task picks the forecaster's defaults and checks
     assert cfg["task"] == "forecast"
@@ -25,7 +25,7 @@ def test_forecast_configs_load(path):
                          ids=lambda p: p.name)
 def test_training_configs_load(path):
     from safeland.models import create_model
-    from safeland.train import load_config
+    from safeland.training.config import load_config
 
     cfg = load_config(path)
     assert cfg["data"]["train"] and cfg["model"]["name"]
@@ -39,7 +39,7 @@ def test_training_configs_load(path):
 def test_leave_one_dataset_out_config_never_sees_aeroscapes():
     """configs/lodo_no_aeroscapes.yaml: the landing test's left-out dataset is in neither training nor the
     validation that picks the checkpoint; the recipe is stage 1's (lite0, frozen stem), on one thread."""
-    from safeland.train import load_config
+    from safeland.training.config import load_config
 
     cfg = load_config(CONFIGS / "lodo_no_aeroscapes.yaml")
     used = {e["dataset"] for e in cfg["data"]["train"] + cfg["data"]["val"]}

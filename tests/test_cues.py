@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from safeland import cues
+from safeland.static import cues
 from safeland.cli import main
 from safeland.errors import SafelandError
 from safeland.types import Camera

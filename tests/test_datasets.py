@@ -10,7 +10,7 @@ import pytest
 import torch
 from PIL import Image
 
-from safeland.datasets import (
+from safeland.training.datasets import (
     AeroScapesReader,
     FolderReader,
     MidAirReader,
@@ -23,7 +23,7 @@ from safeland.datasets import (
     create_reader,
     detect_reader,
 )
-from safeland.datasets.splits import group_fold_split, hashed_group_split
+from safeland.training.datasets.splits import group_fold_split, hashed_group_split
 from safeland.errors import SafelandError
 from safeland.labels import parse_label_map
 
@@ -172,7 +172,7 @@ def test_midair_official_layout(tmp_path):
     assert s.sequence == "sunny_0001" and s.depth_path is not None and s.hfov_deg == 90.0
     assert r.default_label_map is None  # official ids differ from the 9-class 'midair' map
     assert create_reader("midair", tmp_path, label_map="my.json").default_label_map == "my.json"
-    from safeland.datasets import load_depth_m
+    from safeland.training.datasets import load_depth_m
     np.testing.assert_allclose(load_depth_m(s), 20.0)
     assert len({r.split_of(x) for x in r.all_samples()}) == 3
 
@@ -333,7 +333,7 @@ def test_ground_scale_augmentation_rescales_pads_with_ignored_labels(tmp_path):
 
 
 def test_ground_scale_config_key_is_checked():
-    from safeland.train import load_config
+    from safeland.training.config import load_config
 
     entry = "data.train=[{dataset: folder, root: x}]"
     cfg = load_config(None, [entry, "data.crop_px=64", "data.ground_scale=[0.25, 2.0]"])

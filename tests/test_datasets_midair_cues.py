@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from safeland.cues import decode_midair_disparity, dfi
-from safeland.datasets import SafetyDataset, create_reader
+from safeland.static.cues import decode_midair_disparity, dfi
+from safeland.training.datasets import SafetyDataset, create_reader
 from safeland.io import read_label_image
 from safeland.labels import to_ranks
 

@@ -1,4 +1,4 @@
-"""safeland.detect: readers, targets and decoding, the Detector (whole frame and sliced), COCO evaluation,
+"""safeland.dynamic.detect: readers, targets and decoding, the Detector (whole frame and sliced), COCO evaluation,
 ONNX parity, training with `task: detect`, and the `detect` / `detect-eval` commands."""
 
 from __future__ import annotations
@@ -12,10 +12,11 @@ import torch
 from PIL import Image
 
 from safeland.cli import main as cli
-from safeland.detect import CLASSES, SOURCE_CLASSES, Detector, class_id, mask_boxes, read_coco, read_visdrone, read_yolo
-from safeland.detect.dataset import DetectionTrainSet, draw_targets
-from safeland.detect.evaluate import coco_ground_truth, coco_scores
-from safeland.detect.readers import DetectionSample, shared_detection_samples
+from safeland.dynamic.detect import CLASSES, SOURCE_CLASSES, Detector, class_id
+from safeland.training.datasets.detection import mask_boxes, read_coco, read_visdrone, read_yolo
+from safeland.training.datasets.detection_dataset import DetectionTrainSet, draw_targets
+from safeland.dynamic.detect.evaluate import coco_ground_truth, coco_scores
+from safeland.training.datasets.detection import DetectionSample, shared_detection_samples
 from safeland.errors import SafelandError
 from safeland.models import create_model, save_checkpoint
 from safeland.models.centernet import decode_peaks
@@ -227,7 +228,7 @@ def test_detector_any_image_size_and_errors(tmp_path):
 
 def test_onnx_backend_matches_torch(tmp_path):
     pytest.importorskip("onnxruntime")
-    from safeland.detect.export import export_detector_onnx
+    from safeland.dynamic.detect.export import export_detector_onnx
 
     ckpt = tiny_detector_checkpoint(tmp_path / "d.pt")
     rgb = np.random.default_rng(0).integers(0, 256, (150, 170, 3), dtype=np.uint8)  # no flat areas: no ties
@@ -268,7 +269,8 @@ def test_coco_scores_from_pycocotools():
 # ------------------------------------------------------------------------------------------------ training
 
 def test_train_task_detect_resumes_and_gives_a_detector(tmp_path):
-    from safeland.train import load_config, train
+    from safeland.training.config import load_config
+    from safeland.training.train import train
 
     gt = write_coco_scene(tmp_path / "data", n=6)
     cfg_path = tmp_path / "cfg.yaml"
@@ -297,7 +299,7 @@ def test_train_task_detect_resumes_and_gives_a_detector(tmp_path):
 # ------------------------------------------------------------------------------------------------- the CLI
 
 def test_cli_detect_folder_writes_overlays_coco_and_mot(tmp_path, capsys):
-    from safeland.track import read_mot
+    from safeland.dynamic.track import read_mot
 
     ckpt = tiny_detector_checkpoint(tmp_path / "d.pt")
     frames = write_coco_scene(tmp_path / "seq", n=3).parent / "images"
@@ -350,7 +352,7 @@ def test_cli_export_writes_a_detector_graph(tmp_path, capsys):
 # ------------------------------------------------------------------------------------------ the shipped model
 
 def test_shipped_detector_is_small_half_precision_and_loads():
-    from safeland.detect import DEFAULT_DETECTOR
+    from safeland.dynamic.detect import DEFAULT_DETECTOR
     from safeland.models import read_checkpoint
 
     assert DEFAULT_DETECTOR.is_file() and DEFAULT_DETECTOR.stat().st_size <= 10e6
@@ -363,7 +365,7 @@ def test_shipped_detector_is_small_half_precision_and_loads():
 def test_shipped_detector_finds_cars_and_people_on_validation_images(shared_data):
     """Real data, val splits only (the test splits are for the documented figures): the shipped model must
     keep finding what it found when it was chosen (docs/detection.md gives the full-split figures)."""
-    from safeland.detect.evaluate import EVAL_CONF, evaluate_detector
+    from safeland.dynamic.detect.evaluate import EVAL_CONF, evaluate_detector
 
     det = Detector.load("default", conf=EVAL_CONF)
     cars = shared_detection_samples("cats_cars", shared_data / "detection/cats_cars", "val")[:24]
@@ -374,13 +376,13 @@ def test_shipped_detector_finds_cars_and_people_on_validation_images(shared_data
 
 def test_onnx_detector_export_is_cached(tmp_path, monkeypatch):
     pytest.importorskip("onnxruntime")
-    from safeland import export
+    from safeland.models import onnx as export
 
     monkeypatch.setenv("SAFELAND_CACHE_DIR", str(tmp_path / "cache"))
     ckpt = tiny_detector_checkpoint(tmp_path / "d.pt")
     first = Detector.load(ckpt, backend="onnx")
     assert len(list((tmp_path / "cache" / "onnx").glob("*.onnx"))) == 1
-    monkeypatch.setattr("safeland.detect.export.detector_onnx_bytes",
+    monkeypatch.setattr("safeland.dynamic.detect.export.detector_onnx_bytes",
                         lambda *a, **k: pytest.fail("a cache hit must not export again"))
     second = Detector.load(ckpt, backend="onnx")
     assert second.input_px == first.input_px == 256 and second.classes == CLASSES

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from safeland.dynamic import DynamicSafety, apply_dynamic, corridors, dynamic_score
-from safeland.egomotion import CameraMotion
+from safeland.dynamic.corridors import DynamicSafety, apply_dynamic, corridors, dynamic_score
+from safeland.dynamic.egomotion import CameraMotion
 from safeland.errors import SafelandError
-from safeland.forecast.live import LiveForecaster
-from safeland.forecast.predictors import ConstantVelocity
+from safeland.dynamic.forecast.live import LiveForecaster
+from safeland.dynamic.forecast.predictors import ConstantVelocity
 from safeland.landing import LandingSpec, select_sites
 from safeland.types import SafetyMap
 
@@ -159,7 +159,7 @@ def flight(tmp_path_factory):
     from PIL import Image
 
     from safeland.sim import simulate_sequence
-    from safeland.track import write_mot
+    from safeland.dynamic.track import write_mot
 
     root = tmp_path_factory.mktemp("flight")
     scen = simulate_sequence(seed=3, n_frames=16, fps=2.5, size_px=(320, 240), altitude_m=25.0)
@@ -275,7 +275,7 @@ def test_dynamic_score_in_the_corridors_box_equals_the_whole_map_computation_and
     every call (OpenCV's transform alone varies in its last bit with its thread split)."""
     from scipy import ndimage
 
-    from safeland.dynamic import CORRIDOR_RANK, EDGE_SCORE, FALLOFF_RANK
+    from safeland.dynamic.corridors import CORRIDOR_RANK, EDGE_SCORE, FALLOFF_RANK
 
     rng = np.random.default_rng(3)
     for i in range(60):

@@ -1,4 +1,4 @@
-"""Tests of safeland.egomotion: homography recovery, reliability flags, EgoMotion, warping helpers, CLI."""
+"""Tests of safeland.dynamic.egomotion: homography recovery, reliability flags, EgoMotion, warping helpers, CLI."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from safeland import egomotion as em
-from safeland.egomotion import geometry
+from safeland.dynamic import egomotion as em
+from safeland.dynamic.egomotion import geometry
 from safeland.cli import main
 from safeland.errors import SafelandError
 from safeland.io import read_image, read_label_image, write_png

@@ -8,8 +8,8 @@ import pytest
 from PIL import Image
 
 from safeland.cli import main
-from safeland.evaluate import confusion_image, evaluate, format_table
-from safeland.inference import Predictor
+from safeland.training.evaluate import confusion_image, evaluate, format_table
+from safeland.static.predictor import Predictor
 from tiny import write_tiny_checkpoint
 
 
@@ -216,7 +216,7 @@ def test_map_cli_with_sites(tiny_ckpt, tmp_path):
     doc = json.loads((tmp_path / "o" / "b_sites.json").read_text())
     assert Image.open(tmp_path / "o" / "b_sites.jpg").size == (96, 64)  # the sites picture, in --pictures' format
     # Sites are chosen on the cautious merge of the 1x and 2x maps; the written map is the 1x pass.
-    from safeland.inference import merge_cautious
+    from safeland.static.merge import merge_cautious
     from safeland.landing import LandingSpec, select_sites
 
     pred = Predictor.load(tiny_ckpt, backend="auto")
@@ -251,7 +251,7 @@ def test_map_cli_with_sites(tiny_ckpt, tmp_path):
     jsonschema.validate(doc, schema)
     # --check-models: an independently initialised member joins the check (the map of predict_checked with it)
     member = write_tiny_checkpoint(tmp_path / "member.pt", resize_short_px=64, seed=1)
-    from safeland.inference import disagreement
+    from safeland.static.merge import disagreement
 
     second = Predictor.load(member)
     t = f"{float(np.median(disagreement([pred.predict(rgb), second.predict(rgb)]))):.6f}"  # refuses about half

@@ -6,8 +6,8 @@ import torch
 
 from safeland.cli import main
 from safeland.errors import SafelandError
-from safeland.export import OnnxRunner, check_parity, export_onnx, onnx_bytes
-from safeland.inference import Predictor
+from safeland.models.onnx import OnnxRunner, check_parity, export_onnx, onnx_bytes
+from safeland.static.predictor import Predictor
 from safeland.models import create_model, save_checkpoint
 from tiny import TINY_OR_SLZNET
 
@@ -66,7 +66,7 @@ def test_export_errors(tmp_path, capsys):
 def test_rank_threshold_in_decoder_torch_onnx_and_file(tmp_path, capsys):
     """Cost-sensitive decoding: 0.5 is the standard rule, higher only lowers ranks; the torch and ONNX backends
     agree; an export bakes the threshold in and refuses to be run with another one."""
-    from safeland.models import decode
+    from safeland.models.decode import decode
     from safeland.models.decode import check_rank_threshold
 
     logits = {"logits": torch.randn(1, 4, 32, 32, generator=torch.Generator().manual_seed(0)) * 3}

@@ -10,8 +10,8 @@ import pytest
 
 from safeland.cli import main
 from safeland.errors import SafelandError
-from safeland.forecast import data as fdata
-from safeland.forecast.predictors import ConstantVelocity, ade_fde, extrapolate_history, residual_sigma
+from safeland.dynamic.forecast import data as fdata
+from safeland.dynamic.forecast.predictors import ConstantVelocity, ade_fde, extrapolate_history, residual_sigma
 
 
 # ---------------------------------------------------------------- constant velocity, padding, metrics
@@ -80,7 +80,7 @@ def test_readers_report_file_and_line(tmp_path):
         fdata.read_eth_ucy(eth)
     empty = tmp_path / "empty.txt"
     empty.write_text("\n\n")
-    for reader in (fdata.read_eth_ucy, fdata.read_sdd, fdata.read_mot):
+    for reader in (fdata.read_eth_ucy, fdata.read_sdd, fdata.read_mot_tracks):
         with pytest.raises(SafelandError, match="empty.txt: contains no"):
             reader(empty)
     sdd = tmp_path / "annotations.txt"
@@ -90,7 +90,7 @@ def test_readers_report_file_and_line(tmp_path):
     mot = tmp_path / "gt.txt"
     mot.write_text("1,1,10,10,5,5,1,1,1\n2,1,ten,10,5,5,1,1,1\n")
     with pytest.raises(SafelandError, match=r"gt\.txt:2"):
-        fdata.read_mot(mot)
+        fdata.read_mot_tracks(mot)
     with pytest.raises(SafelandError, match="no such"):
         fdata.read_eth_ucy(tmp_path / "missing.txt")
 
@@ -103,7 +103,7 @@ def test_sdd_subsampling_centres_and_lost(tmp_path):
         lines.append(f'8 0 0 2 2 {f} 0 0 0 "Car"')
     p = tmp_path / "annotations.txt"
     p.write_text("\n".join(lines) + "\n")
-    ts = fdata.read_sdd(p, m_per_px=0.05)
+    ts = fdata.read_sdd(p, gsd_m=0.05)
     # frames 0, 12, 24, 36, 48 kept; frame 24 of track 7 is lost -> 4 + 5 rows
     assert len(ts) == 9 and ts.frame_step == 12 and ts.unit == "px" and ts.m_per_unit == 0.05
     t7 = ts.track == 7
@@ -116,13 +116,13 @@ def test_sdd_subsampling_centres_and_lost(tmp_path):
 def test_mot_reader_centres_and_step(tmp_path):
     p = tmp_path / "gt.txt"
     p.write_text("".join(f"{f},3,{f},20,10,40,1,1,1\n" for f in range(1, 11)) + "5,4,0,0,2,2,0,1,1\n")
-    ts = fdata.read_mot(p, frame_step=3)
+    ts = fdata.read_mot_tracks(p, frame_step=3)
     np.testing.assert_array_equal(ts.frame, [1, 4, 7, 10])
     np.testing.assert_allclose(ts.xy, [[6, 40], [9, 40], [12, 40], [15, 40]])
     det = tmp_path / "det.txt"
     det.write_text("1,-1,0,0,5,5,0.9,-1,-1,-1\n")
     with pytest.raises(SafelandError, match="detection"):
-        fdata.read_mot(det)
+        fdata.read_mot_tracks(det)
 
 
 @pytest.mark.parametrize("reader,good,bad,match", [
@@ -144,7 +144,7 @@ def test_readers_refuse_bad_frame_numbers_and_duplicate_rows(tmp_path, reader, g
     p = tmp_path / "tracks.txt"
     p.write_text(good + bad + "\n")
     read = {"eth_ucy": fdata.read_eth_ucy, "sdd": lambda q: fdata.read_sdd(q, subsample=12),
-            "mot": fdata.read_mot}[reader]
+            "mot": fdata.read_mot_tracks}[reader]
     with pytest.raises(SafelandError, match=rf"tracks\.txt:3: .*{match}"):
         read(p)
 
@@ -153,7 +153,7 @@ def test_forecast_eval_on_a_mot_file_with_a_far_frame(tmp_path, capsys):
     """One row at frame 100000000 costs one row: the windows come from the 30 real frames."""
     p = tmp_path / "gt.txt"
     p.write_text("".join(f"{f},3,{2 * f},20,10,40,1\n" for f in range(1, 31)) + "100000000,4,0,0,2,2,1\n")
-    ts = fdata.read_mot(p)
+    ts = fdata.read_mot_tracks(p)
     assert len(ts) == 31 and ts.frame.max() == 100_000_000
     js = tmp_path / "m.json"
     assert main(["forecast-eval", "--dataset", "mot", "--root", str(p), "--obs", "8", "--pred", "12",
@@ -177,8 +177,8 @@ def test_eth_ucy_reader_and_cv_reproduce_published(shared_data):
 
 
 def test_leave_two_out_split_drops_the_second_scene(tmp_path):
-    from safeland.forecast.train import build_windows
-    from safeland.train import load_config
+    from safeland.training.forecast import build_windows
+    from safeland.training.config import load_config
 
     rng = np.random.default_rng(4)
     for split in ("train", "val"):
@@ -210,7 +210,7 @@ def test_sdd_reader_on_shared_video(shared_data):
     assert scales["quad/video3"] == pytest.approx(0.044396842)  # value in the yaml file
     p = root / "quad" / "video3" / "annotations.txt"
     raw = np.loadtxt(p, usecols=range(9), dtype=np.int64)
-    ts = fdata.read_sdd(p, m_per_px=scales["quad/video3"])
+    ts = fdata.read_sdd(p, gsd_m=scales["quad/video3"])
     keep = (raw[:, 6] == 0) & (raw[:, 5] % 12 == 0)
     assert len(ts) == keep.sum() > 0
     assert np.all(ts.frame % 12 == 0)
@@ -226,7 +226,7 @@ def test_mot_reader_on_shared_gt(shared_data):
     p = shared_data / "tracking" / "mot15_tud" / "TUD-Campus" / "gt" / "gt.txt"
     if not p.is_file():
         pytest.skip(f"{p} not present")
-    ts = fdata.read_mot(p)
+    ts = fdata.read_mot_tracks(p)
     assert ts.n_tracks > 5 and ts.unit == "px" and ts.m_per_unit is None
 
 
@@ -247,7 +247,9 @@ ITERS = 80
 def test_seq2seq_learns_curves_and_beats_cv(one_thread):
     import torch
 
-    from safeland.forecast.seq2seq import Seq2SeqPredictor, build_model
+    from safeland.models.seq2seq import build_model
+
+    from safeland.dynamic.forecast.seq2seq import Seq2SeqPredictor
 
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
@@ -287,7 +289,8 @@ def test_seq2seq_learns_curves_and_beats_cv(one_thread):
 
 
 def test_untrained_seq2seq_is_constant_velocity(one_thread):
-    from safeland.forecast.seq2seq import Seq2SeqPredictor, build_model
+    from safeland.models.seq2seq import build_model
+    from safeland.dynamic.forecast.seq2seq import Seq2SeqPredictor
 
     rng = np.random.default_rng(1)
     tr = _curved_tracks(8, rng, 20)
@@ -298,7 +301,9 @@ def test_untrained_seq2seq_is_constant_velocity(one_thread):
 def test_heading_frame_model_is_rotation_invariant_and_round_trips(tmp_path, one_thread):
     import torch
 
-    from safeland.forecast.seq2seq import build_model, load_predictor, rotate
+    from safeland.models.seq2seq import build_model, rotate
+
+    from safeland.dynamic.forecast.seq2seq import load_predictor
     from safeland.models import save_checkpoint
 
     torch.manual_seed(0)
@@ -340,7 +345,7 @@ def _tiny_config(tmp_path: Path, epochs: int) -> Path:
 
 
 def test_train_checkpoint_roundtrip_resume_and_cli(tmp_path, capsys, one_thread):
-    from safeland.forecast.seq2seq import load_predictor
+    from safeland.dynamic.forecast.seq2seq import load_predictor
     from safeland.models import read_checkpoint
 
     cfg = _tiny_config(tmp_path, epochs=2)
@@ -408,7 +413,7 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert "unknown train key(s) ['epochz']" in capsys.readouterr().err
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
-    from safeland.forecast.seq2seq import load_predictor
+    from safeland.dynamic.forecast.seq2seq import load_predictor
     with pytest.raises(SafelandError, match="bad.pt"):
         load_predictor(bad)
 
@@ -417,13 +422,13 @@ def test_mot_seq2seq_needs_scale(tmp_path):
     p = tmp_path / "gt.txt"
     p.write_text("".join(f"{f},1,{f * 3},10,4,8,1,1,1\n" for f in range(1, 30)))
     assert main(["forecast-eval", "--dataset", "mot", "--root", str(p), "--obs", "8", "--pred", "12"]) == 0
-    from safeland.forecast.evaluate import evaluate
+    from safeland.dynamic.forecast.evaluate import evaluate
     res = evaluate("mot", p, model="cv", obs=8, pred=12, gsd_m=0.5)
     assert res["n"] == 29 - 20 + 1 and res["ade"] == pytest.approx(0.0, abs=1e-9) and "ade_m" in res
 
 
 def test_shipped_weights_load_and_behave(one_thread):
-    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS, load_predictor
+    from safeland.dynamic.forecast.seq2seq import DEFAULT_WEIGHTS, load_predictor
 
     assert DEFAULT_WEIGHTS.is_file(), "the default seq2seq weights must ship with the package"
     p = load_predictor()
@@ -442,7 +447,7 @@ def test_shipped_weights_load_and_behave(one_thread):
 
 
 def test_standing_tracks_get_the_constant_velocity_forecast(one_thread):
-    from safeland.forecast.seq2seq import STANDING_M_S, load_predictor
+    from safeland.dynamic.forecast.seq2seq import STANDING_M_S, load_predictor
 
     gated, network = load_predictor(), load_predictor(standing_m_s=0)
     assert gated.standing_m_s == STANDING_M_S > 0
@@ -461,7 +466,7 @@ def test_standing_tracks_get_the_constant_velocity_forecast(one_thread):
 
 def test_shipped_seq2seq_beats_cv_on_sdd_test_videos(shared_data, one_thread):
     """Held-out SDD test videos (never trained on): the shipped model must beat CV there (docs/forecast.md)."""
-    from safeland.forecast.evaluate import evaluate
+    from safeland.dynamic.forecast.evaluate import evaluate
 
     root = shared_data / "trajectories" / "sdd"
     cv = evaluate("sdd", root, model="cv", scene="test")
@@ -472,10 +477,10 @@ def test_shipped_seq2seq_beats_cv_on_sdd_test_videos(shared_data, one_thread):
 
 
 def test_forecast_config_base_out_and_dropped_section(tmp_path, capsys):
-    """Forecast configs go through the one loader (`safeland.train.load_config`): `base:` and `--set` as for
+    """Forecast configs go through the one loader (`safeland.training.config.load_config`): `base:` and `--set` as for
     every config; `--out` stands in for a missing `out_dir`; a null data section drops the base's."""
     from safeland.cli import main
-    from safeland.train import load_config
+    from safeland.training.config import load_config
 
     base = tmp_path / "base.yaml"
     base.write_text("task: forecast\nout_dir: runs/base\nmodel: {hidden: 32}\ntrain: {epochs: 3}\n"
@@ -516,7 +521,9 @@ def test_forecasters_use_the_one_checkpoint_format_read_safely(tmp_path):
     objects is refused, also in the older forecast format; a safety checkpoint is not taken for a forecaster."""
     import torch
 
-    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS, Seq2SeqEnsemble, load_predictor
+    from safeland.models.seq2seq import Seq2SeqEnsemble
+
+    from safeland.dynamic.forecast.seq2seq import DEFAULT_WEIGHTS, load_predictor
     from safeland.models import load_model
     from tiny import write_tiny_checkpoint
 
@@ -557,7 +564,7 @@ def test_evaluate_dispatches_on_the_dataset_and_refuses_foreign_options(tmp_path
 def test_evaluate_refuses_a_forecaster_on_an_image_dataset(aeroscapes_root, capsys):
     """A forecaster checkpoint given for a safety evaluation is named as such (it used to fail later, asking
     for depth as if it were a DFI model)."""
-    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS
+    from safeland.dynamic.forecast.seq2seq import DEFAULT_WEIGHTS
 
     assert main(["evaluate", "--model", str(DEFAULT_WEIGHTS), "--dataset", "aeroscapes", "--root",
                  str(aeroscapes_root), "--max-images", "1", "--no-progress"]) == 2

@@ -1,4 +1,4 @@
-"""Forecasting by agent class (safeland.forecast.classes): each track gets its class's forecaster, an unknown
+"""Forecasting by agent class (safeland.dynamic.forecast.classes): each track gets its class's forecaster, an unknown
 class the default; per-class checkpoints round trip; fine-tuning from one member of an ensemble; the live
 forecaster, VideoSafety and `safeland dynamic` / `safeland video` dispatch by the detector's class."""
 
@@ -11,11 +11,12 @@ import pytest
 import torch
 
 from safeland.errors import SafelandError
-from safeland.forecast.classes import (SHIPPED_CLASS_WEIGHTS, ClassForecaster, detector_class, load_class_forecaster,
+from safeland.dynamic.forecast.classes import (SHIPPED_CLASS_WEIGHTS, ClassForecaster, detector_class, load_class_forecaster,
                                        parse_class_forecasters)
-from safeland.forecast.live import LiveForecaster
-from safeland.forecast.predictors import Forecast
-from safeland.forecast.seq2seq import DEFAULT_WEIGHTS, build_model, load_predictor
+from safeland.dynamic.forecast.live import LiveForecaster
+from safeland.dynamic.forecast.predictors import Forecast
+from safeland.models.seq2seq import build_model
+from safeland.dynamic.forecast.seq2seq import DEFAULT_WEIGHTS, load_predictor
 from safeland.models import read_checkpoint, save_checkpoint
 from test_dynamic import _run, flight  # noqa: F401  (the simulated flight and its tracks, for safeland dynamic)
 
@@ -111,8 +112,8 @@ def test_class_checkpoint_round_trip_and_the_shipped_forecaster_by_class(tmp_pat
 
 
 def test_fine_tuning_starts_from_one_member_of_an_ensemble():
-    from safeland.forecast.seq2seq import model_config
-    from safeland.forecast.train import init_weights
+    from safeland.dynamic.forecast.seq2seq import model_config
+    from safeland.training.forecast import init_weights
 
     ck = read_checkpoint(DEFAULT_WEIGHTS)
     cfg = model_config(ck)
@@ -129,7 +130,7 @@ def test_fine_tuning_starts_from_one_member_of_an_ensemble():
 def test_video_safety_forecasts_each_agent_with_its_class_forecaster():
     import supervision as sv
 
-    from safeland.video import VideoSafety
+    from safeland.dynamic.video import VideoSafety
 
     cf = ClassForecaster(_Tagged(1.0), {"two_wheeler": _Tagged(4.0)})
     vs = VideoSafety(0.05, 2.5, detector=None, predictor=None, forecaster=LiveForecaster(cf, memory=None, gsd_m=0.05),
@@ -166,7 +167,7 @@ def test_safeland_dynamic_forecasts_its_tracks_with_their_class_forecaster(fligh
 
 
 def test_sdd_windows_by_sampling_phase_carry_their_class(tmp_path):
-    from safeland.forecast.data import load_windows
+    from safeland.dynamic.forecast.data import load_windows
 
     video = tmp_path / "sdd" / "little" / "video0"
     video.mkdir(parents=True)
@@ -188,7 +189,7 @@ def test_safeland_video_forecasts_each_class_with_the_given_checkpoint(tmp_path,
     import json
 
     from safeland.cli import main as cli
-    from safeland.detect import Detector
+    from safeland.dynamic.detect import Detector
     from test_detect import BlobRunner
     from test_video import GSD, _flight, _write_video
 

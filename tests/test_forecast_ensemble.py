@@ -11,10 +11,11 @@ import torch
 
 from safeland.cli import main
 from safeland.errors import SafelandError
-from safeland.forecast import data as fdata
-from safeland.forecast.seq2seq import Seq2SeqEnsemble, Seq2SeqPredictor, build_model, load_predictor
+from safeland.dynamic.forecast import data as fdata
+from safeland.models.seq2seq import Seq2SeqEnsemble, build_model
+from safeland.dynamic.forecast.seq2seq import Seq2SeqPredictor, load_predictor
 from safeland.models import read_checkpoint
-from safeland.forecast.train import val_scores
+from safeland.training.forecast import val_scores
 
 
 def _tracks(n, rng, steps=20):
@@ -130,7 +131,7 @@ def test_val_scores_weigh_each_dataset_equally():
 
 
 def test_shipped_weights_are_a_small_three_seed_ensemble():
-    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS
+    from safeland.dynamic.forecast.seq2seq import DEFAULT_WEIGHTS
 
     p = load_predictor()
     assert isinstance(p.model, Seq2SeqEnsemble) and p.info["members"] == 3  # FORECAST_MODEL_CARD.md

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from safeland.errors import SafelandError
-from safeland.forecast.data import TrackSet, neighbour_states, window_rows
-from safeland.forecast.live import LiveForecaster
-from safeland.forecast.memory import SceneMemory, replay
-from safeland.forecast.predictors import ConstantVelocity
+from safeland.dynamic.forecast.data import TrackSet, neighbour_states, window_rows
+from safeland.dynamic.forecast.live import LiveForecaster
+from safeland.dynamic.forecast.memory import SceneMemory, replay
+from safeland.dynamic.forecast.predictors import ConstantVelocity
 
 OBS, PRED, STEP = 8, 12, 10
 
@@ -40,7 +40,7 @@ def _run_live(live: LiveForecaster, ts: TrackSet) -> dict:
 
 
 def test_live_forecasts_equal_the_replay_of_the_recording():
-    from safeland.forecast import load_predictor
+    from safeland.dynamic.forecast import load_predictor
 
     ts = _recording()
     p = load_predictor()
@@ -93,7 +93,7 @@ def test_live_forecaster_forgets_old_positions():
 
 def test_live_forecaster_under_a_moving_camera():
     """Image positions + the camera's ego-motion give the ground-frame forecasts, seen in the current image."""
-    from safeland.egomotion import map_points, random_homography
+    from safeland.dynamic.egomotion import map_points, random_homography
 
     ts = _recording(1)
     ground = LiveForecaster(ConstantVelocity(PRED), frame_step=STEP)

@@ -1,4 +1,4 @@
-"""Scene memory (safeland.forecast.memory): causal replay, the online object, evaluation and the CLI."""
+"""Scene memory (safeland.dynamic.forecast.memory): causal replay, the online object, evaluation and the CLI."""
 
 import json
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from safeland.errors import SafelandError
-from safeland.forecast.memory import SceneMemory, replay
+from safeland.dynamic.forecast.memory import SceneMemory, replay
 
 OBS, PRED = 8, 12
 
@@ -215,8 +215,8 @@ def _mot(tmp_path):
 
 def test_scene_memory_improves_the_shipped_model_on_a_real_recording(shared_data, one_thread):
     """hotel test recording (the shipped model saw its train part, so only the relative gain is checked)."""
-    from safeland.forecast import load_predictor
-    from safeland.forecast.evaluate import evaluate_predictor
+    from safeland.dynamic.forecast import load_predictor
+    from safeland.dynamic.forecast.evaluate import evaluate_predictor
 
     p = load_predictor()
     root = shared_data / "trajectories" / "eth_ucy"
@@ -232,8 +232,8 @@ def test_scene_memory_improves_the_shipped_model_on_a_real_recording(shared_data
 
 
 def test_gaussian_nll_and_calibration_keys():
-    from safeland.forecast.evaluate import evaluate_windows, gaussian_nll
-    from safeland.forecast.predictors import ConstantVelocity
+    from safeland.dynamic.forecast.evaluate import evaluate_windows, gaussian_nll
+    from safeland.dynamic.forecast.predictors import ConstantVelocity
 
     np.testing.assert_allclose(gaussian_nll(np.array([[2.0]]), np.array([[1.0]])), np.log(2 * np.pi) + 1.0)
     w = _walks(4)

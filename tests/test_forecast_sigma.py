@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from safeland.errors import SafelandError
-from safeland.forecast.predictors import residual_sigma, residual_sigma_by_speed, speed_bins
-from safeland.forecast.seq2seq import Seq2SeqAttention, Seq2SeqPredictor, load_predictor
-from safeland.forecast.train import calibration
+from safeland.dynamic.forecast.predictors import residual_sigma, residual_sigma_by_speed, speed_bins
+from safeland.models.seq2seq import Seq2SeqAttention
+from safeland.dynamic.forecast.seq2seq import Seq2SeqPredictor, load_predictor
+from safeland.training.forecast import calibration
 
 
 def _tracks(speeds, obs=8, pred=12):
@@ -76,7 +77,7 @@ def test_shipped_model_sigma_grows_with_speed():
 
 
 def test_constant_velocity_speed_calibration():
-    from safeland.forecast.predictors import ConstantVelocity
+    from safeland.dynamic.forecast.predictors import ConstantVelocity
 
     wins = _tracks([0.05] * 40 + [0.8] * 40)
     wins[40:, 8:, 1] += np.arange(1, 13) * 0.1  # the fast tracks drift sideways: CV errs on them only

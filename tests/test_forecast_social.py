@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from safeland.errors import SafelandError
-from safeland.forecast import data as fdata
+from safeland.dynamic.forecast import data as fdata
 
 
 def _trackset(rows):
@@ -76,7 +76,7 @@ def test_neighbour_history_by_hand():
 def test_social_model_uses_neighbours_and_stays_rotation_invariant(one_thread, rollout, history):
     import torch
 
-    from safeland.forecast.seq2seq import build_model, rotate, rotate_states
+    from safeland.models.seq2seq import build_model, rotate, rotate_states
 
     torch.manual_seed(0)
     model = build_model({"hidden": 16, "embed": 8, "heading_frame": True, "neighbours": 4,
@@ -105,7 +105,7 @@ def test_social_model_learns_what_a_single_track_model_cannot(one_thread):
     """Walkers step sideways, away from a neighbour beside them: only the social model can know which way."""
     import torch
 
-    from safeland.forecast.seq2seq import build_model
+    from safeland.models.seq2seq import build_model
 
     rng = np.random.default_rng(1)
     n, obs, pred = 256, 8, 4
@@ -138,7 +138,9 @@ def test_social_model_learns_what_a_single_track_model_cannot(one_thread):
 def test_predictor_converts_absolute_neighbours(one_thread):
     import torch
 
-    from safeland.forecast.seq2seq import Seq2SeqPredictor, build_model, neighbour_input
+    from safeland.models.seq2seq import build_model
+
+    from safeland.dynamic.forecast.seq2seq import Seq2SeqPredictor, neighbour_input
 
     torch.manual_seed(0)
     model = build_model({"hidden": 16, "embed": 8, "neighbours": 2}).eval()
@@ -167,7 +169,9 @@ def test_predictor_with_neighbour_history(one_thread):
     ignores extra columns."""
     import torch
 
-    from safeland.forecast.seq2seq import Seq2SeqPredictor, build_model
+    from safeland.models.seq2seq import build_model
+
+    from safeland.dynamic.forecast.seq2seq import Seq2SeqPredictor
 
     torch.manual_seed(0)
     obs = np.cumsum(np.full((2, 8, 2), 0.4), axis=1)
@@ -186,7 +190,7 @@ def test_social_config_trains_and_evaluates(tmp_path, capsys, one_thread, histor
     import json
 
     from safeland.cli import main
-    from safeland.forecast.seq2seq import load_predictor
+    from safeland.dynamic.forecast.seq2seq import load_predictor
 
     rng = np.random.default_rng(2)
     root = tmp_path / "eth_ucy"
@@ -215,7 +219,7 @@ def test_social_config_trains_and_evaluates(tmp_path, capsys, one_thread, histor
 def test_neighbours_beyond_the_radius_are_ignored(one_thread):
     import torch
 
-    from safeland.forecast.seq2seq import build_model
+    from safeland.models.seq2seq import build_model
 
     torch.manual_seed(0)
     model = build_model({"hidden": 16, "embed": 8, "neighbours": 2, "neighbour_radius_m": 3.0}).eval()
@@ -233,7 +237,7 @@ def test_neighbours_beyond_the_radius_are_ignored(one_thread):
 def test_augmentation_moves_windows_and_neighbours_together():
     import torch
 
-    from safeland.forecast.train import augment
+    from safeland.training.forecast import augment
 
     rng = np.random.default_rng(0)
     w = torch.from_numpy(rng.normal(0, 1, (5, 20, 2)).astype(np.float32))
@@ -261,7 +265,7 @@ def test_augmentation_moves_windows_and_neighbours_together():
 def test_observation_noise_jitters_only_the_observed_steps():
     import torch
 
-    from safeland.forecast.train import augment
+    from safeland.training.forecast import augment
 
     rng = np.random.default_rng(0)
     w = torch.from_numpy(rng.normal(0, 1, (64, 20, 2)).astype(np.float32))
@@ -283,9 +287,9 @@ def test_observation_noise_jitters_only_the_observed_steps():
 def test_shipped_model_is_social_and_its_neighbours_help_on_real_data(shared_data, one_thread):
     """The shipped ensemble reads neighbours (FORECAST_MODEL_CARD.md); on real ETH/UCY validation windows it is
     better with them than without (measured 0.372 vs 0.398 m ADE on these 2,800 windows)."""
-    from safeland.forecast import load_predictor
-    from safeland.forecast.data import load_windows
-    from safeland.forecast.evaluate import evaluate_windows
+    from safeland.dynamic.forecast import load_predictor
+    from safeland.dynamic.forecast.data import load_windows
+    from safeland.dynamic.forecast.evaluate import evaluate_windows
 
     p = load_predictor()
     assert p.neighbours == 8

@@ -79,8 +79,9 @@ VALID = {
 
 def _read(kind: str, path: Path):
     """The reader for each file kind, as the commands call it."""
-    from safeland import cues, io
-    from safeland.forecast import data as fdata
+    from safeland import io
+    from safeland.static import cues
+    from safeland.dynamic.forecast import data as fdata
     from safeland.labels import get_label_map
 
     if kind in ("photo.png", "photo.jpg"):
@@ -93,17 +94,17 @@ def _read(kind: str, path: Path):
     if kind.startswith("map."):
         return get_label_map(path)
     if kind == "gt.txt":
-        return fdata.read_mot(path, m_per_px=0.05)
+        return fdata.read_mot_tracks(path, gsd_m=0.05)
     if kind == "eth.txt":
         return fdata.read_eth_ucy(path)
     if kind == "sdd.txt":
-        return fdata.read_sdd(path, m_per_px=0.05)
+        return fdata.read_sdd(path, gsd_m=0.05)
     if kind == "train.yaml":
-        from safeland.train import load_config
+        from safeland.training.config import load_config
 
         return load_config(path)
     if kind == "forecast.yaml":
-        from safeland.train import load_config
+        from safeland.training.config import load_config
 
         return load_config(path, default_task="forecast")
     raise AssertionError(kind)

@@ -151,7 +151,7 @@ def test_label_map_messages_are_one_line(tmp_path, capsys):
 
 def test_trajectory_readers_refuse_bad_frame_ids_and_duplicates(tmp_path):
     from safeland.errors import SafelandError
-    from safeland.forecast.data import read_eth_ucy, read_sdd
+    from safeland.dynamic.forecast.data import read_eth_ucy, read_sdd
 
     good = "".join(f"{10 * f}\t1\t{0.4 * f:.2f}\t1.0\n" for f in range(4))
     for bad, needle in (("-10\t1\t0.0\t0.0\n", "whole number"), ("10.5\t1\t0.0\t0.0\n", "whole number"),

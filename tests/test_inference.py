@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from safeland.errors import SafelandError
-from safeland.inference import Predictor, _ramp, _tile_starts
+from safeland.static.predictor import Predictor, _ramp, _tile_starts
 from safeland.models import create_model, save_checkpoint
 from tiny import TINY_OR_SLZNET, write_tiny_checkpoint
 
@@ -144,7 +144,7 @@ def test_predict_cautious_resolves_an_object_lost_at_the_working_resolution():
 
 
 def test_merge_cautious_takes_the_lowest_reading_per_pixel():
-    from safeland.inference import merge_cautious
+    from safeland.static.merge import merge_cautious
     from safeland.types import IGNORE, SafetyMap
 
     a = SafetyMap(score=np.array([[1.0, 0.2]], np.float32), ranks=np.array([[4, 1]], np.uint8),
@@ -163,7 +163,7 @@ def test_working_resolution_from_the_checkpoint(tmp_path):
     pytest.importorskip("onnxruntime")
     import torch
 
-    from safeland.export import export_onnx
+    from safeland.models.onnx import export_onnx
 
     torch.manual_seed(0)
     net = create_model("or-slznet", mode="rgb", **TINY_OR_SLZNET)
@@ -202,7 +202,7 @@ def _position_runner(calls):
 
 
 def test_flip_view_agrees_with_a_ground_reading_model_and_refuses_a_position_reading_one():
-    from safeland.inference import disagreement
+    from safeland.static.merge import disagreement
     from safeland.landing import LandingSpec, select_sites
     from safeland.types import IGNORE
 
@@ -242,7 +242,7 @@ def test_flip_view_agrees_with_a_ground_reading_model_and_refuses_a_position_rea
 def test_ensemble_members_join_the_disagreement_check():
     """Members' 1x maps join the spread and the merge: a member that reads the ground as this model does
     refuses nothing, one that reads it otherwise refuses exactly where the two differ by more than T."""
-    from safeland.inference import disagreement, merge_cautious
+    from safeland.static.merge import disagreement, merge_cautious
     from safeland.types import IGNORE
 
     rgb = np.random.default_rng(4).integers(0, 256, (64, 128, 3), dtype=np.uint8)

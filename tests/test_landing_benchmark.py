@@ -113,8 +113,8 @@ def test_benchmark_with_label_map_masks_and_bad_inputs(tmp_path):
 
 
 def test_evaluate_landing_cli_in_process(tmp_path, monkeypatch, capsys):
-    import safeland.datasets as datasets
-    import safeland.inference as inference
+    import safeland.training.datasets as datasets
+    import safeland.static.predictor as inference
     from safeland.cli import main
 
     samples, predict = _samples_and_predictor()
@@ -258,7 +258,7 @@ def test_ground_scale_shows_the_model_a_smaller_photo_and_judges_on_the_photo():
 @pytest.mark.parametrize("fixture", ["semantic_drone_root", "aeroscapes_root"])
 def test_real_ground_truth_as_prediction(fixture, request):
     """A perfect predictor (GT ranks as the map) never lands unsafely and lands wherever the oracle does."""
-    from safeland.datasets import create_reader
+    from safeland.training.datasets import create_reader
     from safeland.labels import to_ranks
 
     root = request.getfixturevalue(fixture)

@@ -13,7 +13,7 @@ import pytest
 
 from safeland.errors import SafelandError
 from safeland.landing import LandingSpec, select_sites
-from safeland.mavlink import landing_target_fields, parse_endpoint, send_landing_target
+from safeland.landing.mavlink import landing_target_fields, parse_endpoint, send_landing_target
 from safeland.types import Camera, LandingSite, SafetyMap
 
 os.environ.setdefault("MAVLINK20", "1")  # LANDING_TARGET's position fields are MAVLink 2 extensions

@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from safeland.errors import SafelandError
-from safeland.models import (MODELS, InferenceWrapper, create_loss, create_model, decode, load_model,
-                             save_checkpoint)
+from safeland.models import MODELS, InferenceWrapper, create_loss, create_model, load_model, save_checkpoint
+from safeland.models.decode import decode
 from safeland.models import checkpoint as ckpt_mod
 from safeland.models.layers import SCAB
 

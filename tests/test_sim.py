@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from safeland import cues
+from safeland.static import cues
 from safeland.cli import main
 from safeland.errors import SafelandError
 from safeland.sim import (class_colors, generate_scene, ranks_from_ids, render_scene, sim_label_map,

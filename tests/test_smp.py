@@ -34,9 +34,10 @@ def _need(module: str):
 smp = _need("segmentation_models_pytorch")
 
 from safeland.errors import SafelandError  # noqa: E402
-from safeland.export import export_onnx  # noqa: E402
+from safeland.models.onnx import export_onnx  # noqa: E402
 from safeland.models import create_loss, create_model, load_model, save_checkpoint  # noqa: E402
-from safeland.train import load_config, train  # noqa: E402
+from safeland.training.config import load_config  # noqa: E402
+from safeland.training.train import train  # noqa: E402
 from test_train import make_folder_dataset, tiny_config  # noqa: E402
 
 H, W = 64, 96

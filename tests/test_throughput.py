@@ -27,8 +27,8 @@ def tiny_ckpt(tmp_path_factory):
 # ---------------------------------------------------------------------------------------- export cache
 def test_onnx_export_is_cached_checked_and_rebuilt_when_corrupt(tiny_ckpt, tmp_path, monkeypatch):
     pytest.importorskip("onnxruntime")
-    from safeland import export
-    from safeland.inference import Predictor
+    from safeland.models import onnx as export
+    from safeland.static.predictor import Predictor
 
     monkeypatch.setenv("SAFELAND_CACHE_DIR", str(tmp_path / "cache"))
     rgb = np.random.default_rng(0).integers(0, 256, (70, 100, 3), dtype=np.uint8)
@@ -64,7 +64,7 @@ def test_onnx_export_is_cached_checked_and_rebuilt_when_corrupt(tiny_ckpt, tmp_p
 def test_cached_start_imports_neither_torch_nor_onnx(tiny_ckpt, tmp_path):
     pytest.importorskip("onnxruntime")
     env = dict(os.environ, SAFELAND_CACHE_DIR=str(tmp_path / "c"))
-    code = ("import sys; from safeland.inference import Predictor; Predictor.load(sys.argv[1], backend='onnx'); "
+    code = ("import sys; from safeland.static.predictor import Predictor; Predictor.load(sys.argv[1], backend='onnx'); "
             "print('torch' in sys.modules, 'onnx' in sys.modules)")
     subprocess.run([sys.executable, "-c", code, str(tiny_ckpt)], env=env, check=True, capture_output=True)
     out = subprocess.run([sys.executable, "-c", code, str(tiny_ckpt)], env=env, check=True, capture_output=True,
@@ -73,7 +73,7 @@ def test_cached_start_imports_neither_torch_nor_onnx(tiny_ckpt, tmp_path):
 
 
 def test_cache_folder_follows_the_environment(monkeypatch, tmp_path):
-    from safeland.export import cache_dir
+    from safeland.models.onnx import cache_dir
 
     monkeypatch.delenv("SAFELAND_CACHE_DIR", raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
@@ -95,7 +95,7 @@ def _map(h=60, w=90, seed=0):
 
 def test_outputs_keep_what_the_docs_say(tmp_path):
     from safeland import viz
-    from safeland.mapping import check_save, write_map_outputs
+    from safeland.static.mapping import check_save, write_map_outputs
     from safeland.types import SafetyMap
 
     smap, rgb = _map(), np.full((60, 90, 3), 100, np.uint8)
@@ -135,7 +135,7 @@ def test_outputs_keep_what_the_docs_say(tmp_path):
 
 # -------------------------------------------------------------------------------------------- pipeline
 def test_overlapped_keeps_order_overlaps_and_stops_at_the_first_error():
-    from safeland.mapping import StageTimes, overlapped
+    from safeland.static.mapping import StageTimes, overlapped
 
     written, threads = [], set()
 
@@ -189,7 +189,8 @@ def _context_runner(image, dfi=None):
 
 
 def test_finer_pass_skips_tiles_without_landable_pixels_and_keeps_the_sites():
-    from safeland.inference import Predictor, merge_cautious
+    from safeland.static.predictor import Predictor
+    from safeland.static.merge import merge_cautious
     from safeland.landing import LandingSpec, landable_mask, select_sites
 
     pred = Predictor(_context_runner, resize_short_px=64, tile_px=64, overlap_px=16)
@@ -245,7 +246,7 @@ def _blob_photo(seed: int, h: int = 96, w: int = 160) -> np.ndarray:
 
 
 def _small_tile_predictor():
-    from safeland.inference import Predictor
+    from safeland.static.predictor import Predictor
 
     # 1x: 48x80 working image in 6 tiles; 2x: the photo's 96x160 in 28 tiles of 32 px
     return Predictor(_context_runner, resize_short_px=48, tile_px=32, overlap_px=8)
@@ -253,7 +254,7 @@ def _small_tile_predictor():
 
 @pytest.mark.parametrize("coarse_px", [256, 32])  # 32: the first guess runs on a 3x smaller map
 def test_site_tiles_give_the_sites_of_the_full_cautious_map_on_synthetic_maps(coarse_px, monkeypatch):
-    from safeland.inference import merge_cautious
+    from safeland.static.merge import merge_cautious
     from safeland.landing import LandingSpec, cautious, select_sites, select_sites_cautious
 
     monkeypatch.setattr(cautious, "COARSE_SHORT_PX", coarse_px)
@@ -287,7 +288,7 @@ def test_site_tiles_give_the_sites_of_the_full_cautious_map_on_synthetic_maps(co
 
 @pytest.mark.parametrize("coarse_px", [256, 32])
 def test_site_tiles_choose_again_when_the_finer_pass_lowers_the_best_1x_site(coarse_px, monkeypatch):
-    from safeland.inference import merge_cautious
+    from safeland.static.merge import merge_cautious
     from safeland.landing import LandingSpec, cautious, select_sites, select_sites_cautious
 
     monkeypatch.setattr(cautious, "COARSE_SHORT_PX", coarse_px)
@@ -311,7 +312,7 @@ def test_site_tiles_choose_again_when_the_finer_pass_lowers_the_best_1x_site(coa
 
 
 def test_site_tiles_run_fewer_tiles_than_needed_and_all_on_a_small_landable_area():
-    from safeland.inference import merge_cautious
+    from safeland.static.merge import merge_cautious
     from safeland.landing import LandingSpec, landable_mask, select_sites, select_sites_cautious
 
     pred = _small_tile_predictor()
@@ -357,7 +358,7 @@ def test_landing_map_predictor_gives_the_sites_of_every_zoom_tiles_mode():
 
 
 def test_site_tiles_keep_pitched_cameras_on_the_landable_tiles():
-    from safeland.inference import merge_cautious
+    from safeland.static.merge import merge_cautious
     from safeland.landing import LandingSpec, select_sites, select_sites_cautious
     from safeland.types import Camera
 
@@ -374,7 +375,7 @@ def test_site_tiles_keep_pitched_cameras_on_the_landable_tiles():
 def _reference_merged(passes):
     """What `CautiousPasses.merged` computed before it was fused: per finer pass, its blended cached tiles at
     the photo's size, taken where `exact` and the 1x map elsewhere, all merged with `merge_cautious`."""
-    from safeland.inference import merge_cautious
+    from safeland.static.merge import merge_cautious
     from safeland.types import SafetyMap
 
     first, maps = passes.first, [passes.first]
@@ -392,7 +393,7 @@ def _reference_merged(passes):
 def test_cautious_merge_equals_the_full_merge_round_by_round(zooms):
     """The fused merge of `CautiousPasses` (one pass per array, in place) is the old where + merge_cautious
     bit for bit after each of several partial rounds, and every exact pixel equals the full cautious map."""
-    from safeland.inference import merge_cautious
+    from safeland.static.merge import merge_cautious
 
     pred = _small_tile_predictor()
     rgb = _blob_photo(11)
@@ -417,8 +418,8 @@ def test_cautious_merge_equals_the_full_merge_round_by_round(zooms):
 
 
 def test_fused_merge_keeps_unknown_ranks_and_the_lower_reading():
-    """`_merge_where` against merge_cautious on random maps with unknown (255) ranks on either side."""
-    from safeland.inference import _merge_where, merge_cautious
+    """`merge_where` against merge_cautious on random maps with unknown (255) ranks on either side."""
+    from safeland.static.merge import merge_where, merge_cautious
     from safeland.types import SafetyMap
 
     rng = np.random.default_rng(1)
@@ -430,7 +431,7 @@ def test_fused_merge_keeps_unknown_ranks_and_the_lower_reading():
                          confidence=rng.random((40, 50), dtype=np.float32), levels=5)
 
     a, b, where = rand_map(), rand_map(), rng.random((40, 50)) < 0.5
-    got = _merge_where(a, b, where)
+    got = merge_where(a, b, where)
     want = merge_cautious([a, SafetyMap(score=np.where(where, b.score, a.score), ranks=np.where(where, b.ranks, a.ranks),
                                         confidence=np.where(where, b.confidence, a.confidence), levels=5)])
     for name in ("score", "ranks", "confidence"):
@@ -521,8 +522,8 @@ def test_map_cli_default_outputs_summary_and_save_option(tiny_ckpt, tmp_path, ca
 
 # ------------------------------------------------------------------------------------------ orthophotos
 def test_windows_tile_the_photo_and_each_keeps_its_own_prediction(tmp_path):
-    from safeland.inference import Predictor
-    from safeland.mapping import map_in_windows, window_bounds
+    from safeland.static.predictor import Predictor
+    from safeland.static.mapping import map_in_windows, window_bounds
 
     for size, win, ov in ((300, 64, 16), (64, 64, 16), (50, 64, 16), (1000, 333, 100)):
         b = window_bounds(size, win, ov)
@@ -584,7 +585,7 @@ def test_two_dask_workers_write_the_same_maps_as_the_plain_run(tiny_ckpt, tmp_pa
 
 def test_cluster_arguments_are_checked_before_any_work(tmp_path):
     pytest.importorskip("distributed")
-    from safeland.cluster import map_on_dask, source_stem
+    from safeland.static.cluster import map_on_dask, source_stem
 
     assert source_stem("s3://bucket/flight/0001.jpg?x=1") == "0001" and source_stem("a/b/c.png") == "c"
     with pytest.raises(SafelandError, match="share the name"):
@@ -599,7 +600,7 @@ def test_cluster_arguments_are_checked_before_any_work(tmp_path):
 
 def test_large_photos_read_like_read_image(tmp_path):
     from safeland.io import read_image
-    from safeland.mapping import read_large_photo
+    from safeland.static.mapping import read_large_photo
 
     rgb = np.random.default_rng(1).integers(0, 256, (40, 60, 3), dtype=np.uint8)
     for name, img in (("a.png", Image.fromarray(rgb)), ("g.png", Image.fromarray(rgb[..., 0])),

@@ -1,4 +1,4 @@
-"""Tests for safeland.track: CMC through a crossing, MOT I/O, evaluator vs published scores, HOTA hand cases, CLI."""
+"""Tests for safeland.dynamic.track: CMC through a crossing, MOT I/O, evaluator vs published scores, HOTA hand cases, CLI."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from safeland.cli import main
 from safeland.errors import SafelandError
-from safeland.track import (
+from safeland.dynamic.track import (
     TRACKERS,
     MotData,
     MultiObjectTracker,
@@ -368,7 +368,7 @@ def test_evaluator_reproduces_published_reference_scores(tud, seq):
 @pytest.mark.parametrize("seq", sorted(PUBLISHED_REFERENCE))
 def test_evaluator_matches_motmetrics(tud, seq):
     mm = pytest.importorskip("motmetrics")
-    from safeland.track.trackers_adapter import box_iou as _box_iou
+    from safeland.dynamic.track.trackers_adapter import box_iou as _box_iou
 
     gt = read_mot(tud / seq / "gt" / "gt.txt", kind="gt")
     res = read_mot(tud / seq / "pymotmetrics_reference_tracker.txt")
@@ -388,7 +388,7 @@ def test_evaluator_matches_motmetrics(tud, seq):
 
 def test_hota_matches_trackeval(tud):
     trackeval = pytest.importorskip("trackeval")
-    from safeland.track.evaluate import prepare as _prepare
+    from safeland.dynamic.track.evaluate import prepare as _prepare
 
     for seq in sorted(PUBLISHED_REFERENCE):
         gt = read_mot(tud / seq / "gt" / "gt.txt", kind="gt")
@@ -465,8 +465,8 @@ def test_cli_errors_exit_2_without_traceback(tmp_path, capsys):
 
 
 def test_cli_track_with_images_and_cmc(tmp_path, capsys):
-    """--images gives the frame list; --cmc runs safeland.egomotion between the frames."""
-    pytest.importorskip("safeland.egomotion")
+    """--images gives the frame list; --cmc runs safeland.dynamic.egomotion between the frames."""
+    pytest.importorskip("safeland.dynamic.egomotion")
     from safeland.io import write_png
 
     rng = np.random.default_rng(1)

@@ -1,4 +1,4 @@
-"""Contract of `safeland/track/trackers_adapter.py` with the `trackers` package.
+"""Contract of `safeland/dynamic/track/trackers_adapter.py` with the `trackers` package.
 
 The adapter uses names `trackers` does not promise to keep (a private predict step, tracklet internals).
 Each test here checks one of them on the installed `trackers`, so that an upgrade that moves any of them fails
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from packaging.requirements import Requirement
 
-from safeland.track import TRACKERS, MultiObjectTracker, create_tracker
-from safeland.track import trackers_adapter as adapter
+from safeland.dynamic.track import TRACKERS, MultiObjectTracker, create_tracker
+from safeland.dynamic.track import trackers_adapter as adapter
 
 ROOT = Path(__file__).resolve().parents[1]
 

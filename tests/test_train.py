@@ -15,7 +15,10 @@ from PIL import Image
 from safeland.cli import main
 from safeland.errors import SafelandError
 from safeland.models import load_model, read_checkpoint
-from safeland.train import apply_overrides, epoch_order, load_config, train
+from safeland.training.settings import apply_overrides
+from safeland.training.data import epoch_order
+from safeland.training.config import load_config
+from safeland.training.train import train
 from tiny import TINY_OR_SLZNET
 
 TINY = dict(mode="rgb", **TINY_OR_SLZNET, head_stride=8)
@@ -139,7 +142,7 @@ def test_config_overrides_and_errors(data_root, tmp_path):
 
 def test_gaussian_margin_reaches_regression_targets(data_root, tmp_path):
     """data.margin_sigma_px blurs the safe side of the 3-grade training targets (Ch. 3); ranks refuse it."""
-    from safeland.train import build_dataset
+    from safeland.training.data import build_dataset
 
     cfg = tiny_config(data_root, tmp_path / "reg")
     cfg["model"] = {"name": "slz-regression", "kwargs": {"encoder": "plain", "pretrained": False}}
@@ -215,7 +218,7 @@ def test_fine_tune_starts_from_the_given_checkpoint(data_root, tmp_path):
 def test_init_keep_puts_a_new_encoder_under_the_checkpoints_decoder(tmp_path):
     # train.init_keep: a Lite1 encoder (21 blocks) under a Lite0 model's decoder and heads (same skip widths)
     from safeland.models import create_model, save_checkpoint
-    from safeland.train_loop import init_weights, name_prefixes
+    from safeland.training.loop import init_weights, name_prefixes
 
     kw = dict(mode="rgb", pretrained=False, head_stride=8)
     torch.manual_seed(0)

@@ -1,4 +1,4 @@
-"""safeland.video: VideoSafety (the whole chain on a moving camera with a walking agent), the static map carried and
+"""safeland.dynamic.video: VideoSafety (the whole chain on a moving camera with a walking agent), the static map carried and
 smoothed between refreshes, site hysteresis, and `safeland video` (outputs, schema, bad input)."""
 
 from __future__ import annotations
@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 from safeland.cli import main as cli
-from safeland.detect import Detector
-from safeland.egomotion import CameraMotion
+from safeland.dynamic.detect import Detector
+from safeland.dynamic.egomotion import CameraMotion
 from safeland.errors import SafelandError
-from safeland.forecast.live import LiveForecaster
-from safeland.forecast.predictors import ConstantVelocity
+from safeland.dynamic.forecast.live import LiveForecaster
+from safeland.dynamic.forecast.predictors import ConstantVelocity
 from safeland.landing import LandingSpec, select_sites
 from safeland.types import SafetyMap
-from safeland.video import SiteKeeper, StaticMapCarrier, VideoSafety
+from safeland.dynamic.video import SiteKeeper, StaticMapCarrier, VideoSafety
 from test_detect import BlobRunner, tiny_detector_checkpoint
 
 GSD, FPS = 0.05, 5.0
@@ -198,7 +198,7 @@ def _write_video(path: Path, frames, fps: float = FPS) -> Path:
 
 def test_video_command_writes_valid_outputs(tmp_path, monkeypatch):
     jsonschema = pytest.importorskip("jsonschema")
-    from safeland.track import read_mot
+    from safeland.dynamic.track import read_mot
 
     video = _write_video(tmp_path / "flight.mp4", _flight(8))
     # the stand-in detector (the shipped one is not trained yet): it finds the walking agent
@@ -383,7 +383,7 @@ def test_video_command_detect_every_records_which_frames_were_detected(tmp_path,
 
 
 def test_detect_every_auto_keeps_at_least_12_5_detections_a_second():
-    from safeland.video import auto_detect_every
+    from safeland.dynamic.video import auto_detect_every
 
     assert [auto_detect_every(f) for f in (5, 12.5, 24, 25, 29.97, 30, 50, 60)] == [1, 1, 1, 2, 2, 2, 4, 4]
     assert VideoSafety(GSD, 25.0, detector=None, predictor=None).detect_every == 2
@@ -400,9 +400,9 @@ class _FaintBlobRunner(BlobRunner):
         return peaks * 0.5, size, offset
 
 
-@pytest.mark.parametrize("tracker", ["bytetrack", "sort", "ocsort"])  # botsort: see safeland.track.registry
+@pytest.mark.parametrize("tracker", ["bytetrack", "sort", "ocsort"])  # botsort: see safeland.dynamic.track.registry
 def test_agents_with_the_detectors_scores_are_tracked(tracker):
-    from safeland.track.registry import detector_thresholds
+    from safeland.dynamic.track.registry import detector_thresholds
 
     assert set(detector_thresholds(tracker, 0.3).values()) == {0.3}
     vs = VideoSafety(GSD, FPS, detector=Detector(_FaintBlobRunner(), input_px=640, conf=0.3), predictor=None,

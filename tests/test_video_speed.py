@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from safeland.detect import Detector
-from safeland.egomotion import EgoMotion, boxes_to_mask
+from safeland.dynamic.detect import Detector
+from safeland.dynamic.egomotion import EgoMotion, boxes_to_mask
 from safeland.types import SafetyMap
-from safeland.video import VideoSafety
+from safeland.dynamic.video import VideoSafety
 from test_detect import BlobRunner
 from test_video import GSD, LANDING, _cv_forecaster, _flight
 
@@ -68,7 +68,7 @@ def test_prepared_frame_gives_the_same_motion():
 
 
 def test_vectorised_subpixel_fit_matches_the_per_patch_formula():
-    from safeland.egomotion.estimate import _subpixel_offsets
+    from safeland.dynamic.egomotion.estimate import _subpixel_offsets
 
     def one(m1, z, p1):  # the per-patch fit it replaced, in the correlation's float32
         den = m1 - 2 * z + p1

@@ -19,7 +19,7 @@ ultralytics = importlib.import_module("ultralytics") if REQUIRED else \
     pytest.importorskip("ultralytics", reason="ultralytics is not installed; scripts/test_smp.sh runs these tests")
 
 from safeland.cli import main as cli  # noqa: E402
-from safeland.detect import CLASSES, Detector  # noqa: E402
+from safeland.dynamic.detect import CLASSES, Detector  # noqa: E402
 from safeland.errors import SafelandError  # noqa: E402
 
 COCO_FIRST = ["person", "bicycle", "car", "motorcycle", "airplane", "bus", "train", "truck"]

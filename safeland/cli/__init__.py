@@ -2,6 +2,8 @@
 
 Each module named in SUBCOMMAND_MODULES defines `register(subparsers)`, which adds its parsers and sets
 `func=handler` on each. A handler takes the parsed args and returns an exit status (0 = success).
+
+The top of the package: it may import anything, and nothing imports it.
 """
 
 from __future__ import annotations

@@ -41,7 +41,8 @@ def handler(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from safeland import cues, io
+    from safeland import io
+    from safeland.static import cues
     from safeland.errors import SafelandError
 
     out = io.check_out_dir(args.out)
@@ -86,7 +87,7 @@ def handler(args: argparse.Namespace) -> int:
 
 
 def _require_valid_depth(depth, path) -> None:
-    from safeland import cues
+    from safeland.static import cues
     from safeland.errors import SafelandError
 
     if not cues.valid_depth_mask(depth).any():
@@ -94,7 +95,7 @@ def _require_valid_depth(depth, path) -> None:
 
 
 def _read_valid_depth(path, args: argparse.Namespace):
-    from safeland import cues
+    from safeland.static import cues
 
     depth = cues.read_depth(path, args.format, args.scale)
     _require_valid_depth(depth, path)

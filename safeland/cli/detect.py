@@ -52,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _check_common(args) -> None:
-    from safeland.detect.detector import check_slicing
+    from safeland.dynamic.detect.base import check_slicing
 
     if args.slice is not None:
         check_slicing(args.slice, args.overlap)
@@ -63,7 +63,7 @@ def _check_common(args) -> None:
 
 
 def _load(args, conf: float):
-    from safeland.detect import Detector
+    from safeland.dynamic.detect import Detector
 
     return Detector.load(args.model, backend=args.backend, threads=args.threads, input_px=args.input_px, conf=conf)
 
@@ -82,11 +82,11 @@ def _detect(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from safeland import viz
-    from safeland.detect.detector import check_conf
-    from safeland.detect.evaluate import detections_to_coco
+    from safeland.dynamic.detect.base import check_conf
+    from safeland.dynamic.detect.evaluate import detections_to_coco
     from safeland.io import atomic_path, check_images, check_out_dir, ensure_out_dir, read_image, refuse_existing, \
         write_json, write_png
-    from safeland.track import write_mot
+    from safeland.dynamic.track import write_mot
 
     check_conf(args.conf)
     _check_common(args)
@@ -129,8 +129,8 @@ def _detect(args: argparse.Namespace) -> int:
 
 
 def _detect_eval(args: argparse.Namespace) -> int:
-    from safeland.detect import read_coco
-    from safeland.detect.evaluate import EVAL_CONF, evaluate_detector
+    from safeland.training.datasets.detection import read_coco
+    from safeland.dynamic.detect.evaluate import EVAL_CONF, evaluate_detector
     from safeland.io import refuse_existing_files, write_json
 
     _check_common(args)

@@ -1,7 +1,7 @@
 """`safeland dynamic`: dynamic safety maps (and landing sites) over a video's frames, from its tracks.
 
 Reads a tracker's MOTChallenge result (`safeland track` writes one) and the frames, and feeds each sampled frame
-with its tracks to `safeland.video.VideoSafety` (the chain of `safeland video` without its detector and tracker):
+with its tracks to `safeland.dynamic.video.VideoSafety` (the chain of `safeland video` without its detector and tracker):
 ego-motion between the samples (unless `--static-camera`), forecasts of every track, and every `--every` samples
 the dynamic map of the model's static map of that frame, written out; with `--sites` also the landing sites
 chosen on it (the `map --sites` options and outputs).
@@ -84,7 +84,7 @@ def handler(args: argparse.Namespace) -> int:
     from safeland.errors import SafelandError
     from safeland.io import (check_images, check_out_dir, ensure_out_dir, numbered_images, read_image,
                              refuse_existing, write_npz, write_png)
-    from safeland.track import Tracks, read_mot
+    from safeland.dynamic.track import Tracks, read_mot
 
     out = check_out_dir(args.out)
     if args.frame_step < 1 or args.every < 1:
@@ -119,7 +119,7 @@ def handler(args: argparse.Namespace) -> int:
                             "safeland dynamic yet; use it with safeland map --sites")
     predictor = None
     if args.model != "none":
-        from safeland.inference import Predictor
+        from safeland.static.predictor import Predictor
 
         predictor = Predictor.load(args.model, backend=args.backend, threads=args.threads,
                                    rank_threshold=args.rank_threshold)
@@ -128,10 +128,10 @@ def handler(args: argparse.Namespace) -> int:
                                 f"or SEG-SLZNet), got a {predictor.input_mode}-mode model with {predictor.levels} levels")
     # The chain of safeland video, fed the tracks of the file at the forecaster's sample rate: one call per
     # sample, the static map made at the written samples (no smoothing), full-resolution maps, sites chosen here.
-    from safeland.video import FORECAST_FPS, VideoSafety
+    from safeland.dynamic.video import FORECAST_FPS, VideoSafety
 
-    from safeland.detect import CLASSES
-    from safeland.forecast.classes import parse_class_forecasters
+    from safeland.dynamic.detect import CLASSES
+    from safeland.dynamic.forecast.classes import parse_class_forecasters
 
     by_class = parse_class_forecasters(args.class_forecaster, what="--class-forecaster")
     if by_class and args.forecaster != "seq2seq":

@@ -39,7 +39,7 @@ def _mask(path, shape, flag):
 def handler(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from safeland import egomotion as em
+    from safeland.dynamic import egomotion as em
     from safeland.io import read_image, refuse_existing_files, write_json, write_png
 
     refuse_existing_files(args.json_out, args.warp, overwrite=args.overwrite)

@@ -1,5 +1,6 @@
-"""`safeland forecast-ensemble`, and the aliases `forecast-train` (= `train` with task: forecast) and
-`forecast-eval` (= `evaluate` on a trajectory dataset).
+"""`safeland forecast-ensemble`, the alias `forecast-eval` (= `evaluate` on a trajectory dataset) and the options
+of trajectory evaluation; the alias `forecast-train` (= `train` with task: forecast) sits beside `train` in
+`cli/model.py`.
 
 The forecaster trains and evaluates through the one stack (`safeland train CONFIG`, `safeland evaluate
 --dataset eth_ucy|sdd|mot`); the aliases keep the older spellings working and add nothing of their own.
@@ -10,8 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from safeland.cli import add_no_progress_argument
-from safeland.cli.numbers import COUNT, POSITIVE, SEED, number
+from safeland.cli.numbers import COUNT, POSITIVE, number
 
 FORECAST_DATASETS = ("eth_ucy", "sdd", "mot")
 
@@ -34,25 +34,6 @@ def add_forecast_eval_arguments(e: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("forecast-train", help="alias of `train` for a forecaster config (task: forecast)",
-                              description="Train the seq2seq LSTM forecaster: the same as `safeland train CONFIG` "
-                                          "with task: forecast (the default here), checkpoints every epoch into "
-                                          "the config's out_dir; model.pt = best weights with sigma.")
-    p.add_argument("config", help="YAML config, e.g. configs/forecast.yaml")
-    p.add_argument("--resume", action="store_true", help="continue from <out_dir>/last.pt")
-    p.add_argument("--overwrite", action="store_true",
-                   help="start afresh in an out_dir that holds an earlier run (replaces its checkpoints)")
-    p.add_argument("--out", dest="out_dir", help="run folder (overrides the config's out_dir)")
-    # shorthands for --set train.<key>=VALUE
-    p.add_argument("--epochs", type=COUNT, help="= --set train.epochs=N")
-    p.add_argument("--max-minutes", type=POSITIVE, help="= --set train.max_minutes=M (stop at an epoch boundary)")
-    p.add_argument("--loss", choices=["mse", "l2"], help="= --set train.loss=... (mse = thesis; l2 = mean distance)")
-    p.add_argument("--seed", type=SEED, help="= --set train.seed=S (e.g. to train ensemble members)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config value, e.g. --set model.heading_frame=true (repeatable)")
-    add_no_progress_argument(p)
-    p.set_defaults(func=_train)
-
     n = subparsers.add_parser("forecast-ensemble", help="combine trained seq2seq checkpoints into one ensemble",
                               description="Write one checkpoint whose prediction is the mean of the members' "
                                           "(e.g. the same config trained with different --seed); its sigma is "
@@ -77,20 +58,8 @@ def register(subparsers) -> None:
     e.set_defaults(func=evaluate_forecaster)
 
 
-def _train(args: argparse.Namespace) -> int:
-    from safeland.cli.model import run_training
-    from safeland.errors import SafelandError
-
-    if args.epochs is not None and args.epochs < 1:
-        raise SafelandError(f"--epochs must be >= 1, got {args.epochs}")
-    sugar = {"epochs": args.epochs, "loss": args.loss, "seed": args.seed, "max_minutes": args.max_minutes}
-    overrides = list(args.overrides) + [f"train.{k}={v}" for k, v in sugar.items() if v is not None]
-    return run_training(args.config, overrides, out_dir=args.out_dir, resume=args.resume, overwrite=args.overwrite,
-                        quiet=args.no_progress, default_task="forecast")
-
-
 def _ensemble(args: argparse.Namespace) -> int:
-    from safeland.forecast.train import build_ensemble
+    from safeland.training.forecast import build_ensemble
     from safeland.io import refuse_existing_files
 
     if not args.overwrite:
@@ -104,7 +73,7 @@ def evaluate_forecaster(args: argparse.Namespace) -> int:
     """ADE/FDE of a forecaster (`evaluate` on a trajectory dataset, and `forecast-eval`): JSON to stdout and
     `--json`."""
     from safeland.errors import SafelandError
-    from safeland.forecast.evaluate import evaluate
+    from safeland.dynamic.forecast.evaluate import evaluate
     from safeland.io import refuse_existing_files, write_json
 
     if not args.overwrite:

@@ -49,8 +49,8 @@ def handler(args) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from safeland.datasets import create_reader
-    from safeland.datasets.torch_dataset import _read_mask
+    from safeland.training.datasets import create_reader
+    from safeland.training.datasets.torch_dataset import _read_mask
     from safeland.errors import SafelandError
     from safeland.io import check_out_dir, ensure_out_dir, refuse_existing, write_json, write_png
     from safeland.labels import get_label_map, margin_px_from_m, scores_to_8bit, to_ranks, to_scores

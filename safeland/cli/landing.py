@@ -88,8 +88,8 @@ def handler(args) -> int:
         raise SafelandError("give either --footprint-px or --footprint-m with --gsd-m, not both")
     if args.limit is not None and args.limit < 1:
         raise SafelandError(f"--limit must be a positive number of images, got {args.limit}")
-    from safeland.datasets import create_reader
-    from safeland.inference import Predictor
+    from safeland.training.datasets import create_reader
+    from safeland.static.predictor import Predictor
     from safeland.landing import LandingSpec
 
     gsd_m = None if args.footprint_px is not None else (DEFAULT_GSD_M if args.gsd_m is None else args.gsd_m)

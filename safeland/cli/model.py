@@ -10,9 +10,9 @@ import sys
 from pathlib import Path
 
 from safeland.errors import SafelandError
-from safeland.cli.numbers import COUNT, FRACTION, NON_NEGATIVE_INT, POSITIVE, PROBABILITY, number
+from safeland.cli.numbers import COUNT, FRACTION, NON_NEGATIVE_INT, POSITIVE, PROBABILITY, SEED, number
 from safeland.io import PICTURE_FORMATS
-from safeland.mapping import DEFAULT_SAVE, LARGE_PHOTO_PX, OUTPUTS, PICTURE_FORMAT, WINDOW_PX
+from safeland.static.mapping import DEFAULT_SAVE, LARGE_PHOTO_PX, OUTPUTS, PICTURE_FORMAT, WINDOW_PX
 
 DEPTH_EXTS = (".npy", ".npz", ".png", ".exr", ".tif", ".tiff")
 
@@ -42,6 +42,25 @@ def register(subparsers) -> None:
                    help="start afresh in an out_dir that holds an earlier run (replaces its checkpoints)")
     add_no_progress_argument(p)
     p.set_defaults(func=handle_train)
+
+    p = subparsers.add_parser("forecast-train", help="alias of `train` for a forecaster config (task: forecast)",
+                              description="Train the seq2seq LSTM forecaster: the same as `safeland train CONFIG` "
+                                          "with task: forecast (the default here), checkpoints every epoch into "
+                                          "the config's out_dir; model.pt = best weights with sigma.")
+    p.add_argument("config", help="YAML config, e.g. configs/forecast.yaml")
+    p.add_argument("--resume", action="store_true", help="continue from <out_dir>/last.pt")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start afresh in an out_dir that holds an earlier run (replaces its checkpoints)")
+    p.add_argument("--out", dest="out_dir", help="run folder (overrides the config's out_dir)")
+    # shorthands for --set train.<key>=VALUE
+    p.add_argument("--epochs", type=COUNT, help="= --set train.epochs=N")
+    p.add_argument("--max-minutes", type=POSITIVE, help="= --set train.max_minutes=M (stop at an epoch boundary)")
+    p.add_argument("--loss", choices=["mse", "l2"], help="= --set train.loss=... (mse = thesis; l2 = mean distance)")
+    p.add_argument("--seed", type=SEED, help="= --set train.seed=S (e.g. to train ensemble members)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value, e.g. --set model.heading_frame=true (repeatable)")
+    add_no_progress_argument(p)
+    p.set_defaults(func=handle_forecast_train)
 
     from safeland.cli.forecast import add_forecast_eval_arguments
 
@@ -132,13 +151,26 @@ def handle_train(args: argparse.Namespace) -> int:
                         overwrite=args.overwrite, quiet=args.no_progress)
 
 
+def handle_forecast_train(args: argparse.Namespace) -> int:
+    from safeland.errors import SafelandError
+
+    if args.epochs is not None and args.epochs < 1:
+        raise SafelandError(f"--epochs must be >= 1, got {args.epochs}")
+    sugar = {"epochs": args.epochs, "loss": args.loss, "seed": args.seed, "max_minutes": args.max_minutes}
+    overrides = list(args.overrides) + [f"train.{k}={v}" for k, v in sugar.items() if v is not None]
+    return run_training(args.config, overrides, out_dir=args.out_dir, resume=args.resume, overwrite=args.overwrite,
+                        quiet=args.no_progress, default_task="forecast")
+
+
 def run_training(config: str, overrides: list[str], *, out_dir: str | None, resume: bool, overwrite: bool,
                  quiet: bool, default_task: str = "safety") -> int:
     """`train` (and its alias `forecast-train`): load the config, train the stack its task names, report."""
     import json
     import os
 
-    from safeland.train import load_config, train
+    from safeland.training.config import load_config
+
+    from safeland.training.train import train
 
     overrides = list(overrides)
     if out_dir:
@@ -177,7 +209,7 @@ def handle_evaluate(args: argparse.Namespace) -> int:
 
 
 def _evaluate_safety(args: argparse.Namespace) -> int:
-    from safeland.evaluate import KEYS, confusion_image, evaluate, format_table
+    from safeland.training.evaluate import KEYS, confusion_image, evaluate, format_table
     from safeland.io import refuse_existing_files, write_json, write_png
 
     png = args.confusion
@@ -211,9 +243,9 @@ def _find_depth(depth_dir: Path, stem: str) -> Path:
 def handle_map(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from safeland.inference import Predictor
+    from safeland.static.predictor import Predictor
     from safeland.io import MIN_IMAGE_PX, check_images, check_out_dir, ensure_out_dir, read_image, refuse_existing
-    from safeland.mapping import check_save, map_photos, output_paths
+    from safeland.static.mapping import check_save, map_photos, output_paths
 
     out = check_out_dir(args.out)
     save = check_save(args.save)
@@ -267,7 +299,7 @@ def handle_map(args: argparse.Namespace) -> int:
         rgb = read_image(path)
         dfi = None
         if predictor.input_mode != "rgb":
-            from safeland.cues import dfi as make_dfi, read_depth, up_from_pitch
+            from safeland.static.cues import dfi as make_dfi, read_depth, up_from_pitch
 
             depth = read_depth(_find_depth(depth_dir, stem))
             if depth.shape != rgb.shape[:2]:
@@ -285,7 +317,7 @@ def handle_map(args: argparse.Namespace) -> int:
 
     jobs = [(p, s) for p, s in zip(args.images, stems) if s not in windowed]
     if windowed:
-        from safeland.mapping import map_in_windows, read_large_photo
+        from safeland.static.mapping import map_in_windows, read_large_photo
 
         for path, stem in zip(args.images, stems):
             if stem in windowed:
@@ -331,9 +363,9 @@ def _expand_folders(items: list[str]) -> list[str]:
 
 
 def _map_on_cluster(args: argparse.Namespace, out: Path, save) -> int:
-    from safeland.cluster import map_on_dask, source_stem
+    from safeland.static.cluster import map_on_dask, source_stem
     from safeland.io import check_images, refuse_existing
-    from safeland.mapping import output_paths
+    from safeland.static.mapping import output_paths
 
     if getattr(args, "sites", False) or args.depth or args.window_px:
         raise SafelandError("--cluster maps whole photos with rgb models: drop --sites, --depth and --window-px")
@@ -355,7 +387,7 @@ def _map_on_cluster(args: argparse.Namespace, out: Path, save) -> int:
 
 
 def handle_export(args: argparse.Namespace) -> int:
-    from safeland.export import export_onnx
+    from safeland.models.onnx import export_onnx
     from safeland.io import refuse_existing_files
 
     dest = Path(args.onnx)
@@ -366,8 +398,8 @@ def handle_export(args: argparse.Namespace) -> int:
 
     model, ckpt = load_model(args.model, return_checkpoint=True)
     if model.output_kind == "detections":  # a detector: its own graph (peaks, size, offset) and metadata
-        from safeland.detect.detector import trained_input_px
-        from safeland.detect.export import export_detector_onnx
+        from safeland.dynamic.detect.runners import trained_input_px
+        from safeland.dynamic.detect.export import export_detector_onnx
 
         report = export_detector_onnx(model, dest, input_px=trained_input_px(ckpt))
         print(f"wrote {dest} ({report['size_mb']} MB); parity with PyTorch: max diff {report['max_abs_diff']:.2e}, "

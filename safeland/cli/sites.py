@@ -98,7 +98,7 @@ def disagreement_record(args) -> dict | None:
 
 def check_members(args, ground_scale: float = 1.0) -> tuple:
     """The ensemble members of --check-models: loaded like --model, seeing photos at `ground_scale`."""
-    from safeland.inference import Predictor
+    from safeland.static.predictor import Predictor
 
     paths = check_model_names(args)
     if paths and args.max_disagreement is None:
@@ -111,7 +111,7 @@ def check_members(args, ground_scale: float = 1.0) -> tuple:
 
 def parse_views(text: str) -> tuple:
     """--check-views "flip,0.5" -> ("flip", 0.5); "none" -> ()."""
-    from safeland.inference import check_views
+    from safeland.static.predictor import check_views
 
     if str(text).strip() == "none":
         return ()
@@ -158,7 +158,7 @@ def spec_for_rule(args):
 
 def parse_zooms(text: str) -> tuple[float, ...]:
     """--zooms "1,2" -> (1.0, 2.0): working-resolution factors in (0, 8]."""
-    from safeland.inference import check_zooms
+    from safeland.static.predictor import check_zooms
 
     try:
         zs = tuple(float(t) for t in str(text).split(","))
@@ -213,7 +213,7 @@ def check_site_arguments(args, width_px: int, height_px: int) -> None:
     camera = camera_from_args(args, width_px, height_px)
     spec_from_args(args, camera)
     if args.mavlink:
-        from safeland.mavlink import parse_endpoint
+        from safeland.landing.mavlink import parse_endpoint
 
         parse_endpoint(args.mavlink)
         if camera is None:
@@ -239,7 +239,7 @@ def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str, se
         return
     from safeland.io import write_json, write_picture
     from safeland.landing import select_sites, sites_document
-    from safeland.viz import draw_sites
+    from safeland.landing.picture import draw_sites
 
     mh, mw = safety_map.shape
     camera = camera_from_args(args, mw, mh)
@@ -247,7 +247,7 @@ def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str, se
         selection = select_sites(safety_map, spec_from_args(args, camera))
     mavlink = None
     if args.mavlink:
-        from safeland.mavlink import send_landing_target
+        from safeland.landing.mavlink import send_landing_target
         if camera is None:
             raise SafelandError(MAVLINK_NEEDS_CAMERA)
         mavlink = {"endpoint": args.mavlink, "sent": False}
@@ -260,7 +260,7 @@ def handle_sites(args, image_rgb: np.ndarray, safety_map, out_dir, stem: str, se
                          disagreement_check=disagreement_record(args))
     out_dir = Path(out_dir)
     write_json(out_dir / f"{stem}_sites.json", doc)
-    from safeland.mapping import COMPRESS_LEVEL  # the fast encode of every picture `map` writes
+    from safeland.static.mapping import COMPRESS_LEVEL  # the fast encode of every picture `map` writes
 
     write_picture(out_dir / f"{stem}_sites.{pictures}", draw_sites(image_rgb, safety_map, selection), pictures,
                   compress_level=COMPRESS_LEVEL)

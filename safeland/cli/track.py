@@ -18,7 +18,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Multi-object tracking with the 'trackers' package (SORT, ByteTrack, OC-SORT, BoT-SORT). "
         "Reads frame,id,left,top,width,height,conf,... detections and writes frame,id,left,top,width,height,"
         "conf,-1,-1,-1 tracks. With --images and --cmc the camera motion between frames is estimated by "
-        "safeland.egomotion and compensated in the trackers' predictions.",
+        "safeland.dynamic.egomotion and compensated in the trackers' predictions.",
     )
     p.add_argument("--dets", required=True, help="MOTChallenge detection file (det.txt)")
     p.add_argument("--out", required=True, help="result file to write (MOTChallenge format)")
@@ -28,8 +28,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="folder of the sequence's frames (e.g. img1/): gives the frame list; needed for --cmc")
     p.add_argument("--min-score", type=FINITE, default=0.0, help="drop detections with a lower score (default 0)")
     p.add_argument("--cmc", action="store_true",
-                   help="camera-motion compensation from safeland.egomotion homographies (needs --images)")
-    p.add_argument("--cmc-method", default=None, help="safeland.egomotion method (default: its own default)")
+                   help="camera-motion compensation from safeland.dynamic.egomotion homographies (needs --images)")
+    p.add_argument("--cmc-method", default=None, help="safeland.dynamic.egomotion method (default: its own default)")
     p.add_argument("--frame-rate", type=POSITIVE, default=30.0,
                    help="video frame rate; the trackers' lost-track buffers are in 30 fps frames (default 30)")
     p.add_argument("--lost-track-buffer", type=NON_NEGATIVE_INT, default=None,
@@ -71,7 +71,7 @@ def _cmc_homographies(images: list[tuple[int, Path]], dets, method: str | None, 
     detections of each frame are masked out of the estimate."""
     from tqdm import tqdm
 
-    from safeland.egomotion import DEFAULT_METHOD, sequence_motion
+    from safeland.dynamic.egomotion import DEFAULT_METHOD, sequence_motion
     from safeland.errors import SafelandError
     from safeland.io import check_images, read_image
 
@@ -96,7 +96,7 @@ def _track(args: argparse.Namespace) -> int:
 
     from safeland.errors import SafelandError
     from safeland.io import numbered_images, refuse_existing_files
-    from safeland.track import TRACKERS, read_mot, run_tracker_on_mot, write_mot
+    from safeland.dynamic.track import TRACKERS, read_mot, run_tracker_on_mot, write_mot
 
     refuse_existing_files(args.out, overwrite=args.overwrite)
     if args.tracker.lower() not in TRACKERS:
@@ -115,7 +115,7 @@ def _track(args: argparse.Namespace) -> int:
         key = "minimum_iou_threshold_first_assoc" if args.tracker.lower() == "botsort" else "minimum_iou_threshold"
         kw[key] = args.iou
     if args.start_score is not None:
-        from safeland.track.registry import detector_thresholds
+        from safeland.dynamic.track.registry import detector_thresholds
 
         kw.update(detector_thresholds(args.tracker, args.start_score))
     frames = None
@@ -148,7 +148,7 @@ def _track(args: argparse.Namespace) -> int:
 
 def _track_eval(args: argparse.Namespace) -> int:
     from safeland.io import refuse_existing_files, write_json
-    from safeland.track import evaluate_mot_files
+    from safeland.dynamic.track import evaluate_mot_files
 
     refuse_existing_files(args.json, overwrite=args.overwrite)
     m = evaluate_mot_files(args.gt, args.res, iou_threshold=args.iou, gt_format=args.gt_format)

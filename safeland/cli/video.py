@@ -1,7 +1,7 @@
 """`safeland video INPUT --out DIR`: dynamic safety maps and a stable landing site over a drone's video.
 
 INPUT is a video file, a folder of frames, a camera index or a stream URL. Every frame goes through
-`safeland.video.VideoSafety` (detection, ego-motion, tracking, forecasting, static and dynamic maps, site with
+`safeland.dynamic.video.VideoSafety` (detection, ego-motion, tracking, forecasting, static and dynamic maps, site with
 hysteresis). Writes DIR/video.mp4 (annotated), DIR/frames.jsonl (one record per frame, schema
 safeland/schemas/video-frames-v1.json), DIR/tracks.txt (MOTChallenge) and DIR/report.md with report.png.
 """
@@ -91,7 +91,8 @@ def annotate(rgb, res):
     import supervision as sv
 
     from safeland import viz
-    out = viz.draw_sites(rgb, res.map, SimpleNamespace(sites=[res.site] if res.site is not None else [],
+    from safeland.landing.picture import draw_sites
+    out = draw_sites(rgb, res.map, SimpleNamespace(sites=[res.site] if res.site is not None else [],
                                                    refusal=res.refusal))
     fc = res.forecasts
     if len(fc.ids):
@@ -117,10 +118,10 @@ def handler(args: argparse.Namespace) -> int:
     from safeland.cli.sites import camera_from_args, check_site_arguments, parse_zooms
     from safeland.errors import SafelandError
     from safeland.io import check_out_dir, ensure_out_dir, refuse_existing
-    from safeland.track import write_mot
-    from safeland.video import VideoSafety
-    from safeland.video.outputs import frame_record, mot_rows, summary, write_report
-    from safeland.video.sources import open_video
+    from safeland.dynamic.track import write_mot
+    from safeland.dynamic.video import VideoSafety
+    from safeland.dynamic.video.outputs import frame_record, mot_rows, summary, write_report
+    from safeland.dynamic.video.sources import open_video
 
     out = check_out_dir(args.out)
     if not args.overwrite:
@@ -138,7 +139,7 @@ def handler(args: argparse.Namespace) -> int:
     gsd = _ground_scale(args, width, height)
     check_site_arguments(args, width, height)
     camera = camera_from_args(args, width, height) if args.mavlink else None
-    from safeland.forecast.classes import parse_class_forecasters
+    from safeland.dynamic.forecast.classes import parse_class_forecasters
 
     by_class = parse_class_forecasters(args.class_forecaster, what="--class-forecaster")
     if by_class and args.forecaster != "seq2seq":
@@ -226,7 +227,7 @@ def _send(endpoint: str, res, camera) -> dict:
     """LANDING_TARGET for this frame's site (frame pixels of the full-size camera)."""
     from dataclasses import replace
 
-    from safeland.mavlink import send_landing_target
+    from safeland.landing.mavlink import send_landing_target
 
     s = res.site
     centre = tuple(float(v) for v in res.to_frame_px(s.center_px))

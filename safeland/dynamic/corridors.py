@@ -10,13 +10,13 @@ pixel, the lower of the static and the dynamic safety, and caps the ranks: corri
 falloff band at most moderately safe (2), so a nominal landing (safe / very safe ground only) also keeps
 the band's clearance from every corridor.
 
-    from safeland.dynamic import DynamicSafety
+    from safeland.dynamic.corridors import DynamicSafety
     dyn = DynamicSafety(gsd_m=0.05, frame_step=12)               # shipped forecaster + scene memory
     for frame, ids, centres_px in tracker_output:                    # 2.5 fps samples of a nadir video
         update = dyn.update(frame, static_map, ids, centres_px)      # .map: the dynamic SafetyMap
         choice = select_sites(update.map, LandingSpec(gsd_m=0.05))
 
-Under a moving camera pass each frame's `safeland.egomotion.CameraMotion` (what `EgoMotion.update` returns) as
+Under a moving camera pass each frame's `safeland.dynamic.egomotion.CameraMotion` (what `EgoMotion.update` returns) as
 `motion=`: past positions are kept in the reference frame's pixels (`LiveForecaster`), and the corridors are
 drawn in the current image.
 """
@@ -30,11 +30,11 @@ import cv2
 import numpy as np
 
 from safeland.errors import SafelandError
-from safeland.forecast.predictors import Forecast
+from safeland.dynamic.forecast.predictors import Forecast
 from safeland.types import SafetyMap
 
 if TYPE_CHECKING:
-    from safeland.egomotion import CameraMotion
+    from safeland.dynamic.egomotion import CameraMotion
 
 CORRIDOR_RANK = 0  # very unsafe: an agent is expected there within the horizon
 FALLOFF_RANK = 2  # moderately safe at best: close to where an agent is expected
@@ -199,8 +199,8 @@ class DynamicSafety:
         if not (np.isfinite(radius_m) and radius_m > 0):
             raise SafelandError(f"dynamic map: radius_m must be a positive number of metres, got {radius_m}")
         if forecaster is None:
-            from safeland.forecast.classes import load_class_forecaster
-            from safeland.forecast.live import LiveForecaster
+            from safeland.dynamic.forecast.classes import load_class_forecaster
+            from safeland.dynamic.forecast.live import LiveForecaster
 
             forecaster = LiveForecaster(load_class_forecaster(), gsd_m=gsd_m, frame_step=frame_step)
         unit = getattr(forecaster, "gsd_m", None)

@@ -3,6 +3,8 @@
 Public API (used by datasets, training, metrics):
     RANK_NAMES, GRADE_SCORES, LabelClass, LabelMap, LABEL_MAPS, get_label_map, to_ranks, to_scores,
     apply_unsafe_band (Ch. 4 margin), gaussian_margin (Ch. 3 margin), class_pixels (one class' pixels).
+
+May import: the base modules (`types`, `errors`, `io`) only.
 """
 
 from safeland.labels.convert import (

@@ -5,6 +5,9 @@ Stable API: `LandingSpec` (footprint, margin, ground scale or camera, rule; chec
 `select_sites_cautious` (the sites on the cautious map, its finer passes run only where they
 decide the sites), `landing_map_predictor` (photo -> the maps and sites of `map --sites` for zooms and
 zoom tiles), `sites_document` (the sites JSON) and `evaluate_landing` (the landing-safety benchmark). See docs/landing.md.
+
+May import: the base modules, `labels`, `models` and `static` (the photo chain before it). Never
+`dynamic`, `training` or `cli`.
 """
 
 from safeland.landing.cautious import ZOOM_TILES, CautiousSelection, landing_map_predictor, select_sites_cautious

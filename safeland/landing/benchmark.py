@@ -184,7 +184,7 @@ def evaluate_landing(predict_fn: Callable[[np.ndarray], SafetyMap], samples: Ite
     samples = list(samples)
     if not samples:
         raise SafelandError("the landing benchmark got no samples; check the dataset, its root folder and the split")
-    from safeland.inference import positive_factor
+    from safeland.static.predictor import positive_factor
 
     factor = positive_factor(ground_scale)
     model_spec = scaled_spec(spec, factor)

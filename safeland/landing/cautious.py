@@ -176,7 +176,7 @@ def landing_map_predictor(predictor, zooms, spec, zoom_tiles: str = "sites", max
     landing decision is made on, as `safeland map --sites` and `evaluate-landing` make them.
 
     Args:
-        predictor: a `safeland.inference.Predictor`.
+        predictor: a `safeland.static.predictor.Predictor`.
         zooms: working-resolution factors of the cautious merge (`Predictor.predict_cautious`).
         spec: the LandingSpec, or `f((H, W)) -> LandingSpec` when it depends on the photo's size (the camera).
         zoom_tiles: where the finer passes run (`ZOOM_TILES`). The selection is made here with "sites" only

@@ -7,7 +7,7 @@ x2 upsampling, sums) into one `neck_channels` map at stride 4, followed by three
 - `offset`: the sub-cell position of the centre (0..1 in x and y).
 Decoding keeps the local maxima of the class heat maps (a 3x3 max-pool, CenterNet's NMS), the `max_det` best,
 and builds each box from its cell, offset and size. Any input size that is a multiple of 32 works; the
-`safeland.detect.Detector` pads other sizes.
+`safeland.dynamic.detect.Detector` pads other sizes.
 
 Why stride 4: the thesis' hard cases are small people seen from altitude (10-30 px); at stride 4 a 12 px
 person still covers 3x3 cells of the heat map.
@@ -39,7 +39,7 @@ class CenterNetDetector(SafetyModel):
     """CenterNet detector.
 
     Args:
-        classes: class names, in output order (default `safeland.detect.CLASSES`).
+        classes: class names, in output order (default `safeland.dynamic.detect.CLASSES`).
         encoder: "lite0" (ImageNet EfficientNet-Lite0), "plain" or "smp:<name>".
         pretrained: load the encoder's ImageNet weights (lite0: from the installed package file).
         neck_channels: width of the merged stride-4 feature map.
@@ -58,7 +58,7 @@ class CenterNetDetector(SafetyModel):
     def __init__(self, classes: tuple[str, ...] | list[str] | None = None, encoder: str = "lite0",
                  pretrained: bool = True, neck_channels: int = 64, head_channels: int = 64) -> None:
         super().__init__()
-        from safeland.detect.classes import CLASSES
+        from safeland.labels.agents import CLASSES
 
         classes = tuple(str(c) for c in (classes or CLASSES))
         if not classes or len(set(classes)) != len(classes):
@@ -130,7 +130,7 @@ def decode_peaks(peak_map: torch.Tensor, size: torch.Tensor, offset: torch.Tenso
 class CenterNetLoss(nn.Module):
     """CenterNet's loss: penalty-reduced focal loss on the heat maps + L1 on log size and offset at centres.
 
-    Targets (from `safeland.detect.dataset.DetectionTrainSet`): "heat" (B, C, h, w) Gaussian peaks in [0, 1],
+    Targets (from `safeland.training.datasets.detection_dataset.DetectionTrainSet`): "heat" (B, C, h, w) Gaussian peaks in [0, 1],
     "index" (B, K) flat cell index of each object's centre, "size" (B, K, 2) log(w/stride), log(h/stride),
     "offset" (B, K, 2), "mask" (B, K) 1 for real objects, 0 for padding.
 

@@ -6,13 +6,13 @@ Format (a dict saved with torch.save, loadable with `weights_only=True`):
      "dtype": "float16"|"float32", "extra": {...}}
 `label_scale` names the target scale the model was trained on: "ranks5" (the 5 ordinal ranks, Ch. 4) or
 "grades3" (the 3-grade continuous score, Ch. 3); None for a trajectory forecaster (`output_kind` "trajectory",
-whose window, units and calibrated sigma travel in `extra`, see `safeland.forecast.seq2seq`). `config` and
+whose window, units and calibrated sigma travel in `extra`, see `safeland.dynamic.forecast.seq2seq`). `config` and
 `metrics` must hold only plain Python values (dict, list, str, number, bool, None), which is what makes the file
 safe to load.
 
 Every checkpoint the project reads goes through `read_checkpoint` (`torch.load(..., weights_only=True)`: no
 pickled code runs). Forecast checkpoints of the older format "safeland-forecast-seq2seq/1" are converted on
-reading (`safeland.forecast.seq2seq.upgrade_legacy_checkpoint`), so earlier runs stay usable.
+reading (`upgrade_legacy_checkpoint` below), so earlier runs stay usable.
 """
 
 from __future__ import annotations
@@ -25,12 +25,14 @@ import torch
 from torch import nn
 
 from safeland.errors import SafelandError
-from safeland.io import atomic_path, read_torch_file
+from safeland.io import WEIGHTS_DIR, atomic_path, read_torch_file
+from safeland.models.seq2seq import ENSEMBLE_NAME, MODEL_DEFAULTS, MODEL_KEYS, MODEL_NAME, build_model
+from safeland.models.zoo import MODELS, create_model
 
 FORMAT = "safeland-checkpoint"
 VERSION = 1
 LEGACY_FORECAST_FORMAT = "safeland-forecast-seq2seq/1"
-DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "default.pt"
+DEFAULT_WEIGHTS = WEIGHTS_DIR / "default.pt"
 
 
 def save_checkpoint(path: str | os.PathLike, model: nn.Module, *, config: dict | None = None,
@@ -96,8 +98,6 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         raise SafelandError(f"{p}: no such checkpoint file; check the path")
     ckpt = read_torch_file(p, "re-save it with safeland.models.save_checkpoint or re-download it")
     if isinstance(ckpt, dict) and ckpt.get("format") == LEGACY_FORECAST_FORMAT:
-        from safeland.forecast.seq2seq import upgrade_legacy_checkpoint
-
         ckpt = upgrade_legacy_checkpoint(ckpt, source=str(p))
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise SafelandError(f"{p}: not a safeland checkpoint (no format '{FORMAT}'); save models with "
@@ -151,8 +151,6 @@ def model_from_checkpoint(ckpt: dict) -> nn.Module:
     Raises:
         SafelandError: unknown architecture, or weights that do not fit it.
     """
-    from safeland.models import create_model
-
     spec = ckpt["spec"]
     if not isinstance(spec, dict) or "name" not in spec:
         raise SafelandError(f"{ckpt.get('path', 'checkpoint')}: checkpoint spec is malformed")
@@ -169,10 +167,43 @@ def _takes_pretrained(name: str) -> bool:
     """Whether the registered model `name` has a `pretrained` argument (image encoders; not the forecaster)."""
     import inspect
 
-    from safeland.models import MODELS
-
     build = MODELS.get(name)
     if build is None:
         return True  # create_model reports the unknown name
     params = inspect.signature(build).parameters
     return "pretrained" in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
+
+
+# Entries of the older forecast format that were neither weights nor the network's arguments; they move to
+# `extra` (the training state of a last.pt to `extra.train_state`).
+_LEGACY_EXTRA = ("obs_len", "pred_len", "fps", "units", "epoch", "best", "data_counts", "sigma_m",
+                 "sigma_m_by_speed", "sigma_speed_edges_m", "sigma_source", "member_paths", "member_epochs",
+                 "member_seeds")
+_LEGACY_TRAIN_STATE = ("optimizer", "scheduler", "torch_rng", "numpy_rng", "history")
+
+
+def upgrade_legacy_checkpoint(old: dict, source: str = "checkpoint") -> dict:
+    """A checkpoint of the older format "safeland-forecast-seq2seq/1" (already read with weights_only=True) as
+    a safeland checkpoint: the same weights, window, sigma and config, nothing recomputed.
+
+    Raises:
+        SafelandError: the old file lacks its model section or weights.
+    """
+    if not isinstance(old.get("model"), dict) or not ("state_dict" in old or "members" in old):
+        raise SafelandError(f"{source}: an old-format forecast checkpoint without its model section or weights")
+    net = {**MODEL_DEFAULTS, **{k: old["model"][k] for k in MODEL_KEYS if k in old["model"]}}
+    net = build_model(net).spec["kwargs"]  # the arguments as the network records them
+    if "members" in old:
+        spec = {"name": ENSEMBLE_NAME, "kwargs": {"n_members": len(old["members"]), "member": net}}
+        state = {f"members.{i}.{k}": v for i, sd in enumerate(old["members"]) for k, v in sd.items()}
+    else:
+        spec, state = {"name": MODEL_NAME, "kwargs": net}, dict(old["state_dict"])
+    extra = {k: old[k] for k in _LEGACY_EXTRA if k in old}
+    if all(k in old for k in _LEGACY_TRAIN_STATE):
+        extra["train_state"] = {k: old[k] for k in _LEGACY_TRAIN_STATE}
+    config = old.get("config")
+    if isinstance(config, dict):
+        config = {"task": "forecast", **{("out_dir" if k == "out" else k): v for k, v in config.items()}}
+    return {"format": FORMAT, "version": VERSION, "spec": spec, "state_dict": state, "output_kind": "trajectory",
+            "levels": 0, "input_mode": "tracks", "normalization": None, "label_scale": None, "config": config,
+            "metrics": None, "dtype": "float32", "extra": extra}

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from safeland.errors import SafelandError, missing_extra
-from safeland.io import atomic_path
+from safeland.io import PACKAGE_DIR, WEIGHTS_DIR, atomic_path
 
 OPSET = 17
 PARITY_ATOL = 1e-4
@@ -130,7 +130,7 @@ class OnnxRunner:
             p = Path(source)
             if not p.is_file():
                 raise SafelandError(f"{p}: no such ONNX file; export one first (safeland export, or "
-                                    "safeland.export.export_onnx)")
+                                    "safeland.models.onnx.export_onnx)")
             source = p.read_bytes()
         try:
             self.session = ort.InferenceSession(bytes(source), sess_options=opts, providers=["CPUExecutionProvider"])
@@ -236,7 +236,7 @@ def checkpoint_metadata(model, src, config: dict | None = None) -> dict:
 def resolve_checkpoint_path(src) -> Path:
     """Path of a checkpoint argument: "default" is the shipped file inside the package."""
     if str(src) == "default":
-        return Path(__file__).resolve().parent / "weights" / "default.pt"
+        return WEIGHTS_DIR / "default.pt"
     return Path(src)
 
 
@@ -270,9 +270,8 @@ def _graph_code_hash() -> str:
     invalidates the cache even when the version number stays."""
     import hashlib
 
-    here = Path(__file__).resolve().parent
     h = hashlib.sha256(f"opset{OPSET}".encode())
-    for f in sorted((here / "models").glob("*.py")) + [here / "export.py", here / "detect" / "export.py"]:
+    for f in sorted((PACKAGE_DIR / "models").glob("*.py")) + [PACKAGE_DIR / "dynamic" / "detect" / "export.py"]:
         h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]

@@ -6,6 +6,8 @@
 - `generate_scene`, `render_view`: the two steps underneath, for custom camera paths.
 
 Class ids and safety ranks: `safeland/labels/maps/sim.json` (also available as label map "sim").
+
+May import: the base modules and `labels`.
 """
 
 from safeland.sim.render import SimFrame, make_camera, render_scene, render_view, rotation_world_from_camera

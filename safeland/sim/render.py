@@ -68,7 +68,7 @@ class SimFrame:
         return rotation_world_from_camera(self.camera, self.yaw_deg)
 
     def up_in_camera(self) -> np.ndarray:
-        """World zenith in camera coordinates (for `safeland.cues.inclination`)."""
+        """World zenith in camera coordinates (for `safeland.static.cues.inclination`)."""
         return self.rotation.T @ np.array([0.0, 0.0, 1.0])
 
     def project(self, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -18,14 +18,14 @@ import functools
 import json
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import cv2
 import numpy as np
 
 from safeland.errors import SafelandError
+from safeland.io import PACKAGE_DIR
 
-LABEL_MAP_PATH = Path(__file__).resolve().parents[1] / "labels" / "maps" / "sim.json"
+LABEL_MAP_PATH = PACKAGE_DIR / "labels" / "maps" / "sim.json"
 
 # Class ids: must match safeland/labels/maps/sim.json (checked by the tests).
 SKY, ROAD, PATH, GRASS, PAVEMENT, WATER, TREE, ROOF, WALL, CAR, PERSON = range(11)

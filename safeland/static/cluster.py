@@ -1,13 +1,13 @@
 """Mapping photos on a Dask cluster, for surveys past one machine (extra `cluster`:
 `pip install "safeland[cluster]"`, i.e. dask[distributed]).
 
-    from safeland.cluster import map_on_dask
+    from safeland.static.cluster import map_on_dask
     written = map_on_dask(["s3://bucket/flight1/0001.jpg", ...], "/shared/maps", address="tcp://sched:8786")
     written = map_on_dask(paths, "maps", address="local:2")      # a local cluster of 2 worker processes
 
 The photos are cut into batches; each batch is one Dask task, which maps its photos with the same
-overlapped pipeline as `safeland map` (`safeland.mapping.map_photos`) and writes the same files. Each worker
-process loads the model once (the ONNX export comes from the cache of `safeland.export`) and keeps it for
+overlapped pipeline as `safeland map` (`safeland.static.mapping.map_photos`) and writes the same files. Each worker
+process loads the model once (the ONNX export comes from the cache of `safeland.models.onnx`) and keeps it for
 all its tasks. Sources are local paths or fsspec URIs (`s3://`, `gs://`, `http(s)://`, `file://`, ...;
 remote protocols need their fsspec package, e.g. s3fs); a URI is copied into a worker-local temporary file
 and read with `safeland.io.read_image`. The output folder must be one every worker can write (a shared
@@ -22,7 +22,7 @@ from pathlib import Path, PurePosixPath
 
 from safeland.errors import SafelandError, missing_extra
 from safeland.io import check_picture_format
-from safeland.mapping import DEFAULT_SAVE, PICTURE_FORMAT, check_save
+from safeland.static.mapping import DEFAULT_SAVE, PICTURE_FORMAT, check_save
 
 _PREDICTORS: dict[tuple, object] = {}  # per worker process: the loaded model for each set of arguments
 _LOCK = threading.Lock()
@@ -37,7 +37,7 @@ def source_stem(source: str) -> str:
 
 
 def _predictor(key: tuple):
-    from safeland.inference import Predictor
+    from safeland.static.predictor import Predictor
 
     with _LOCK:
         if key not in _PREDICTORS:
@@ -71,7 +71,7 @@ def _read_source(source: str, stem: str):
 def map_batch(jobs: list[tuple[str, str]], out_dir: str, key: tuple, save: tuple[str, ...], writers: int = 2,
               pictures: str = PICTURE_FORMAT) -> dict:
     """One Dask task: map (source, stem) pairs into `out_dir` on this worker; returns files and timings."""
-    from safeland.mapping import map_photos, output_paths
+    from safeland.static.mapping import map_photos, output_paths
 
     pred = _predictor(key)
     before = pred.network_s
@@ -92,7 +92,7 @@ def map_on_dask(sources, out_dir: str | os.PathLike, *, address: str | None = No
         address: "local:N" starts a local cluster of N single-threaded worker processes for this call;
             "tcp://HOST:PORT" joins a running scheduler. Or pass a `distributed.Client` as `client`.
         model, backend, tile_px, rank_threshold: as `Predictor.load`; threads: inference threads per worker.
-        save: outputs per photo (`safeland.mapping.check_save`); pictures: their format, "jpg" or "png".
+        save: outputs per photo (`safeland.static.mapping.check_save`); pictures: their format, "jpg" or "png".
         batch_size: photos per task (each task overlaps its reads, inference and writes).
 
     Returns:

@@ -1,7 +1,7 @@
 """Safety maps of many photos at the speed of the network: the outputs of `safeland map` and the overlapped
 read -> predict -> write pipeline behind it.
 
-    from safeland.mapping import DEFAULT_SAVE, overlapped, write_map_outputs
+    from safeland.static.mapping import DEFAULT_SAVE, overlapped, write_map_outputs
     for path, smap in overlapped(paths, read=read_image, compute=lambda p, rgb: pred.predict(rgb),
                                  write=lambda p, rgb, smap: write_map_outputs(out, Path(p).stem, rgb, smap)):
         ...
@@ -226,7 +226,7 @@ def map_photos(predictor, jobs, out_dir: str | os.PathLike, save=DEFAULT_SAVE, *
     """Map photos into `out_dir` with reading, inference and writing overlapped (see `overlapped`).
 
     Args:
-        predictor: a `safeland.inference.Predictor`.
+        predictor: a `safeland.static.predictor.Predictor`.
         jobs: (path, stem) pairs; outputs are named after the stem.
         save: output names (`check_save`).
         pictures: format of the pictures, "jpg" or "png".
@@ -271,7 +271,7 @@ def window_bounds(size: int, window: int, overlap: int) -> list[tuple[int, int, 
     """(start, stop, keep_start, keep_stop) of overlapping windows along one axis: window i is read over
     [start, stop) and supplies [keep_start, keep_stop), cut at the middle of each overlap; the kept parts
     tile [0, size) exactly."""
-    from safeland.inference import _tile_starts
+    from safeland.static.predictor import _tile_starts
 
     window = min(window, size)
     starts = _tile_starts(size, window, overlap)

@@ -23,7 +23,7 @@ DETECT_DEFAULTS = {"full_frame_px": 640, "crop_px": 320}
 
 def entry_samples(entry: dict, data_root: Path, split_default: str) -> list:
     """The `DetectionSample`s one config data entry names."""
-    from safeland.detect import readers
+    from safeland.training.datasets import detection as readers
 
     if not isinstance(entry, dict) or "set" not in entry:
         raise SafelandError(f"detection data entry {entry!r} needs a 'set' (one of: {', '.join(readers.SHARED_SETS)}, "
@@ -57,7 +57,7 @@ def build_train_set(cfg: dict, data_root: Path, n_classes: int):
     """A ConcatDataset of augmented crops over the config's data.train entries."""
     import torch.utils.data as tud
 
-    from safeland.detect.dataset import DetectionTrainSet
+    from safeland.training.datasets.detection_dataset import DetectionTrainSet
 
     d = {**DETECT_DEFAULTS, **cfg["data"]}
     parts = []
@@ -85,8 +85,9 @@ def validate(model, val_sets: dict[str, list], *, full_frame_px: int, max_images
 
     The monitor `map50` is the mean of the sets' mAP@50, so a large set does not drown a small one.
     """
-    from safeland.detect.detector import Detector, TorchDetectorRunner
-    from safeland.detect.evaluate import evaluate_detector
+    from safeland.dynamic.detect.detector import Detector
+    from safeland.dynamic.detect.runners import TorchDetectorRunner
+    from safeland.dynamic.detect.evaluate import evaluate_detector
 
     net = model.module if hasattr(model, "module") else model
     was_training = net.training

@@ -3,7 +3,7 @@
     safeland evaluate --model default --dataset aeroscapes --root ../shared/data/aeroscapes --split test \
         --json out/aeroscapes_test.json
 
-Each image is run through `safeland.inference.Predictor` exactly as `safeland map` runs it (working
+Each image is run through `safeland.static.predictor.Predictor` exactly as `safeland map` runs it (working
 resolution of the model, tiling for large images) and compared with the ground-truth ranks at the image's
 own resolution. Ground truth comes from the dataset's class masks through a label map (`--label-map`; by
 default the reader's exact Table 4.1 map). Pixels whose ground truth is ignored (255) are excluded from every
@@ -35,7 +35,7 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
 
     Args:
         model: "default", a checkpoint path or an .onnx file (ignored when `predictor` is given).
-        dataset: reader name (`safeland.datasets.READERS`, e.g. aeroscapes, semantic_drone, midair, folder).
+        dataset: reader name (`safeland.training.datasets.READERS`, e.g. aeroscapes, semantic_drone, midair, folder).
         root: dataset folder.
         split: "train", "val", "test" or "all".
         label_map: label map name or file; None = the reader's default (exact Table 4.1 map).
@@ -62,8 +62,8 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
     """
     from tqdm import tqdm
 
-    from safeland.datasets import SafetyDataset, create_reader
-    from safeland.inference import Predictor
+    from safeland.training.datasets import SafetyDataset, create_reader
+    from safeland.static.predictor import Predictor
     from safeland.metrics import RankAccumulator
 
     if not (0.0 <= float(haze) <= 1.0):
@@ -81,7 +81,7 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
                                 f"{split} images have none (first: {missing[0].image_path}); use a dataset "
                                 "with depth such as midair, or set `haze` to 0")
     lm = label_map or reader.default_label_map
-    from safeland.inference import positive_factor
+    from safeland.static.predictor import positive_factor
     from safeland.landing.benchmark import rescale_photo
 
     factor = positive_factor(ground_scale)
@@ -89,7 +89,7 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
         predictor = Predictor.load(model, backend=backend, threads=threads, rank_threshold=rank_threshold)
     predictor = predictor.for_ground_scale(factor)
     other = {"trajectory": "a trajectory forecaster: evaluate it on trajectory data (`dataset` eth_ucy, sdd or mot)",
-             "detections": "a detector: evaluate it with safeland.detect.evaluate (safeland detect-eval)"}
+             "detections": "a detector: evaluate it with safeland.dynamic.detect.evaluate (safeland detect-eval)"}
     if predictor.output_kind in other:
         raise SafelandError(f"model {model}: is {other[predictor.output_kind]}, not a safety model")
     with_dfi = predictor.input_mode != "rgb"

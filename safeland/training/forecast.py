@@ -1,6 +1,6 @@
 """Training the seq2seq forecaster: `safeland train CONFIG` with `task: forecast` (`forecast-train` is an alias).
 
-The config is read by the one loader, `safeland.train.load_config` (`base:` configs, `--set` overrides), which
+The config is read by the one loader, `safeland.training.config.load_config` (`base:` configs, `--set` overrides), which
 fills `FORECAST_DEFAULTS` and calls `check_config` here. Checkpoints are ordinary safeland checkpoints
 (`safeland.models.checkpoint`, output_kind "trajectory"): the window, units and calibrated sigma are in their
 `extra`, the resume state of last.pt in `extra.train_state`.
@@ -46,8 +46,9 @@ from pathlib import Path
 import numpy as np
 
 from safeland.errors import SafelandError
-from safeland.forecast import data as fdata
-from safeland.forecast.predictors import (SIGMA_SPEED_EDGES_M_S, ConstantVelocity, ade_fde, residual_sigma,
+from safeland.dynamic.forecast import data as fdata
+from safeland.models.seq2seq import neighbour_width
+from safeland.dynamic.forecast.predictors import (SIGMA_SPEED_EDGES_M_S, ConstantVelocity, ade_fde, residual_sigma,
                                           residual_sigma_by_speed)
 
 FORECAST_DEFAULTS = {
@@ -64,7 +65,7 @@ SECTIONS = ("task", "out_dir", "obs", "pred", "model", "train", "data")
 
 
 def check_config(cfg: dict, source: str = "config") -> dict:
-    """Check a forecast config already merged over `FORECAST_DEFAULTS` (by `safeland.train.load_config`);
+    """Check a forecast config already merged over `FORECAST_DEFAULTS` (by `safeland.training.config.load_config`);
     drops data sections set to null. Returns the config."""
     if "out" in cfg:
         raise SafelandError(f"{source}: 'out' is now 'out_dir' (as in every training config); rename it")
@@ -89,13 +90,13 @@ def check_config(cfg: dict, source: str = "config") -> dict:
     unknown = set(cfg["data"]) - {"eth_ucy", "sdd"}
     if unknown:
         raise SafelandError(f"{source}: unknown data section(s) {sorted(unknown)}; use eth_ucy and/or sdd")
-    from safeland.train import check_settings
+    from safeland.training.settings import check_settings
 
     check_settings(cfg, SETTING_RANGES, source=f"{source}: ")
     return cfg
 
 
-# Every numeric setting: (lowest, highest, integer?, None allowed?), as in safeland.train.SETTING_RANGES.
+# Every numeric setting: (lowest, highest, integer?, None allowed?), as in safeland.training.config.SETTING_RANGES.
 SETTING_RANGES = {
     "obs": (2, None, True, False), "pred": (1, None, True, False),
     "model.hidden": (1, None, True, False), "model.embed": (1, None, True, False),
@@ -139,11 +140,11 @@ def build_windows(cfg: dict) -> dict:
     def cut(ts, split: str, scale: float = 1.0) -> np.ndarray:
         if k <= 0:
             return fdata.windows(ts, obs, pred) * scale
-        from safeland.forecast.seq2seq import neighbour_input  # the conversion prediction uses, too
+        from safeland.dynamic.forecast.seq2seq import neighbour_input  # the conversion prediction uses, too
 
         w, nb = fdata.windows(ts, obs, pred, neighbours=k, neighbour_history=hist)
         nbrs[split].append(neighbour_input(nb, w[:, obs - 1], np.full(len(w), scale), k,
-                                           width=fdata.neighbour_width(hist)))
+                                           width=neighbour_width(hist)))
         return w * scale
 
     if "eth_ucy" in cfg["data"]:
@@ -173,7 +174,7 @@ def build_windows(cfg: dict) -> dict:
                     raise SafelandError(f"{root / 'estimated_scales.yaml'}: no scale for {v}; the model trains "
                                         "in metres")
                 for ph in range(nph):
-                    ts = fdata.read_sdd(root / v / "annotations.txt", m_per_px=scales[v], labels=labels, phase=ph)
+                    ts = fdata.read_sdd(root / v / "annotations.txt", gsd_m=scales[v], labels=labels, phase=ph)
                     w = cut(ts, split, scales[v])
                     dest.append(w)
                     n += len(w)
@@ -209,7 +210,8 @@ def make_loss(name: str):
 def init_weights(model, spec: str, model_cfg: dict, member: int | None = None) -> None:
     """Start from a checkpoint's weights (`train.init_from`: a path or "shipped"); from an ensemble, the weights
     of its member number `member` (`train.init_member`)."""
-    from safeland.forecast.seq2seq import DEFAULT_WEIGHTS, ENSEMBLE_NAME, MODEL_NAME, forecast_extra, model_config
+    from safeland.models.seq2seq import ENSEMBLE_NAME, MODEL_NAME
+    from safeland.dynamic.forecast.seq2seq import DEFAULT_WEIGHTS, forecast_extra, model_config
     from safeland.models.checkpoint import load_weights, read_checkpoint
 
     path = DEFAULT_WEIGHTS if str(spec) == "shipped" else Path(spec)
@@ -258,7 +260,7 @@ def augment(batch, nbr, tcfg: dict, rng: np.random.Generator, obs: int = 8):
     train.obs_noise_m (the first `obs` steps are the observed ones)."""
     import torch
 
-    from safeland.forecast.seq2seq import rotate, rotate_states
+    from safeland.models.seq2seq import rotate, rotate_states
 
     if tcfg["rotate"]:
         # a fresh random heading per window and epoch (the thesis used 100 fixed rotations per track;
@@ -341,7 +343,7 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
     import torch
     from tqdm import tqdm
 
-    from safeland.forecast.seq2seq import build_model
+    from safeland.models.seq2seq import build_model
     from safeland.io import check_out_dir, ensure_out_dir, refuse_earlier_run, write_json
 
     tcfg = cfg["train"]
@@ -491,7 +493,9 @@ def build_ensemble(members: list[str | os.PathLike], out: str | os.PathLike, log
     """
     import torch
 
-    from safeland.forecast.seq2seq import ENSEMBLE_NAME, Seq2SeqEnsemble, forecast_extra, model_config
+    from safeland.models.seq2seq import ENSEMBLE_NAME, Seq2SeqEnsemble
+
+    from safeland.dynamic.forecast.seq2seq import forecast_extra, model_config
     from safeland.models.checkpoint import model_from_checkpoint, read_checkpoint
 
     if len(members) < 2:

@@ -1,8 +1,8 @@
-"""The training loop of the image models (task: safety and task: detect) behind `safeland.train.train`.
+"""The training loop of the image models (task: safety and task: detect) behind `safeland.training.train.train`.
 
 `Run` holds one run's model, data, optimiser and the state its checkpoints carry; `train.train` drives it epoch
 by epoch. Each epoch visits the seeded permutation `train.epoch_order`; `last.pt` keeps the resume state in its
-`extra.train_state` (see the module docstring of `safeland.train`).
+`extra.train_state` (see the module docstring of `safeland.training.train`).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from safeland.errors import SafelandError
-from safeland.train import build_dataset, collate, data_root, epoch_order, pad_to_multiple, set_epoch
+from safeland.training.data import build_dataset, collate, data_root, epoch_order, pad_to_multiple, set_epoch
 
 def _dist_info() -> tuple[int, int, int]:
     return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)), int(os.environ.get("LOCAL_RANK", 0))
@@ -86,7 +86,7 @@ def validate(model, dataset, *, device, max_images: int | None = None, rank: int
     import torch
 
     from safeland.metrics import RankAccumulator
-    from safeland.models import decode
+    from safeland.models.decode import decode
 
     acc = RankAccumulator(levels=levels)
     net = model.module if hasattr(model, "module") else model
@@ -229,7 +229,7 @@ class Run:
             raise SafelandError(f"task {cfg['task']!r} does not fit model {cfg['model']['name']!r}: use task: "
                                 "detect with a detector (centernet) and task: safety with a safety model")
         if self.detect:
-            from safeland.detect import training as detect_training
+            from safeland.training import detect as detect_training
 
             self.train_ds = detect_training.build_train_set(cfg, data_root(cfg), len(self.model.classes))
             self.val_ds = detect_training.build_val_sets(cfg, data_root(cfg)) if cfg["data"]["val"] else None
@@ -370,7 +370,7 @@ class Run:
         """Validation figures into `record`, the plateau scheduler's step, and best.pt when they improve."""
         cfg = self.cfg
         if self.detect:  # every process scores the whole validation set (COCO AP does not split into sums)
-            from safeland.detect import training as detect_training
+            from safeland.training import detect as detect_training
 
             vm = detect_training.validate(self.net, self.val_ds, full_frame_px=int(cfg["data"].get(
                 "full_frame_px", detect_training.DETECT_DEFAULTS["full_frame_px"])),

@@ -12,7 +12,7 @@ import io
 import time
 
 
-from safeland.detect.classes import CLASSES
+from safeland.labels.agents import CLASSES
 from safeland.errors import SafelandError, missing_extra
 
 EVAL_CONF = 0.01  # keep low-confidence boxes: AP integrates over the whole precision-recall curve

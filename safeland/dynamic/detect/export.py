@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from safeland.dynamic.detect.runners import TorchDetectorRunner, require_detector, trained_input_px
 from safeland.errors import SafelandError, missing_extra
 
 OPSET = 17
@@ -58,7 +59,7 @@ class OnnxDetectorRunner:
             import onnxruntime as ort
         except ImportError:
             raise missing_extra("onnxruntime", "onnx") from None
-        from safeland.export import session_options
+        from safeland.models.onnx import session_options
 
         opts = session_options(ort, threads)
         label = "the in-memory export"
@@ -95,8 +96,6 @@ def check_detector_parity(model, data: bytes, hw_list=((192, 320), (256, 224))) 
     """
     import torch
 
-    from safeland.detect.detector import TorchDetectorRunner
-
     torch_runner, onnx_runner = TorchDetectorRunner(model), OnnxDetectorRunner(data)
     g = torch.Generator().manual_seed(2)
     worst, mismatch, cells = 0.0, 0, 0
@@ -114,13 +113,12 @@ def check_detector_parity(model, data: bytes, hw_list=((192, 320), (256, 224))) 
 
 def cached_detector_runner(checkpoint: str | os.PathLike, threads: int | None = None) -> OnnxDetectorRunner:
     """An onnxruntime runner for a detector checkpoint file, exported once and then read from the cache that
-    the safety models use (`safeland.export.cached_export`); its classes and input size are in the metadata."""
-    from safeland.export import cached_export
+    the safety models use (`safeland.models.onnx.cached_export`); its classes and input size are in the metadata."""
+    from safeland.models.onnx import cached_export
 
     path = Path(checkpoint)
 
     def build(check: bool) -> bytes:
-        from safeland.detect.detector import require_detector, trained_input_px
         from safeland.models import load_model
 
         net, ckpt = load_model(path, return_checkpoint=True)
@@ -138,7 +136,7 @@ def cached_detector_runner(checkpoint: str | os.PathLike, threads: int | None = 
 def export_detector_onnx(model, path: str | os.PathLike, *, input_px: int = 640, check: bool = True) -> dict:
     """Write the detector as ONNX (atomically) after checking parity with PyTorch; returns the report."""
     data = detector_onnx_bytes(model, input_px=input_px)
-    from safeland.export import write_checked_onnx
+    from safeland.models.onnx import write_checked_onnx
 
     report = check_detector_parity(model, data) if check else {"ok": True}
     return write_checked_onnx(data, report, path)

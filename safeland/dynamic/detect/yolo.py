@@ -3,7 +3,7 @@
 ultralytics is AGPL-3.0, so it stays out of safeland's core and is imported only here. Its `.pt` files are
 Python pickles that ultralytics itself unpickles: load only weights you trained or trust (an exported `.onnx`
 from `yolo export format=onnx` also loads, through ultralytics, without unpickling). The model's class names
-map onto safeland's classes by `safeland.detect.classes.SOURCE_CLASSES` (COCO's person, bicycle, motorcycle,
+map onto safeland's classes by `safeland.labels.agents.SOURCE_CLASSES` (COCO's person, bicycle, motorcycle,
 car, bus and truck all map); boxes of other classes are dropped.
 """
 
@@ -13,13 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from safeland.detect.classes import CLASSES, class_id
-from safeland.detect.detector import Detector, _detections
+from safeland.labels.agents import CLASSES, class_id
+from safeland.dynamic.detect.base import FrameDetector, to_detections
 from safeland.errors import SafelandError, missing_extra
 
 
-class YoloDetector(Detector):
-    """A `Detector` whose passes run an ultralytics model (same slicing, same output type)."""
+class YoloDetector(FrameDetector):
+    """A detector whose passes run an ultralytics model (same slicing, same output type)."""
 
     def __init__(self, weights: str, *, conf: float = 0.3, input_px: int = 640) -> None:
         try:
@@ -36,7 +36,7 @@ class YoloDetector(Detector):
         names = self.model.names
         names = names if isinstance(names, dict) else dict(enumerate(names))
         self._map = {int(k): class_id(str(v)) for k, v in names.items()}
-        super().__init__(runner=None, classes=CLASSES, input_px=int(input_px), conf=conf)
+        super().__init__(CLASSES, input_px=int(input_px), conf=conf)
 
     def detect_frame(self, rgb: np.ndarray, *, conf: float, input_px: int | None):  # noqa: D102
         h, w = rgb.shape[:2]
@@ -48,4 +48,4 @@ class YoloDetector(Detector):
         scores = boxes.conf.cpu().numpy().astype(np.float32).reshape(-1)
         ours = np.array([self._map.get(int(c)) for c in boxes.cls.cpu().numpy()], dtype=object).reshape(-1)
         keep = np.array([c is not None for c in ours], dtype=bool)
-        return _detections(xyxy[keep], scores[keep], ours[keep].astype(int), self.classes)
+        return to_detections(xyxy[keep], scores[keep], ours[keep].astype(int), self.classes)

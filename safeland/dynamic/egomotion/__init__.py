@@ -25,13 +25,15 @@ Modules:
   homographies, reference index, reliable), and `sequence_motion(frames, mover_boxes)`, the one loop over a
   sequence of frames.
 - `geometry`: `map_points`, `map_boxes`, `boxes_to_mask`, `warp_map`, `corner_error_px`, `random_homography`.
+
+May import: the base modules only (the first stage of the video chain).
 """
 
-from safeland.egomotion.estimate import (DEFAULT_METHOD, METHODS, EstimatorConfig, HomographyInfo,
+from safeland.dynamic.egomotion.estimate import (DEFAULT_METHOD, METHODS, EstimatorConfig, HomographyInfo,
                                          estimate_homography)
-from safeland.egomotion.geometry import (boxes_to_mask, corner_error_px, map_boxes, map_points, random_homography,
+from safeland.dynamic.egomotion.geometry import (boxes_to_mask, corner_error_px, map_boxes, map_points, random_homography,
                                          warp_map)
-from safeland.egomotion.motion import CameraMotion, EgoMotion, sequence_motion
+from safeland.dynamic.egomotion.motion import CameraMotion, EgoMotion, sequence_motion
 
 __all__ = [
     "METHODS", "DEFAULT_METHOD", "HomographyInfo", "EstimatorConfig", "estimate_homography",

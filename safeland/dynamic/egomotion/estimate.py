@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from safeland.egomotion.geometry import _check_h, _check_mask, _scale_homography, _to_gray, _to_scaled, map_points
+from safeland.dynamic.egomotion.geometry import _check_h, _check_mask, _scale_homography, _to_gray, _to_scaled, map_points
 from safeland.errors import SafelandError
 
 __all__ = ["METHODS", "DEFAULT_METHOD", "HomographyInfo", "EstimatorConfig", "PreparedFrame", "estimate_homography",

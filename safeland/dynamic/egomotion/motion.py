@@ -1,6 +1,6 @@
 """Camera motion over a video: `EgoMotion` (the running state), the `CameraMotion` it returns per frame, and
 `sequence_motion`, the one loop over a sequence of frames that `safeland track --cmc` and the benchmarks share
-(`safeland.video.VideoSafety` calls `EgoMotion.update` frame by frame)."""
+(`safeland.dynamic.video.VideoSafety` calls `EgoMotion.update` frame by frame)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from safeland.egomotion.estimate import (DEFAULT_METHOD, METHODS, EstimatorConfig, HomographyInfo, estimate_homography,
+from safeland.dynamic.egomotion.estimate import (DEFAULT_METHOD, METHODS, EstimatorConfig, HomographyInfo, estimate_homography,
                                         prepare_frame)
-from safeland.egomotion.geometry import _check_mask, _to_gray, boxes_to_mask
+from safeland.dynamic.egomotion.geometry import _check_mask, _to_gray, boxes_to_mask
 from safeland.errors import SafelandError
 
 __all__ = ["CameraMotion", "EgoMotion", "sequence_motion"]

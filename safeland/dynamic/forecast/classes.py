@@ -1,7 +1,7 @@
 """Forecasting by agent class: each track is forecast by the forecaster of its class, chosen at run time by the
-detector's class name (`safeland.detect`: person, two_wheeler, vehicle, large_vehicle).
+detector's class name (`safeland.dynamic.detect`: person, two_wheeler, vehicle, large_vehicle).
 
-    from safeland.forecast.classes import load_class_forecaster
+    from safeland.dynamic.forecast.classes import load_class_forecaster
     fc = load_class_forecaster()                     # shipped: default network + shipped per-class networks
     fc.predict(obs, gsd_m=0.05, classes=["person", "two_wheeler"])   # one row per track, as any Forecaster
 
@@ -32,14 +32,15 @@ from pathlib import Path
 import numpy as np
 
 from safeland.errors import SafelandError
-from safeland.forecast.predictors import Forecast, check_obs
+from safeland.io import WEIGHTS_DIR
+from safeland.dynamic.forecast.predictors import Forecast, check_obs
 
 DETECTOR_CLASSES_SDD = {"person": ("Pedestrian",), "two_wheeler": ("Biker", "Skater"), "vehicle": ("Car", "Cart"),
                         "large_vehicle": ("Bus", "Car")}
 # an SDD label -> the detector class whose forecaster forecasts it (Car: a car is a `vehicle` to the detector)
 SDD_DETECTOR_CLASS = {"Pedestrian": "person", "Biker": "two_wheeler", "Skater": "two_wheeler", "Cart": "vehicle",
                       "Car": "vehicle", "Bus": "large_vehicle"}
-WEIGHTS = Path(__file__).resolve().parents[1] / "weights"
+WEIGHTS = WEIGHTS_DIR
 # The shipped per-class forecasters (detector class -> checkpoint); classes not listed use the default
 # forecaster. Only classes whose own network beat the default on the SDD validation videos are here
 # (docs/forecast.md, "Forecasts by class").
@@ -121,7 +122,7 @@ def load_class_forecaster(default: str | os.PathLike | None = None,
             replace or add to the shipped ones.
         shipped: start from the shipped per-class forecasters (`SHIPPED_CLASS_WEIGHTS`, those present).
     """
-    from safeland.forecast.seq2seq import load_predictor
+    from safeland.dynamic.forecast.seq2seq import load_predictor
 
     paths = {c: p for c, p in SHIPPED_CLASS_WEIGHTS.items() if Path(p).is_file()} if shipped else {}
     for cls, path in (by_class or {}).items():

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from safeland.errors import SafelandError
+from safeland.models.seq2seq import neighbour_width
 
 ETH_UCY_SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
 # Which recordings belong to each scene (file-name prefixes of the leave-one-out splits). uni_examples and
@@ -79,7 +80,7 @@ def _empty(p: Path, what: str) -> SafelandError:
 def _check_rows(p: Path, frame: np.ndarray, track: np.ndarray, lines: np.ndarray) -> None:
     """Frame numbers whole and in 0..MAX_FRAME, agent ids whole, each agent once per frame, or a SafelandError
     naming the first bad line (`lines`: the file line of each row)."""
-    from safeland.track.mot import MAX_FRAME
+    from safeland.dynamic.track.mot import MAX_FRAME
 
     checks = (
         ((frame != np.rint(frame)) | (frame < 0) | (frame > MAX_FRAME),
@@ -133,7 +134,7 @@ def read_eth_ucy(path: str | os.PathLike) -> TrackSet:
                     xy=a[:, 2:4].copy(), frame_step=ETH_UCY_FRAME_STEP, unit="m", m_per_unit=1.0, source=str(p))
 
 
-def read_sdd(path: str | os.PathLike, m_per_px: float | None = None, subsample: int = SDD_SUBSAMPLE,
+def read_sdd(path: str | os.PathLike, gsd_m: float | None = None, subsample: int = SDD_SUBSAMPLE,
              labels: tuple[str, ...] | None = None, phase: int = 0) -> TrackSet:
     """Read a Stanford Drone `annotations.txt` as box centres in pixels, subsampled to 2.5 fps.
 
@@ -143,7 +144,7 @@ def read_sdd(path: str | os.PathLike, m_per_px: float | None = None, subsample: 
 
     Args:
         path: the annotations file.
-        m_per_px: metres per pixel of this video (from `estimated_scales.yaml`), or None when unknown.
+        gsd_m: metres per pixel of this video (from `estimated_scales.yaml`), or None when unknown.
         subsample: keep every n-th frame (12 = 2.5 fps).
         labels: keep only these classes (e.g. ("Pedestrian",)); None keeps all.
         phase: keep frames with id % subsample == phase; 0 is the evaluation protocol, other phases give
@@ -181,19 +182,19 @@ def read_sdd(path: str | os.PathLike, m_per_px: float | None = None, subsample: 
     a = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
     _check_rows(p, a[:, 0], a[:, 1], np.asarray(lines, dtype=np.int64))
     return TrackSet(frame=a[:, 0].astype(np.int64), track=a[:, 1].astype(np.int64), xy=a[:, 2:4].copy(),
-                    frame_step=subsample, unit="px", m_per_unit=m_per_px, source=str(p),
+                    frame_step=subsample, unit="px", m_per_unit=gsd_m, source=str(p),
                     label=np.asarray(labs, dtype=object))
 
 
-def read_mot(path: str | os.PathLike, frame_step: int = 1, m_per_px: float | None = None) -> TrackSet:
+def read_mot_tracks(path: str | os.PathLike, frame_step: int = 1, gsd_m: float | None = None) -> TrackSet:
     """Read a MOTChallenge track/ground-truth file (`frame,id,left,top,width,height,...`) as box centres.
 
-    The file is read by `safeland.track.read_mot` (the one MOT reader: frame numbers whole in 1..MAX_FRAME,
+    The file is read by `safeland.dynamic.track.read_mot` (the one MOT reader: frame numbers whole in 1..MAX_FRAME,
     no negative ids, each id once per frame; detections (id = -1) are refused). Frames whose id minus 1 is
     a multiple of `frame_step` are kept (MOT frame ids start at 1). In ground truth files (9 columns) rows
     with conf = 0 ("ignore") are dropped.
     """
-    from safeland.track.mot import read_mot as read_mot_rows
+    from safeland.dynamic.track.mot import read_mot as read_mot_rows
 
     p = _check_file(path)
     if frame_step < 1:
@@ -204,7 +205,7 @@ def read_mot(path: str | os.PathLike, frame_step: int = 1, m_per_px: float | Non
         keep &= mot.conf != 0
     b = mot.boxes_xywh[keep]
     return TrackSet(frame=mot.frame[keep], track=mot.ids[keep], xy=b[:, :2] + 0.5 * b[:, 2:4],
-                    frame_step=frame_step, unit="px", m_per_unit=m_per_px, source=str(p))
+                    frame_step=frame_step, unit="px", m_per_unit=gsd_m, source=str(p))
 
 
 def read_sdd_scales(path: str | os.PathLike) -> dict[str, float]:
@@ -216,7 +217,7 @@ def read_sdd_scales(path: str | os.PathLike) -> dict[str, float]:
         data = yaml.safe_load(p.read_text(encoding="utf-8"))
         return {f"{scene}/{video}": float(v["scale"]) for scene, vids in data.items() for video, v in vids.items()}
     except (yaml.YAMLError, AttributeError, KeyError, TypeError, ValueError) as exc:
-        raise SafelandError(f"{p}: not a scales file of the form scene: videoN: scale: m_per_px ({exc})") from None
+        raise SafelandError(f"{p}: not a scales file of the form scene: videoN: scale: metres per pixel ({exc})") from None
 
 
 def window_rows(ts: TrackSet, obs: int, pred: int, stride: int = 1) -> np.ndarray:
@@ -266,11 +267,6 @@ def windows(ts: TrackSet, obs: int, pred: int, stride: int = 1, neighbours: int 
         return wins
     last = rows[:, obs - 1]
     return wins, neighbour_states(ts, ts.frame[last], ts.track[last], neighbours, history=neighbour_history)
-
-
-def neighbour_width(history: int = 1) -> int:
-    """Values per neighbour state: position (2) and `history` displacements (2 each)."""
-    return 2 + 2 * int(history)
 
 
 def neighbour_states(ts: TrackSet, frame: np.ndarray, track: np.ndarray, k: int, history: int = 1) -> np.ndarray:
@@ -380,7 +376,7 @@ def sdd_video_dirs(root: str | os.PathLike, videos: str | tuple[str, ...] | list
 
 def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, scene: str | None = None,
                  split: str = "test", frame_step: int | None = None, stride: int = 1,
-                 m_per_px: float | None = None, labels: tuple[str, ...] | None = None, neighbours: int = 0,
+                 gsd_m: float | None = None, labels: tuple[str, ...] | None = None, neighbours: int = 0,
                  neighbour_history: int = 1, phases: int = 1) -> dict:
     """Windows of a dataset selection, plus units.
 
@@ -389,7 +385,7 @@ def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, sce
             "sdd" (root = the sdd folder; scene = split name, scene or scene/videoN; default the test split),
             "mot" (root = a MOT track/gt file, or a sequence folder holding gt/gt.txt).
         frame_step: SDD/MOT subsampling in frames (default 12 for SDD, 1 for MOT); ignored for ETH/UCY.
-        m_per_px: metres per pixel for MOT (SDD reads estimated_scales.yaml).
+        gsd_m: metres per pixel for MOT (SDD reads estimated_scales.yaml).
         neighbours: if > 0, also the states of up to this many other agents at each window's last observed
             frame ("neighbours", see `neighbour_states`; for the social seq2seq model), each with
             `neighbour_history` past displacements.
@@ -421,14 +417,14 @@ def load_windows(dataset: str, root: str | os.PathLike, obs: int, pred: int, sce
         sub = frame_step or SDD_SUBSAMPLE
         if not 1 <= int(phases) <= sub:
             raise SafelandError(f"phases must be 1..{sub} (the sampling phases of a {sub}-frame step), got {phases}")
-        tsets = [read_sdd(root / v / "annotations.txt", m_per_px=table.get(v), subsample=sub, labels=labels,
+        tsets = [read_sdd(root / v / "annotations.txt", gsd_m=table.get(v), subsample=sub, labels=labels,
                           phase=ph) for v in vids for ph in range(int(phases))]
     elif dataset == "mot":
         p = Path(root)
         if p.is_dir():
             p = p / "gt" / "gt.txt"
         unit = "px"
-        tsets = [read_mot(p, frame_step=frame_step or 1, m_per_px=m_per_px)]
+        tsets = [read_mot_tracks(p, frame_step=frame_step or 1, gsd_m=gsd_m)]
     else:
         raise SafelandError(f"--dataset {dataset!r}: unknown; choose eth_ucy, sdd or mot")
     recording, last_frames = [], []

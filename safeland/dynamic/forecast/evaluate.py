@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from safeland.errors import SafelandError
-from safeland.forecast.data import load_windows
-from safeland.forecast.predictors import ConstantVelocity, ade_fde
+from safeland.dynamic.forecast.data import load_windows
+from safeland.dynamic.forecast.predictors import ConstantVelocity, ade_fde
 
 
 def make_predictor(model: str, pred_len: int):
@@ -18,7 +18,7 @@ def make_predictor(model: str, pred_len: int):
     path (a forecaster written by `safeland train` with task: forecast)."""
     if model == "cv":
         return ConstantVelocity(pred_len)
-    from safeland.forecast.seq2seq import load_predictor
+    from safeland.dynamic.forecast.seq2seq import load_predictor
 
     if model in ("seq2seq", "default"):
         return load_predictor(None)
@@ -38,11 +38,11 @@ def evaluate_windows(predictor, wins: np.ndarray, obs: int, gsd_m: np.ndarray | 
         neighbours: float (N, K, W) other agents at each window's last observed step (`load_windows`), for a
             social seq2seq model.
         scene_memory: `SceneMemory` settings ({} = its defaults): correct the forecasts of each recording
-            with the errors made on its earlier agents, replayed in time order (`safeland.forecast.memory`).
+            with the errors made on its earlier agents, replayed in time order (`safeland.dynamic.forecast.memory`).
         timeline: with scene_memory, when each window was observed: the "recording", "last_frame" and
             "frame_steps" entries of `load_windows`.
         classes: (N,) each window's class name (`load_windows`' "labels"), for a forecaster by class
-            (`safeland.forecast.classes.ClassForecaster`); other forecasters ignore it.
+            (`safeland.dynamic.forecast.classes.ClassForecaster`); other forecasters ignore it.
 
     Returns:
         {"n", "ade", "fde"} in data units, plus "ade_m", "fde_m" where scales are known; where the predictor
@@ -98,7 +98,7 @@ def with_scene_memory(pred: np.ndarray, wins: np.ndarray, obs: int, scales: np.n
     """Forecasts (N, P, 2, data units) corrected by a fresh scene memory per recording (working in metres),
     per recording the memory's final choice: {"recording", "leaders" (per speed group), "scored"}, and the
     memory's sigma (N, P, data units) for the forecaster's `sigma` (None if not given)."""
-    from safeland.forecast.memory import SceneMemory, replay
+    from safeland.dynamic.forecast.memory import SceneMemory, replay
 
     if timeline is None:
         raise SafelandError("scene memory needs to know when each window was observed (load_windows' "
@@ -139,7 +139,7 @@ def evaluate_predictor(predictor, dataset: str, root: str | os.PathLike, obs: in
     k = int(getattr(predictor, "neighbours", 0))
     d = load_windows(dataset, root, obs, pred, neighbours=k,
                      neighbour_history=int(getattr(predictor, "neighbour_history", 1)), scene=scene, split=split,
-                     frame_step=frame_step, m_per_px=gsd_m, labels=labels, phases=phases)
+                     frame_step=frame_step, gsd_m=gsd_m, labels=labels, phases=phases)
     return evaluate_windows(predictor, d["windows"], obs, d["m_per_unit"], d.get("neighbours"),
                             scene_memory=scene_memory, timeline=d, classes=d.get("labels")), d
 
@@ -149,7 +149,7 @@ def evaluate(dataset: str, root: str | os.PathLike, model: str = "cv", obs: int 
              gsd_m: float | None = None, labels: tuple[str, ...] | None = None,
              scene_memory: dict | None = None) -> dict:
     """Load windows, run the predictor, return a JSON-ready dict (see `evaluate_windows`)."""
-    from safeland.forecast.memory import SceneMemory
+    from safeland.dynamic.forecast.memory import SceneMemory
 
     predictor = make_predictor(model, pred)
     figures, d = evaluate_predictor(predictor, dataset, root, obs, pred, scene=scene, split=split,

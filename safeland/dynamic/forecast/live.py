@@ -1,6 +1,6 @@
 """Live forecasting from a tracker's output, one call per sampled frame, with the scene memory learning as it goes.
 
-    from safeland.forecast.live import LiveForecaster
+    from safeland.dynamic.forecast.live import LiveForecaster
     live = LiveForecaster(gsd_m=0.05, frame_step=12)      # shipped seq2seq, scene memory on
     for frame, ids, xy in tracker_output:                       # every 12th video frame (2.5 fps at 30 fps)
         fc = live.update(frame, ids, xy)                        # Forecast: mean (N, 12, 2), sigma, in xy's units
@@ -9,7 +9,7 @@ It keeps each track's recent past, feeds the forecaster the other tracks of the 
 the forecasts with a `SceneMemory`, and hands the memory every forecast (made from a full history) once its
 future has been seen, with what each of the memory's candidate settings forecast for it (their scores pick the
 setting it uses). Everything it keeps is in one ground-fixed frame. Under a moving camera, pass the
-ego-motion of each frame (`safeland.egomotion.EgoMotion`):
+ego-motion of each frame (`safeland.dynamic.egomotion.EgoMotion`):
 
     motion = ego.update(image, mask)                            # a CameraMotion
     fc = live.update(frame, ids, centres_px, H_ref_to_cur=motion.H_ref_to_cur, reference_index=motion.reference_index)
@@ -25,11 +25,11 @@ import os
 
 import numpy as np
 
-from safeland.egomotion import map_points
+from safeland.dynamic.egomotion import map_points
 from safeland.errors import SafelandError
-from safeland.forecast.data import TrackSet, neighbour_states
-from safeland.forecast.memory import SceneMemory
-from safeland.forecast.predictors import Forecast, extrapolate_history
+from safeland.dynamic.forecast.data import TrackSet, neighbour_states
+from safeland.dynamic.forecast.memory import SceneMemory
+from safeland.dynamic.forecast.predictors import Forecast, extrapolate_history
 
 
 class LiveForecaster:
@@ -38,7 +38,7 @@ class LiveForecaster:
     Args:
         predictor: a forecaster with `predict`, or the path of a seq2seq checkpoint (default: the shipped seq2seq
             ensemble); the seq2seq model gets `gsd_m` and the neighbours, others (constant velocity) only the tracks.
-            A forecaster by class (`safeland.forecast.classes.ClassForecaster`) also gets each track's class
+            A forecaster by class (`safeland.dynamic.forecast.classes.ClassForecaster`) also gets each track's class
             name (`update(..., classes=...)`).
         memory: True = a `SceneMemory` with its defaults, a `SceneMemory` to use, or None = no memory.
         gsd_m: metres per unit of the positions given (1.0 = metres).
@@ -48,7 +48,7 @@ class LiveForecaster:
     def __init__(self, predictor=None, memory: SceneMemory | bool | None = True, gsd_m: float = 1.0,
                  frame_step: int = 1):
         if predictor is None or isinstance(predictor, (str, os.PathLike)):
-            from safeland.forecast.seq2seq import load_predictor
+            from safeland.dynamic.forecast.seq2seq import load_predictor
 
             predictor = load_predictor(predictor)
         if not (np.isfinite(gsd_m) and gsd_m > 0) or int(frame_step) < 1:

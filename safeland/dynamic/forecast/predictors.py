@@ -30,7 +30,7 @@ class Forecast:
 
 class Forecaster(Protocol):
     """Anything with `predict(obs (N, T_obs, 2)) -> Forecast` and a horizon `pred_len`: `ConstantVelocity`,
-    `seq2seq.Seq2SeqPredictor`. (Not `safeland.inference.Predictor`, which turns an image into a safety map.)"""
+    `seq2seq.Seq2SeqPredictor`. (Not `safeland.static.predictor.Predictor`, which turns an image into a safety map.)"""
 
     pred_len: int
 

@@ -5,7 +5,7 @@ sizes, velocities and covariances through H's Jacobian at the box centre (a firs
 approximation: x-sizes scale by the norm of the Jacobian's first column, y-sizes by the norm of its second).
 OC-SORT's observation history (last observations, direction vector, frozen ORU state) is mapped too, so its
 observation-centric steps compare like with like. The tracklets' internals are reached only through
-`safeland.track.trackers_adapter`.
+`safeland.dynamic.track.trackers_adapter`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from safeland.errors import SafelandError
-from safeland.track import trackers_adapter as adapter
+from safeland.dynamic.track import trackers_adapter as adapter
 
 __all__ = ["check_homography", "follow_unproven_tracklets", "homography_jacobian", "unwarped_boxes", "warp_box_xyxy",
            "warp_tracklets"]

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from safeland.errors import SafelandError
-from safeland.track.mot import MotData, empty_mot, read_mot
-from safeland.track.trackers_adapter import box_iou
+from safeland.dynamic.track.mot import MotData, empty_mot, read_mot
+from safeland.dynamic.track.trackers_adapter import box_iou
 
 __all__ = ["evaluate_mot", "evaluate_mot_files", "prepare"]
 

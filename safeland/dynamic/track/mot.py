@@ -1,4 +1,4 @@
-"""MOTChallenge files: `MotData`, `read_mot` (the one reader, also behind `safeland.forecast.data.read_mot`)
+"""MOTChallenge files: `MotData`, `read_mot` (the one reader, also behind `safeland.dynamic.forecast.data.read_mot_tracks`)
 and `write_mot`.
 
 Lines are `frame,id,left,top,width,height,conf,x,y,z` (MOT15 and results) or

@@ -28,7 +28,7 @@ def _ocsort(**kw: Any):
 def _botsort(**kw: Any):
     from trackers import BoTSORTTracker
 
-    # The homography comes from safeland.egomotion; BoT-SORT's own image-based CMC would estimate a second,
+    # The homography comes from safeland.dynamic.egomotion; BoT-SORT's own image-based CMC would estimate a second,
     # possibly different, camera motion (and needs the frames), so it is off unless asked for.
     kw.setdefault("enable_cmc", False)
     return BoTSORTTracker(**kw)

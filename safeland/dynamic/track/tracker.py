@@ -3,7 +3,7 @@
 
 Camera-motion compensation: every `trackers` tracker predicts its tracklets at the top of `update()`, before
 any association; right after that predict (`trackers_adapter.hook_predict`) the tracklets' states are mapped
-from the previous frame's pixels to the current frame's with the given homography (`safeland.track.cmc`).
+from the previous frame's pixels to the current frame's with the given homography (`safeland.dynamic.track.cmc`).
 BoT-SORT's own image-based CMC is switched off by default (`registry`) so that one ego-motion estimate is
 used for everything.
 """
@@ -17,10 +17,10 @@ from typing import Any
 import numpy as np
 
 from safeland.errors import SafelandError
-from safeland.track import trackers_adapter as adapter
-from safeland.track.cmc import check_homography, follow_unproven_tracklets, unwarped_boxes, warp_tracklets
-from safeland.track.mot import MotData, empty_mot
-from safeland.track.registry import create_tracker
+from safeland.dynamic.track import trackers_adapter as adapter
+from safeland.dynamic.track.cmc import check_homography, follow_unproven_tracklets, unwarped_boxes, warp_tracklets
+from safeland.dynamic.track.mot import MotData, empty_mot
+from safeland.dynamic.track.registry import create_tracker
 
 __all__ = ["Tracks", "MultiObjectTracker", "run_tracker_on_mot"]
 

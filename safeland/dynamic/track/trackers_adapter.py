@@ -1,6 +1,6 @@
 """The one place that knows the internals of the `trackers` package that safeland relies on.
 
-safeland's camera-motion compensation (`safeland.track.cmc`) must act between a tracker's Kalman predict and
+safeland's camera-motion compensation (`safeland.dynamic.track.cmc`) must act between a tracker's Kalman predict and
 its association step, and must move the tracklets' states. The `trackers` package has no public hook for
 that, so this module uses what `trackers` 2.6 has:
 

@@ -10,13 +10,15 @@
 - `outputs`: the annotated picture, frames.jsonl records, the report.
 
 See docs/video.md.
+
+May import: everything below `training`: the other stages of the video chain, `static` and `landing`.
 """
 
-from safeland.video.carry import DetectionCarrier
-from safeland.video.pipeline import (AUTO_DETECTION_HZ, DEFAULT_RADIUS_M, FORECAST_FPS, STAGES, FrameResult, Forecasts,
+from safeland.dynamic.video.carry import DetectionCarrier
+from safeland.dynamic.video.pipeline import (AUTO_DETECTION_HZ, DEFAULT_RADIUS_M, FORECAST_FPS, STAGES, FrameResult, Forecasts,
                                      VideoSafety, auto_detect_every)
-from safeland.video.sites import SiteDecision, SiteKeeper, choose_sites
-from safeland.video.static import StaticMapCarrier
+from safeland.dynamic.video.sites import SiteDecision, SiteKeeper, choose_sites
+from safeland.dynamic.video.static import StaticMapCarrier
 
 __all__ = ["VideoSafety", "FrameResult", "Forecasts", "STAGES", "FORECAST_FPS", "DEFAULT_RADIUS_M",
            "StaticMapCarrier", "SiteKeeper", "SiteDecision", "choose_sites", "DetectionCarrier", "AUTO_DETECTION_HZ",

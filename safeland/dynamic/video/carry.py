@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from safeland.egomotion import CameraMotion, map_points
-from safeland.track import Tracks
-from safeland.track.cmc import warp_box_xyxy
+from safeland.dynamic.egomotion import CameraMotion, map_points
+from safeland.dynamic.track import Tracks
+from safeland.dynamic.track.cmc import warp_box_xyxy
 
 
 class DetectionCarrier:

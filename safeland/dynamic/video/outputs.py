@@ -7,11 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
-from safeland.video.pipeline import STAGES, FrameResult
+from safeland.dynamic.video.pipeline import STAGES, FrameResult
+from safeland.io import SCHEMAS_DIR
 
 SCHEMA_NAME = "safeland.video.frame"
 SCHEMA_VERSION = 1
-SCHEMA_FILE = Path(__file__).resolve().parents[1] / "schemas" / "video-frames-v1.json"
+SCHEMA_FILE = SCHEMAS_DIR / "video-frames-v1.json"
 
 
 def _r(v, nd: int = 2):

@@ -1,15 +1,15 @@
 """`VideoSafety`: the one wiring of the dynamic chain (thesis Ch. 5) over a drone's video, frame by frame.
 
-    from safeland.video import VideoSafety
+    from safeland.dynamic.video import VideoSafety
     vs = VideoSafety(gsd_m=0.03, fps=25, landing=dict(footprint_m=0.5, margin_m=0.5))
     for rgb in frames:
         result = vs.update(rgb)        # FrameResult: motion, detections, tracks, forecasts, map, site, timings
 
-Each frame goes through: detection (`safeland.detect.Detector`) -> ego-motion with the detections masked
-(`safeland.egomotion.EgoMotion`) -> tracking with camera-motion compensation (`safeland.track.MultiObjectTracker`)
--> forecasting, at the forecaster's 2.5 samples per second (`safeland.dynamic.DynamicSafety.observe`) -> the
-static map (`safeland.inference.Predictor`), refreshed every `static_every` frames and carried and smoothed
-between refreshes (`static.StaticMapCarrier`) -> the dynamic map (`safeland.dynamic.apply_dynamic`) -> the landing
+Each frame goes through: detection (`safeland.dynamic.detect.Detector`) -> ego-motion with the detections masked
+(`safeland.dynamic.egomotion.EgoMotion`) -> tracking with camera-motion compensation (`safeland.dynamic.track.MultiObjectTracker`)
+-> forecasting, at the forecaster's 2.5 samples per second (`safeland.dynamic.corridors.DynamicSafety.observe`) -> the
+static map (`safeland.static.predictor.Predictor`), refreshed every `static_every` frames and carried and smoothed
+between refreshes (`static.StaticMapCarrier`) -> the dynamic map (`safeland.dynamic.corridors.apply_dynamic`) -> the landing
 site with hysteresis (`sites.SiteKeeper`, the one `select_sites` call in `sites.choose_sites`).
 
 Maps are made on a "map grid": the frame scaled so that its long side is `map_px` (default 640; a 1280x720
@@ -27,15 +27,15 @@ from typing import Iterator
 import cv2
 import numpy as np
 
-from safeland.dynamic import DynamicSafety, apply_dynamic
-from safeland.egomotion import CameraMotion, EgoMotion, boxes_to_mask, map_points
+from safeland.dynamic.corridors import DynamicSafety, apply_dynamic
+from safeland.dynamic.egomotion import CameraMotion, EgoMotion, boxes_to_mask, map_points
 from safeland.errors import SafelandError
-from safeland.track import MultiObjectTracker, Tracks
-from safeland.track.registry import detector_thresholds
+from safeland.dynamic.track import MultiObjectTracker, Tracks
+from safeland.dynamic.track.registry import detector_thresholds
 from safeland.types import LandingSite, SafetyMap
-from safeland.video.carry import DetectionCarrier
-from safeland.video.sites import SiteDecision, SiteKeeper, choose_sites
-from safeland.video.static import StaticMapCarrier
+from safeland.dynamic.video.carry import DetectionCarrier
+from safeland.dynamic.video.sites import SiteDecision, SiteKeeper, choose_sites
+from safeland.dynamic.video.static import StaticMapCarrier
 
 FORECAST_FPS = 2.5  # the forecasters' sample rate
 # detect_every="auto" runs the detector at this rate or faster: every 2nd frame of 25-30 fps video, every frame
@@ -79,7 +79,7 @@ class FrameResult:
     site: LandingSite | None  # map-grid pixels
     refusal: str | None
     switched: bool
-    site_event: str  # safeland.video.sites.EVENTS: kept, new, unacceptable, better, best, refused
+    site_event: str  # safeland.dynamic.video.sites.EVENTS: kept, new, unacceptable, better, best, refused
     site_score: float  # mean safety score in the site's footprint (NaN without a site)
     timings_ms: dict[str, float]
     map_scale: float  # map-grid pixels per frame pixel
@@ -103,17 +103,17 @@ class VideoSafety:
     Args:
         gsd_m: ground metres per frame pixel (nadir camera).
         fps: frames per second of the video (the forecaster samples it at 2.5 per second).
-        detector: a `safeland.detect.Detector`, a detector path, or "default" (the shipped one).
-        predictor: the static safety model: a `safeland.inference.Predictor`, a model path, "default", or None
+        detector: a `safeland.dynamic.detect.Detector`, a detector path, or "default" (the shipped one).
+        predictor: the static safety model: a `safeland.static.predictor.Predictor`, a model path, "default", or None
             (all ground safe: only the agents decide).
         backend: "torch" or "onnx", for a detector or predictor given by path.
         forecaster: "seq2seq" (the shipped forecaster by class with its scene memory: each track forecast by
-            the network of its detector class, `safeland.forecast.classes`), "current" (each agent a disc where
+            the network of its detector class, `safeland.dynamic.forecast.classes`), "current" (each agent a disc where
             it stands), "none" (agents not drawn: the static map alone), or a `LiveForecaster`.
         class_forecasters: with "seq2seq", detector class -> forecaster checkpoint (None = the default network
             for that class), replacing or adding to the shipped per-class forecasters.
-        tracker: a `safeland.track.TRACKERS` key. With a detector, its score thresholds are the detector's
-            (`safeland.track.registry.detector_thresholds`).
+        tracker: a `safeland.dynamic.track.TRACKERS` key. With a detector, its score thresholds are the detector's
+            (`safeland.dynamic.track.registry.detector_thresholds`).
         static_every: run the static model every N frames (carried through the homography in between).
         smoothing: weight of the past in the static map's exponential average, [0, 1) (0: none).
         hysteresis: keep the site while acceptable (False: the best site of every frame).
@@ -127,7 +127,7 @@ class VideoSafety:
         zooms: working-resolution factors of the static map (`Predictor.predict_cautious`); (1,) = one pass.
         threads: torch / onnxruntime threads for models loaded here.
         detect_every: run the detector on every N-th frame only, carrying detections and tracks through the
-            frames in between (`safeland.video.carry`); 1 = every frame; "auto" (default) = the largest N that
+            frames in between (`safeland.dynamic.video.carry`); 1 = every frame; "auto" (default) = the largest N that
             keeps `AUTO_DETECTION_HZ` detections a second (`auto_detect_every`). The tracker then steps on
             detection frames only. Frames the forecaster samples, frames with unreliable camera motion and the
             first frame of a camera reference are always detected.
@@ -161,8 +161,8 @@ class VideoSafety:
         if class_forecasters and forecaster != "seq2seq":
             raise SafelandError("class_forecasters go with forecaster='seq2seq' (the forecaster by class)")
         if forecaster == "seq2seq":
-            from safeland.forecast.classes import load_class_forecaster
-            from safeland.forecast.live import LiveForecaster
+            from safeland.dynamic.forecast.classes import load_class_forecaster
+            from safeland.dynamic.forecast.live import LiveForecaster
 
             forecaster = LiveForecaster(load_class_forecaster(by_class=class_forecasters), gsd_m=self.gsd_m,
                                         frame_step=self.step)
@@ -226,17 +226,10 @@ class VideoSafety:
         """
         import supervision as sv
 
-        rgb = np.asarray(frame_rgb)
-        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8 or min(rgb.shape[:2]) < 32:
-            raise SafelandError(f"frame {self.index + 1}: expected a uint8 RGB (H, W, 3) frame of at least 32x32 "
-                                f"pixels, got {rgb.dtype} {rgb.shape}")
+        rgb = self._accept_frame(frame_rgb)
         h, w = rgb.shape[:2]
         ahead, self._ahead = self._ahead, None
         prefetched = ahead[1] if ahead is not None and ahead[0] is frame_rgb else None
-        if self._shape is not None and (h, w) != self._shape:
-            raise SafelandError(f"frame {self.index + 1} is {w}x{h} but earlier frames are "
-                                f"{self._shape[1]}x{self._shape[0]}; a video has one frame size")
-        self._shape = (h, w)
         self.index += 1
         k = self.index
         t = k / self.fps if t is None else float(t)
@@ -250,19 +243,7 @@ class VideoSafety:
             ms[stage] = ms.get(stage, 0.0) + 1000.0 * (now - clock)
             clock = now
 
-        # Work that needs no detections starts now in worker threads, so that it runs while the detector does
-        # (onnxruntime and OpenCV release the GIL): the static model on the frames its schedule refreshes, and the
-        # previous frame's share of the ego-motion estimate. Same results as one stage after the other.
-        early = prepared = None
-        if self.overlap:
-            if self._worker is None:
-                from concurrent.futures import ThreadPoolExecutor
-
-                self._worker = ThreadPoolExecutor(max_workers=3, thread_name_prefix="safeland-video")
-            if self.predictor is not None and self.static.due(k):
-                early = self._worker.submit(self._static_map, rgb, grid)
-            if self.ego is not None and tracks is None:
-                prepared = self._worker.submit(self.ego.prepare)
+        early, prepared = self._start_early_work(k, rgb, grid, tracks)
         detecting = tracks is None and detections is None
         if detecting and self.detector is None:
             raise SafelandError("VideoSafety was built without a detector; pass detections= to update")
@@ -332,6 +313,36 @@ class VideoSafety:
                            site_score=decision.score,
                            timings_ms=ms, map_scale=scale, detected=not skip)
 
+    def _accept_frame(self, frame_rgb) -> np.ndarray:
+        """The frame as a uint8 RGB array of at least 32x32 pixels and of the video's one size."""
+        rgb = np.asarray(frame_rgb)
+        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8 or min(rgb.shape[:2]) < 32:
+            raise SafelandError(f"frame {self.index + 1}: expected a uint8 RGB (H, W, 3) frame of at least 32x32 "
+                                f"pixels, got {rgb.dtype} {rgb.shape}")
+        h, w = rgb.shape[:2]
+        if self._shape is not None and (h, w) != self._shape:
+            raise SafelandError(f"frame {self.index + 1} is {w}x{h} but earlier frames are "
+                                f"{self._shape[1]}x{self._shape[0]}; a video has one frame size")
+        self._shape = (h, w)
+        return rgb
+
+    def _start_early_work(self, k: int, rgb: np.ndarray, grid, tracks):
+        """Work that needs no detections, started in worker threads so that it runs while the detector does
+        (onnxruntime and OpenCV release the GIL): the static model on the frames its schedule refreshes, and the
+        previous frame's share of the ego-motion estimate. Same results as one stage after the other.
+        Returns the two futures (None where nothing was started)."""
+        early = prepared = None
+        if self.overlap:
+            if self._worker is None:
+                from concurrent.futures import ThreadPoolExecutor
+
+                self._worker = ThreadPoolExecutor(max_workers=3, thread_name_prefix="safeland-video")
+            if self.predictor is not None and self.static.due(k):
+                early = self._worker.submit(self._static_map, rgb, grid)
+            if self.ego is not None and tracks is None:
+                prepared = self._worker.submit(self.ego.prepare)
+        return early, prepared
+
     def run(self, frames) -> Iterator[tuple[np.ndarray, FrameResult]]:
         """`update` over a video's frames (any iterable of uint8 RGB arrays), yielding (frame, result) in order.
         One frame is read ahead, so that its detection runs while the current frame's later stages do
@@ -370,7 +381,7 @@ class VideoSafety:
 
     def _class_names(self, dets, tracks: Tracks) -> list[str]:
         """Each track's detector class name: its detection's, else its class id's (a track without one: person)."""
-        from safeland.detect import CLASSES
+        from safeland.dynamic.detect import CLASSES
 
         names = dets.data.get("class_name") if hasattr(dets, "data") else None
         classes = self.detector.classes if self.detector is not None else CLASSES
@@ -510,7 +521,7 @@ def _load_detector(detector, backend: str, threads, conf):
         return None
     if hasattr(detector, "detect"):
         return detector
-    from safeland.detect import Detector
+    from safeland.dynamic.detect import Detector
 
     kw = {} if conf is None else {"conf": conf}
     return Detector.load(detector, backend=backend, threads=threads, **kw)
@@ -522,7 +533,7 @@ def _load_predictor(predictor, backend: str, threads):
     if hasattr(predictor, "predict"):
         p = predictor
     else:
-        from safeland.inference import Predictor
+        from safeland.static.predictor import Predictor
 
         p = Predictor.load(predictor, backend=backend, threads=threads)
     if p.input_mode != "rgb" or p.levels != 5:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from safeland.egomotion import map_points
+from safeland.dynamic.egomotion import map_points
 from safeland.errors import SafelandError
 from safeland.landing.geometry import image_to_ground
 from safeland.landing.selection import SiteSelection, disc_mask, ranks_on_five_levels

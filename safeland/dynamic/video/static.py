@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safeland.egomotion import CameraMotion, warp_map
+from safeland.dynamic.egomotion import CameraMotion, warp_map
 from safeland.errors import SafelandError
 from safeland.types import IGNORE, SafetyMap
 

@@ -4,9 +4,11 @@
     train = SafetyDataset(reader.samples("train"), "aeroscapes-train", resize_px=512, augment=True)
 
 Torch is imported only by `SafetyDataset` / `concat_datasets` users (lazily), so readers stay light.
+
+May import: the base modules, `labels`, `sim`, `models`, `static` (the DFI cues) and `dynamic`.
 """
 
-from safeland.datasets.readers import (
+from safeland.training.datasets.readers import (
     READERS,
     AeroScapesReader,
     FolderReader,
@@ -19,7 +21,7 @@ from safeland.datasets.readers import (
     create_reader,
     detect_reader,
 )
-from safeland.datasets.splits import SCHEMES, SPLITS, hashed_group_split, random_split, split_samples
+from safeland.training.datasets.splits import SCHEMES, SPLITS, hashed_group_split, random_split, split_samples
 
 __all__ = [
     "READERS", "Reader", "Sample", "AeroScapesReader", "SemanticDroneReader", "MidAirReader", "UAVidReader",
@@ -28,8 +30,8 @@ __all__ = [
 ]
 
 
-def __getattr__(name):  # lazy: keeps `import safeland.datasets` free of torch
+def __getattr__(name):  # lazy: keeps `import safeland.training.datasets` free of torch
     if name in ("SafetyDataset", "apply_haze", "concat_datasets", "load_depth_m", "read_float16_png"):
-        from safeland.datasets import torch_dataset
+        from safeland.training.datasets import torch_dataset
         return getattr(torch_dataset, name)
-    raise AttributeError(f"module 'safeland.datasets' has no attribute {name!r}")
+    raise AttributeError(f"module 'safeland.training.datasets' has no attribute {name!r}")

@@ -1,7 +1,7 @@
 """Detection ground truth: COCO JSON, YOLO txt folders, VisDrone txt and AeroScapes masks, as one sample type.
 
 Every reader returns `DetectionSample`s with boxes as float32 (N, 4) `xyxy` pixel edges and `class_ids` into
-`safeland.detect.CLASSES` (source names mapped by `classes.SOURCE_CLASSES`; unmapped classes are dropped and
+`safeland.dynamic.detect.CLASSES` (source names mapped by `classes.SOURCE_CLASSES`; unmapped classes are dropped and
 counted in the reader's `dropped` result). Splits of the shared sets go by group (sequence, video place, id block),
 never by frame: `shared_detection_samples(name, root, split)`.
 """
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from safeland.detect.classes import CLASSES, class_id
+from safeland.labels.agents import CLASSES, class_id
 from safeland.errors import SafelandError
 
 IMAGE_EXTS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
@@ -246,7 +246,7 @@ def mask_boxes(mask: np.ndarray, agents: dict[int, str] = AEROSCAPES_AGENTS,
 
 def read_aeroscapes_boxes(root: str | os.PathLike) -> list[DetectionSample]:
     """Samples of AeroScapes (shared or official layout) with boxes from its masks (see `mask_boxes`)."""
-    from safeland.datasets import create_reader
+    from safeland.training.datasets import create_reader
     from safeland.io import read_label_image
 
     reader = create_reader("aeroscapes", Path(root))
@@ -264,7 +264,7 @@ SHARED_SETS = ("semantic_drone", "cats_cars", "sar_beaches", "aeroscapes")
 
 def _split_semantic_drone(s: DetectionSample) -> str:
     # the segmentation data's id blocks: [100k, +80) train, [+80, +90) val, [+90, +100) test
-    from safeland.datasets.readers import SemanticDroneReader
+    from safeland.training.datasets.readers import SemanticDroneReader
 
     pos = int(re.search(r"\d+", s.id).group()) % (10 * SemanticDroneReader.BLOCK)
     return "train" if pos < 80 else "val" if pos < 90 else "test"
@@ -308,7 +308,7 @@ def shared_detection_samples(name: str, root: str | os.PathLike, split: str = "t
     if split not in ("train", "val", "test", "all"):
         raise SafelandError(f"split must be one of train, val, test, all; got {split!r}")
     if name == "aeroscapes":
-        from safeland.datasets.readers import AeroScapesReader
+        from safeland.training.datasets.readers import AeroScapesReader
 
         samples = read_aeroscapes_boxes(root)
         table = AeroScapesReader.FIXED_SPLITS

@@ -1,6 +1,6 @@
 """Training samples for the CenterNet detector: random scale, crop and flips, with dense CenterNet targets.
 
-Each item is a fixed-size crop, so batches stack and the ordinary training loop (`safeland.train`) runs
+Each item is a fixed-size crop, so batches stack and the ordinary training loop (`safeland.training.train`) runs
 unchanged. Scale augmentation covers both ways the detector sees an image at run time: the whole frame
 resized to the detector's input size (`full_frame_px` on its long side), and native-resolution slices
 (SAHI-style sliced inference). Crops are centred on an object most of the time, since objects cover a small
@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import torch
 
-from safeland.detect.readers import DetectionSample
+from safeland.training.datasets.detection import DetectionSample
 from safeland.models.centernet import STRIDE
 
 SIGMA_ALPHA = 0.54  # TTFNet's Gaussian: sigma = alpha * box side / 6 (in heat-map cells)

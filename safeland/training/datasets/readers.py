@@ -2,7 +2,7 @@
 
 Each reader takes the dataset root, detects which on-disk layout it holds (the team's shared copies or the
 official downloads) and lists `Sample` records. `reader.samples(split)` returns one split; see
-`safeland.datasets.splits` and docs/datasets.md for how splits are made.
+`safeland.training.datasets.splits` and docs/datasets.md for how splits are made.
 """
 
 from __future__ import annotations
@@ -133,7 +133,7 @@ class Reader:
                 fold F of N over whole groups).
             seed: shuffling seed of the "random" scheme.
         """
-        from safeland.datasets.splits import split_samples
+        from safeland.training.datasets.splits import split_samples
         return split_samples(self, split, scheme=scheme, seed=seed)
 
     def group_of(self, sample: Sample) -> str:
@@ -144,7 +144,7 @@ class Reader:
         """Split of one sample under the "sequence" scheme (subclasses with fixed tables override)."""
         table = getattr(self, "_group_table", None)
         if table is None:
-            from safeland.datasets.splits import hashed_group_split
+            from safeland.training.datasets.splits import hashed_group_split
             table = self._group_table = hashed_group_split(self.all_samples(), key=self.group_of)
         return table[self.group_of(sample)]
 

@@ -163,7 +163,7 @@ class SafetyDataset(Dataset):
         target: "ranks" -> item["ranks"] int64 (H, W), 255 = ignored; "scores" -> item["scores"] float32
             (H, W) in [0, 1] and item["valid"] bool (H, W) (False = ignored, exclude from the loss); "both" ->
             all three from one read of the image and mask (evaluation of score models).
-        with_dfi: add item["dfi"] float32 (3, H, W) (depth, flatness, inclination from `safeland.cues.dfi`);
+        with_dfi: add item["dfi"] float32 (3, H, W) (depth, flatness, inclination from `safeland.static.cues.dfi`);
             needs depth in every sample.
         crop_px: int or (h, w): random crop when augmenting, centre crop otherwise (after resizing).
         resize_px: int or (h, w): resize everything first (images area/linear, labels nearest).
@@ -268,11 +268,11 @@ class SafetyDataset(Dataset):
         if self.with_dfi or hazed:
             depth = self._depth(sample, image.shape[:2])
         if self.with_dfi:
-            from safeland.cues import dfi, up_from_pitch
+            from safeland.static.cues import dfi, up_from_pitch
             cues = np.asarray(dfi(depth, K=None, hfov_deg=sample.hfov_deg, up=up_from_pitch(sample.pitch_deg)),
                               dtype=np.float32)
             if cues.shape != image.shape[:2] + (3,):
-                raise SafelandError(f"safeland.cues.dfi returned shape {cues.shape}, expected {image.shape[:2] + (3,)}")
+                raise SafelandError(f"safeland.static.cues.dfi returned shape {cues.shape}, expected {image.shape[:2] + (3,)}")
             layers["dfi"] = cues
         if hazed:
             # Far-away (sky) depth -> infinity so that haze normalises the ground by its own depth range.
