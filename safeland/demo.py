@@ -11,6 +11,7 @@ simulator's ground truth.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,21 @@ BODY_RADIUS_M = 0.5  # of the moving agents, for their forecast corridors
 N_OBSERVED, N_FUTURE = 20, 24  # frames of the simulated flight at 5 fps: seen, then used as the truth
 
 
+def _ground_line(predictor, gsd: float) -> str:
+    """What the model could and could not resolve at the scene's ground resolution, for the report."""
+    g = predictor.ground
+    if g is None:
+        return "the model records no working ground resolution; it sees the scene at its training short side."
+    person_px = 0.5 / g.working_m
+    return (f"the scene was resampled from {gsd * 100:.1f} to the model's working {g.working_m * 100:.1f} cm/px "
+            f"(trained on {g.train_m[0] * 100:.1f}-{g.train_m[1] * 100:.1f} cm/px), where a person (0.5 m) spans "
+            f"{person_px:.0f} px and a car (4.5 m) {4.5 / g.working_m:.0f} px. It resolves ground down to "
+            f"{g.resolves_m * 100:.1f} cm/px: "
+            + ("this scene is within that band." if g.resolves(gsd) else
+               "this scene is coarser, so its maps lose confidence and no site is chosen.")
+            + " Objects under about two working pixels (10 cm weeds, kerbs) it cannot resolve at any altitude.")
+
+
 def _static_part(out: Path, seed: int, model: str, lines: list[str]) -> None:
     from safeland import metrics
     from safeland.static import cues
@@ -35,7 +51,8 @@ def _static_part(out: Path, seed: int, model: str, lines: list[str]) -> None:
     from safeland.sim import render_scene
     from safeland.types import SafetyMap
 
-    frame = render_scene(seed=seed, size_px=(640, 480), altitude_m=40.0, pitch_deg=0.0, hfov_deg=60.0)
+    # 1280x960 from 40 m: 3.6 cm/px, inside the band the shipped model resolves (docs/ground_scale.md)
+    frame = render_scene(seed=seed, size_px=(1280, 960), altitude_m=40.0, pitch_deg=0.0, hfov_deg=60.0)
     cam = frame.camera
     dfi = cues.dfi(frame.depth_m, K=cam.K, up=cam.up_in_camera())
     write_png(out / "scene.png", frame.rgb)
@@ -46,7 +63,8 @@ def _static_part(out: Path, seed: int, model: str, lines: list[str]) -> None:
     predictor = Predictor.load(model)
     load_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    pred = predictor.predict(frame.rgb)
+    gsd = cam.gsd_m()  # the scene's ground resolution, given to the model: it resamples to its working one
+    pred = predictor.predict(frame.rgb, gsd_m=gsd)
     predict_s = time.perf_counter() - t0
     write_png(out / "pred_ranks.png", viz.rank_palette(pred.ranks))
     write_png(out / "pred_heat.png", viz.score_heat(pred.score))
@@ -54,9 +72,12 @@ def _static_part(out: Path, seed: int, model: str, lines: list[str]) -> None:
 
     amse = metrics.amse(pred.ranks, frame.ranks)
     # The landing decision uses the cautious multi-resolution map, as `safeland map --sites` does.
-    decision_map = merge_cautious([pred] + predictor.predict_zooms(frame.rgb, zooms=LANDING_ZOOMS[1:]))
+    decision_map = merge_cautious([pred] + predictor.predict_zooms(frame.rgb, zooms=LANDING_ZOOMS[1:], gsd_m=gsd))
     spec = LandingSpec(camera=cam)  # the default footprint and margin, nominal mode
     selection = select_sites(decision_map, spec)
+    too_coarse = predictor.ground_refusal(gsd)
+    if too_coarse:  # as `safeland map --sites` decides (landing_map_predictor)
+        selection = replace(selection, sites=[], refusal=too_coarse)
     oracle = select_sites(SafetyMap.from_ranks(frame.ranks), spec)
     sites_png = draw_sites(frame.rgb, decision_map, selection)
     write_png(out / "sites.png", sites_png)
@@ -66,8 +87,9 @@ def _static_part(out: Path, seed: int, model: str, lines: list[str]) -> None:
 
     lines += [
         "## Static scene",
-        f"Seeded synthetic scene {seed}, 640x480, nadir camera at 40 m, 60 deg field of view "
-        f"(ground sampling {cam.gsd_m() * 100:.1f} cm/px).", "",
+        f"Seeded synthetic scene {seed}, 1280x960, nadir camera at 40 m, 60 deg field of view "
+        f"(ground sampling {gsd * 100:.1f} cm/px).", "",
+        f"- Ground resolution: {_ground_line(predictor, gsd)}",
         f"- Model `{model}`: loaded in {load_s:.2f} s, one map in {predict_s:.2f} s on this CPU.",
         f"- Against the simulator's exact ranks (the model never saw synthetic scenes): mIoU "
         f"{metrics.miou(pred.ranks, frame.ranks):.3f}, pixel accuracy {metrics.pixel_accuracy(pred.ranks, frame.ranks):.3f}, "

@@ -136,23 +136,59 @@ def read_torch_file(path: str | os.PathLike, fix: str) -> object:
 
     A pickle can run any code while it is read, so a checkpoint from someone else must never be unpickled
     in full; every checkpoint safeland reads goes through here. `fix` ends the error sentence (what to do).
+    A file that is no PyTorch checkpoint at all (a text file, an empty file, another zip archive) is said to
+    be so, apart from the refusal of a real checkpoint that holds other objects.
     """
     import pickle
 
     import torch
 
     p = Path(path)
+    _refuse_non_checkpoint(p, fix)
     try:
         return torch.load(p, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        if "weights only" in str(exc).lower():  # torch's refusal of a non-allowlisted object
+        text = str(exc).lower()
+        if "weights only" in text and "unsupported operand" not in text:  # torch's refusal of an object
             raise SafelandError(f"{p}: holds objects other than tensors, numbers and strings, which safeland "
                                 f"refuses to unpickle (they could run code); {fix}") from None
-        raise SafelandError(f"{p}: cannot be read as a torch checkpoint ({type(exc).__name__}); is it corrupt "
-                            f"or truncated? {fix}") from None
+        raise SafelandError(f"{p}: cannot be read as a torch checkpoint (its pickle is corrupt); is it "
+                            f"truncated? {fix}") from None
     except Exception as exc:  # noqa: BLE001 - torch raises many types for corrupt files
         raise SafelandError(f"{p}: cannot be read as a torch checkpoint ({type(exc).__name__}); is it corrupt "
                             f"or truncated? {fix}") from None
+
+
+def _refuse_non_checkpoint(p: Path, fix: str) -> None:
+    """Refuse a file that is neither a PyTorch zip archive (`torch.save`) nor a pickle (its legacy format)."""
+    import zipfile
+
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(4096)
+    except OSError as exc:
+        raise SafelandError(f"{p}: cannot be read ({exc.strerror or exc}); {fix}") from None
+    if head[:4] == b"PK\x03\x04":
+        try:
+            with zipfile.ZipFile(p) as zf:
+                names = zf.namelist()
+        except (zipfile.BadZipFile, OSError, ValueError):
+            raise SafelandError(f"{p}: not a PyTorch checkpoint that can be read (a damaged or truncated zip "
+                                f"archive); {fix}") from None
+        if not any(n == "data.pkl" or n.endswith("/data.pkl") for n in names):
+            raise SafelandError(f"{p}: a zip archive, but not a PyTorch checkpoint (no data.pkl in it); {fix}")
+        return
+    if len(head) >= 2 and head[0] == 0x80 and 2 <= head[1] <= 5:  # a pickle: torch.save's legacy format
+        return
+    if not head:
+        what = "an empty file"
+    else:
+        try:
+            head.decode("utf-8")
+            what = "a text file"
+        except UnicodeDecodeError as exc:
+            what = "a text file" if exc.start >= len(head) - 4 else "neither a zip archive nor a pickle"
+    raise SafelandError(f"{p}: not a PyTorch checkpoint at all ({what}); {fix}")
 
 
 # Temporary files are named `.safeland-tmp-<pid>-<name>...` beside their destination: recognisable, and

@@ -20,6 +20,41 @@ from safeland.errors import SafelandError
 RANK_NAMES = ("very_unsafe", "unsafe", "moderately_safe", "safe", "very_safe")
 IGNORE = 255  # rank value for pixels excluded from training and metrics
 
+# Physical ranges of a drone camera (issue 32; reasons in docs/reliability.md, "Physical ranges"). Wider than any
+# drone flies, narrow enough that a typo (1e6) or an overflow (1e300) is refused instead of giving sites whose
+# footprint covers no pixel.
+MIN_GSD_M, MAX_GSD_M = 0.001, 5.0  # metres per pixel: a 4000 px wide 84 degree camera 2 m up .. 10 km up
+MAX_ALTITUDE_M = 10_000.0  # above the service ceiling of survey drones (about 6 km); most fly under 120 m
+MAX_HFOV_DEG = 170.0  # a pinhole's edge pixels are then 1/cos^2(85 deg) = 131x its centre's; at 180 its focal length is 0
+
+
+def in_range(name: str, value, lo: float, hi: float, what: str = "a number", lo_open: bool = False,
+             why: str = "") -> float:
+    """`value` as a float in [lo, hi] ((lo, hi] with `lo_open`), else a one-sentence SafelandError naming `name`,
+    the value and the bound (`why`, if given, says where the bound comes from)."""
+    try:
+        v = float(value)
+        ok = not isinstance(value, (bool, str))
+    except (TypeError, ValueError):
+        v, ok = math.nan, False
+    if ok and math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi:
+        return v
+    shown = repr(float(value)) if ok else repr(value)
+    reason = f" ({why})" if why else ""
+    raise SafelandError(f"{name} must be {what} in {'(' if lo_open else '['}{lo:g}, {hi:g}]{reason}, got {shown}")
+
+
+def check_altitude(value, name: str = "altitude_m") -> float:
+    """A camera height above the ground (metres) in (0, MAX_ALTITUDE_M], else a SafelandError naming `name`."""
+    return in_range(name, value, 0.0, MAX_ALTITUDE_M, "a positive number of metres", lo_open=True,
+                    why="a drone camera's height above the ground")
+
+
+def check_gsd(name: str, value) -> float:
+    """A ground resolution (metres per pixel) in [MIN_GSD_M, MAX_GSD_M], else a SafelandError naming `name`."""
+    return in_range(name, value, MIN_GSD_M, MAX_GSD_M, "a positive number of metres per pixel",
+                    why="the ground resolution of a drone camera")
+
 
 @dataclass(frozen=True)
 class Camera:
@@ -42,12 +77,15 @@ class Camera:
     pitch_deg: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.width_px <= 0 or self.height_px <= 0:
-            raise SafelandError(f"camera size must be positive, got {self.width_px}x{self.height_px}")
-        if self.fx_px <= 0 or self.fy_px <= 0:
-            raise SafelandError(f"camera focal length must be positive, got fx={self.fx_px}, fy={self.fy_px}")
-        if self.altitude_m is not None and not (self.altitude_m > 0 and math.isfinite(self.altitude_m)):
-            raise SafelandError(f"altitude_m must be a positive number of metres, got {self.altitude_m}")
+        for name in ("width_px", "height_px", "fx_px", "fy_px", "cx_px", "cy_px"):
+            v = getattr(self, name)
+            bad = isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                or not math.isfinite(v) or (v <= 0 and not name.startswith("c"))
+            if bad:
+                kind = "a finite number of pixels" if name.startswith("c") else "a positive finite number of pixels"
+                raise SafelandError(f"camera {name} must be {kind}, got {v!r}")
+        if self.altitude_m is not None:
+            check_altitude(self.altitude_m)
         if not (0.0 <= self.pitch_deg < 90.0):
             raise SafelandError(f"pitch_deg must be in [0, 90) degrees from nadir, got {self.pitch_deg}")
 
@@ -55,17 +93,16 @@ class Camera:
     def from_fov(cls, width_px: int, height_px: int, hfov_deg: float, altitude_m: float | None = None,
                  pitch_deg: float = 0.0) -> "Camera":
         """Camera with square pixels from its horizontal field of view."""
-        if not (0.0 < hfov_deg < 180.0):
-            raise SafelandError(f"hfov_deg must be between 0 and 180 degrees, got {hfov_deg}")
+        in_range("hfov_deg", hfov_deg, 0.0, MAX_HFOV_DEG, "a horizontal field of view in degrees", lo_open=True,
+                 why="towards 180 a pinhole camera's focal length and edge pixels degenerate")
         f = (width_px / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
         return cls(width_px, height_px, f, f, width_px / 2.0, height_px / 2.0, altitude_m, pitch_deg)
 
     @classmethod
     def from_gsd(cls, width_px: int, height_px: int, gsd_m: float, altitude_m: float = 100.0) -> "Camera":
         """Nadir camera whose ground sampling distance is `gsd_m` metres per pixel at the centre."""
-        if not (gsd_m > 0 and math.isfinite(gsd_m)):
-            raise SafelandError(f"gsd_m must be a positive number of metres per pixel, got {gsd_m}")
-        f = altitude_m / gsd_m
+        gsd_m = check_gsd("gsd_m", gsd_m)
+        f = check_altitude(altitude_m) / gsd_m
         return cls(width_px, height_px, f, f, width_px / 2.0, height_px / 2.0, altitude_m, 0.0)
 
     @property

@@ -228,7 +228,7 @@ def test_video_command_writes_valid_outputs(tmp_path, monkeypatch):
         jsonschema.validate(bad, schema)
 
 
-def test_video_command_bad_input_keeps_what_was_written(tmp_path, capsys):
+def test_video_command_bad_input_writes_nothing(tmp_path, capsys):
     from PIL import Image
 
     det = tiny_detector_checkpoint(tmp_path / "det.pt")
@@ -242,18 +242,15 @@ def test_video_command_bad_input_keeps_what_was_written(tmp_path, capsys):
     assert cli(["video", str(tmp_path / "missing.mp4"), "--out", str(tmp_path / "o1"), *common]) == 2
     folder = tmp_path / "frames"
     folder.mkdir()
-    for k, f in enumerate(_flight(4)):
-        Image.fromarray(f if k < 3 else f[:200]).save(folder / f"{k + 1:06d}.png")
+    for k, f in enumerate(_flight(3)):
+        Image.fromarray(f).save(folder / f"{k + 1:06d}.png")
     assert cli(["video", str(folder), "--out", str(tmp_path / "o2"), *common]) == 2  # no --fps for a folder
     assert "--fps" in capsys.readouterr().err
+    Image.fromarray(_flight(4)[3][:200]).save(folder / "000004.png")
     assert cli(["video", str(folder), "--out", str(tmp_path / "o2"), "--fps", "5", *common]) == 2
-    err = capsys.readouterr().err
-    assert "frame 3 is 320x200 but earlier frames are 320x240" in err
-    lines = (tmp_path / "o2" / "frames.jsonl").read_text().splitlines()
-    assert [json.loads(x)["frame"] for x in lines] == [0, 1, 2]  # whole lines of the frames before
-    cap = cv2.VideoCapture(str(tmp_path / "o2" / "video.mp4"))
-    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 3
-    cap.release()
+    err = capsys.readouterr().err  # a frame of another size: named before any output (issue 32)
+    assert "frame 000004.png is 320x200 px but the frames before it are 320x240" in err
+    assert not (tmp_path / "o2").exists()
 
 
 def test_video_command_sends_the_site_of_every_frame_over_mavlink(tmp_path, monkeypatch):
@@ -292,7 +289,7 @@ def test_video_command_ends_cleanly_on_ctrl_c(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(VideoSafety, "update", update)
     out = tmp_path / "o"
     assert cli(["video", str(video), "--out", str(out), "--gsd-m", str(GSD), "--model", "none", "--forecaster",
-                "current", "--footprint-m", "1.5", "--no-progress"]) == 0
+                "current", "--footprint-m", "1.5", "--no-progress"]) == 130  # a file: interrupted (issue 32)
     assert "(interrupted)" in capsys.readouterr().out
     assert len((out / "frames.jsonl").read_text().splitlines()) == 3
     assert "interrupted before the end" in (out / "report.md").read_text()

@@ -88,7 +88,7 @@ def in_flags(message: str, options: dict[str, str]) -> str:
         message = message.replace(f"`{name}`", flag)
         if "_" in name or name in PARAMETER_DESTS:
             message = re.sub(rf"(?<![\w./'-]){re.escape(name)}(?![\w/'-]|\.\w)", flag, message)
-        elif re.match(rf"{re.escape(name)}\b(?![=(.])", message):
+        elif re.match(rf"{re.escape(name)}\b(?![=(./])", message):
             message = flag + message[len(name):]
     return message
 

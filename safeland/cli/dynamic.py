@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 
 from safeland.cli import add_no_progress_argument
-from safeland.cli.numbers import COUNT, NON_NEGATIVE, POSITIVE
+from safeland.cli.numbers import COUNT, NON_NEGATIVE, POSITIVE, THREADS
 
 SUFFIXES = ("_dynamic_ranks.png", "_dynamic_overlay.png", "_dynamic.npz")
 
@@ -50,7 +50,7 @@ def register(subparsers) -> None:
     p.add_argument("--z", type=POSITIVE, default=2.0, help="corridor half-width in forecast sigmas (default 2)")
     p.add_argument("--falloff-m", type=NON_NEGATIVE, default=None, help="moderately-safe band outside the corridors, m")
     p.add_argument("--static-camera", action="store_true", help="the camera does not move: no ego-motion")
-    p.add_argument("--threads", type=COUNT, default=None, help="torch threads for the static model")
+    p.add_argument("--threads", type=THREADS, default=None, help="torch threads for the static model")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     add_no_progress_argument(p)
     add_site_arguments(p)

@@ -24,7 +24,8 @@ def add_forecast_eval_arguments(e: argparse.ArgumentParser) -> None:
     g.add_argument("--frame-step", type=COUNT, help="SDD/MOT subsampling in frames (SDD default 12 = 2.5 fps)")
     g.add_argument("--obs", type=number(2, integer=True), default=8, help="observed steps")
     g.add_argument("--pred", type=COUNT, default=12, help="predicted steps")
-    g.add_argument("--gsd-m", type=POSITIVE, help="metres per pixel for MOT data")
+    g.add_argument("--gsd-m", type=POSITIVE, help="metres per pixel: of MOT data; of an image dataset's photos at 1x "
+                   "(their ground resolution, given to the model; at --ground-scale F they have G / F)")
     g.add_argument("--m-per-px", dest="gsd_m", type=POSITIVE, help=argparse.SUPPRESS)  # the old spelling
     g.add_argument("--labels", help="SDD classes to keep, comma separated (e.g. Pedestrian)")
     g.add_argument("--scene-memory", action="store_true",

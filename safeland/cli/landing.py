@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from safeland.cli import add_no_progress_argument
-from safeland.cli.numbers import COUNT, FRACTION, NON_NEGATIVE, POSITIVE, RANK
+from safeland.cli.numbers import COUNT, FRACTION, NON_NEGATIVE, POSITIVE, RANK, THREADS
 
 # Ground scale of the shared datasets: both are nadir-ish drone photos at about 0.02 m/px (median car length
 # in the masks ~ 210-230 px for a ~4.5 m car, Semantic Drone 1500x1000 and AeroScapes 1280x720;
@@ -29,7 +29,7 @@ def register(subparsers) -> None:
     p.add_argument("--model", default="default", help="'default', a checkpoint path, or an .onnx file")
     p.add_argument("--backend", choices=("torch", "onnx"), default="torch")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cuda")
-    p.add_argument("--threads", type=COUNT, default=None, help="intra-op threads for the model (default: library's)")
+    p.add_argument("--threads", type=THREADS, default=None, help="intra-op threads for the model (default: library's)")
     add_rank_threshold_argument(p)
     p.add_argument("--dataset", required=True, help="dataset reader name (e.g. semantic_drone, aeroscapes)")
     p.add_argument("--root", required=True, help="dataset folder")
@@ -44,7 +44,9 @@ def register(subparsers) -> None:
                    help=f"clearance added on every side of the footprint, metres (default {DEFAULT_MARGIN_M}; "
                         "0 with --footprint-px)")
     p.add_argument("--gsd-m", type=POSITIVE, default=None, metavar="M",
-                   help=f"metres per pixel of the images (default {DEFAULT_GSD_M})")
+                   help=f"metres per pixel of the images at 1x (at --ground-scale F: M / F). Given, it is the images' "
+                        f"ground resolution, which the model resamples to its working one (docs/ground_scale.md); "
+                        f"left out, {DEFAULT_GSD_M} is assumed for the footprint only")
     p.add_argument("--mode", choices=("nominal", "emergency", "threshold"), default="nominal")
     p.add_argument("--min-rank", type=RANK, default=None, help="lowest landable rank 0..4 (threshold mode)")
     p.add_argument("--min-confidence", type=FRACTION, default=0.5)
@@ -106,6 +108,9 @@ def handler(args) -> int:
         raise SafelandError(f"--dataset {args.dataset}: the masks need a label map; pass --label-map NAME|FILE")
     from safeland.cli.sites import check_members, disagreement_record, parse_views, parse_zooms
     from safeland.landing import landing_map_predictor
+    from safeland.landing.benchmark import scaled_spec
+    from safeland.static.merge import refuse_where
+    import numpy as np
 
     zooms = parse_zooms(args.zooms)
     views = parse_views(args.check_views)
@@ -113,14 +118,25 @@ def handler(args) -> int:
         raise SafelandError("--max-disagreement compares views with the 1x map: include 1 in --zooms")
     predictor = Predictor.load(args.model, backend=args.backend, device=args.device, threads=args.threads,
                                rank_threshold=args.rank_threshold).for_ground_scale(args.ground_scale)
+    seen = scaled_spec(spec, args.ground_scale)  # the spec of the photos as the model sees them
+    known = args.gsd_m is not None  # the images' own ground resolution, not only the footprint's assumption
+    gsd = seen.gsd_m if known else None
     if zooms == (1.0,) and args.max_disagreement is None:
-        predict = predictor.predict
+        landing_map = predictor.predict if gsd is None else (lambda rgb: predictor.predict(rgb, gsd_m=gsd))
     elif 1.0 in zooms:
-        both = landing_map_predictor(predictor, zooms, spec, args.zoom_tiles, args.max_disagreement, views,
-                                     check_members(args, args.ground_scale))
-        predict = lambda rgb: both(rgb)[1]  # noqa: E731
+        both = landing_map_predictor(predictor, zooms, seen, args.zoom_tiles, args.max_disagreement, views,
+                                     check_members(args, args.ground_scale), ground_known=known)
+        landing_map = lambda rgb: both(rgb)[1]  # noqa: E731
     else:
-        predict = lambda rgb: predictor.predict_cautious(rgb, zooms=zooms)  # noqa: E731
+        landing_map = lambda rgb: predictor.predict_cautious(rgb, zooms=zooms, gsd_m=gsd)  # noqa: E731
+
+    too_coarse = getattr(predictor, "ground_refusal", lambda g: None)(gsd)
+
+    def predict(rgb):
+        m = landing_map(rgb)
+        if too_coarse:  # ground too coarse for the model: `map --sites` refuses, so no landing here either
+            return refuse_where(m, np.ones(m.shape, bool))
+        return m
     result = evaluate_landing(predict, samples, spec, label_map, progress=not args.no_progress,
                               per_image=args.json is not None, ground_scale=args.ground_scale)
     # "model" already holds the model policy's figures, so the checkpoint goes under "model_path".

@@ -10,7 +10,8 @@ import sys
 from pathlib import Path
 
 from safeland.errors import SafelandError
-from safeland.cli.numbers import COUNT, FRACTION, NON_NEGATIVE_INT, POSITIVE, PROBABILITY, SEED, number
+from safeland.cli.numbers import COUNT, FRACTION, NON_NEGATIVE_INT, POSITIVE, PROBABILITY, SEED, THREADS, \
+    WRITERS, number
 from safeland.io import PICTURE_FORMATS
 from safeland.static.mapping import DEFAULT_SAVE, LARGE_PHOTO_PX, OUTPUTS, PICTURE_FORMAT, WINDOW_PX
 
@@ -22,6 +23,30 @@ def add_rank_threshold_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rank-threshold", type=PROBABILITY, default=None, metavar="P",
                    help="ordinal models: rank >= k only where P(Y >= k) exceeds this (default: the model's own, "
                         "0.5); 0.75 = cost-sensitive for the asymmetric cost: fewer optimistic errors")
+
+
+def _register_forecast_train(subparsers) -> None:
+    """`forecast-train`: the older spelling of `train` for a forecaster config, with its shorthands."""
+    from safeland.cli import add_no_progress_argument
+
+    p = subparsers.add_parser("forecast-train", help="alias of `train` for a forecaster config (task: forecast)",
+                              description="Train the seq2seq LSTM forecaster: the same as `safeland train CONFIG` "
+                                          "with task: forecast (the default here), checkpoints every epoch into "
+                                          "the config's out_dir; model.pt = best weights with sigma.")
+    p.add_argument("config", help="YAML config, e.g. configs/forecast.yaml")
+    p.add_argument("--resume", action="store_true", help="continue from <out_dir>/last.pt")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start afresh in an out_dir that holds an earlier run (replaces its checkpoints)")
+    p.add_argument("--out", dest="out_dir", help="run folder (overrides the config's out_dir)")
+    # shorthands for --set train.<key>=VALUE
+    p.add_argument("--epochs", type=COUNT, help="= --set train.epochs=N")
+    p.add_argument("--max-minutes", type=POSITIVE, help="= --set train.max_minutes=M (stop at an epoch boundary)")
+    p.add_argument("--loss", choices=["mse", "l2"], help="= --set train.loss=... (mse = thesis; l2 = mean distance)")
+    p.add_argument("--seed", type=SEED, help="= --set train.seed=S (e.g. to train ensemble members)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value, e.g. --set model.heading_frame=true (repeatable)")
+    add_no_progress_argument(p)
+    p.set_defaults(func=handle_forecast_train)
 
 
 def register(subparsers) -> None:
@@ -43,24 +68,7 @@ def register(subparsers) -> None:
     add_no_progress_argument(p)
     p.set_defaults(func=handle_train)
 
-    p = subparsers.add_parser("forecast-train", help="alias of `train` for a forecaster config (task: forecast)",
-                              description="Train the seq2seq LSTM forecaster: the same as `safeland train CONFIG` "
-                                          "with task: forecast (the default here), checkpoints every epoch into "
-                                          "the config's out_dir; model.pt = best weights with sigma.")
-    p.add_argument("config", help="YAML config, e.g. configs/forecast.yaml")
-    p.add_argument("--resume", action="store_true", help="continue from <out_dir>/last.pt")
-    p.add_argument("--overwrite", action="store_true",
-                   help="start afresh in an out_dir that holds an earlier run (replaces its checkpoints)")
-    p.add_argument("--out", dest="out_dir", help="run folder (overrides the config's out_dir)")
-    # shorthands for --set train.<key>=VALUE
-    p.add_argument("--epochs", type=COUNT, help="= --set train.epochs=N")
-    p.add_argument("--max-minutes", type=POSITIVE, help="= --set train.max_minutes=M (stop at an epoch boundary)")
-    p.add_argument("--loss", choices=["mse", "l2"], help="= --set train.loss=... (mse = thesis; l2 = mean distance)")
-    p.add_argument("--seed", type=SEED, help="= --set train.seed=S (e.g. to train ensemble members)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config value, e.g. --set model.heading_frame=true (repeatable)")
-    add_no_progress_argument(p)
-    p.set_defaults(func=handle_forecast_train)
+    _register_forecast_train(subparsers)
 
     from safeland.cli.forecast import add_forecast_eval_arguments
 
@@ -89,7 +97,7 @@ def register(subparsers) -> None:
     p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON")
     p.add_argument("--confusion", default=None, metavar="PNG",
                    help="confusion-matrix picture (default: beside --json as <name>_confusion.png)")
-    p.add_argument("--threads", type=COUNT, default=None, help="inference threads")
+    p.add_argument("--threads", type=THREADS, default=None, help="inference threads")
     add_rank_threshold_argument(p)
     p.add_argument("--overwrite", action="store_true", help="replace existing --json / confusion files")
     p.add_argument("--per-class", action="store_true",
@@ -120,7 +128,8 @@ def register(subparsers) -> None:
     p.add_argument("--tile-px", type=number(128, integer=True, multiple_of=32), default=512,
                    help="largest side run in one pass, a multiple of 32, at least 128 (tiles overlap by 64 px); "
                         "larger is tiled")
-    p.add_argument("--threads", type=COUNT, default=None, help="inference threads")
+    p.add_argument("--threads", type=THREADS, default=None,
+                   help="inference threads (per worker with --cluster; at most the CPUs here: more are capped)")
     p.add_argument("--window-px", type=number(64, integer=True), default=None, metavar="N",
                    help="map each photo in windows of N px, each read as an N px photo would be (orthophotos; "
                         f"default: only photos above {LARGE_PHOTO_PX // 1_000_000} MP, in windows of {WINDOW_PX} px); "
@@ -128,7 +137,7 @@ def register(subparsers) -> None:
     p.add_argument("--cluster", default=None, metavar="ADDRESS",
                    help="map on a Dask cluster (extra cluster): local:N = N local worker processes, or "
                         "tcp://HOST:PORT of a running scheduler; images may then be fsspec URIs (s3://, http://)")
-    p.add_argument("--writers", type=COUNT, default=2, metavar="N",
+    p.add_argument("--writers", type=WRITERS, default=2, metavar="N",
                    help="threads that encode and write outputs beside inference (default 2)")
     add_rank_threshold_argument(p)
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
@@ -190,7 +199,7 @@ def run_training(config: str, overrides: list[str], *, out_dir: str | None, resu
 SAFETY_ONLY = {"label_map": None, "haze": 0.0, "margin_px": 0, "backend": "torch", "max_images": None,
                "confusion": None, "threads": None, "rank_threshold": None, "per_class": False, "scheme": "sequence",
                "ground_scale": 1.0}
-FORECAST_ONLY = {"scene": None, "frame_step": None, "obs": 8, "pred": 12, "gsd_m": None, "labels": None,
+FORECAST_ONLY = {"scene": None, "frame_step": None, "obs": 8, "pred": 12, "labels": None,
                  "scene_memory": False}
 
 
@@ -219,7 +228,8 @@ def _evaluate_safety(args: argparse.Namespace) -> int:
     result = evaluate(args.model, args.dataset, args.root, split=args.split, label_map=args.label_map,
                       haze=args.haze, backend=args.backend, scheme=args.scheme, max_images=args.max_images,
                       margin_px=args.margin_px, progress=not args.no_progress, threads=args.threads,
-                      per_class=args.per_class, rank_threshold=args.rank_threshold, ground_scale=args.ground_scale)
+                      per_class=args.per_class, rank_threshold=args.rank_threshold, ground_scale=args.ground_scale,
+                      gsd_m=args.gsd_m)
     print(format_table(result))
     if args.json:
         ordered = {k: result[k] for k in KEYS}
@@ -364,13 +374,15 @@ def _expand_folders(items: list[str]) -> list[str]:
 
 def _map_on_cluster(args: argparse.Namespace, out: Path, save) -> int:
     from safeland.static.cluster import map_on_dask, source_stem
-    from safeland.io import check_images, refuse_existing
+    from safeland.io import MIN_IMAGE_PX, check_images, refuse_existing
     from safeland.static.mapping import output_paths
 
     if getattr(args, "sites", False) or args.depth or args.window_px:
         raise SafelandError("--cluster maps whole photos with rgb models: drop --sites, --depth and --window-px")
     local = [s[len("file://"):] if s.startswith("file://") else s for s in args.images]
-    check_images([s for s in local if "://" not in s])  # remote URIs are checked by the workers that read them
+    # local photos are decoded in full here, as plain `map` does, before a worker starts; remote URIs are read by
+    # the workers, and a failure there leaves none of the run's outputs (map_on_dask's staging folder)
+    check_images([s for s in local if "://" not in s], decode=True, min_px=MIN_IMAGE_PX)
     if not args.overwrite:
         refuse_existing([f for s in args.images for f in output_paths(out, source_stem(s), save, args.pictures)],
                         out)
@@ -401,7 +413,8 @@ def handle_export(args: argparse.Namespace) -> int:
         from safeland.dynamic.detect.runners import trained_input_px
         from safeland.dynamic.detect.export import export_detector_onnx
 
-        report = export_detector_onnx(model, dest, input_px=trained_input_px(ckpt))
+        report = export_detector_onnx(model, dest, input_px=trained_input_px(ckpt),
+                                      ground=(ckpt.get("extra") or {}).get("ground"))
         print(f"wrote {dest} ({report['size_mb']} MB); parity with PyTorch: max diff {report['max_abs_diff']:.2e}, "
               f"peak mismatches {report['peak_mismatch']}")
         return 0

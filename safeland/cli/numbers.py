@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import sys
 
 
 def number(lo: float | None = None, hi: float | None = None, *, integer: bool = False, lo_open: bool = False,
@@ -56,3 +58,34 @@ COUNT = number(1, integer=True)  # how many of something, at least one
 NON_NEGATIVE_INT = number(0, integer=True)
 SEED = number(0, 2 ** 32 - 1, integer=True)
 RANK = number(0, 4, integer=True)
+
+
+def available_cpus() -> int:
+    """The CPUs this process may run on: its affinity mask where the OS has one (a container's or `taskset`'s
+    limit), else `os.cpu_count()`."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
+def threads(option: str = "--threads"):
+    """An argparse `type` for a thread count: an integer >= 1, capped at `available_cpus()` with a one-line
+    warning on stderr (asking for 100000 threads ended `detect` and `video` with a segmentation fault in
+    OpenBLAS and made `map` hang); more threads than CPUs never runs faster."""
+    count = number(1, integer=True)
+
+    def parse(text: str) -> int:
+        value = count(text)
+        cpus = available_cpus()
+        if value > cpus:
+            print(f"safeland: warning: {option} {text}: this process may use {cpus} CPU(s); using {cpus}",
+                  file=sys.stderr)
+            return cpus
+        return value
+
+    parse.__name__ = "a thread count"
+    return parse
+
+
+THREADS = threads("--threads")  # every --threads option (inference threads)
+WRITERS = threads("--writers")  # map --writers (encoding threads)

@@ -151,8 +151,9 @@ def site_map_predictor(args, predictor):
 def spec_for_rule(args):
     """A `LandingSpec` with the options' landing rule (mode, rank floor, confidence), for `landable_mask`."""
     from safeland.landing import LandingSpec
+    from safeland.landing.spec import MIN_FOOTPRINT_PX
 
-    return LandingSpec(footprint_px=1.0, mode=args.mode, min_rank=args.min_rank,
+    return LandingSpec(footprint_px=MIN_FOOTPRINT_PX, mode=args.mode, min_rank=args.min_rank,
                        min_confidence=args.min_confidence, top_k=1)
 
 

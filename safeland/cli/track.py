@@ -91,6 +91,20 @@ def _cmc_homographies(images: list[tuple[int, Path]], dets, method: str | None, 
     return out
 
 
+def _under_option(flag: str, given: str, call, *args, **kwargs):
+    """`call(*args, **kwargs)`, its errors about the file (or a file in the folder) `given` said to come from
+    `flag`: a message that opens with `dets/d.txt:3` would otherwise have `dets` taken for the option
+    (`cli.in_flags`) and read `--dets/d.txt:3`."""
+    from safeland.errors import SafelandError
+
+    try:
+        return call(*args, **kwargs)
+    except SafelandError as exc:
+        if str(exc).startswith((given, str(Path(given)))):
+            raise SafelandError(f"{flag} {exc}") from None
+        raise
+
+
 def _track(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -105,7 +119,7 @@ def _track(args: argparse.Namespace) -> int:
         raise SafelandError("--cmc needs --images DIR (the frames the camera motion is estimated from)")
     if not (args.frame_rate > 0):
         raise SafelandError(f"--frame-rate must be positive, got {args.frame_rate}")
-    dets = read_mot(args.dets, kind="det")
+    dets = _under_option("--dets", args.dets, read_mot, args.dets, kind="det")
     kw: dict = {"frame_rate": args.frame_rate}
     if args.lost_track_buffer is not None:
         kw["lost_track_buffer"] = args.lost_track_buffer
@@ -131,7 +145,8 @@ def _track(args: argparse.Namespace) -> int:
             print(f"safeland track: {beyond} detection rows are for frames without an image and were ignored",
                   file=sys.stderr)
         if args.cmc:
-            homs = _cmc_homographies(images, dets, args.cmc_method, not args.no_progress)
+            homs = _under_option("--images", args.images, _cmc_homographies, images, dets, args.cmc_method,
+                                 not args.no_progress)
     import supervision  # noqa: F401  (imported before timing so ms/frame measures tracking only)
     import trackers  # noqa: F401
 

@@ -43,7 +43,7 @@ rule instead (`--zoom-tiles needed`), which is exact for them too.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -139,8 +139,15 @@ def _coarse_guess(first: SafetyMap, spec: LandingSpec) -> np.ndarray | None:
     which tiles to run first (the loop proves the answer); None when the map is small already."""
     from dataclasses import replace
 
+    from safeland.landing.spec import MIN_FOOTPRINT_PX
+
     h, w = first.shape
     f = min(h, w) // COARSE_SHORT_PX
+    gsd = spec.gsd_m
+    disc_px = (spec.footprint_px + (2.0 * spec.margin_m / gsd if gsd else 0.0)) if spec.footprint_px is not None \
+        else (spec.footprint_m + 2.0 * spec.margin_m) / gsd if gsd is not None else None
+    if disc_px is not None:  # the shrunk disc keeps LandingSpec's least pixels across (MIN_FOOTPRINT_PX)
+        f = min(f, int(disc_px // MIN_FOOTPRINT_PX))
     if f < 2:
         return None
     hs, ws = h // f, w // f
@@ -149,7 +156,11 @@ def _coarse_guess(first: SafetyMap, spec: LandingSpec) -> np.ndarray | None:
                       ranks=np.where(land == 255, 4, 0).astype(np.uint8), confidence=None, levels=5)
     scaled = {"footprint_px": spec.footprint_px / f} if spec.footprint_px is not None else \
         {"gsd_m": spec.gsd_m * f} if spec.gsd_m is not None else {}  # a camera is rescaled by select_sites
-    coarse = select_sites(small, replace(spec, mode="threshold", min_rank=4, min_confidence=0.0, **scaled))
+    try:
+        coarse_spec = replace(spec, mode="threshold", min_rank=4, min_confidence=0.0, **scaled)
+    except SafelandError:  # the shrunk scale is beyond LandingSpec's ranges: start without a guess
+        return None
+    coarse = select_sites(small, coarse_spec)
     if not coarse.sites:
         return None
     sx, sy = w / ws, h / hs
@@ -170,20 +181,38 @@ def _coarse_guess(first: SafetyMap, spec: LandingSpec) -> np.ndarray | None:
 ZOOM_TILES = ("sites", "needed", "all")
 
 
+def spec_gsd_m(spec: LandingSpec) -> float | None:
+    """The ground resolution at the centre of the photo a spec describes (its `gsd_m`, or its camera's), or None."""
+    if spec.gsd_m is not None:
+        return float(spec.gsd_m)
+    cam = spec.camera
+    if cam is not None and cam.altitude_m is not None:
+        return float(cam.gsd_m())
+    return None
+
+
 def landing_map_predictor(predictor, zooms, spec, zoom_tiles: str = "sites", max_disagreement: float | None = None,
-                          views: tuple = (), members: tuple = ()):
+                          views: tuple = (), members: tuple = (), ground_known: bool = True):
     """`f(rgb, dfi=None) -> (1x map, map the sites are chosen on, their SiteSelection or None)`: the maps a
     landing decision is made on, as `safeland map --sites` and `evaluate-landing` make them.
+
+    The spec's ground resolution (its `gsd_m` or its camera's altitude) is given to the predictor, which
+    resamples the photo to the model's working resolution (`Predictor.at_ground`); on a photo coarser than the
+    model resolves the selection is refused with the reason in numbers (`Predictor.ground_refusal`).
 
     Args:
         predictor: a `safeland.static.predictor.Predictor`.
         zooms: working-resolution factors of the cautious merge (`Predictor.predict_cautious`).
         spec: the LandingSpec, or `f((H, W)) -> LandingSpec` when it depends on the photo's size (the camera).
         zoom_tiles: where the finer passes run (`ZOOM_TILES`). The selection is made here with "sites" only
-            (it decides which tiles run); otherwise it is None and the caller selects on the map.
+            (it decides which tiles run), and wherever the ground is too coarse; otherwise it is None and the
+            caller selects on the map.
         max_disagreement, views, members: the disagreement refusal of `Predictor.predict_checked` (members:
             the other models of an ensemble); its finer passes run on the "needed" tiles under "sites" (the
             refusal changes the 1x map the site loop would start from, so the two are not combined).
+        ground_known: the spec's ground resolution is the photo's own (given, or from its camera); False when it
+            is only an assumption made for the footprint: the model then keeps its short-side rule and no
+            ground-resolution refusal is made.
     """
     if members and max_disagreement is None:
         raise SafelandError("ensemble members are compared by the disagreement check: give max_disagreement too")
@@ -191,22 +220,39 @@ def landing_map_predictor(predictor, zooms, spec, zoom_tiles: str = "sites", max
         raise SafelandError(f"zoom_tiles must be one of {', '.join(ZOOM_TILES)}; got {zoom_tiles!r}")
     spec_for = spec if callable(spec) else (lambda shape: spec)
     needed = (lambda m: landable_mask(m, spec_for(m.shape))) if zoom_tiles != "all" else None
+    decide = _maps_for(predictor, zooms, spec_for, zoom_tiles, max_disagreement, views, members, needed)
+
+    def grounded(rgb, dfi=None):
+        s = spec_for(rgb.shape[:2])
+        gsd = spec_gsd_m(s) if ground_known else None
+        at = getattr(predictor, "at_ground", None)  # stand-ins of a Predictor may not know ground resolutions
+        first, landing_map, selection = decide(predictor if gsd is None or at is None else at(gsd), rgb, dfi)
+        reason = getattr(predictor, "ground_refusal", lambda g: None)(gsd)
+        if reason is not None:
+            selection = replace(selection or select_sites(landing_map, s), sites=[], refusal=reason)
+        return first, landing_map, selection
+    return grounded
+
+
+def _maps_for(predictor, zooms, spec_for, zoom_tiles, max_disagreement, views, members, needed):
+    """`f(predictor, rgb, dfi) -> (1x map, landing map, selection or None)` for the options of
+    `landing_map_predictor` (the predictor is passed per photo: it may be one at the photo's ground resolution)."""
     if max_disagreement is not None:
-        def checked(rgb, dfi=None):
-            return (*predictor.predict_checked(rgb, dfi, zooms, views=views, max_disagreement=max_disagreement,
-                                               needed=needed, members=members), None)
+        def checked(p, rgb, dfi=None):
+            return (*p.predict_checked(rgb, dfi, zooms, views=views, max_disagreement=max_disagreement,
+                                       needed=needed, members=members), None)
         return checked
     if zooms == (1.0,):
-        def one(rgb, dfi=None):
-            m = predictor.predict(rgb, dfi)
+        def one(p, rgb, dfi=None):
+            m = p.predict(rgb, dfi)
             return m, m, None
         return one
     if zoom_tiles == "sites" and 1.0 in zooms:
-        def by_sites(rgb, dfi=None):
-            res = select_sites_cautious(predictor.cautious_passes(rgb, dfi, zooms), spec_for(rgb.shape[:2]))
+        def by_sites(p, rgb, dfi=None):
+            res = select_sites_cautious(p.cautious_passes(rgb, dfi, zooms), spec_for(rgb.shape[:2]))
             return res.first, res.map, res.selection
         return by_sites
 
-    def by_tiles(rgb, dfi=None):
-        return (*predictor.predict_with_cautious(rgb, dfi, zooms, needed=needed), None)
+    def by_tiles(p, rgb, dfi=None):
+        return (*p.predict_with_cautious(rgb, dfi, zooms, needed=needed), None)
     return by_tiles

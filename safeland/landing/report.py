@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+
+from safeland.errors import SafelandError
 from safeland.landing.selection import SiteSelection
 from safeland.types import Camera
 
@@ -37,4 +40,16 @@ def sites_document(selection: SiteSelection, image_shape: tuple[int, int], camer
         doc["mavlink"] = mavlink
     if disagreement_check is not None:
         doc["disagreement_check"] = disagreement_check
+    check_json_numbers(doc, f"the sites document of {source}" if source else "the sites document")
     return doc
+
+
+def check_json_numbers(doc: dict, what: str) -> None:
+    """Raise a SafelandError if `doc` holds a number JSON cannot write (infinity, NaN; Python's `json` would
+    write `Infinity` / `NaN`, which no strict reader accepts). `LandingSpec` and `Camera` keep such numbers out;
+    this is the last line of defence before the file is written."""
+    try:
+        json.dumps(doc, allow_nan=False)
+    except ValueError:
+        raise SafelandError(f"{what} holds an infinite or NaN number, which JSON cannot write; check the camera "
+                            "and footprint values (nothing was written)") from None

@@ -35,7 +35,7 @@ def _require_onnxruntime():
 
 
 def model_metadata(model, config: dict | None = None, extra: dict | None = None) -> dict:
-    """The facts a runner needs beside the weights (levels, modes, working resolution).
+    """The facts a runner needs beside the weights (levels, modes, working resolution, ground resolutions).
 
     The working resolution is the checkpoint's `extra["inference_short_px"]` when set (a short side chosen
     on validation after training), else the short side the model was trained at (config data section).
@@ -48,7 +48,8 @@ def model_metadata(model, config: dict | None = None, extra: dict | None = None)
             r = data["resize_px"]
             resize = int(min(r)) if isinstance(r, (list, tuple)) else int(r)
     return {"format": "safeland-onnx", "version": 1, "spec": model.spec, "output_kind": model.output_kind,
-            "levels": int(model.levels), "input_mode": model.input_mode, "resize_short_px": resize}
+            "levels": int(model.levels), "input_mode": model.input_mode, "resize_short_px": resize,
+            "ground": (extra or {}).get("ground")}  # safeland.ground.ModelGround's record, or None
 
 
 def onnx_bytes(model, *, sample_hw: tuple[int, int] = (256, 256), metadata: dict | None = None) -> bytes:

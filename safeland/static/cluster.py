@@ -11,11 +11,14 @@ process loads the model once (the ONNX export comes from the cache of `safeland.
 all its tasks. Sources are local paths or fsspec URIs (`s3://`, `gs://`, `http(s)://`, `file://`, ...;
 remote protocols need their fsspec package, e.g. s3fs); a URI is copied into a worker-local temporary file
 and read with `safeland.io.read_image`. The output folder must be one every worker can write (a shared
-file system; on a local cluster any folder).
+file system; on a local cluster any folder). A run's outputs appear together at its end: workers write them
+into a staging folder in the output folder, renamed into place once every photo is mapped, so a photo that
+fails leaves one error naming it and none of the run's outputs.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 from pathlib import Path, PurePosixPath
@@ -70,14 +73,77 @@ def _read_source(source: str, stem: str):
 
 def map_batch(jobs: list[tuple[str, str]], out_dir: str, key: tuple, save: tuple[str, ...], writers: int = 2,
               pictures: str = PICTURE_FORMAT) -> dict:
-    """One Dask task: map (source, stem) pairs into `out_dir` on this worker; returns files and timings."""
+    """One Dask task: map (source, stem) pairs into `out_dir` (the run's staging folder) on this worker;
+    returns the file names written and timings. Any failure is one SafelandError naming the photo."""
     from safeland.static.mapping import map_photos, output_paths
 
     pred = _predictor(key)
     before = pred.network_s
-    times = map_photos(pred, jobs, out_dir, save, pictures=pictures, read=_read_source, writers=writers)
-    files = [str(p) for _, stem in jobs for p in output_paths(out_dir, stem, save, pictures)]
+    done: list[str] = []
+    try:
+        times = map_photos(pred, jobs, out_dir, save, pictures=pictures, read=_read_source, writers=writers,
+                           on_result=lambda source, stem, smap: done.append(source))
+    except SafelandError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a worker's bug or a photo the model cannot take: name the photo
+        source = next((s for s, _ in jobs if s not in done), jobs[-1][0])
+        raise SafelandError(f"{source}: mapping it failed on a worker ({type(exc).__name__}: {exc})") from None
+    files = [p.name for _, stem in jobs for p in output_paths(out_dir, stem, save, pictures)]
     return {"files": files, "n": times.n, "wall_s": times.wall_s, "network_s": pred.network_s - before}
+
+
+# The run's outputs are written into a staging folder inside out_dir, `.safeland-tmp-<pid>-cluster-<random>`,
+# and renamed into out_dir together once every photo is mapped: a failed run leaves none of its outputs.
+STAGING = "cluster-"
+
+
+def _staging_folder(out_dir: Path) -> Path:
+    """A new staging folder in `out_dir`; those of runs whose process is gone are removed first."""
+    import re
+    import shutil
+    import tempfile
+
+    from safeland.io import TEMP_PREFIX
+
+    for old in out_dir.glob(f"{TEMP_PREFIX}*-{STAGING}*"):
+        m = re.match(re.escape(TEMP_PREFIX) + r"(\d+)-", old.name)
+        if old.is_dir() and m and not _alive(int(m.group(1))):
+            shutil.rmtree(old, ignore_errors=True)
+    return Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-{STAGING}", dir=out_dir))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def _connect(distributed, address: str | None):
+    """(client, own cluster or None) for `address`."""
+    import logging
+
+    if not address:
+        raise SafelandError("address is missing; pass local:N, tcp://HOST:PORT or a distributed.Client")
+    if address.startswith("local:"):
+        try:
+            n = int(address.split(":", 1)[1])
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise SafelandError(f"address {address}: local:N needs a positive number of workers, e.g. local:2")
+        # the workers' own logs (a failed task's traceback) stay quiet: the failure is raised here, in one line
+        own = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                                       silence_logs=logging.CRITICAL)
+        return distributed.Client(own), own
+    try:
+        return distributed.Client(address, timeout=30), None
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SafelandError(f"address {address}: no Dask scheduler answers there ({exc.__class__.__name__});"
+                            " start one (dask scheduler) or use local:N") from None
 
 
 def map_on_dask(sources, out_dir: str | os.PathLike, *, address: str | None = None, client=None,
@@ -100,12 +166,15 @@ def map_on_dask(sources, out_dir: str | os.PathLike, *, address: str | None = No
 
     Raises:
         SafelandError: missing extra, bad address, colliding names, or the first photo that fails (its
-            message names it; photos finished before it keep their complete outputs).
+            message names it). The outputs are written into a staging folder in `out_dir` and renamed into
+            place together only once every photo is mapped, so a failed run leaves none of its outputs.
     """
     try:
         import distributed
     except ImportError:
         raise missing_extra("distributed", "cluster") from None
+    import shutil
+
     save = check_save(save)
     check_picture_format(pictures)
     sources = [str(s) for s in sources]
@@ -117,37 +186,42 @@ def map_on_dask(sources, out_dir: str | os.PathLike, *, address: str | None = No
         raise SafelandError(f"several sources share the name {dup[0]!r}; their outputs would collide")
     if batch_size < 1:
         raise SafelandError(f"batch_size must be at least 1, got {batch_size}")
-    out_dir = str(Path(out_dir))
+    out = Path(out_dir)
     key = (str(model), backend, int(tile_px), threads, rank_threshold)
     jobs = list(zip(sources, stems))
     batches = [jobs[i:i + batch_size] for i in range(0, len(jobs), batch_size)]
     own = own_client = None
     if client is None:
-        if not address:
-            raise SafelandError("address is missing; pass local:N, tcp://HOST:PORT or a distributed.Client")
-        if address.startswith("local:"):
-            try:
-                n = int(address.split(":", 1)[1])
-            except ValueError:
-                n = 0
-            if n < 1:
-                raise SafelandError(f"address {address}: local:N needs a positive number of workers, e.g. local:2")
-            own = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=None)
-            client = own_client = distributed.Client(own)
-        else:
-            try:
-                client = own_client = distributed.Client(address, timeout=30)
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise SafelandError(f"address {address}: no Dask scheduler answers there ({exc.__class__.__name__});"
-                                    " start one (dask scheduler) or use local:N") from None
+        client, own = _connect(distributed, address)
+        own_client = client
+    stage = None
+    futures: list = []
     try:
-        Path(out_dir).mkdir(parents=True, exist_ok=True)  # only once the cluster answers
-        futures = [client.submit(map_batch, b, out_dir, key, save, writers, pictures, pure=False) for b in batches]
+        try:
+            out.mkdir(parents=True, exist_ok=True)  # only once the cluster answers
+            stage = _staging_folder(out)
+        except OSError as exc:
+            raise SafelandError(f"out_dir {out}: cannot write there ({exc.strerror or exc}); choose another "
+                                "folder") from None
+        futures = [client.submit(map_batch, b, str(stage.resolve()), key, save, writers, pictures, pure=False)
+                   for b in batches]
         results = client.gather(futures)
+        written = [out / f for r in results for f in r["files"]]
+        for name in written:  # all photos mapped: their outputs move into place together
+            try:
+                os.replace(stage / name.name, name)
+            except OSError as exc:
+                raise SafelandError(f"{name}: cannot be written ({exc.strerror or exc}); check the output "
+                                    "folder") from None
+    except BaseException:
+        with contextlib.suppress(Exception):  # tasks not started yet never start
+            client.cancel(futures)
+        raise
     finally:
         if own_client is not None:
             own_client.close()
         if own is not None:
             own.close()
-    return [f for r in results for f in r["files"]]
+        if stage is not None:  # after the workers of a local cluster are gone: none writes into it any more
+            shutil.rmtree(stage, ignore_errors=True)
+    return [str(p) for p in written]

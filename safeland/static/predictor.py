@@ -23,6 +23,7 @@ memory on load). Both run the same `InferenceWrapper` graph, so they agree to ~1
 from __future__ import annotations
 
 import copy
+import functools
 import os
 import time
 
@@ -30,6 +31,8 @@ import cv2
 import numpy as np
 
 from safeland.errors import SafelandError
+from safeland.ground import ModelGround
+from safeland.types import check_gsd
 from safeland.io import MIN_IMAGE_PX
 from safeland.static.merge import CautiousPasses, disagreement, merge_cautious, refuse_where
 from safeland.types import SafetyMap
@@ -99,6 +102,17 @@ def _tile_starts(size: int, tile: int, overlap: int) -> list[int]:
     return sorted(set(starts))
 
 
+def _takes_gsd(method):
+    """Gives a `predict*` method the keyword `gsd_m=None`: the photo's ground resolution in metres per pixel,
+    with which the call runs on `self.at_ground(gsd_m)`."""
+
+    @functools.wraps(method)
+    def run(self, *args, gsd_m: float | None = None, **kwargs):
+        return method(self if gsd_m is None else self.at_ground(gsd_m), *args, **kwargs)
+
+    return run
+
+
 class Predictor:
     """Safety maps from photos with a trained model (see the module docstring for sizes and tiling).
 
@@ -110,11 +124,14 @@ class Predictor:
         tile_px: largest working side run in one pass; larger images are tiled. Multiple of 32.
         overlap_px: tile overlap used for blending.
         output_kind: what the network predicts ("ordinal", "classes" or "score": the Ch. 3 3-grade score).
+        ground: the model's working and training ground resolutions (`safeland.ground.ModelGround`, from its
+            checkpoint); with it, every `predict*` method takes `gsd_m=` (the photo's metres per pixel) and
+            resamples the photo so that the ground appears at the working resolution (`at_ground`).
     """
 
     def __init__(self, runner, *, levels: int = 5, input_mode: str = "rgb", resize_short_px: int | None = None,
                  tile_px: int = 512, overlap_px: int = 64, name: str = "", output_kind: str = "ordinal",
-                 rank_threshold: float = 0.5):
+                 rank_threshold: float = 0.5, ground: ModelGround | None = None):
         if tile_px < MULTIPLE or tile_px % MULTIPLE:
             raise SafelandError(f"tile_px must be a positive multiple of {MULTIPLE}, got {tile_px}")
         if not (0 <= overlap_px < tile_px):
@@ -132,6 +149,9 @@ class Predictor:
         self.rank_threshold = float(rank_threshold)  # what the runner decodes with (reported, not applied here)
         self.network_s = 0.0  # seconds spent inside the network (runner calls), for throughput figures
         self.network_calls = 0
+        self.ground = ground  # the ground resolutions the model knows (None: it records none)
+        self.input_gsd_m: float | None = None  # set on the copy `at_ground` returns
+        self._scale: float | None = None  # that copy's photo -> working resize factor
 
     @classmethod
     def load(cls, model: str | os.PathLike = "default", backend: str = "torch", tile_px: int = 512,
@@ -190,7 +210,8 @@ class Predictor:
         return cls(runner, levels=int(meta.get("levels", 5)), input_mode=meta.get("input_mode", "rgb"),
                    resize_short_px=resize, tile_px=tile_px, overlap_px=overlap_px, name=str(model),
                    output_kind=str(meta.get("output_kind", "ordinal")),
-                   rank_threshold=float(meta.get("rank_threshold", 0.5)))
+                   rank_threshold=float(meta.get("rank_threshold", 0.5)),
+                   ground=ModelGround.from_record(meta.get("ground")))
 
     # ----------------------------------------------------------------------------------------- predict
     def _check_rgb(self, rgb) -> None:
@@ -214,27 +235,34 @@ class Predictor:
         return dfi
 
     def _working_size(self, h: int, w: int, zoom: float = 1.0) -> tuple[int, int]:
-        if self.resize_short_px is None:
+        if self._scale is not None:
+            s = self._scale
+        elif self.resize_short_px is None:
             return h, w
-        s = self.resize_short_px / min(h, w)
+        else:
+            s = self.resize_short_px / min(h, w)
         if zoom > 1.0:  # a finer working resolution never goes beyond the photo's own pixels
             s = max(s, min(s * zoom, 1.0))
         elif zoom < 1.0:  # a coarser one (a disagreement view, `predict_views`)
             s *= zoom
         return max(MULTIPLE, int(round(h * s))), max(MULTIPLE, int(round(w * s)))
 
+    @_takes_gsd
     def predict(self, rgb: np.ndarray, dfi: np.ndarray | None = None) -> SafetyMap:
         """Safety map of one photo.
 
         Args:
             rgb: uint8 (H, W, 3) RGB image, any size >= 8x8.
             dfi: float (H, W, 3) in [0, 1] (depth, flatness, inclination), only for dfi/fusion models.
+            gsd_m: the photo's ground resolution in metres per pixel, where known (every `predict*` method
+                takes it): the photo is resampled to the model's working ground resolution (`at_ground`).
 
         Returns:
             SafetyMap at (H, W): score float32 in [0, 1], ranks uint8 0..levels-1, confidence float32 in [0, 1].
         """
         return self._predict_at(rgb, self._check_inputs(rgb, dfi), 1.0)
 
+    @_takes_gsd
     def predict_cautious(self, rgb: np.ndarray, dfi: np.ndarray | None = None,
                          zooms: tuple[float, ...] = LANDING_ZOOMS) -> SafetyMap:
         """The most cautious of the maps predicted at several working resolutions: for landing decisions.
@@ -254,6 +282,7 @@ class Predictor:
         """
         return merge_cautious(self.predict_zooms(rgb, dfi, zooms))
 
+    @_takes_gsd
     def predict_with_cautious(self, rgb: np.ndarray, dfi: np.ndarray | None = None,
                               zooms: tuple[float, ...] = LANDING_ZOOMS,
                               needed=None) -> tuple[SafetyMap, SafetyMap]:
@@ -276,6 +305,7 @@ class Predictor:
         passes.require_needed(needed(passes.first))
         return passes.first, passes.merged()
 
+    @_takes_gsd
     def cautious_passes(self, rgb: np.ndarray, dfi: np.ndarray | None = None,
                         zooms: tuple[float, ...] = LANDING_ZOOMS) -> "CautiousPasses":
         """The 1x map of a photo, with the finer passes of `zooms` run tile by tile when asked
@@ -285,12 +315,14 @@ class Predictor:
             raise SafelandError(f"cautious passes run on top of the 1x map: zooms must include 1, got {zooms!r}")
         return CautiousPasses(self, rgb, self._check_inputs(rgb, dfi), [z for z in zs if z != 1.0])
 
+    @_takes_gsd
     def predict_zooms(self, rgb: np.ndarray, dfi: np.ndarray | None = None,
                       zooms: tuple[float, ...] = LANDING_ZOOMS) -> list[SafetyMap]:
         """One SafetyMap per working-resolution factor in `zooms` (1 = `predict`), all at (H, W)."""
         dfi = self._check_inputs(rgb, dfi)
         return [self._predict_at(rgb, dfi, z) for z in check_zooms(zooms)]
 
+    @_takes_gsd
     def predict_views(self, rgb: np.ndarray, dfi: np.ndarray | None = None,
                       views: tuple = CHECK_VIEWS) -> list[SafetyMap]:
         """One SafetyMap per view, all at (H, W) and aligned with the photo: "flip" = the map of the
@@ -309,6 +341,7 @@ class Predictor:
                 out.append(self._predict_at(rgb, dfi, float(v)))
         return out
 
+    @_takes_gsd
     def predict_checked(self, rgb: np.ndarray, dfi: np.ndarray | None = None, zooms: tuple = LANDING_ZOOMS,
                         views: tuple = CHECK_VIEWS, max_disagreement: float = 0.25,
                         needed=None, members: tuple = ()) -> tuple[SafetyMap, SafetyMap]:
@@ -350,6 +383,7 @@ class Predictor:
         # passes.merged() is the 1x map wherever no finer tile ran; `checked` is never above the 1x map
         return first, merge_cautious([checked, passes.merged()])
 
+    @_takes_gsd
     def predict_members(self, rgb: np.ndarray, dfi: np.ndarray | None = None, members: tuple = ()) -> list[SafetyMap]:
         """The 1x maps of the ensemble `members` (other `Predictor`s) for a photo, checked to be comparable
         with this model's (same number of ranks)."""
@@ -358,8 +392,35 @@ class Predictor:
             if not isinstance(m, Predictor) or m.levels != self.levels:
                 got = f"{m.levels} ranks" if isinstance(m, Predictor) else type(m).__name__
                 raise SafelandError(f"ensemble members must be Predictors of {self.levels}-rank models; got {got}")
-            out.append(m.predict(rgb, dfi if m.input_mode != "rgb" else None))
+            out.append(m.predict(rgb, dfi if m.input_mode != "rgb" else None, gsd_m=self.input_gsd_m))
         return out
+
+    def at_ground(self, gsd_m: float) -> "Predictor":
+        """This predictor for photos of ground resolution `gsd_m` (metres per pixel; what every `predict*`
+        method's `gsd_m=` uses).
+
+        The returned copy (same network) resizes each photo by `gsd_m / ground.working_m`, so that the network
+        sees the ground at its working resolution whatever the altitude or camera: a photo at 1 cm/px is shrunk
+        4x for a model working at 4 cm/px, one at 8 cm/px enlarged, but never beyond the coarsest resolution the
+        model resolves (`ground.resolves_m`: enlarging adds no detail). On a photo coarser than that, the maps'
+        confidence is scaled by `resolves_m / gsd_m` and `ground_refusal` says why landing is refused. A model
+        that records no ground resolution keeps its short-side rule (documented in docs/ground_scale.md).
+        """
+        gsd = check_gsd("gsd_m", gsd_m)
+        if self.ground is None:
+            return self
+        clone = copy.copy(self)
+        g = self.ground
+        clone._scale = min(g.scale_for(gsd), max(1.0, g.resolves_m / g.working_m))
+        clone.input_gsd_m = gsd
+        return clone
+
+    def ground_refusal(self, gsd_m: float | None) -> str | None:
+        """Why no landing may be decided on a photo of ground resolution `gsd_m`: coarser than this model
+        resolves (None = it resolves it, or the resolution or the model's band is unknown)."""
+        if gsd_m is None or self.ground is None or self.ground.resolves(gsd_m):
+            return None
+        return self.ground.too_coarse(gsd_m)
 
     def for_ground_scale(self, factor: float) -> "Predictor":
         """This predictor for photos at `factor` x the ground resolution of the ones it was trained on.
@@ -403,6 +464,8 @@ class Predictor:
             score = cv2.resize(score, (w0, h0), interpolation=cv2.INTER_LINEAR)
             conf = cv2.resize(conf, (w0, h0), interpolation=cv2.INTER_LINEAR)
             ranks = cv2.resize(ranks.astype(np.uint8), (w0, h0), interpolation=cv2.INTER_NEAREST)
+        if self.input_gsd_m is not None and not self.ground.resolves(self.input_gsd_m):
+            conf = conf * np.float32(self.ground.resolves_m / self.input_gsd_m)  # it cannot see this ground well
         # clip makes the copies; astype(copy=False) only converts what is not float32 / uint8 already
         return SafetyMap(score=np.clip(score, 0, 1).astype(np.float32, copy=False),
                          ranks=ranks.astype(np.uint8, copy=False),

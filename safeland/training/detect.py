@@ -62,9 +62,11 @@ def build_train_set(cfg: dict, data_root: Path, n_classes: int):
     d = {**DETECT_DEFAULTS, **cfg["data"]}
     parts = []
     for i, e in enumerate(cfg["data"]["train"]):
+        band = d.get("ground_band_m")
         ds = DetectionTrainSet(entry_samples(e, data_root, "train"), n_classes, crop_px=int(d["crop_px"]),
                                full_frame_px=int(d["full_frame_px"]), vflip=bool(e.get("vflip", True)),
-                               augment=bool(d.get("augment", True)), seed=int(cfg["seed"]) + 1000 * i)
+                               augment=bool(d.get("augment", True)), seed=int(cfg["seed"]) + 1000 * i,
+                               gsd_m=e.get("gsd_m"), ground_band_m=None if band is None else tuple(band))
         parts.extend([ds] * int(e.get("repeat", 1)))
     return tud.ConcatDataset(parts)
 

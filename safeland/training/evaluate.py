@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from safeland.errors import SafelandError
+from safeland.types import check_gsd
 from safeland.labels.scales import RANK_ABBREVIATIONS
 from safeland.types import RANK_NAMES
 
@@ -30,7 +31,8 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
              label_map=None, haze: float = 0.0, backend: str = "torch", scheme: str = "sequence",
              max_images: int | None = None, margin_px: int = 0, progress: bool = True,
              predictor=None, threads: int | None = None, seed: int = 0, per_class: bool = False,
-             rank_threshold: float | None = None, ground_scale: float = 1.0) -> dict:
+             rank_threshold: float | None = None, ground_scale: float = 1.0,
+             gsd_m: float | None = None) -> dict:
     """Evaluate a model on one split of a dataset.
 
     Args:
@@ -50,6 +52,9 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
             metre, as from twice the altitude): each photo is resized by it (`landing.benchmark.rescale_photo`),
             the predictor's working resolution scaled alike (`Predictor.for_ground_scale`), and the map
             resized back (ranks nearest) to be scored against the photo's own ground truth.
+        gsd_m: the photos' ground resolution at 1x in metres per pixel, where known: at `ground_scale` F they
+            have gsd_m / F, which the predictor is given (`Predictor.predict(..., gsd_m=)` resamples them to the
+            model's working resolution) instead of having its working resolution scaled by F.
         per_class: also break the errors down by the dataset's source classes (which surfaces cause the
             costly errors, e.g. water called ground).
 
@@ -87,7 +92,9 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
     factor = positive_factor(ground_scale)
     if predictor is None:
         predictor = Predictor.load(model, backend=backend, threads=threads, rank_threshold=rank_threshold)
-    predictor = predictor.for_ground_scale(factor)
+    seen_gsd = None if gsd_m is None else check_gsd("gsd_m", gsd_m) / factor
+    if seen_gsd is None:
+        predictor = predictor.for_ground_scale(factor)
     other = {"trajectory": "a trajectory forecaster: evaluate it on trajectory data (`dataset` eth_ucy, sdd or mot)",
              "detections": "a detector: evaluate it with safeland.dynamic.detect.evaluate (safeland detect-eval)"}
     if predictor.output_kind in other:
@@ -106,10 +113,10 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
         dfi = item["dfi"].numpy().transpose(1, 2, 0) if with_dfi else None
         if factor != 1.0:  # the photo at another ground scale; its map back onto the photo's own GT
             seen = rescale_photo(rgb, factor)
-            smap = _back_to(predictor.predict(seen, None if dfi is None else cv2_resize_like(dfi, seen)),
-                            rgb.shape[:2])
+            smap = _back_to(predictor.predict(seen, None if dfi is None else cv2_resize_like(dfi, seen),
+                                              gsd_m=seen_gsd), rgb.shape[:2])
         else:
-            smap = predictor.predict(rgb, dfi)
+            smap = predictor.predict(rgb, dfi, gsd_m=seen_gsd)
         acc.update(smap.ranks, item["ranks"].numpy(), pred_score=smap.score if scores else None,
                    gt_score=item["scores"].numpy() if scores else None,
                    valid=item["valid"].numpy() if scores else None)
@@ -118,6 +125,7 @@ def evaluate(model="default", dataset: str = "aeroscapes", root=".", *, split: s
     out = acc.compute()
     out.update(dataset=dataset, split=split, label_map=str(getattr(ds.label_map, "name", lm)),
                model=str(model if predictor is None else predictor.name), haze=float(haze), ground_scale=factor,
+               gsd_m=seen_gsd, gsd_source="unknown" if seen_gsd is None else "given",
                rank_threshold=float(getattr(predictor, "rank_threshold", 0.5)))
     if per_class:
         out["per_class"] = _per_class_summary(class_cm, lm_obj, predictor.levels)

@@ -47,6 +47,8 @@ import numpy as np
 
 from safeland.errors import SafelandError
 from safeland.dynamic.forecast import data as fdata
+from safeland.training.settings import (BOOL, NAME, STRING, STRINGS, Kind, check_schema, config_error,
+                                        number_range_pair, one_of, optional)
 from safeland.models.seq2seq import neighbour_width
 from safeland.dynamic.forecast.predictors import (SIGMA_SPEED_EDGES_M_S, ConstantVelocity, ade_fde, residual_sigma,
                                           residual_sigma_by_speed)
@@ -61,41 +63,39 @@ FORECAST_DEFAULTS = {
               "seed": 0, "threads": 1, "max_minutes": 30.0, "grad_clip": 1.0, "weight_decay": 0.0, "loss": "mse",
               "init_from": None, "init_member": None, "select": "ade"},
 }
-SECTIONS = ("task", "out_dir", "obs", "pred", "model", "train", "data")
 
 
 def check_config(cfg: dict, source: str = "config") -> dict:
-    """Check a forecast config already merged over `FORECAST_DEFAULTS` (by `safeland.training.config.load_config`);
-    drops data sections set to null. Returns the config."""
+    """Check a forecast config already merged over `FORECAST_DEFAULTS` (by `safeland.training.config.load_config`)
+    against `FORECAST_TYPES` and `SETTING_RANGES`; drops data sections set to null. Returns the config."""
     if "out" in cfg:
         raise SafelandError(f"{source}: 'out' is now 'out_dir' (as in every training config); rename it")
-    unknown = set(cfg) - set(SECTIONS)
-    if unknown:
-        raise SafelandError(f"{source}: unknown key(s) {sorted(unknown)} for task: forecast; known: "
-                            f"{', '.join(SECTIONS)}")
-    for section in ("model", "train", "data"):
-        if cfg.get(section) is not None and not isinstance(cfg[section], dict):
-            raise SafelandError(f"{source}: '{section}' must be a mapping of settings, got {str(cfg[section])[:40]!r}")
+    if isinstance(cfg.get("data"), dict):  # `sdd: null` (or --set data.sdd=null) drops a base config's section
+        cfg["data"] = {k: v for k, v in cfg["data"].items() if v is not None}
+    check_schema(cfg, FORECAST_TYPES, SETTING_RANGES, source=source)
     if not cfg.get("out_dir"):
         raise SafelandError(f"{source}: missing 'out_dir' (the run folder); add one or pass `out_dir`")
-    # `sdd: null` (or --set data.sdd=null) drops a data section that a base config brought in
-    cfg["data"] = {k: v for k, v in (cfg.get("data") or {}).items() if v is not None}
-    if not cfg["data"]:
+    if not cfg.get("data"):
         raise SafelandError(f"{source}: missing 'data' (eth_ucy and/or sdd sections)")
-    for section in ("model", "train"):
-        extra = set(cfg[section]) - set(FORECAST_DEFAULTS[section])
-        if extra:
-            raise SafelandError(f"{source}: unknown {section} key(s) {sorted(extra)}; known: "
-                                f"{', '.join(sorted(FORECAST_DEFAULTS[section]))}")
-    unknown = set(cfg["data"]) - {"eth_ucy", "sdd"}
-    if unknown:
-        raise SafelandError(f"{source}: unknown data section(s) {sorted(unknown)}; use eth_ucy and/or sdd")
-    from safeland.training.settings import check_settings
-
-    check_settings(cfg, SETTING_RANGES, source=f"{source}: ")
+    for name, section in cfg["data"].items():
+        if "root" not in section:
+            raise config_error(source, f"data.{name} needs a 'root' (the folder of its trajectory files)")
     return cfg
 
 
+SPLIT_OR_VIDEOS = Kind("a split name or a list of video names (or null)", lambda v: v is None or isinstance(v, str)
+                       or (isinstance(v, list) and all(isinstance(x, str) for x in v)))
+# Every setting that is not a number of SETTING_RANGES (safeland.training.settings.Kind); with SETTING_RANGES
+# this names every key of a forecast config: any other is refused.
+FORECAST_TYPES = {
+    "task": one_of("forecast"), "out_dir": NAME,
+    "model.heading_frame": BOOL, "model.social_rollout": BOOL,
+    "train.rotate": BOOL, "train.mirror": BOOL, "train.speed_scale": number_range_pair(0),
+    "train.loss": one_of("mse", "l2"), "train.select": one_of("ade", "ratio"), "train.init_from": optional(STRING),
+    "data.eth_ucy.root": NAME, "data.eth_ucy.scene": NAME, "data.eth_ucy.exclude_scene": optional(STRING),
+    "data.sdd.root": NAME, "data.sdd.train": SPLIT_OR_VIDEOS, "data.sdd.val": SPLIT_OR_VIDEOS,
+    "data.sdd.labels": optional(STRINGS),
+}
 # Every numeric setting: (lowest, highest, integer?, None allowed?), as in safeland.training.config.SETTING_RANGES.
 SETTING_RANGES = {
     "obs": (2, None, True, False), "pred": (1, None, True, False),
@@ -109,6 +109,8 @@ SETTING_RANGES = {
     "train.max_minutes": ((0,), None, False, False), "train.grad_clip": ((0,), None, False, False),
     "train.weight_decay": (0, None, False, False), "train.obs_noise_m": (0, None, False, False),
     "train.init_member": (0, None, True, True),
+    "data.sdd.phases": (1, fdata.SDD_SUBSAMPLE, True, False),
+    "data.sdd.val_phases": (1, fdata.SDD_SUBSAMPLE, True, False),
 }
 
 
@@ -334,6 +336,26 @@ def _evaluate_m(model, val_rel, obs: int, pred: int, batch: int = 4096,
     return float(a.mean()), float(f.mean()), p
 
 
+class _FiniteGuard:
+    """Stops a forecaster's training at a NaN or infinite loss, weights or validation error, before a checkpoint
+    of them is written, so last.pt keeps the last finite weights (those of `saved_epoch`, -1 = none yet)."""
+
+    def __init__(self, model, last_path: Path, saved_epoch: int):
+        self.model, self.last_path, self.saved_epoch = model, last_path, saved_epoch
+
+    def error(self, what: str, epoch: int) -> SafelandError:
+        kept = f"{self.last_path} keeps the weights of epoch {self.saved_epoch + 1}" if self.saved_epoch >= 0 \
+            else "no checkpoint was written"
+        return SafelandError(f"training stopped in epoch {epoch + 1}: {what} became non-finite; {kept}; lower "
+                             "train.lr and start again")
+
+    def check_weights(self, epoch: int) -> None:
+        import torch
+
+        if not all(bool(torch.isfinite(t).all()) for t in self.model.state_dict().values() if t.is_floating_point()):
+            raise self.error("the weights (NaN or infinite)", epoch)
+
+
 def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, overwrite: bool = False) -> dict:
     """Train, checkpointing every epoch; returns a summary dict (also written to <out_dir>/summary.json).
 
@@ -376,8 +398,10 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
     if resume:
         start_epoch, history, best, rng = _resume(last_path, model, opt, sched)
         log(f"resumed from {last_path} at epoch {start_epoch}")
+    guard = _FiniteGuard(model, last_path, start_epoch - 1)
 
     def save(path: Path, epoch: int, with_state: bool) -> None:
+        guard.check_weights(epoch)  # never a checkpoint of NaN weights
         extra = {"obs_len": obs, "pred_len": pred, "fps": 2.5, "units": "metres", "epoch": epoch, "best": best,
                  "data_counts": data["counts"]}
         if with_state:
@@ -385,6 +409,8 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
                                     "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state,
                                     "history": history}
         _save(path, model, cfg, history[-1] if history else None, extra)
+        if with_state:
+            guard.saved_epoch = epoch
 
     loss_fn = make_loss(str(tcfg["loss"]))
     select = str(tcfg["select"])
@@ -406,6 +432,8 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
                                  tcfg, rng, obs=obs)
             pred_rel = model(batch[:, :obs], pred, future_rel=batch[:, obs:], teacher_forcing=tf, nbr_rel=nbr)
             loss = loss_fn(pred_rel, batch[:, obs:])
+            if not torch.isfinite(loss.detach()):
+                raise guard.error(f"the training loss ({loss.item()})", epoch)
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), float(tcfg["grad_clip"]))
@@ -415,7 +443,10 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
             if nb % 20 == 0:
                 bar.set_postfix(mse=f"{total / nb:.4f}")
         sched.step()
+        guard.check_weights(epoch)
         v_ade, v_fde, p = _evaluate_m(model, val_rel, obs, pred, val_nbr=val_nbr)
+        if not np.isfinite(v_ade):
+            raise guard.error(f"the validation ADE ({v_ade})", epoch)
         sc = val_scores(p, val_rel, obs, data["val_source"])
         history.append({"epoch": epoch, "train_loss": total / max(nb, 1), **sc, "seconds": round(time.time() - t0, 1)})
         score = v_ade if select == "ade" else sc["ratio"]

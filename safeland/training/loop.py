@@ -60,21 +60,33 @@ def _worker_init(seed: int):
     return init
 
 
+def lower_is_better(monitor: str) -> bool:
+    """Errors (mse, mae, the AMSE of a rank: amse_very_unsafe, ...) are minimised, scores (miou, map50) not."""
+    return monitor.endswith(("loss", "mse", "amse", "mae")) or monitor.startswith("amse_")
+
+
 def _better(monitor: str, new: float, old: float | None) -> bool:
     if new is None or (isinstance(new, float) and math.isnan(new)):
         return False
     if old is None:
         return True
-    lower = monitor.endswith(("loss", "mse", "amse", "mae"))
-    return new < old if lower else new > old
+    return new < old if lower_is_better(monitor) else new > old
 
 
 def _monitor_value(metrics: dict, monitor: str) -> float | None:
-    if monitor in metrics:
-        return metrics[monitor]
     if monitor.startswith("amse_"):
         return metrics["amse"].get(monitor[5:])
-    raise SafelandError(f"train.monitor {monitor!r} is not a validation metric; use miou, acc, dice, mse or loss")
+    if monitor in metrics:
+        return metrics[monitor]
+    raise SafelandError(f"train.monitor {monitor!r} is not a validation metric; use miou, acc, dice, mse, mae or "
+                        "amse_<rank> (map50 or map50_95 for a detector)")
+
+
+def finite_weights(model) -> bool:
+    """Whether every floating-point weight and buffer of `model` is finite (no NaN, no infinity)."""
+    import torch
+
+    return all(bool(torch.isfinite(t).all()) for t in model.state_dict().values() if t.is_floating_point())
 
 
 def validate(model, dataset, *, device, max_images: int | None = None, rank: int = 0, world: int = 1,
@@ -204,6 +216,7 @@ class Run:
                                 f"{len(self.train_ds)} training samples")
         self.n_batches = int(tc["steps_per_epoch"]) if tc.get("steps_per_epoch") else n_batches
         self.start_epoch, self.start_batch, self.step = 0, 0, 0
+        self.saved_step = None  # the step whose weights last.pt holds (None: no last.pt of this run yet)
         self.best, self.history = None, []
         self.resumed_loss, self.epoch_loss = (0.0, 0), (0.0, 0)
         if resume:
@@ -251,7 +264,7 @@ class Run:
             raise SafelandError(f"train.optimizer {tc['optimizer']!r} is unknown; use adam or adamw")
         self.optimizer = opt_cls(self.params, lr=float(tc["lr"]), weight_decay=float(tc["weight_decay"]))
         self.monitor = tc["monitor"]
-        lower_better = self.monitor.endswith(("loss", "mse", "amse", "mae"))
+        lower_better = lower_is_better(self.monitor)
         pc = tc["plateau"]
         self.scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
             self.optimizer, mode="min" if lower_better else "max", factor=float(pc["factor"]),
@@ -270,15 +283,31 @@ class Run:
         self.optimizer.load_state_dict(ts["optimizer"])
         self.scheduler.load_state_dict(ts["scheduler"])
         self.start_epoch, self.start_batch, self.step = ts["epoch"], ts["batch"], ts["step"]
+        self.saved_step = self.step
         self.best, self.history = ts["best"], ts["history"]
         # the loss summed over the interrupted epoch's steps so far, so that its log line covers all of them
         self.resumed_loss = tuple(ts.get("epoch_loss") or (0.0, 0))
         rng = ts["rng"]
         _set_rng_state(rng[self.rank] if isinstance(rng, list) and self.rank < len(rng) else rng)
 
+    def non_finite(self, what: str, step: int) -> SafelandError:
+        """The error that stops a run whose loss or weights became NaN or infinite at `step`; no checkpoint is
+        written after it, so last.pt (and best.pt) keep the last finite weights."""
+        kept = (f"{self.last_path} keeps the weights of step {self.saved_step}" if self.saved_step is not None
+                else "no checkpoint was written")
+        return SafelandError(f"training stopped at step {step}: {what} became non-finite; {kept}; lower train.lr "
+                             "(or set train.grad_clip) and start again")
+
+    def check_weights(self) -> None:
+        """Raise `non_finite` if a weight or buffer is NaN or infinite (under DDP every process holds the same
+        weights, so all of them stop together)."""
+        if not finite_weights(self.model):
+            raise self.non_finite("the weights (NaN or infinite)", self.step)
+
     def save(self, path: Path, metrics: dict | None = None, **kwargs) -> None:
         from safeland.models import save_checkpoint
 
+        self.check_weights()  # never a checkpoint of NaN weights
         if metrics is None:
             metrics = self.history[-1] if self.history else None
         save_checkpoint(path, self.model, config=self.cfg, metrics=metrics, **kwargs)
@@ -287,6 +316,7 @@ class Run:
         """last.pt with everything a resume needs (every process's RNG states under DDP)."""
         import torch.distributed as dist
 
+        self.check_weights()  # on every process, before they gather: all stop together
         rng = _rng_state()
         if self.world > 1:
             gathered = [None] * self.world
@@ -298,6 +328,7 @@ class Run:
               "batch": batch, "step": self.step, "best": self.best, "history": self.history, "rng": rng,
               "world_size": self.world, "epoch_loss": list(self.epoch_loss)}
         self.save(self.last_path, extra={"train_state": ts})
+        self.saved_step = self.step
 
     def _loader(self, epoch: int, first: int):
         import torch
@@ -334,8 +365,13 @@ class Run:
             batch = {k: (v.to(self.device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
             outputs = self.net(batch["image"], batch.get("dfi") if self.with_dfi else None)
             loss, logs = self.loss_fn(outputs, batch)
-            if not torch.isfinite(loss):
-                raise SafelandError(f"the training loss became {loss.item()} at step {self.step}; lower train.lr")
+            finite = torch.isfinite(loss.detach()).to(torch.float32).reshape(1)
+            if self.world > 1:  # one process's NaN stops them all (else the others wait in the next all-reduce)
+                dist.all_reduce(finite, op=dist.ReduceOp.MIN)
+            if not bool(finite.item()):
+                value = loss.item()
+                raise self.non_finite(f"the training loss ({value})" if not math.isfinite(value)
+                                      else "another process's training loss", self.step + 1)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if tc.get("grad_clip"):
@@ -362,6 +398,7 @@ class Run:
                 stopped = True
                 break
         bar.close()
+        self.check_weights()  # before validation and the end-of-epoch checkpoints
         record = {"epoch": epoch + 1, "step": self.step, "train_loss": run_loss / max(n_loss, 1),
                   "lr": self.optimizer.param_groups[0]["lr"], "time_s": round(time.time() - self.t_start, 1)}
         return stopped, record

@@ -10,9 +10,12 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 from safeland.errors import SafelandError
+from safeland.ground import ModelGround
+from safeland.types import check_gsd
 from safeland.labels.agents import CLASSES
 
 if TYPE_CHECKING:  # the annotations only; supervision is imported where it is used
@@ -20,6 +23,9 @@ if TYPE_CHECKING:  # the annotations only; supervision is imported where it is u
 
 DEFAULT_INPUT_PX = 640
 NMS_IOU = 0.5
+# slice_px="auto": native slices of the input size only for frames whose long side exceeds this many input sizes
+# (4K frames); chosen on validation (docs/ground_scale.md: whole frames up to 1920 px scored higher than sliced ones).
+AUTO_SLICE_FACTOR = 3
 
 
 def to_detections(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, classes) -> "sv.Detections":
@@ -40,26 +46,39 @@ class FrameDetector:
         classes: class names in output order.
         input_px: long side of the whole-frame pass.
         conf: default confidence threshold.
+        ground: the ground resolutions the model knows (`safeland.ground.ModelGround`, from its checkpoint);
+            with it, `detect(..., gsd_m=)` resamples a frame to the working resolution first.
     """
 
-    def __init__(self, classes=CLASSES, *, input_px: int = DEFAULT_INPUT_PX, conf: float = 0.3) -> None:
+    def __init__(self, classes=CLASSES, *, input_px: int = DEFAULT_INPUT_PX, conf: float = 0.3,
+                 ground: ModelGround | None = None) -> None:
         check_conf(conf)
         if not (isinstance(input_px, int) and 32 <= input_px <= 8192):
             raise SafelandError(f"input_px must be an integer number of pixels in [32, 8192], got {input_px!r}")
         self.classes, self.input_px, self.conf = tuple(classes), int(input_px), float(conf)
+        self.ground = ground
 
     def detect(self, rgb: np.ndarray, *, conf: float | None = None, slice_px: int | None = None,
-               overlap: float = 0.2) -> "sv.Detections":
+               overlap: float = 0.2, gsd_m: float | None = None) -> "sv.Detections":
         """Detections in an RGB uint8 (H, W, 3) frame, best first.
 
         Args:
             conf: confidence threshold (default: the detector's).
-            slice_px: also look at native-resolution slices of this side (None = whole frame only).
+            slice_px: also look at native-resolution slices of this side (None = whole frame only; "auto" = slices
+                of the input size for frames longer than `AUTO_SLICE_FACTOR` input sizes).
             overlap: fraction of `slice_px` that neighbouring slices share, in [0, 0.9].
+            gsd_m: the frame's ground resolution in metres per pixel, where known. With a model that records
+                its working resolution, the frame is resampled to it (people and cars then appear at the sizes
+                the model learnt, whatever the altitude), looked at whole and in slices of the model's input
+                size (`slice_px` or `input_px`), and the boxes are mapped back to the frame's pixels.
         """
         import supervision as sv
 
+        if gsd_m is not None and self.ground is not None:
+            return self._detect_at_ground(check_frame(rgb), check_gsd("gsd_m", gsd_m), conf, slice_px, overlap)
         rgb = check_frame(rgb)
+        if slice_px == "auto":
+            slice_px = self.input_px if max(rgb.shape[:2]) > AUTO_SLICE_FACTOR * self.input_px else None
         conf = self.conf if conf is None else check_conf(conf)
         whole = self.detect_frame(rgb, conf=conf, input_px=self.input_px)
         if slice_px is None:
@@ -84,6 +103,25 @@ class FrameDetector:
     def detect_frame(self, rgb: np.ndarray, *, conf: float, input_px: int | None) -> "sv.Detections":
         """One pass: the frame resized so its long side is at most `input_px` (None = native)."""
         raise NotImplementedError
+
+    def working_scale(self, gsd_m: float) -> float:
+        """The factor a frame of ground resolution `gsd_m` is resized by before detection: to the working
+        resolution, but never enlarged beyond the coarsest resolution the model resolves (no detail to gain)."""
+        g = self.ground
+        return min(g.scale_for(gsd_m), max(1.0, g.resolves_m / g.working_m))
+
+    def _detect_at_ground(self, rgb: np.ndarray, gsd_m: float, conf, slice_px, overlap) -> "sv.Detections":
+        h, w = rgb.shape[:2]
+        s = self.working_scale(gsd_m)
+        size = (max(8, round(w * s)), max(8, round(h * s)))
+        seen = rgb if size == (w, h) else cv2.resize(rgb, size, interpolation=cv2.INTER_AREA if s < 1 else
+                                                     cv2.INTER_LINEAR)
+        det = self.detect(seen, conf=conf, slice_px=self.input_px if slice_px in (None, "auto") else slice_px,
+                          overlap=overlap)
+        if len(det) and size != (w, h):
+            boxes = np.clip(det.xyxy / np.array([size[0] / w, size[1] / h] * 2, np.float32), 0, [w, h, w, h])
+            det = to_detections(boxes, det.confidence, det.class_id, self.classes)
+        return det
 
     @staticmethod
     def _sorted(det):

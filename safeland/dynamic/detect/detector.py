@@ -26,6 +26,7 @@ from safeland.dynamic.detect.export import OnnxDetectorRunner, cached_detector_r
 from safeland.dynamic.detect.runners import TorchDetectorRunner, decode_numpy, require_detector, trained_input_px
 from safeland.dynamic.detect.yolo import YoloDetector
 from safeland.errors import SafelandError
+from safeland.ground import ModelGround
 from safeland.io import WEIGHTS_DIR
 from safeland.labels.agents import CLASSES
 
@@ -52,8 +53,8 @@ class Detector(FrameDetector):
     """
 
     def __init__(self, runner, classes=CLASSES, *, input_px: int = DEFAULT_INPUT_PX, conf: float = 0.3,
-                 max_det: int = 300) -> None:
-        super().__init__(classes, input_px=input_px, conf=conf)
+                 max_det: int = 300, ground: ModelGround | None = None) -> None:
+        super().__init__(classes, input_px=input_px, conf=conf, ground=ground)
         self.runner, self.max_det = runner, int(max_det)
 
     @classmethod
@@ -82,14 +83,15 @@ class Detector(FrameDetector):
         net, ckpt = load_model(path, return_checkpoint=True)
         require_detector(net, ckpt)
         return cls(TorchDetectorRunner(net, threads=threads), net.classes, input_px=input_px or trained_input_px(ckpt),
-                   conf=conf)
+                   conf=conf, ground=ModelGround.from_record((ckpt.get("extra") or {}).get("ground")))
 
     @classmethod
     def _from_onnx(cls, runner, input_px: int | None, conf: float) -> "Detector":
         """A detector around an ONNX runner: classes and whole-frame size from the file's metadata."""
         meta = runner.metadata
         return cls(runner, meta.get("classes") or CLASSES,
-                   input_px=input_px or int(meta.get("input_px") or DEFAULT_INPUT_PX), conf=conf)
+                   input_px=input_px or int(meta.get("input_px") or DEFAULT_INPUT_PX), conf=conf,
+                   ground=ModelGround.from_record(meta.get("ground")))
 
     def detect_frame(self, rgb: np.ndarray, *, conf: float, input_px: int | None) -> "sv.Detections":
         """One pass: the frame resized so its long side is at most `input_px` (None = native), padded to /32."""

@@ -23,11 +23,10 @@ def coco_ground_truth(samples, classes=CLASSES) -> dict:
     images, annotations = [], []
     for i, s in enumerate(samples, 1):
         w, h = s.width, s.height
-        if not (w and h):
-            from PIL import Image
+        if not (w and h):  # the image's header gives its size (a SafelandError naming it if it is no image)
+            from safeland.io import check_images
 
-            with Image.open(s.image_path) as im:
-                w, h = im.size
+            (w, h), = check_images([s.image_path])
         images.append({"id": i, "file_name": s.image_path.name, "width": int(w), "height": int(h)})
         for box, c in zip(s.boxes, s.class_ids):
             x1, y1, x2, y2 = (float(v) for v in box)
@@ -98,9 +97,11 @@ def _empty_scores(gt, present, classes) -> dict:
             "ap50_by_size": {}}
 
 
-def evaluate_detector(detector, samples, *, slice_px: int | None = None, overlap: float = 0.2,
-                      conf: float = EVAL_CONF, max_images: int | None = None, progress: bool = False) -> dict:
+def evaluate_detector(detector, samples, *, slice_px: int | str | None = None, overlap: float = 0.2,
+                      conf: float = EVAL_CONF, max_images: int | None = None, progress: bool = False,
+                      gsd_m: float | None = None) -> dict:
     """Run `detector` on every sample's image and score it with pycocotools (see the module docstring).
+    `slice_px` and `gsd_m` (the images' ground resolution) as `Detector.detect`.
 
     Also reports `ms_per_image` (mean wall time of `detector.detect`, decoding and merging included).
     """
@@ -116,7 +117,7 @@ def evaluate_detector(detector, samples, *, slice_px: int | None = None, overlap
     for i, s in enumerate(tqdm(samples, desc="detect", unit="img", disable=not progress), 1):
         rgb = read_image(s.image_path)
         t0 = time.perf_counter()
-        det = detector.detect(rgb, conf=conf, slice_px=slice_px, overlap=overlap)
+        det = detector.detect(rgb, conf=conf, slice_px=slice_px, overlap=overlap, gsd_m=gsd_m)
         seconds += time.perf_counter() - t0
         results.extend(detections_to_coco(det, i))
     scores = coco_scores(gt, results, detector.classes)

@@ -22,7 +22,8 @@ OPSET = 17
 PARITY_ATOL = 1e-4
 
 
-def detector_onnx_bytes(model, *, input_px: int = 640, sample_hw: tuple[int, int] = (192, 320)) -> bytes:
+def detector_onnx_bytes(model, *, input_px: int = 640, sample_hw: tuple[int, int] = (192, 320),
+                        ground: dict | None = None) -> bytes:
     """Serialise the detector to ONNX bytes (dynamic height and width), with its metadata."""
     import warnings
 
@@ -47,7 +48,8 @@ def detector_onnx_bytes(model, *, input_px: int = 640, sample_hw: tuple[int, int
     entry = proto.metadata_props.add()
     entry.key = "safeland"
     entry.value = json.dumps({"format": "safeland-onnx", "version": 1, "spec": model.spec,
-                              "output_kind": "detections", "classes": list(model.classes), "input_px": int(input_px)})
+                              "output_kind": "detections", "classes": list(model.classes), "input_px": int(input_px),
+                              "ground": ground})
     return proto.SerializeToString()
 
 
@@ -123,7 +125,7 @@ def cached_detector_runner(checkpoint: str | os.PathLike, threads: int | None = 
 
         net, ckpt = load_model(path, return_checkpoint=True)
         require_detector(net, ckpt)
-        data = detector_onnx_bytes(net, input_px=trained_input_px(ckpt))
+        data = detector_onnx_bytes(net, input_px=trained_input_px(ckpt), ground=(ckpt.get("extra") or {}).get("ground"))
         if check:
             report = check_detector_parity(net, data)
             if not report["ok"]:
@@ -133,9 +135,11 @@ def cached_detector_runner(checkpoint: str | os.PathLike, threads: int | None = 
     return cached_export(path, "detector", build, lambda data: OnnxDetectorRunner(data, threads=threads))
 
 
-def export_detector_onnx(model, path: str | os.PathLike, *, input_px: int = 640, check: bool = True) -> dict:
-    """Write the detector as ONNX (atomically) after checking parity with PyTorch; returns the report."""
-    data = detector_onnx_bytes(model, input_px=input_px)
+def export_detector_onnx(model, path: str | os.PathLike, *, input_px: int = 640, check: bool = True,
+                         ground: dict | None = None) -> dict:
+    """Write the detector as ONNX (atomically) after checking parity with PyTorch; returns the report.
+    `ground`: the checkpoint's ground record (`extra["ground"]`), kept in the file's metadata."""
+    data = detector_onnx_bytes(model, input_px=input_px, ground=ground)
     from safeland.models.onnx import write_checked_onnx
 
     report = check_detector_parity(model, data) if check else {"ok": True}

@@ -23,6 +23,10 @@ __all__ = ["MAX_FRAME", "MotData", "read_mot", "write_mot", "empty_mot"]
 
 # A frame number above this is more than a year of 30 fps video: a typo or a corrupt file, refused.
 MAX_FRAME = 10**9
+# A box corner farther than this from the image's origin is no box in pixels: refused, as it would overflow
+# (left + width = inf) or become infinite as float32 in the trackers.
+MAX_BOX_PX = 1e7
+_MAX_SCORE = float(np.finfo(np.float32).max)
 KINDS = ("det", "gt", "res", "tracks")  # "tracks": a tracker result or a ground truth, whichever it is
 _WHAT = {"det": "detection", "gt": "gt", "res": "result", "tracks": "track"}
 
@@ -96,7 +100,7 @@ def _parse_line(p: Path, lineno: int, s: str) -> tuple[list[float], int]:
         vals = [float(t) for t in parts[:10]]
     except ValueError:
         raise SafelandError(f"{p}:{lineno}: non-numeric value in {s[:80]!r}; fix or delete this line") from None
-    if not all(math.isfinite(v) for v in vals[:7]):
+    if not all(math.isfinite(v) for v in vals):
         raise SafelandError(f"{p}:{lineno}: NaN or infinite value; fix or delete this line")
     if vals[0] < 1 or vals[0] != int(vals[0]):
         raise SafelandError(f"{p}:{lineno}: frame number must be a whole number >= 1, got {parts[0]}")
@@ -135,6 +139,20 @@ def _check_ids(p: Path, kind: str, a: np.ndarray, linenos: np.ndarray) -> None:
                             f"({len(dup)} duplicate row(s)); each id may occur once per frame, delete the repeats")
 
 
+def _check_boxes(p: Path, a: np.ndarray, linenos: np.ndarray) -> None:
+    """Box corners within `MAX_BOX_PX` of the origin and scores finite as float32 (vectorised over the rows)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        corners = np.concatenate([a[:, 2:4], a[:, 2:4] + a[:, 4:6]], axis=1)
+    far = np.flatnonzero(~(np.abs(corners) <= MAX_BOX_PX).all(axis=1))
+    if len(far):
+        raise SafelandError(f"{p}:{linenos[far[0]]}: a box corner lies beyond {MAX_BOX_PX:g} px, no box in pixels "
+                            f"({len(far)} such row(s)); fix or delete this line")
+    big = np.flatnonzero(~(np.abs(a[:, 6]) <= _MAX_SCORE))
+    if len(big):
+        raise SafelandError(f"{p}:{linenos[big[0]]}: the score {a[big[0], 6]:g} is too large to be one "
+                            f"({len(big)} such row(s)); fix or delete this line")
+
+
 def read_mot(path: str | os.PathLike, kind: str = "res", gt_format: str = "auto") -> MotData:
     """Read a MOTChallenge text file.
 
@@ -155,7 +173,7 @@ def read_mot(path: str | os.PathLike, kind: str = "res", gt_format: str = "auto"
 
     Raises:
         SafelandError: missing file, no data lines, or a malformed line (named as file:line): not numbers,
-            a frame number that is not a whole number in 1..`MAX_FRAME`, a fractional id, a negative box
+            NaN or infinite values, a box corner beyond `MAX_BOX_PX` or a score beyond float32, a frame number that is not a whole number in 1..`MAX_FRAME`, a fractional id, a negative box
             size; in track files a negative id or an id twice in one frame.
     """
     p = Path(path)
@@ -179,6 +197,7 @@ def read_mot(path: str | os.PathLike, kind: str = "res", gt_format: str = "auto"
     if not rows:
         raise SafelandError(f"{p}: contains no data lines; is it the right {_WHAT[kind]} file?")
     a = np.asarray(rows, dtype=np.float64)
+    _check_boxes(p, a, np.asarray(linenos))
     if kind != "det":
         _check_ids(p, kind, a, np.asarray(linenos))
     with_classes = kind in ("gt", "tracks") and (gt_format == "mot16" or (gt_format == "auto" and ncols == {9}))

@@ -32,7 +32,7 @@ from safeland.dynamic.egomotion import CameraMotion, EgoMotion, boxes_to_mask, m
 from safeland.errors import SafelandError
 from safeland.dynamic.track import MultiObjectTracker, Tracks
 from safeland.dynamic.track.registry import detector_thresholds
-from safeland.types import LandingSite, SafetyMap
+from safeland.types import LandingSite, SafetyMap, check_gsd, in_range
 from safeland.dynamic.video.carry import DetectionCarrier
 from safeland.dynamic.video.sites import SiteDecision, SiteKeeper, choose_sites
 from safeland.dynamic.video.static import StaticMapCarrier
@@ -90,11 +90,36 @@ class FrameResult:
         return (np.asarray(xy, np.float64) + 0.5) / self.map_scale - 0.5
 
 
-def _check_positive(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) \
-            or value <= 0:
-        raise SafelandError(f"{name} must be a positive number, got {value!r}")
-    return float(value)
+MIN_FPS, MAX_FPS = 0.1, 1000.0  # a frame every 10 s (a walker moves 14 m: nothing to track) .. high-speed cameras
+MAX_AGENT_RADIUS_M = 100.0  # a bus is 4 m; the corridor of a wider "agent" would cover any map
+MAX_Z = 10.0  # corridor half-width in sigmas: a normal error beyond 10 sigma has probability 1e-23
+LANDING_FIELDS = ("footprint_m", "footprint_px", "margin_m", "mode", "min_rank", "min_confidence", "top_k", "weights")
+
+
+def _check_arguments(gsd_m, fps, landing, choose_site, radius_m, z, falloff_m, zooms) -> tuple:
+    """VideoSafety's physical arguments, checked before any work (issue 32; the bands in docs/reliability.md):
+    (gsd_m, fps, landing, radius_m, z, zooms)."""
+    from safeland.landing import LandingSpec
+    from safeland.static.predictor import check_zooms
+
+    gsd_m = check_gsd("gsd_m", gsd_m)
+    fps = in_range("fps", fps, MIN_FPS, MAX_FPS, "a positive number of frames per second",
+                   why="from a frame every 10 s to high-speed cameras")
+    landing = dict(DEFAULT_LANDING if landing is None else landing)
+    unknown = sorted(set(landing) - set(LANDING_FIELDS))
+    if unknown:
+        raise SafelandError(f"landing has unknown field(s) {unknown}: give LandingSpec fields but the ground scale "
+                            f"({', '.join(LANDING_FIELDS)}); the scale is gsd_m")
+    if choose_site:  # checked at the frames' scale; the map grid is coarser still for frames above map_px
+        LandingSpec(gsd_m=gsd_m, **{k: v for k, v in landing.items() if v is not None})
+    radius_m = dict(DEFAULT_RADIUS_M if radius_m is None else radius_m)
+    for name, r in radius_m.items():
+        in_range(f"radius_m[{name!r}]", r, 0.0, MAX_AGENT_RADIUS_M, "a positive number of metres", lo_open=True,
+                 why="an agent's body radius")
+    z = in_range("z", z, 0.0, MAX_Z, "a positive number of forecast sigmas", lo_open=True)
+    if falloff_m is not None:
+        in_range("falloff_m", falloff_m, 0.0, MAX_AGENT_RADIUS_M, "a number of metres")
+    return gsd_m, fps, landing, radius_m, z, check_zooms(zooms)
 
 
 class VideoSafety:
@@ -145,15 +170,14 @@ class VideoSafety:
                  threads: int | None = None, switch_margin: float = 0.1, switch_frames: int = 5,
                  choose_site: bool = True, static_camera: bool = False, class_forecasters: dict | None = None,
                  detect_every: int | str = "auto", overlap: bool = True):
-        self.gsd_m = _check_positive("gsd_m", gsd_m)
-        self.fps = _check_positive("fps", fps)
+        self.gsd_m, self.fps, self.landing, self.radius_m, z, self.zooms = _check_arguments(
+            gsd_m, fps, landing, choose_site, radius_m, z, falloff_m, zooms)
         if not (isinstance(map_px, (int, np.integer)) and 64 <= map_px <= 8192):
             raise SafelandError(f"map_px must be an integer number of pixels in [64, 8192], got {map_px!r}")
         self.map_px = int(map_px)
         self.detector = _load_detector(detector, backend, threads, det_conf)
         self.det_conf, self.slice_px = det_conf, slice_px
         self.predictor = _load_predictor(predictor, backend, threads)
-        self.zooms = tuple(float(z_) for z_ in zooms)
         self.step = max(1, int(round(self.fps / FORECAST_FPS)))  # video frames per forecaster sample
         self.draw_agents = forecaster != "none"
         if isinstance(forecaster, str) and forecaster not in ("seq2seq", "current", "none"):
@@ -170,10 +194,6 @@ class VideoSafety:
         self.dynamic = DynamicSafety(gsd_m=self.gsd_m, frame_step=self.step, z=z,
                                      forecaster="current" if forecaster == "none" else forecaster)
         self.z, self.falloff_m = float(z), falloff_m
-        self.radius_m = dict(DEFAULT_RADIUS_M if radius_m is None else radius_m)
-        for name, r in self.radius_m.items():
-            _check_positive(f"radius_m[{name!r}]", r)
-        self.landing = dict(DEFAULT_LANDING if landing is None else landing)
         if detect_every == "auto":
             detect_every = auto_detect_every(self.fps)
         if isinstance(detect_every, bool) or not (isinstance(detect_every, (int, np.integer)) and detect_every >= 1):

@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 import torch
 
+from safeland.errors import SafelandError
 from safeland.training.datasets.detection import DetectionSample
 from safeland.models.centernet import STRIDE
 
@@ -64,16 +65,28 @@ class DetectionTrainSet(torch.utils.data.Dataset):
             horizon is up).
         augment: False gives a deterministic centre crop at full-frame scale (no flips, no colour changes).
         seed: base of the per-(epoch, item) random streams.
+        gsd_m: the samples' ground resolution (metres per pixel), and `ground_band_m` (finest, coarsest): with
+            both, each augmented crop is resampled to a ground resolution drawn log-uniformly from the band
+            instead of the full-frame / native rule, so that people and cars appear at their physical sizes for
+            every resolution the detector is meant to work at (docs/ground_scale.md).
     """
 
     def __init__(self, samples: list[DetectionSample], n_classes: int, *, crop_px: int = 384,
                  full_frame_px: int = 640, vflip: bool = True, augment: bool = True, max_objects: int = 128,
-                 seed: int = 0) -> None:
+                 seed: int = 0, gsd_m: float | None = None, ground_band_m: tuple[float, float] | None = None) -> None:
         self.samples = list(samples)
         self.n_classes = int(n_classes)
         self.crop_px, self.full_frame_px = int(crop_px), int(full_frame_px)
         self.vflip, self.augment, self.max_objects = bool(vflip), bool(augment), int(max_objects)
         self.seed, self.epoch = int(seed), 0
+        if ground_band_m is not None:
+            from safeland.types import check_gsd
+
+            lo, hi = (check_gsd("ground_band_m", v) for v in ground_band_m)
+            if lo > hi:
+                raise SafelandError(f"ground_band_m must be (finest, coarsest), got {ground_band_m!r}")
+            ground_band_m = (lo, hi)
+        self.gsd_m, self.ground_band_m = gsd_m, ground_band_m
 
     def set_epoch(self, epoch: int) -> None:  # noqa: D102 - called by the training loop
         self.epoch = int(epoch)
@@ -90,7 +103,11 @@ class DetectionTrainSet(torch.utils.data.Dataset):
         boxes, cids = s.boxes.astype(np.float32).copy(), s.class_ids.copy()
         h, w = rgb.shape[:2]
         scale = self.full_frame_px / max(h, w)
-        if self.augment:
+        if self.augment and self.gsd_m and self.ground_band_m:
+            lo, hi = self.ground_band_m
+            # never more than 4x larger or 8x smaller: memory, and no detail to gain beyond that
+            scale = min(max(self.gsd_m / math.exp(rng.uniform(math.log(lo), math.log(hi))), 1 / 8), 4.0)
+        elif self.augment:
             base = scale if rng.random() < 0.5 else 1.0
             scale = base * math.exp(rng.uniform(math.log(0.8), math.log(1.25)))
         rgb = cv2.resize(rgb, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA
