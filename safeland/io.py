@@ -23,10 +23,12 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 WEIGHTS_DIR = PACKAGE_DIR / "weights"
 SCHEMAS_DIR = PACKAGE_DIR / "schemas"
 
-# The largest image read whole: 64 megapixels (8000 x 8000), above the 48 MP of the largest drone cameras and
-# about 1.5 GB of working arrays in `safeland map`. A larger orthophoto is legitimate but must be cut into tiles
-# first; Pillow's own decompression-bomb limit (179 MP, an exception) never gets the chance to fire.
-MAX_IMAGE_PIXELS = 256_000_000  # 16000 x 16000; `safeland map` maps photos above 36 MP in windows
+# The largest image read: 256 megapixels (16000 x 16000), far above the 48 MP of the largest drone cameras;
+# `safeland map` maps photos above 36 MP in windows. A larger orthophoto must be cut into tiles first. Pillow's own
+# decompression-bomb limit (an exception above 179 MP) is raised to this one, which `open_image` checks itself from
+# the header before anything is decoded: otherwise an image between the two would be refused as over the limit.
+MAX_IMAGE_PIXELS = 256_000_000
+Image.MAX_IMAGE_PIXELS = max(Image.MAX_IMAGE_PIXELS or 0, MAX_IMAGE_PIXELS)  # Pillow errors at twice this
 
 
 def open_image(path: str | os.PathLike, verify: bool = False) -> Image.Image:
@@ -52,7 +54,7 @@ def open_image(path: str | os.PathLike, verify: bool = False) -> Image.Image:
             raise _too_large(p, f"{img.width}x{img.height} px")
         img.verify() if verify else img.load()
     except Image.DecompressionBombError:
-        raise _too_large(p, "over 179 megapixels") from None
+        raise _too_large(p, f"over {2 * Image.MAX_IMAGE_PIXELS // 1_000_000} megapixels") from None
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError, EOFError) as exc:
         raise SafelandError(f"{p}: cannot be read as an image ({exc}); is the file corrupt or truncated?") from None
     return img
@@ -252,7 +254,8 @@ def atomic_path(dest: str | os.PathLike) -> Iterator[Path]:
         yield tmp
 
 
-def _alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
+    """Whether process `pid` runs (a temporary file whose writer is dead may be removed)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -273,7 +276,7 @@ def clean_stale_temp_files(folder: str | os.PathLike) -> int:
         return 0
     for f in d.glob(f"{TEMP_PREFIX}*"):
         m = re.match(re.escape(TEMP_PREFIX) + r"(\d+)-", f.name)
-        if f.is_file() and m and not _alive(int(m.group(1))):
+        if f.is_file() and m and not process_alive(int(m.group(1))):
             with contextlib.suppress(OSError):
                 f.unlink()
                 removed += 1

@@ -123,7 +123,7 @@ def test_one_class_per_name_across_the_package():
 # The layers of the package, lowest first (docs/ARCHITECTURE.md). A module imports only modules of its own layer
 # and the layers below; within `dynamic/` and `static/` the stages of each chain import only earlier stages.
 LAYERS = [
-    ["errors"], ["types"], ["io", "registry", "metrics", "viz", "ground"],   # the base
+    ["errors"], ["types"], ["io", "registry", "metrics", "viz", "ground", "machine"],   # the base
     ["labels", "sim"], ["models"],                                   # labels and scenes; networks and checkpoints
     ["static"], ["landing"], ["dynamic"],                            # photo -> map -> sites; video -> agents
     ["training"], ["demo"], ["cli", "__main__"],

@@ -141,3 +141,31 @@ def test_detect_cli_takes_the_ground_resolution(tmp_path, monkeypatch):
     assert main(["detect", str(tmp_path / "f.png"), "--out", str(tmp_path / "b"), "--gsd-m", "0.01",
                  "--no-progress"]) == 0
     assert len(json.loads((tmp_path / "b" / "detections.json").read_text())) == 1
+
+
+def test_map_maps_at_the_working_ground_resolution_when_given_one(tmp_path, monkeypatch):
+    """`safeland map --gsd-m` (no --sites): the network sees the photo resized to the model's working resolution."""
+    import torch
+    from PIL import Image
+
+    from safeland.cli import main
+    from safeland.static import predictor as predictor_module
+    from tiny import write_tiny_checkpoint
+
+    ckpt = write_tiny_checkpoint(tmp_path / "tiny.pt", resize_short_px=64)
+    state = torch.load(ckpt, weights_only=True)
+    state["extra"] = {"ground": GROUND.record()}
+    torch.save(state, ckpt)
+    Image.fromarray(np.zeros((200, 300, 3), np.uint8)).save(tmp_path / "p.png")
+    seen = []
+    real = predictor_module.Predictor._run_one
+
+    def spy(self, x, d):
+        seen.append(x.shape[1:])
+        return real(self, x, d)
+
+    monkeypatch.setattr(predictor_module.Predictor, "_run_one", spy)
+    assert main(["map", str(tmp_path / "p.png"), "--model", str(ckpt), "--out", str(tmp_path / "a")]) == 0
+    assert main(["map", str(tmp_path / "p.png"), "--model", str(ckpt), "--out", str(tmp_path / "b"),
+                 "--gsd-m", "0.02"]) == 0
+    assert seen == [(64, 96), (100, 150)]  # the short-side rule, then 0.02 / 0.04 of the photo

@@ -165,3 +165,16 @@ def test_trajectory_readers_refuse_bad_frame_ids_and_duplicates(tmp_path):
     sdd.write_text('0 1 1 5 5 0 0 0 0 "Pedestrian"\n0 1 1 5 5 -12 0 0 0 "Pedestrian"\n')
     with pytest.raises(SafelandError, match=f"{sdd}:2: frame number must be a whole number"):
         read_sdd(sdd)
+
+
+def test_an_image_under_the_stated_limit_is_not_refused_as_over_it(tmp_path, capsys):
+    """Issue 32: a 196-megapixel image (under the 256 MP limit, over Pillow's own 179 MP) was refused as 'over 179
+    megapixels ... larger than the 256 megapixels' limit. Within the limit it is decoded; this stub then fails as
+    the truncated file it is."""
+    from safeland.errors import SafelandError
+    from safeland.io import open_image
+
+    stub = png_claiming(tmp_path / "wide.png", 14000, 14000)
+    with pytest.raises(SafelandError) as err:
+        open_image(stub)
+    assert "megapixels" not in str(err.value) and "cannot be read" in str(err.value)

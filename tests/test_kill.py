@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import sys
 import time
 from pathlib import Path
 
@@ -16,6 +15,7 @@ import pytest
 import yaml
 from PIL import Image
 
+from processes import signal_at
 from safeland.io import TEMP_PREFIX
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork and POSIX signals")
@@ -37,26 +37,9 @@ def _run_to_end(args) -> None:
 def _kill_at(args, delay_s: float) -> bool:
     """Run the command in a forked process (safeland and torch already imported: no start-up to wait for) and
     SIGKILL it after `delay_s`; returns whether it was killed (False: it had finished)."""
-    pid = os.fork()
-    if pid == 0:  # the child: run the command, leave without pytest's clean-up
-        code = 1
-        try:
-            from safeland.cli import main
-
-            sys.stdout = sys.stderr = open(os.devnull, "w")
-            code = main([str(a) for a in args])
-        finally:
-            os._exit(code)
-    deadline = time.time() + delay_s
-    while time.time() < deadline:
-        done, status = os.waitpid(pid, os.WNOHANG)
-        if done:
-            assert os.waitstatus_to_exitcode(status) == 0, f"safeland {args[0]} failed before the kill"
-            return False
-        time.sleep(0.005)
-    os.kill(pid, signal.SIGKILL)
-    os.waitpid(pid, 0)
-    return True
+    killed, status = signal_at(args, signal.SIGKILL, delay_s)
+    assert killed or status == 0, f"safeland {args[0]} failed before the kill"
+    return killed
 
 
 def _temp_files(folder: Path) -> list[Path]:

@@ -10,12 +10,12 @@ from __future__ import annotations
 import json
 import os
 import signal
-import sys
 import time
 
 import numpy as np
 import pytest
 
+from processes import signal_at
 from test_video_outputs import COMMON, check_run, snapshot, synthetic_frames, temp_files, write_video
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork and POSIX signals")
@@ -26,30 +26,6 @@ KILLS = {name: {"rounds": 0, "landed": 0, "earlier_kept": 0, "partial_published"
                 "temp_files_cleaned": 0} for name in ("SIGKILL", "SIGTERM", "SIGINT")}
 ROUNDS = int(os.environ.get("SAFELAND_KILL_ROUNDS", "4"))  # per signal
 FRAMES = 30
-
-
-def _signal_at(args, sig: int, delay_s: float) -> tuple[bool, int]:
-    """Run `safeland ARGS` in a forked process (safeland already imported: no start-up to wait for) and send it
-    `sig` after `delay_s`; returns (whether the signal was sent before it ended, its exit status)."""
-    pid = os.fork()
-    if pid == 0:  # the child: run the command, leave without pytest's clean-up
-        code = 99
-        try:
-            from safeland.cli import main
-
-            sys.stdout = sys.stderr = open(os.devnull, "w")
-            code = main([str(a) for a in args])
-        finally:
-            os._exit(code)
-    deadline = time.time() + delay_s
-    while time.time() < deadline:
-        done, status = os.waitpid(pid, os.WNOHANG)
-        if done:
-            return False, os.waitstatus_to_exitcode(status)
-        time.sleep(0.002)
-    os.kill(pid, sig)
-    _, status = os.waitpid(pid, 0)
-    return True, os.waitstatus_to_exitcode(status)
 
 
 def _new_run(out, earlier: dict) -> bool:
@@ -80,7 +56,7 @@ def _setup(tmp_path):
     durations = []
     for _ in range(2):  # the shorter of two undisturbed runs in a forked process, as the signalled ones
         t0 = time.time()
-        assert _signal_at(args, signal.SIGKILL, 600) == (False, 0)
+        assert signal_at(args, signal.SIGKILL, 600) == (False, 0)
         durations.append(time.time() - t0)
     return args, out, min(durations)
 
@@ -100,7 +76,7 @@ def test_video_survives_sigkill_at_random_moments(tmp_path, restore_detector_loa
     k = KILLS["SIGKILL"]
     for _ in range(ROUNDS):
         earlier = snapshot(out)
-        landed, code = _signal_at(args, signal.SIGKILL, rng.uniform(0, full_s))
+        landed, code = signal_at(args, signal.SIGKILL, rng.uniform(0, full_s))
         k["rounds"] += 1
         k["landed"] += landed
         k["temp_files_cleaned"] += len(temp_files(out))
@@ -109,7 +85,7 @@ def test_video_survives_sigkill_at_random_moments(tmp_path, restore_detector_loa
         else:  # the run had published its set: a whole new run, none of the earlier one mixed in
             assert _new_run(out, earlier) and (code == 0 or landed)
             k["finished"] += 1
-        assert _signal_at(args, signal.SIGKILL, 600) == (False, 0)  # the next run finishes
+        assert signal_at(args, signal.SIGKILL, 600) == (False, 0)  # the next run finishes
         assert check_run(out)["status"] == "complete" and temp_files(out) == []
 
 
@@ -121,7 +97,7 @@ def test_video_sigterm_and_sigint_at_random_moments_finish_whole_outputs(tmp_pat
     k = KILLS[sig.name]
     for _ in range(ROUNDS):
         earlier = snapshot(out)
-        landed, got = _signal_at(args, sig, rng.uniform(0, full_s))
+        landed, got = signal_at(args, sig, rng.uniform(0, full_s))
         k["rounds"] += 1
         k["landed"] += landed
         assert temp_files(out) == []  # the run itself removed its temporary files
@@ -137,7 +113,7 @@ def test_video_sigterm_and_sigint_at_random_moments_finish_whole_outputs(tmp_pat
             assert s["status"] == "interrupted" and s["exit_status"] == code and s["signal"] == sig.name
             assert 1 <= s["frames_read"] <= FRAMES and s["frames_promised"] == FRAMES
             k["partial_published"] += 1
-        assert _signal_at(args, signal.SIGKILL, 600) == (False, 0)
+        assert signal_at(args, signal.SIGKILL, 600) == (False, 0)
         assert check_run(out)["status"] == "complete" and temp_files(out) == []
 
 

@@ -245,7 +245,8 @@ def test_track_refuses_non_finite_boxes_naming_file_and_line(row, tmp_path, caps
 
 # ------------------------------------------------------------------------------------------ --threads
 def test_thread_counts_are_capped_at_the_cpus_with_a_warning(capsys):
-    from safeland.cli.numbers import THREADS, available_cpus
+    from safeland.cli.numbers import THREADS
+    from safeland.machine import available_cpus
 
     cpus = available_cpus()
     assert cpus == (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count())
@@ -272,7 +273,7 @@ def _thread_options():
 
 @pytest.mark.parametrize("command,dest,flag", _thread_options())
 def test_every_thread_option_is_capped(command, dest, flag, request):
-    from safeland.cli.numbers import available_cpus
+    from safeland.machine import available_cpus
 
     if (command, dest) in PENDING:
         request.applymarker(pytest.mark.xfail(reason=f"safeland/cli: `{command} {flag}` still has type=COUNT",
@@ -401,3 +402,28 @@ def test_a_zip_that_is_not_a_checkpoint_and_a_real_checkpoint(tmp_path):
     legacy = tmp_path / "legacy.pt"
     torch.save({"a": 1}, legacy, _use_new_zipfile_serialization=False)
     assert read_torch_file(legacy, "fix") == {"a": 1}
+
+
+def test_the_library_caps_thread_counts_too():
+    """Issue 32: thread counts are capped in the library, not only in argparse (Predictor.load, Detector.load,
+    the ONNX sessions and training all go through safeland.machine.cap_threads)."""
+    from safeland.errors import SafelandError
+    from safeland.machine import available_cpus, cap_threads
+
+    with pytest.warns(UserWarning, match=f"threads 100000: this process may use {available_cpus()} CPU"):
+        assert cap_threads(100000) == available_cpus()
+    assert cap_threads(1) == 1
+    for bad in (0, -3, 1.5, True, "2"):
+        with pytest.raises(SafelandError, match="threads must be a whole number"):
+            cap_threads(bad)
+    import torch
+
+    from safeland.static.predictor import Predictor
+
+    before = torch.get_num_threads()
+    try:
+        with pytest.warns(UserWarning, match="this process may use"):
+            Predictor.load("default", threads=100000)
+        assert torch.get_num_threads() <= available_cpus()
+    finally:
+        torch.set_num_threads(before)

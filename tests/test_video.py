@@ -339,7 +339,7 @@ def test_detect_every_runs_the_detector_on_every_nth_frame_and_carries_the_track
     assert len(carried) >= 8
     for k, r in carried:
         np.testing.assert_allclose(r.tracks.boxes_xyxy[0], _agent_box(k), atol=1.5)
-        assert len(r.detections) == 1 and r.timings_ms["detect"] < 5.0
+        assert len(r.detections) == 1  # carried, not detected: `calls == 8` above counts the detector's runs
     # ... so the map keeps the agent's disc where it is
     k, r = carried[-1]
     x1, y1, x2, y2 = _agent_box(k)

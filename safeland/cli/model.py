@@ -301,6 +301,9 @@ def handle_map(args: argparse.Namespace) -> int:
         from safeland.cli.sites import site_map_predictor
 
         predict_sites = site_map_predictor(args, predictor)
+    elif getattr(args, "gsd_m", None) is not None:  # the photos' ground resolution: maps at the working one
+        def predict_sites(rgb, dfi):
+            return predictor.predict(rgb, dfi, gsd_m=args.gsd_m), None
     from tqdm import tqdm
 
     out = ensure_out_dir(out)

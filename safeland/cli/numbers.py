@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
+
+from safeland.machine import available_cpus
 
 
 def number(lo: float | None = None, hi: float | None = None, *, integer: bool = False, lo_open: bool = False,
@@ -58,14 +59,6 @@ COUNT = number(1, integer=True)  # how many of something, at least one
 NON_NEGATIVE_INT = number(0, integer=True)
 SEED = number(0, 2 ** 32 - 1, integer=True)
 RANK = number(0, 4, integer=True)
-
-
-def available_cpus() -> int:
-    """The CPUs this process may run on: its affinity mask where the OS has one (a container's or `taskset`'s
-    limit), else `os.cpu_count()`."""
-    if hasattr(os, "sched_getaffinity"):
-        return max(1, len(os.sched_getaffinity(0)))
-    return max(1, os.cpu_count() or 1)
 
 
 def threads(option: str = "--threads"):

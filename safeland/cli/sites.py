@@ -38,7 +38,8 @@ def add_site_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--altitude-m", type=POSITIVE, default=None, metavar="H", help="camera height above the ground, m")
     g.add_argument("--fov-deg", type=FOV_DEG, default=None, metavar="DEG", help="camera horizontal field of view")
     g.add_argument("--gsd-m", type=POSITIVE, default=None, metavar="M",
-                   help="ground sampling distance of a nadir image, metres per pixel")
+                   help="ground sampling distance of a nadir image, metres per pixel; the photos are mapped at the "
+                        "model's working ground resolution (with or without --sites; docs/ground_scale.md)")
     g.add_argument("--pitch-deg", type=PITCH_DEG, default=0.0, metavar="DEG",
                    help="camera pitch from nadir towards forward (0 = straight down; needs --altitude-m and "
                         "--fov-deg)")

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from safeland.errors import SafelandError, missing_extra
+from safeland.machine import cap_threads
 from safeland.io import PACKAGE_DIR, WEIGHTS_DIR, atomic_path
 
 OPSET = 17
@@ -107,7 +108,7 @@ def session_options(ort, threads: int | None = None):
     threads (None = onnxruntime's default) and no spinning of idle threads (`ORT_SPINNING`)."""
     opts = ort.SessionOptions()
     if threads:
-        opts.intra_op_num_threads = int(threads)
+        opts.intra_op_num_threads = cap_threads(int(threads))
         opts.inter_op_num_threads = 1
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     if not ORT_SPINNING:

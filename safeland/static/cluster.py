@@ -103,23 +103,13 @@ def _staging_folder(out_dir: Path) -> Path:
     import shutil
     import tempfile
 
-    from safeland.io import TEMP_PREFIX
+    from safeland.io import TEMP_PREFIX, process_alive
 
     for old in out_dir.glob(f"{TEMP_PREFIX}*-{STAGING}*"):
         m = re.match(re.escape(TEMP_PREFIX) + r"(\d+)-", old.name)
-        if old.is_dir() and m and not _alive(int(m.group(1))):
+        if old.is_dir() and m and not process_alive(int(m.group(1))):
             shutil.rmtree(old, ignore_errors=True)
     return Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-{STAGING}", dir=out_dir))
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # someone else's live process
-        return True
-    return True
 
 
 def _connect(distributed, address: str | None):

@@ -31,6 +31,7 @@ import cv2
 import numpy as np
 
 from safeland.errors import SafelandError
+from safeland.machine import cap_threads
 from safeland.ground import ModelGround
 from safeland.types import check_gsd
 from safeland.io import MIN_IMAGE_PX
@@ -52,7 +53,7 @@ class _TorchRunner:
         from safeland.models import InferenceWrapper
 
         if threads:
-            torch.set_num_threads(int(threads))
+            torch.set_num_threads(cap_threads(int(threads)))
         self.device = torch.device(device)
         self.wrapper = InferenceWrapper(model.float().eval(), rank_threshold=rank_threshold).eval().to(self.device)
         self.needs_dfi = model.input_mode != "rgb"

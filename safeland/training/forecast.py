@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from safeland.errors import SafelandError
+from safeland.machine import cap_threads
 from safeland.dynamic.forecast import data as fdata
 from safeland.training.settings import (BOOL, NAME, STRING, STRINGS, Kind, check_schema, config_error,
                                         number_range_pair, one_of, optional)
@@ -372,7 +373,7 @@ def train(cfg: dict, resume: bool = False, progress: bool = True, log=print, ove
     obs, pred = int(cfg["obs"]), int(cfg["pred"])
     refuse_earlier_run(Path(cfg["out_dir"]), ("last.pt", "best.pt", "model.pt"), resume=resume, overwrite=overwrite)
     out = check_out_dir(cfg["out_dir"])  # created below, once data and model are known to be good
-    torch.set_num_threads(int(tcfg["threads"]))
+    torch.set_num_threads(cap_threads(int(tcfg["threads"]), "train.threads"))
     seed = int(tcfg["seed"])
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from safeland.errors import SafelandError
+from safeland.machine import cap_threads
 from safeland.training.data import build_dataset, collate, data_root, epoch_order, pad_to_multiple, set_epoch
 
 def _dist_info() -> tuple[int, int, int]:
@@ -201,7 +202,7 @@ class Run:
         tc = self.tc
         self.rank, self.world, local_rank, self.device = _process_group()
         if tc.get("threads"):
-            torch.set_num_threads(int(tc["threads"]))
+            torch.set_num_threads(cap_threads(int(tc["threads"]), "train.threads"))
         self.out_dir = Path(cfg["out_dir"])
         self.last_path, self.best_path = self.out_dir / "last.pt", self.out_dir / "best.pt"
         self.is_main = self.rank == 0

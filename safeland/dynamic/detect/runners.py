@@ -7,6 +7,7 @@ import numpy as np
 
 from safeland.dynamic.detect.base import DEFAULT_INPUT_PX
 from safeland.errors import SafelandError
+from safeland.machine import cap_threads
 
 
 def require_detector(net, ckpt: dict) -> None:
@@ -29,7 +30,7 @@ class TorchDetectorRunner:
         import torch
 
         if threads:
-            torch.set_num_threads(int(threads))
+            torch.set_num_threads(cap_threads(int(threads)))
         self.model = model.float().eval()
 
     def __call__(self, image: np.ndarray):  # noqa: D102
