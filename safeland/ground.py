@@ -59,17 +59,6 @@ class GroundResolution:
             raise SafelandError(f"a ground resolution of source {self.source!r} needs gsd_m "
                                 f"{'None' if self.source == 'unknown' else 'set'}")
 
-    @property
-    def known(self) -> bool:
-        return self.gsd_m is not None
-
-    def scaled(self, factor: float) -> "GroundResolution":
-        """The same ground seen in an image resized by `factor` (0.5 = half the pixels: twice the metres each)."""
-        if self.gsd_m is None:
-            return self
-        return GroundResolution(self.gsd_m / factor, self.source, self.altitude_m, self.pitch_deg,
-                                f"{self.detail}, resized {factor:g}x".lstrip(", "))
-
     def record(self) -> dict:
         """The JSON form every output carries: {"gsd_m", "gsd_source", ...}."""
         d = asdict(self)
@@ -225,6 +214,11 @@ class ModelGround:
     def scale_for(self, gsd_m: float) -> float:
         """The resize factor that brings a photo of ground resolution `gsd_m` to the working resolution."""
         return check_gsd("gsd_m", gsd_m) / self.working_m
+
+    def resize_factor(self, gsd_m: float) -> float:
+        """What a photo of ground resolution `gsd_m` is resized by before the model sees it: to the working
+        resolution, but never enlarged beyond the coarsest resolution the model resolves (no detail to gain)."""
+        return min(self.scale_for(gsd_m), max(1.0, self.resolves_m / self.working_m))
 
     def resolves(self, gsd_m: float | None) -> bool:
         return gsd_m is None or gsd_m <= self.resolves_m * (1 + 1e-9)

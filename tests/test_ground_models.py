@@ -30,7 +30,7 @@ def test_the_photo_is_resampled_to_the_working_ground_resolution():
     pred.predict(rgb, gsd_m=0.05)  # coarser than working: enlarged 1.25x
     pred.predict(rgb, gsd_m=0.20)  # far coarser: enlarged only to the 6 cm/px it resolves (1.5x)
     assert seen == [(64, 96), (128, 160), (512, 768), (608, 928)]  # padded to multiples of 32
-    assert pred.input_gsd_m is None and pred._scale is None  # the predictor itself is unchanged
+    assert pred.input_gsd_m is None  # the predictor itself is unchanged
 
 
 def test_maps_lose_confidence_and_landing_is_refused_on_ground_too_coarse_to_resolve():

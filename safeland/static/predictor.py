@@ -152,7 +152,6 @@ class Predictor:
         self.network_calls = 0
         self.ground = ground  # the ground resolutions the model knows (None: it records none)
         self.input_gsd_m: float | None = None  # set on the copy `at_ground` returns
-        self._scale: float | None = None  # that copy's photo -> working resize factor
 
     @classmethod
     def load(cls, model: str | os.PathLike = "default", backend: str = "torch", tile_px: int = 512,
@@ -236,8 +235,8 @@ class Predictor:
         return dfi
 
     def _working_size(self, h: int, w: int, zoom: float = 1.0) -> tuple[int, int]:
-        if self._scale is not None:
-            s = self._scale
+        if self.input_gsd_m is not None:
+            s = self.ground.resize_factor(self.input_gsd_m)
         elif self.resize_short_px is None:
             return h, w
         else:
@@ -411,8 +410,6 @@ class Predictor:
         if self.ground is None:
             return self
         clone = copy.copy(self)
-        g = self.ground
-        clone._scale = min(g.scale_for(gsd), max(1.0, g.resolves_m / g.working_m))
         clone.input_gsd_m = gsd
         return clone
 

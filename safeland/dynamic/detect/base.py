@@ -104,15 +104,9 @@ class FrameDetector:
         """One pass: the frame resized so its long side is at most `input_px` (None = native)."""
         raise NotImplementedError
 
-    def working_scale(self, gsd_m: float) -> float:
-        """The factor a frame of ground resolution `gsd_m` is resized by before detection: to the working
-        resolution, but never enlarged beyond the coarsest resolution the model resolves (no detail to gain)."""
-        g = self.ground
-        return min(g.scale_for(gsd_m), max(1.0, g.resolves_m / g.working_m))
-
     def _detect_at_ground(self, rgb: np.ndarray, gsd_m: float, conf, slice_px, overlap) -> "sv.Detections":
         h, w = rgb.shape[:2]
-        s = self.working_scale(gsd_m)
+        s = self.ground.resize_factor(gsd_m)
         size = (max(8, round(w * s)), max(8, round(h * s)))
         seen = rgb if size == (w, h) else cv2.resize(rgb, size, interpolation=cv2.INTER_AREA if s < 1 else
                                                      cv2.INTER_LINEAR)
